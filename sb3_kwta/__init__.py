@@ -3,11 +3,20 @@
 Implements J. Rafati and D. C. Noelle, *Learning sparse representations in
 reinforcement learning*: the kWTA layer (Algorithm 2), on-policy SARSA
 (Algorithm 1) and the paper's three tasks as Gymnasium environments.
+
+Importing the package registers the environments ``sb3_kwta/PuddleWorld-v0``,
+``sb3_kwta/MountainCar-v0`` and ``sb3_kwta/Acrobot-v0`` with Gymnasium, and the
+policy name ``"KWTAPolicy"`` with SB3's ``DQN`` (so ``DQN("KWTAPolicy", env)`` works).
 """
 
 from gymnasium.envs.registration import register, registry
+from stable_baselines3 import DQN
 
+from sb3_kwta.encoding import GaussianEncoder
 from sb3_kwta.envs import AcrobotEnv, MountainCarEnv, PuddleWorldEnv
+from sb3_kwta.kwta import KWTA, kwta
+from sb3_kwta.policies import KWTAExtractor, KWTAPolicy, LinearExtractor, RegularExtractor
+from sb3_kwta.sarsa import SARSA, DivergenceError
 
 __version__ = "0.1.0"
 
@@ -22,4 +31,21 @@ for _env_id, _entry_point in _ENVS.items():
         # episode cap), so no extra TimeLimit wrapper is registered.
         register(id=_env_id, entry_point=_entry_point)
 
-__all__ = ["AcrobotEnv", "MountainCarEnv", "PuddleWorldEnv"]
+# DQN looks policy names up in its class-level alias table; adding ours lets the
+# paper's networks be compared under DQN by name as well as by class.
+DQN.policy_aliases.setdefault("KWTAPolicy", KWTAPolicy)
+
+__all__ = [
+    "KWTA",
+    "SARSA",
+    "AcrobotEnv",
+    "DivergenceError",
+    "GaussianEncoder",
+    "KWTAExtractor",
+    "KWTAPolicy",
+    "LinearExtractor",
+    "MountainCarEnv",
+    "PuddleWorldEnv",
+    "RegularExtractor",
+    "kwta",
+]

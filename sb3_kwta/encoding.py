@@ -1,0 +1,83 @@
+"""Gaussian population code of the state (paper, section "Feedforward kWTA neural network").
+
+Each state variable in ``[low, high]`` is presented by ``n_bins + 1`` input units with
+centres evenly spaced over the range; unit ``j`` responds
+``exp(-(x - c_j)^2 / (2 sigma^2))`` (peak 1) with ``sigma`` one bin width
+``(high - low) / n_bins``. The codes of all variables are concatenated.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from torch import nn
+
+
+class GaussianEncoder(nn.Module):
+    """Population code of a ``Box`` observation; has no trainable parameters.
+
+    :param low: lower end of each variable's range, shape ``(n_vars,)``
+    :param high: upper end of each variable's range, shape ``(n_vars,)``
+    :param n_bins: bins per variable, an int or one per variable
+        (paper: 20 for puddle world and acrobot, 60 for mountain car)
+    """
+
+    def __init__(self, low: Sequence[float], high: Sequence[float], n_bins: int | Sequence[int] = 20) -> None:
+        super().__init__()
+        low_arr = np.asarray(low, dtype=np.float64).reshape(-1)
+        high_arr = np.asarray(high, dtype=np.float64).reshape(-1)
+        if low_arr.shape != high_arr.shape:
+            raise ValueError(f"low and high must have the same shape, got {low_arr.shape} and {high_arr.shape}")
+        if not (np.all(np.isfinite(low_arr)) and np.all(np.isfinite(high_arr))):
+            raise ValueError(f"low and high must be finite, got low={low_arr}, high={high_arr}")
+        if np.any(high_arr <= low_arr):
+            raise ValueError(f"every high must exceed its low, got low={low_arr}, high={high_arr}")
+        bins = np.broadcast_to(np.asarray(n_bins), low_arr.shape)
+        if np.any(bins < 1) or not np.all(np.equal(np.mod(bins, 1), 0)):
+            raise ValueError(f"n_bins must be a positive integer (or one per variable), got {n_bins!r}")
+        self.low, self.high = low_arr, high_arr
+        self.n_bins = [int(b) for b in bins]
+        centres = [np.linspace(lo, hi, b + 1) for lo, hi, b in zip(low_arr, high_arr, self.n_bins)]
+        sigmas = [np.full(b + 1, (hi - lo) / b) for lo, hi, b in zip(low_arr, high_arr, self.n_bins)]
+        # unit -> which state variable it codes, so one gather + one exp encodes a batch
+        var_index = np.concatenate([np.full(b + 1, i) for i, b in enumerate(self.n_bins)])
+        self.register_buffer("centres", th.as_tensor(np.concatenate(centres), dtype=th.float32))
+        self.register_buffer("inv_two_sigma2", th.as_tensor(0.5 / np.concatenate(sigmas) ** 2, dtype=th.float32))
+        self.register_buffer("var_index", th.as_tensor(var_index, dtype=th.long))
+        self.n_inputs = int(var_index.size)
+
+    @classmethod
+    def from_space(
+        cls,
+        observation_space: spaces.Space,
+        n_bins: int | Sequence[int] = 20,
+        low: Sequence[float] | None = None,
+        high: Sequence[float] | None = None,
+    ) -> GaussianEncoder:
+        """Take the ranges from a ``Box``'s bounds unless ``low``/``high`` are given."""
+        if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+            raise ValueError(
+                "the Gaussian population code needs a 1-D gymnasium.spaces.Box observation space, "
+                f"got {observation_space!r}"
+            )
+        low = observation_space.low if low is None else low
+        high = observation_space.high if high is None else high
+        if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
+            raise ValueError(
+                f"the observation space {observation_space} has infinite bounds: give explicit "
+                "`low` and `high` ranges for the Gaussian population code (features_extractor "
+                "kwargs / policy_kwargs `low=[...]`, `high=[...]`)"
+            )
+        if np.shape(low) != observation_space.shape or np.shape(high) != observation_space.shape:
+            raise ValueError(f"low and high must have shape {observation_space.shape}, got {np.shape(low)}, {np.shape(high)}")
+        return cls(low, high, n_bins)
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        x = obs.float()[..., self.var_index]
+        return th.exp(-((x - self.centres) ** 2) * self.inv_two_sigma2)
+
+    def extra_repr(self) -> str:
+        return f"n_bins={self.n_bins}, n_inputs={self.n_inputs}"

@@ -1,0 +1,94 @@
+"""k-Winners-Take-All (paper, Algorithm 2).
+
+Given the net input ``eta`` of a hidden layer, the k most active units are pushed
+above and all others below a common threshold by subtracting one bias per sample,
+
+    b = eta'_k - q (eta'_k - eta'_{k+1}),      (eta' = eta sorted descending)
+    h = sigmoid(eta - b - shunt),              (paper: gain 1, offset -1)
+
+so winners end above ``sigmoid(-shunt)`` (0.269 for shunt = 1) and losers below.
+"""
+
+from __future__ import annotations
+
+import torch as th
+from torch import nn
+
+
+def kwta_bias(eta: th.Tensor, k: int, q: float = 0.25) -> th.Tensor:
+    """The kWTA bias ``b`` of Algorithm 2, one value per row of ``eta``.
+
+    Only the top ``k + 1`` values are needed (``torch.topk``, a partial sort). The
+    bias is returned detached: the paper holds it constant in the backward pass.
+
+    :param eta: net input, shape ``(..., n_hidden)``
+    :param k: number of winners, ``1 <= k < n_hidden``
+    :param q: where ``b`` lies between the k-th and the (k+1)-th value, ``0 < q < 1``
+    :return: bias of shape ``(..., 1)``
+    """
+    top = th.topk(eta.detach(), k + 1, dim=-1, sorted=True).values
+    eta_k, eta_k1 = top[..., k - 1 : k], top[..., k : k + 1]
+    return eta_k - q * (eta_k - eta_k1)
+
+
+def kwta(
+    eta: th.Tensor,
+    k: int,
+    q: float = 0.25,
+    shunt: float = 1.0,
+    zero_losers: bool = False,
+) -> th.Tensor:
+    """Sparse hidden activity ``sigmoid(eta - b - shunt)`` with the kWTA bias ``b``.
+
+    :param eta: net input, shape ``(..., n_hidden)``
+    :param k: number of winners
+    :param q: bias placement between the k-th and (k+1)-th net input (paper: 0.25)
+    :param shunt: sigmoid offset (paper: 1)
+    :param zero_losers: set the losers' activity, and so their gradient, to zero
+        (the variant of the authors' Matlab code ``kwta_NN_forward`` and of Numenta's
+        KWinners). The paper's default keeps the graded activity of all units.
+        With ties at the k-th value every tied unit counts as a winner.
+    """
+    b = kwta_bias(eta, k, q)
+    h = th.sigmoid(eta - b - shunt)
+    if zero_losers:
+        h = h * (eta > b)
+    return h
+
+
+def check_kwta_args(n_hidden: int, k: int, q: float) -> None:
+    """Raise ``ValueError`` for a kWTA configuration that Algorithm 2 cannot run."""
+    if not isinstance(n_hidden, int) or n_hidden < 2:
+        raise ValueError(f"n_hidden must be an integer >= 2 for a kWTA layer, got {n_hidden!r}")
+    if not isinstance(k, int) or not 1 <= k < n_hidden:
+        raise ValueError(f"k must be an integer with 1 <= k < n_hidden={n_hidden}, got {k!r}")
+    if not 0.0 < q < 1.0:
+        raise ValueError(f"q must lie in the open interval (0, 1), got {q!r}")
+
+
+class KWTA(nn.Module):
+    """The kWTA activation as a module: ``KWTA(k)(eta)`` equals :func:`kwta`.
+
+    :param k: number of winners (paper: 10 % of the hidden units)
+    :param q: bias placement between the k-th and (k+1)-th net input (paper: 0.25;
+        the authors' code uses ``b = eta_{k+1} + 0.25 (eta_k - eta_{k+1})``, which is
+        ``q = 0.75`` here)
+    :param shunt: sigmoid offset (paper: 1)
+    :param zero_losers: zero the losers' activity and gradient (authors' code variant)
+    """
+
+    def __init__(self, k: int, q: float = 0.25, shunt: float = 1.0, zero_losers: bool = False) -> None:
+        super().__init__()
+        if not isinstance(k, int) or k < 1:
+            raise ValueError(f"k must be an integer >= 1, got {k!r}")
+        if not 0.0 < q < 1.0:
+            raise ValueError(f"q must lie in the open interval (0, 1), got {q!r}")
+        self.k, self.q, self.shunt, self.zero_losers = k, q, float(shunt), bool(zero_losers)
+
+    def forward(self, eta: th.Tensor) -> th.Tensor:
+        if eta.shape[-1] <= self.k:
+            raise ValueError(f"KWTA with k={self.k} needs more than k units, got {eta.shape[-1]}")
+        return kwta(eta, self.k, self.q, self.shunt, self.zero_losers)
+
+    def extra_repr(self) -> str:
+        return f"k={self.k}, q={self.q}, shunt={self.shunt}, zero_losers={self.zero_losers}"

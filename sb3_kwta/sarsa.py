@@ -1,0 +1,332 @@
+"""On-policy one-step SARSA with a neural Q function (paper, Algorithm 1)."""
+
+from __future__ import annotations
+
+import sys
+import time
+from collections import deque
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import LinearSchedule, safe_mean, update_learning_rate
+
+from sb3_kwta.policies import KWTAPolicy
+
+SelfSARSA = TypeVar("SelfSARSA", bound="SARSA")
+
+GRADIENT_MODES = ("auto", "closed_form", "autograd")
+
+
+class DivergenceError(RuntimeError):
+    """A Q value or TD error became NaN or infinite during training."""
+
+
+class SARSA(BaseAlgorithm):
+    """SARSA: on-policy TD control (Rafati & Noelle, Algorithm 1).
+
+    At every step, for every environment of the VecEnv: take ``a``, observe ``r, s'``,
+    choose ``a'`` at ``s'`` epsilon-greedily (an independent draw per env) *before*
+    the update, then
+
+        delta = r + gamma q(s', a') - q(s, a)        (delta = r - q(s, a) at a terminal s')
+        w    += alpha * delta * grad_w q(s, a)        (only the taken action's output)
+
+    and carry ``a'`` forward. On truncation (the step limit ``T``) the target
+    bootstraps from the true final observation with an action drawn there. With
+    ``n_envs > 1`` the errors of all envs of one step form one update (their sum).
+    Both Q values of a step come from one forward pass at the current weights.
+
+    :param policy: ``"KWTAPolicy"`` (alias ``"MlpPolicy"``) or a policy class
+    :param env: the environment (a Gymnasium env, its registered id, or a VecEnv)
+    :param learning_rate: alpha, a float or a schedule of the remaining progress
+        (paper: 0.005 puddle world, 0.001 mountain car, 0.0001 acrobot)
+    :param gamma: discount factor (paper: 0.99)
+    :param exploration_initial_eps: epsilon at the start of the linear schedule
+    :param exploration_final_eps: epsilon at the end of the linear schedule
+    :param exploration_fraction: fraction of ``total_timesteps`` over which epsilon
+        goes linearly from initial to final. The paper's own schedules are callbacks
+        (:mod:`sb3_kwta.callbacks`) which replace this schedule when they run.
+    :param gradient: ``"closed_form"`` (the network's gradient written out, fast),
+        ``"autograd"`` (loss ``-delta q(s, a)`` through the policy's optimizer) or
+        ``"auto"``: closed form whenever the optimizer is plain SGD
+    :param stats_window_size: episodes averaged for the rollout logs
+    :param policy_kwargs: arguments of the policy (``net``, ``n_hidden``, ``k``, ...)
+    :param tensorboard_log: folder for TensorBoard logs (None: none)
+    :param verbose: 0 silent, 1 training logs, 2 debug
+    :param seed: seed of the algorithm's random generator, torch and the env
+    :param device: torch device; the networks are small, so "cpu" is the default
+    :param _init_setup_model: build the network at construction (False for ``load``)
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {"KWTAPolicy": KWTAPolicy, "MlpPolicy": KWTAPolicy}
+    policy: KWTAPolicy
+    exploration_schedule: Schedule | None
+
+    def __init__(
+        self,
+        policy: str | type[KWTAPolicy],
+        env: GymEnv | str | None,
+        learning_rate: float | Schedule = 0.005,
+        gamma: float = 0.99,
+        exploration_initial_eps: float = 0.1,
+        exploration_final_eps: float = 0.0001,
+        exploration_fraction: float = 0.5,
+        gradient: str = "auto",
+        stats_window_size: int = 100,
+        policy_kwargs: dict[str, Any] | None = None,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "cpu",
+        _init_setup_model: bool = True,
+    ) -> None:
+        _check_args(learning_rate, gamma, exploration_initial_eps, exploration_final_eps, exploration_fraction, gradient)
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            support_multi_env=True,
+            seed=seed,
+        )
+        if self.action_space is not None and not isinstance(self.action_space, spaces.Discrete):
+            raise ValueError(f"SARSA needs a gymnasium.spaces.Discrete action space, got {self.action_space!r}")
+        self.gamma = gamma
+        self.exploration_initial_eps = exploration_initial_eps
+        self.exploration_final_eps = exploration_final_eps
+        self.exploration_fraction = exploration_fraction
+        self.exploration_rate = exploration_initial_eps
+        self.gradient = gradient
+        self._n_updates = 0
+        self._last_actions: np.ndarray | None = None
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        self._setup_lr_schedule()
+        self.set_random_seed(self.seed)
+        # The algorithm's own generator drives every epsilon-greedy draw; it is saved with
+        # the model, so a resumed run draws what an uninterrupted one would have.
+        self._rng = np.random.default_rng(self.seed)
+        self.policy = self.policy_class(
+            self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
+        ).to(self.device)
+        self.exploration_schedule = LinearSchedule(
+            self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction
+        )
+        self.exploration_rate = self.exploration_initial_eps
+        if self.gradient == "closed_form" and not self._closed_form_available():
+            raise ValueError(
+                "gradient='closed_form' needs a KWTAPolicy with plain SGD (no momentum, no weight decay); "
+                f"got policy {type(self.policy).__name__} with optimizer {type(self.policy.optimizer).__name__}"
+            )
+
+    def _closed_form_available(self) -> bool:
+        return isinstance(self.policy, KWTAPolicy) and self.policy.has_closed_form_update()
+
+    # --- Algorithm 1 --------------------------------------------------------------------
+
+    def _epsilon_greedy(self, q_values: np.ndarray) -> np.ndarray:
+        """One independent epsilon-greedy draw per row (paper, eq. eps-greedy)."""
+        n, n_actions = q_values.shape
+        explore = self._rng.random(n) < self.exploration_rate
+        random_actions = self._rng.integers(n_actions, size=n)
+        return np.where(explore, random_actions, q_values.argmax(axis=1))
+
+    def _q_values(self, obs: np.ndarray) -> np.ndarray:
+        with th.no_grad():
+            return self.policy.q_net(th.as_tensor(obs, device=self.device)).cpu().numpy()
+
+    def learn(
+        self: SelfSARSA,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 10,
+        tb_log_name: str = "SARSA",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfSARSA:
+        """Train for ``total_timesteps`` environment steps (summed over envs).
+
+        :param total_timesteps: environment steps to take
+        :param callback: SB3 callback(s), called after every vectorised step
+        :param log_interval: write the logs every this many episodes (None: never)
+        :param tb_log_name: name of the TensorBoard run
+        :param reset_num_timesteps: start the step counter (and the episodes) anew
+        :param progress_bar: show a tqdm/rich progress bar
+        """
+        need_first_actions = reset_num_timesteps or self._last_obs is None or self._last_actions is None
+        total_timesteps, callback = self._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
+        if reset_num_timesteps or not hasattr(self, "_ep_abs_td_sum"):
+            self._reset_episode_stats()
+        assert self.env is not None
+        n_envs = self.env.num_envs
+        if need_first_actions:
+            self._last_actions = self._epsilon_greedy(self._q_values(self._last_obs))
+
+        use_closed_form = self.gradient == "closed_form" or (
+            self.gradient == "auto" and self._closed_form_available()
+        )
+        callback.on_training_start(locals(), globals())
+        env_index = np.arange(n_envs)
+        while self.num_timesteps < total_timesteps:
+            obs, actions = self._last_obs, self._last_actions
+            new_obs, rewards, dones, infos = self.env.step(actions)
+            self.num_timesteps += n_envs
+            self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+
+            # s' of the TD target: the true final observation when an episode ended
+            next_obs, terminated = new_obs, np.zeros(n_envs, dtype=bool)
+            if dones.any():
+                next_obs = new_obs.copy()
+                for i in np.flatnonzero(dones):
+                    next_obs[i] = infos[i]["terminal_observation"]
+                    terminated[i] = not infos[i].get("TimeLimit.truncated", False)
+
+            lr = self.lr_schedule(self._current_progress_remaining)
+            obs_t = th.as_tensor(np.concatenate([obs, next_obs]), device=self.device)
+            actions_t = th.as_tensor(actions, device=self.device)
+            if use_closed_form:
+                q_both, cache = self.policy.q_values_with_cache(obs_t)
+            else:
+                q_both = self.policy.q_net(obs_t)
+            q_np = q_both.detach().cpu().numpy()
+            q_s, q_next = q_np[:n_envs], q_np[n_envs:]
+
+            next_actions = self._epsilon_greedy(q_next)  # a' chosen before the update
+            td_errors = rewards + self.gamma * (~terminated) * q_next[env_index, next_actions] - q_s[env_index, actions]
+            if not np.all(np.isfinite(td_errors)):
+                self._raise_divergence(td_errors, q_np, lr)
+
+            delta_t = th.as_tensor(td_errors, dtype=th.float32, device=self.device)
+            if use_closed_form:
+                self.policy.td_update(cache, actions_t, lr * delta_t)  # w += alpha delta grad q(s, a)
+            else:
+                update_learning_rate(self.policy.optimizer, lr)
+                q_sa = q_both[:n_envs].gather(1, actions_t.long().unsqueeze(1)).squeeze(1)
+                loss = -(delta_t * q_sa).sum()  # an SGD step on it is w += alpha delta grad q(s, a)
+                self.policy.optimizer.zero_grad()
+                loss.backward()
+                self.policy.optimizer.step()
+            self._n_updates += 1
+
+            self._ep_abs_td_sum += np.abs(td_errors)
+            self._ep_steps += 1
+            if dones.any():
+                # Algorithm 1, "initialize s; choose a": the first action of a new episode is
+                # drawn at the reset observation with the weights as they are now.
+                done_idx = np.flatnonzero(dones)
+                next_actions[done_idx] = self._epsilon_greedy(self._q_values(new_obs[done_idx]))
+                for i in done_idx:
+                    mean_abs_td = float(self._ep_abs_td_sum[i] / self._ep_steps[i])
+                    infos[i]["td_error"] = mean_abs_td
+                    self.ep_td_error_buffer.append(mean_abs_td)
+                    self._ep_abs_td_sum[i], self._ep_steps[i] = 0.0, 0
+                self._update_info_buffer(infos, dones)
+            self._last_obs, self._last_actions = new_obs, next_actions
+
+            if self.exploration_schedule is not None:
+                self.exploration_rate = float(self.exploration_schedule(self._current_progress_remaining))
+            callback.update_locals(locals())
+            if not callback.on_step():
+                break
+
+            if dones.any():
+                for _ in range(int(dones.sum())):
+                    self._episode_num += 1
+                    if log_interval is not None and self._episode_num % log_interval == 0:
+                        self.dump_logs()
+
+        callback.on_training_end()
+        return self
+
+    def _reset_episode_stats(self) -> None:
+        n_envs = self.env.num_envs if self.env is not None else 1
+        self._ep_abs_td_sum = np.zeros(n_envs)
+        self._ep_steps = np.zeros(n_envs, dtype=np.int64)
+        self.ep_td_error_buffer: deque[float] = deque(maxlen=self._stats_window_size)
+
+    def _raise_divergence(self, td_errors: np.ndarray, q_values: np.ndarray, lr: float) -> None:
+        bad = td_errors[~np.isfinite(td_errors)][0]
+        raise DivergenceError(
+            f"SARSA diverged at timestep {self.num_timesteps}: TD error {bad} "
+            f"(Q values range {np.nanmin(q_values):.3g}..{np.nanmax(q_values):.3g}). "
+            f"The learning rate {lr:g} is probably too large for this network; lower `learning_rate`."
+        )
+
+    def dump_logs(self) -> None:
+        """Write the rollout, train and time logs (SB3's keys plus ``train/td_error``)."""
+        time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
+        fps = int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed)
+        self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
+        if len(self.ep_info_buffer) > 0:
+            self.logger.record("rollout/ep_rew_mean", safe_mean([ep["r"] for ep in self.ep_info_buffer]))
+            self.logger.record("rollout/ep_len_mean", safe_mean([ep["l"] for ep in self.ep_info_buffer]))
+        if len(self.ep_success_buffer) > 0:
+            self.logger.record("rollout/success_rate", safe_mean(self.ep_success_buffer))
+        self.logger.record("rollout/exploration_rate", self.exploration_rate)
+        if len(self.ep_td_error_buffer) > 0:
+            self.logger.record("train/td_error", safe_mean(self.ep_td_error_buffer))
+        self.logger.record("train/learning_rate", self.lr_schedule(self._current_progress_remaining))
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self.logger.record("time/fps", fps)
+        self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
+        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
+        self.logger.dump(step=self.num_timesteps)
+
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Greedy action (``deterministic=True``) or epsilon-greedy with ``exploration_rate``.
+
+        Exploration here uses numpy's global generator, as SB3's DQN does, so that
+        calling ``predict`` never shifts the training draws.
+        """
+        if not deterministic and np.random.rand() < self.exploration_rate:
+            if self.policy.is_vectorized_observation(observation):
+                return np.array([self.action_space.sample() for _ in range(np.shape(observation)[0])]), state
+            return np.array(self.action_space.sample()), state
+        return self.policy.predict(observation, state, episode_start, deterministic)
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "_ep_abs_td_sum", "_ep_steps"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "policy.optimizer"], []
+
+
+def _check_args(
+    learning_rate: float | Schedule,
+    gamma: float,
+    initial_eps: float,
+    final_eps: float,
+    fraction: float,
+    gradient: str,
+) -> None:
+    if not callable(learning_rate) and not (isinstance(learning_rate, (int, float)) and learning_rate > 0):
+        raise ValueError(f"learning_rate must be a float > 0 or a schedule, got {learning_rate!r}")
+    if not 0.0 <= gamma <= 1.0:
+        raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
+    for name, value in (("exploration_initial_eps", initial_eps), ("exploration_final_eps", final_eps)):
+        if not 0.0 <= value <= 1.0:
+            raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
+    if not 0.0 <= fraction <= 1.0:
+        raise ValueError(f"exploration_fraction must lie in [0, 1], got {fraction!r}")
+    if gradient not in GRADIENT_MODES:
+        raise ValueError(f"gradient must be one of {GRADIENT_MODES}, got {gradient!r}")
