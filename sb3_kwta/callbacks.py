@@ -470,13 +470,16 @@ class StopOnConvergence(EpisodeStatsCallback):
 
 
 def _rng_states() -> tuple[Any, ...]:
-    return random.getstate(), np.random.get_state(), th.get_rng_state()
+    cuda_states = th.cuda.get_rng_state_all() if th.cuda.is_available() else None
+    return random.getstate(), np.random.get_state(), th.get_rng_state(), cuda_states
 
 
 def _restore_rng_states(states: tuple[Any, ...]) -> None:
     random.setstate(states[0])
     np.random.set_state(states[1])
     th.set_rng_state(states[2])
+    if states[3] is not None:
+        th.cuda.set_rng_state_all(states[3])
 
 
 class FrozenTestCallback(EpisodeStatsCallback):
@@ -492,7 +495,8 @@ class FrozenTestCallback(EpisodeStatsCallback):
     with the greedy ``a'`` and ``q = model.policy.q_net``, ``delta = r - q(s, a)`` at a
     termination), ``steps``, ``return`` and ``success`` (``info["is_success"]``). The
     means are logged as ``test/td_error``, ``test/ep_len_mean``, ``test/ep_rew_mean``,
-    ``test/success_rate``.
+    ``test/success_rate`` (recorded, not dumped: they appear in the algorithm's next
+    logger dump).
 
     Nothing is learned, the policy is put in evaluation mode, and Python's, NumPy's and
     torch's global random states are restored afterwards, so the training run continues
