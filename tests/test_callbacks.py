@@ -392,3 +392,25 @@ def test_frozen_test_row_matches_a_greedy_episode_and_its_sarsa_error():
     assert row["mean_abs_td"] == pytest.approx(np.mean(deltas), abs=1e-5)
     assert row["success"] == terminated
     assert model.logger.name_to_value["test/ep_len_mean"] == len(deltas)
+
+
+# --- with sb3_kwta.SARSA ----------------------------------------------------------------
+
+
+def test_paper_callbacks_run_together_with_sarsa_on_two_puddle_world_envs():
+    from stable_baselines3.common.callbacks import CallbackList
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_kwta.envs import PuddleWorldEnv
+    from sb3_kwta.sarsa import SARSA
+
+    env = make_vec_env(PuddleWorldEnv, n_envs=2, seed=0, env_kwargs=dict(max_steps=10))
+    model = SARSA("KWTAPolicy", env, policy_kwargs=dict(n_hidden=20, n_bins=4), seed=0)
+    schedule = PuddleWorldEpsilon(td_threshold=np.inf)  # decay phase from the first episode
+    stop = StopOnConvergence(td_threshold=0.0, max_episodes=9)
+    tester = FrozenTestCallback(PuddleWorldEnv(max_steps=10), eval_every_episodes=4, n_test_episodes=2)
+    model.learn(1000, callback=CallbackList([schedule, stop, tester]))
+    assert stop.stop_reason == "max_episodes" and 9 <= stop.n_episodes <= 10
+    assert model.exploration_rate == schedule.epsilon
+    assert schedule.epsilon == pytest.approx(0.1 * 0.999 ** sum(model.ep_success_buffer))
+    assert len(tester.results) == 2 * (tester.n_episodes // 4)
