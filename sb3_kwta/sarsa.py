@@ -99,7 +99,7 @@ class SARSA(BaseAlgorithm):
             support_multi_env=True,
             seed=seed,
         )
-        if self.action_space is not None and not isinstance(self.action_space, spaces.Discrete):
+        if getattr(self, "action_space", None) is not None and not isinstance(self.action_space, spaces.Discrete):
             raise ValueError(f"SARSA needs a gymnasium.spaces.Discrete action space, got {self.action_space!r}")
         self.gamma = gamma
         self.exploration_initial_eps = exploration_initial_eps
@@ -260,9 +260,10 @@ class SARSA(BaseAlgorithm):
 
     def _raise_divergence(self, td_errors: np.ndarray, q_values: np.ndarray, lr: float) -> None:
         bad = td_errors[~np.isfinite(td_errors)][0]
+        finite = np.abs(q_values[np.isfinite(q_values)])
+        largest = f"largest finite |Q| {finite.max():.3g}" if finite.size else "no finite Q value left"
         raise DivergenceError(
-            f"SARSA diverged at timestep {self.num_timesteps}: TD error {bad} "
-            f"(Q values range {np.nanmin(q_values):.3g}..{np.nanmax(q_values):.3g}). "
+            f"SARSA diverged at timestep {self.num_timesteps}: TD error {bad} ({largest}). "
             f"The learning rate {lr:g} is probably too large for this network; lower `learning_rate`."
         )
 
