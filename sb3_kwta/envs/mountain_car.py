@@ -157,8 +157,8 @@ class MountainCarEnv(gym.Env):
         x, v = float(self.state[0]), float(self.state[1])
         a = int(action) - 1
 
-        v = min(max(v + self.force * a - self.GRAVITY * math.cos(self.HILL_FREQUENCY * x), -self.MAX_SPEED),
-                self.MAX_SPEED)
+        acceleration = self.force * a - self.GRAVITY * math.cos(self.HILL_FREQUENCY * x)
+        v = min(max(v + acceleration, -self.MAX_SPEED), self.MAX_SPEED)
         x = min(max(x + v, self.MIN_POSITION), self.MAX_POSITION)
         if x == self.MIN_POSITION and v < 0.0:
             v = 0.0  # inelastic left wall
