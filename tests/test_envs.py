@@ -178,3 +178,12 @@ def test_invalid_action_raises_value_error(env_cls):
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action"):
         env.step(7)
+
+
+def test_demo_runs_each_task_and_saves_one_png_per_task(tmp_path, capsys):
+    from sb3_kwta.demo import main
+
+    paths = main(out_dir=tmp_path / "demo")
+    assert [p.name for p in paths] == ["puddle_world.png", "mountain_car.png", "acrobot.png"]
+    assert all(p.stat().st_size > 1000 and p.read_bytes()[:4] == b"\x89PNG" for p in paths)
+    assert capsys.readouterr().out.count("length") == 3

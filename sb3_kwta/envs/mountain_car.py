@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Any
 
 import numpy as np
@@ -114,7 +115,7 @@ class MountainCarEnv(gym.Env):
     ) -> None:
         if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
             raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
-        if not (isinstance(force, (int, float)) and math.isfinite(force) and force > 0.0):
+        if not (isinstance(force, numbers.Real) and math.isfinite(force) and force > 0.0):
             raise ValueError(f"force must be a finite number > 0, got {force!r}")
         if start not in self.START_DISTRIBUTIONS:
             raise ValueError(f"start must be one of {list(self.START_DISTRIBUTIONS)}, got {start!r}")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass
 from typing import Any
 
@@ -180,14 +181,14 @@ class PuddleWorldEnv(gym.Env):
     ) -> None:
         if layout not in PUDDLE_LAYOUTS:
             raise ValueError(f"layout must be one of {list(PUDDLE_LAYOUTS)}, got {layout!r}")
-        if not (isinstance(step_size, (int, float)) and 0.0 < step_size <= 1.0):
+        if not (isinstance(step_size, numbers.Real) and 0.0 < step_size <= 1.0):
             raise ValueError(f"step_size must be a number in (0, 1], got {step_size!r}")
         n_moves = round(1.0 / step_size)
         if abs(n_moves * step_size - 1.0) > _TOL:
             raise ValueError(f"step_size must divide 1 into a whole number of moves, got {step_size!r}")
         if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
             raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
-        if not (isinstance(noise_std, (int, float)) and math.isfinite(noise_std) and noise_std >= 0.0):
+        if not (isinstance(noise_std, numbers.Real) and math.isfinite(noise_std) and noise_std >= 0.0):
             raise ValueError(f"noise_std must be a finite number >= 0, got {noise_std!r}")
 
         self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
