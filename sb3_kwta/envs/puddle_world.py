@@ -150,8 +150,10 @@ class PuddleWorldEnv(gym.Env):
     - `noise_std=0.0`: standard deviation of Gaussian noise added to each coordinate
       of every move (Sutton 1996 uses 0.01). With noise the position is continuous:
       the noisy move is clipped to the square, and the -2 is given whenever the
-      noise-free move would have left the square. :meth:`transition` and the exact
-      optimum describe only the noise-free task.
+      noise-free move would have left the square. With the corner goal of
+      `"rafati2015"` a noisy agent reaches the goal only when clipping puts it exactly
+      at (1, 1); `"sutton1996"` is the usual noisy task. :meth:`transition` and the
+      exact optimum describe only the noise-free task.
     - `render_mode=None` or `"rgb_array"`: the puddle map, the goal, the episode's
       trajectory and the agent.
 
