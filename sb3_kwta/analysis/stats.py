@@ -1,0 +1,84 @@
+"""Statistics of the study: mean +- s.e.m. over seeds and Welch's t-test.
+
+The paper reports Student's t with 38 degrees of freedom (20 runs per network,
+``n1 + n2 - 2``). :func:`welch_ttest` gives Welch's test (unequal variances, the
+Welch-Satterthwaite df), the one this study uses, together with Student's t and its
+df so that both can be set beside the paper's numbers.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+from scipy import stats
+
+
+def mean_sem(values) -> tuple[float, float]:
+    """Mean and standard error of the mean (ddof = 1) of the finite values; NaN if none."""
+    x = np.asarray(values, dtype=np.float64)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return float("nan"), float("nan")
+    sem = float(np.std(x, ddof=1) / np.sqrt(x.size)) if x.size > 1 else float("nan")
+    return float(np.mean(x)), sem
+
+
+@dataclass(frozen=True)
+class TTest:
+    """Welch's and Student's two-sample t-tests of ``a`` against ``b``."""
+
+    t: float  #: Welch's t (positive when mean(a) > mean(b))
+    df: float  #: Welch-Satterthwaite degrees of freedom
+    p: float  #: two-sided p-value of Welch's test
+    t_student: float
+    df_student: int  #: n_a + n_b - 2, the paper's t(38)
+    p_student: float
+    n_a: int
+    n_b: int
+    mean_a: float
+    mean_b: float
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    def paper_style(self) -> str:
+        """``t(38) = 4.692, p < 0.001 [Welch t(31.2) = 4.692]``-like text."""
+        return (
+            f"t({self.df_student}) = {self.t_student:.3f}, p {_p_text(self.p_student)} "
+            f"[Welch: t({self.df:.1f}) = {self.t:.3f}, p {_p_text(self.p)}]"
+        )
+
+
+def _p_text(p: float) -> str:
+    if not np.isfinite(p):
+        return "= n/a"
+    return "< 0.001" if p < 0.001 else f"= {p:.3f}"
+
+
+def welch_df(a, b) -> float:
+    """Welch-Satterthwaite degrees of freedom."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    va, vb = np.var(a, ddof=1) / a.size, np.var(b, ddof=1) / b.size
+    if va + vb == 0:
+        return float("nan")
+    return float((va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1)))
+
+
+def welch_ttest(a, b) -> TTest:
+    """Welch's t-test (``scipy.stats.ttest_ind(equal_var=False)``) plus Student's, on finite values."""
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if a.size < 2 or b.size < 2:
+        nan = float("nan")
+        return TTest(nan, nan, nan, nan, int(a.size + b.size - 2), nan, int(a.size), int(b.size),
+                     float(np.mean(a)) if a.size else nan, float(np.mean(b)) if b.size else nan)
+    with np.errstate(all="ignore"):
+        welch = stats.ttest_ind(a, b, equal_var=False)
+        student = stats.ttest_ind(a, b, equal_var=True)
+    return TTest(
+        t=float(welch.statistic), df=welch_df(a, b), p=float(welch.pvalue),
+        t_student=float(student.statistic), df_student=int(a.size + b.size - 2), p_student=float(student.pvalue),
+        n_a=int(a.size), n_b=int(b.size), mean_a=float(a.mean()), mean_b=float(b.mean()),
+    )

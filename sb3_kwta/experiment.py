@@ -1,0 +1,463 @@
+"""One training run from the zoo-format hyperparameter files (``hyperparams/*.yml``).
+
+The files follow RL Baselines3 Zoo: an entry per environment id, ``policy_kwargs``
+as a Python expression string, ``callback`` as a list of dotted class names each
+optionally mapped to keyword arguments, plus ``n_timesteps``, ``n_envs`` and
+``env_kwargs``. Everything else is a keyword argument of the algorithm.
+
+:func:`resolve_config` turns (algo, env, net, overrides) into one plain, YAML-able
+dict, the run's config; :func:`train_run` builds the env, model and callbacks from
+it, trains, and writes the run folder:
+
+    config.yml       the resolved config (enough to rebuild the run)
+    model.zip        the trained model
+    monitor/         SB3 Monitor CSVs (return, length, success per episode)
+    episodes.csv     per training episode: steps, return, mean |delta|, success, epsilon
+    test.csv         the frozen-weights test phases (FrozenTestCallback), if any
+    summary.json     wall time, environment steps, episodes, why training stopped
+    tensorboard/     TensorBoard logs, only if tensorboard is installed
+"""
+
+from __future__ import annotations
+
+import ast
+import copy
+import importlib
+import importlib.util
+import inspect
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch as th
+import yaml
+from stable_baselines3 import DQN
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.env_util import make_vec_env
+
+import sb3_kwta  # noqa: F401  (registers the environments and DQN's "KWTAPolicy")
+from sb3_kwta.callbacks import EpisodeStatsCallback, FrozenTestCallback, StopOnConvergence
+from sb3_kwta.policies import NETS
+from sb3_kwta.sarsa import SARSA
+
+#: Folder of the zoo-format files shipped with the repository.
+HYPERPARAMS_DIR = Path(__file__).resolve().parent.parent / "hyperparams"
+
+ALGOS: dict[str, type] = {"sarsa": SARSA, "dqn": DQN}
+
+#: Short task names and their environment ids.
+TASKS: dict[str, str] = {
+    "puddle_world": "sb3_kwta/PuddleWorld-v0",
+    "mountain_car": "sb3_kwta/MountainCar-v0",
+    "acrobot": "sb3_kwta/Acrobot-v0",
+}
+ENV_TASK = {env_id: task for task, env_id in TASKS.items()}
+
+#: Networks per algorithm: SARSA uses the paper's three; DQN also the zoo's MLP.
+ALGO_NETS: dict[str, tuple[str, ...]] = {"sarsa": NETS, "dqn": ("mlp", *NETS)}
+
+#: Keys the zoo's loader handles itself (not passed to the algorithm).
+ZOO_KEYS = ("n_timesteps", "policy", "policy_kwargs", "n_envs", "env_kwargs", "callback")
+#: Keys set by the run itself, never by a hyperparameter override.
+_RUN_KEYS = ("self", "env", "seed", "verbose", "tensorboard_log", "device", "_init_setup_model")
+
+#: Names a ``policy_kwargs`` string may use (the zoo evaluates it with torch imported).
+_EVAL_NAMESPACE = {"dict": dict, "th": th, "torch": th, "nn": th.nn, "list": list, "tuple": tuple}
+
+#: Test phase every this many training episodes (the paper: 1000) for these tasks.
+DEFAULT_EVAL_EVERY = {"puddle_world": None, "mountain_car": 1000, "acrobot": 1000}
+
+
+class ConfigError(ValueError):
+    """A user mistake in the run's configuration (unknown env, algo, net or key)."""
+
+
+# --------------------------------------------------------------------- the YAML files
+def task_of(env: str) -> str:
+    """The task name of an environment id or short name (``puddle_world`` or ``sb3_kwta/PuddleWorld-v0``)."""
+    if env in TASKS:
+        return env
+    if env in ENV_TASK:
+        return ENV_TASK[env]
+    allowed = ", ".join([*TASKS, *ENV_TASK])
+    raise ConfigError(f"unknown env {env!r}; allowed: {allowed}")
+
+
+def env_id_of(env: str) -> str:
+    return TASKS[task_of(env)]
+
+
+def check_algo(algo: str) -> str:
+    if algo not in ALGOS:
+        raise ConfigError(f"unknown algo {algo!r}; allowed: {', '.join(ALGOS)}")
+    return algo
+
+
+def check_net(algo: str, net: str) -> str:
+    if net not in ALGO_NETS[algo]:
+        raise ConfigError(f"unknown net {net!r} for {algo}; allowed: {', '.join(ALGO_NETS[algo])}")
+    return net
+
+
+def read_hyperparams(algo: str, env: str, folder: str | Path | None = None) -> dict[str, Any]:
+    """The raw zoo entry of ``env`` in ``<folder>/<algo>.yml`` (a deep copy)."""
+    check_algo(algo)
+    path = Path(folder or HYPERPARAMS_DIR) / f"{algo}.yml"
+    with open(path) as f:
+        entries = yaml.safe_load(f)
+    env_id = env_id_of(env)
+    if env_id not in entries:
+        raise ConfigError(f"no entry for {env_id!r} in {path}; entries: {', '.join(entries)}")
+    return copy.deepcopy(entries[env_id])
+
+
+def parse_value(text: str) -> Any:
+    """A command-line value: a Python literal or ``dict(...)`` expression, else the string itself."""
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        pass
+    try:
+        return eval(text, {"__builtins__": {}}, dict(_EVAL_NAMESPACE))  # noqa: S307 (as the zoo does)
+    except Exception:
+        return text
+
+
+def parse_overrides(items: list[str] | None) -> dict[str, Any]:
+    """``["learning_rate:0.01", "policy_kwargs:dict(n_hidden=100)"]`` -> dict (the zoo's ``key:value``)."""
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, value = item.partition(":")
+        if not sep or not key:
+            raise ConfigError(f"hyperparameter override {item!r} must look like key:value")
+        out[key] = parse_value(value)
+    return out
+
+
+def eval_kwargs(value: str | dict[str, Any] | None) -> dict[str, Any]:
+    """A ``policy_kwargs`` value of the zoo (a ``"dict(...)"`` string or a dict) as a dict."""
+    if value is None:
+        return {}
+    if isinstance(value, str):
+        value = eval(value, {"__builtins__": {}}, dict(_EVAL_NAMESPACE))  # noqa: S307
+    if not isinstance(value, dict):
+        raise ConfigError(f"policy_kwargs must be a dict, got {value!r}")
+    return dict(value)
+
+
+def kwargs_to_str(kwargs: dict[str, Any]) -> str:
+    """Inverse of :func:`eval_kwargs`: the zoo's ``"dict(...)"`` string form."""
+
+    def render(v: Any) -> str:
+        if isinstance(v, type):
+            if v.__module__.startswith("torch.optim"):
+                return f"th.optim.{v.__name__}"
+            if v.__module__.startswith("torch.nn"):
+                return f"nn.{v.__name__}"
+            raise ConfigError(f"cannot write class {v!r} in policy_kwargs")
+        return repr(v)
+
+    return "dict(" + ", ".join(f"{k}={render(v)}" for k, v in kwargs.items()) + ")"
+
+
+def allowed_keys(algo: str, entry: dict[str, Any]) -> list[str]:
+    params = inspect.signature(ALGOS[algo].__init__).parameters
+    keys = {*ZOO_KEYS, *entry, *(p for p in params if p not in _RUN_KEYS)}
+    return sorted(keys)
+
+
+def _callback_list(entry: dict[str, Any]) -> list[Any]:
+    cb = entry.get("callback")
+    if cb is None:
+        return []
+    return list(cb) if isinstance(cb, list) else [cb]
+
+
+def _callback_name(item: Any) -> str:
+    return item if isinstance(item, str) else next(iter(item))
+
+
+def set_max_episodes(entry: dict[str, Any], n_episodes: int) -> None:
+    """Cap training at ``n_episodes``: the entry's StopOnConvergence gets ``max_episodes``
+    (one that never converges is added if the entry has none)."""
+    callbacks = _callback_list(entry)
+    for i, item in enumerate(callbacks):
+        if _callback_name(item).endswith("StopOnConvergence"):
+            kwargs = {} if isinstance(item, str) else dict(item[_callback_name(item)] or {})
+            kwargs["max_episodes"] = int(n_episodes)
+            callbacks[i] = {_callback_name(item): kwargs}
+            break
+    else:
+        # td_threshold 0: mean |delta| is never below it, so only the cap stops.
+        callbacks.append({"sb3_kwta.callbacks.StopOnConvergence": {"td_threshold": 0.0, "max_episodes": int(n_episodes)}})
+    entry["callback"] = callbacks
+
+
+def max_episodes_of(entry: dict[str, Any]) -> int | None:
+    for item in _callback_list(entry):
+        if _callback_name(item).endswith("StopOnConvergence") and isinstance(item, dict):
+            value = (item[_callback_name(item)] or {}).get("max_episodes")
+            return None if value is None else int(value)
+    return None
+
+
+def resolve_config(
+    algo: str,
+    env: str,
+    net: str | None = None,
+    seed: int = 0,
+    hyperparams: dict[str, Any] | None = None,
+    n_episodes: int | None = None,
+    n_timesteps: int | None = None,
+    eval_every: int | None = -1,
+    n_test_episodes: int | None = None,
+    hyperparams_dir: str | Path | None = None,
+) -> dict[str, Any]:
+    """The run's config: the zoo entry with the network choice and overrides applied.
+
+    :param algo: ``"sarsa"`` or ``"dqn"``
+    :param env: environment id or task name
+    :param net: SARSA: ``linear``, ``regular``, ``kwta``; DQN also ``mlp`` (the zoo's);
+        ``None``: the entry's own (``kwta`` for SARSA, ``mlp`` for DQN)
+    :param seed: the run's seed
+    :param hyperparams: overrides ``{key: value}``; ``policy_kwargs`` and ``env_kwargs``
+        are merged key by key into the entry's, every other key replaces the entry's
+    :param n_episodes: cap on training episodes (sets StopOnConvergence's
+        ``max_episodes``); ``n_timesteps`` becomes ``n_episodes * T`` unless given
+    :param n_timesteps: environment steps to train (an upper bound if a callback stops)
+    :param eval_every: frozen test every this many training episodes; ``-1`` the task's
+        default (1000 for mountain car and acrobot, none for puddle world), ``None`` none
+    :param n_test_episodes: episodes per test phase (default 10; 1 for acrobot, whose
+        start is fixed and dynamics deterministic)
+    :param hyperparams_dir: folder of ``sarsa.yml``/``dqn.yml``
+    """
+    check_algo(algo)
+    task, env_id = task_of(env), env_id_of(env)
+    entry = read_hyperparams(algo, env_id, hyperparams_dir)
+    default_net = "kwta" if algo == "sarsa" else "mlp"
+    net = check_net(algo, net or default_net)
+
+    policy_kwargs = eval_kwargs(entry.get("policy_kwargs"))
+    if algo == "sarsa":
+        policy_kwargs["net"] = net
+    elif net != "mlp":
+        # DQN with the paper's network: the sizes of the SARSA entry, DQN's optimizer.
+        paper = eval_kwargs(read_hyperparams("sarsa", env_id, hyperparams_dir).get("policy_kwargs"))
+        policy_kwargs = {**paper, "net": net, "optimizer_class": th.optim.Adam}
+        entry["policy"] = "KWTAPolicy"
+
+    overrides = dict(hyperparams or {})
+    allowed = allowed_keys(algo, entry)
+    unknown = sorted(set(overrides) - set(allowed))
+    if unknown:
+        raise ConfigError(f"unknown hyperparameter(s) {', '.join(map(repr, unknown))} for {algo}; allowed: {', '.join(allowed)}")
+    if "policy_kwargs" in overrides:
+        policy_kwargs.update(eval_kwargs(overrides.pop("policy_kwargs")))
+        if algo == "sarsa" and policy_kwargs.get("net", net) not in NETS:
+            raise ConfigError(f"unknown net {policy_kwargs['net']!r}; allowed: {', '.join(NETS)}")
+        net = policy_kwargs.get("net", net) if (algo == "sarsa" or entry.get("policy") == "KWTAPolicy") else net
+    if "env_kwargs" in overrides:
+        entry["env_kwargs"] = {**(entry.get("env_kwargs") or {}), **eval_kwargs(overrides.pop("env_kwargs"))}
+    entry.update(overrides)
+    entry["policy_kwargs"] = kwargs_to_str(policy_kwargs)
+
+    max_steps = int((entry.get("env_kwargs") or {}).get("max_steps", 0)) or None
+    if n_episodes is not None:
+        set_max_episodes(entry, n_episodes)
+        if n_timesteps is None and max_steps:
+            n_timesteps = int(n_episodes) * max_steps * int(entry.get("n_envs", 1))
+    if n_timesteps is not None:
+        entry["n_timesteps"] = int(n_timesteps)
+    if eval_every == -1:
+        eval_every = DEFAULT_EVAL_EVERY[task]
+    if n_test_episodes is None:
+        n_test_episodes = 1 if task == "acrobot" else 10
+    return {
+        "algo": algo,
+        "env_id": env_id,
+        "task": task,
+        "net": net,
+        "seed": int(seed),
+        "hyperparams": entry,
+        "eval_every": eval_every,
+        "n_test_episodes": int(n_test_episodes),
+    }
+
+
+# ------------------------------------------------------------------- building a run
+def _import(dotted: str) -> Any:
+    module, _, name = dotted.rpartition(".")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError, ValueError) as exc:
+        raise ConfigError(f"cannot import callback {dotted!r}: {exc}") from None
+
+
+def build_callbacks(entry: dict[str, Any]) -> list[BaseCallback]:
+    """The entry's ``callback`` list, instantiated the way rl_zoo3's ``get_callback_list`` does."""
+    out = []
+    for item in _callback_list(entry):
+        name = _callback_name(item)
+        kwargs = {} if isinstance(item, str) else dict(item[name] or {})
+        out.append(_import(name)(**kwargs))
+    return out
+
+
+def make_env(config: dict[str, Any], n_envs: int | None = None, seed: int | None = None, monitor_dir: str | None = None):
+    """The run's VecEnv (SB3's ``make_vec_env``, each env in a Monitor recording success)."""
+    entry = config["hyperparams"]
+    return make_vec_env(
+        config["env_id"],
+        n_envs=int(entry.get("n_envs", 1)) if n_envs is None else n_envs,
+        seed=config["seed"] if seed is None else seed,
+        env_kwargs=dict(entry.get("env_kwargs") or {}),
+        monitor_dir=monitor_dir,
+        monitor_kwargs={"info_keywords": ("is_success",)},
+    )
+
+
+def algorithm_kwargs(config: dict[str, Any]) -> dict[str, Any]:
+    """The entry without the zoo's own keys, with ``policy_kwargs`` evaluated."""
+    entry = config["hyperparams"]
+    kwargs = {k: v for k, v in entry.items() if k not in ZOO_KEYS}
+    kwargs["policy"] = entry["policy"]
+    kwargs["policy_kwargs"] = eval_kwargs(entry.get("policy_kwargs"))
+    if "train_freq" in kwargs and isinstance(kwargs["train_freq"], list):
+        kwargs["train_freq"] = tuple(kwargs["train_freq"])  # as the zoo does
+    return kwargs
+
+
+def build_model(config: dict[str, Any], env, tensorboard_log: str | None = None):
+    """The algorithm of ``config`` on ``env``, seeded with the run's seed."""
+    cls = ALGOS[config["algo"]]
+    try:
+        return cls(env=env, seed=config["seed"], verbose=0, device="cpu", tensorboard_log=tensorboard_log, **algorithm_kwargs(config))
+    except TypeError as exc:
+        raise ConfigError(f"bad hyperparameters for {config['algo']}: {exc}") from None
+
+
+def tensorboard_available() -> bool:
+    return importlib.util.find_spec("tensorboard") is not None
+
+
+class EpisodeLogCallback(EpisodeStatsCallback):
+    """Records every training episode (length, return, mean |delta|, goal reached,
+    epsilon) for the training curves, and shows an episode progress bar if asked."""
+
+    def __init__(self, total_episodes: int | None = None, progress_bar: bool = False):
+        super().__init__()
+        self.rows: list[dict[str, Any]] = []
+        self.total_episodes = total_episodes
+        self.show_progress = progress_bar
+        self._bar = None
+
+    def _on_training_start(self) -> None:
+        if self.show_progress:
+            from tqdm.auto import tqdm
+
+            self._bar = tqdm(total=self.total_episodes, unit="ep", desc="episodes", dynamic_ncols=True)
+
+    def _on_episode_end(self, env_index: int, mean_abs_td: float, reached_goal: bool, length: int) -> None:
+        info = self.locals["infos"][env_index]
+        self.rows.append(
+            {
+                "episode": self.n_episodes,
+                "timesteps": int(self.model.num_timesteps),
+                "steps": int(length),
+                "return": float(info.get("episode", {}).get("r", np.nan)),
+                "td_error": float(mean_abs_td),
+                "success": bool(reached_goal),
+                "epsilon": float(self.model.exploration_rate),
+            }
+        )
+        if self._bar is not None:
+            self._bar.update(1)
+            if self.n_episodes % 50 == 0:
+                recent = self.rows[-50:]
+                self._bar.set_postfix(td=f"{np.mean([r['td_error'] for r in recent]):.3f}",
+                                      success=f"{np.mean([r['success'] for r in recent]):.2f}")
+
+    def _on_training_end(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+def write_yaml(path: Path, data: Any) -> None:
+    with open(path, "w") as f:
+        yaml.safe_dump(data, f, sort_keys=False)
+
+
+def load_config(run_dir: str | Path) -> dict[str, Any]:
+    with open(Path(run_dir) / "config.yml") as f:
+        return yaml.safe_load(f)
+
+
+def load_model(run_dir: str | Path):
+    """The trained model of a run folder (``model.zip``, algorithm from ``config.yml``)."""
+    config = load_config(run_dir)
+    return ALGOS[config["algo"]].load(Path(run_dir) / "model.zip", device="cpu")
+
+
+def train_run(config: dict[str, Any], out_dir: str | Path, progress_bar: bool = False, save_model: bool = True) -> dict[str, Any]:
+    """Train the run described by ``config`` and write its folder (see the module doc).
+
+    :return: the run's summary (also ``summary.json``)
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_yaml(out / "config.yml", config)
+    entry = config["hyperparams"]
+
+    env = make_env(config, monitor_dir=str(out / "monitor"))
+    tb = str(out / "tensorboard") if tensorboard_available() else None
+    # A resumed run (--resume) would load model and callback state here instead.
+    model = build_model(config, env, tensorboard_log=tb)
+    callbacks = build_callbacks(entry)
+    stop = next((cb for cb in callbacks if isinstance(cb, StopOnConvergence)), None)
+    log = EpisodeLogCallback(total_episodes=max_episodes_of(entry), progress_bar=progress_bar)
+    test = None
+    if config.get("eval_every"):
+        test_config = {**config, "hyperparams": {**entry, "n_envs": 1}}
+        test = FrozenTestCallback(
+            make_env(test_config, n_envs=1, seed=config["seed"] + 10_000),
+            eval_every_episodes=int(config["eval_every"]),
+            n_test_episodes=int(config["n_test_episodes"]),
+        )
+        callbacks.append(test)
+
+    start = time.perf_counter()
+    status = "ok"
+    error = None
+    try:
+        model.learn(
+            int(entry["n_timesteps"]),
+            callback=CallbackList([log, *callbacks]),
+            log_interval=None if tb is None else 100,
+            progress_bar=progress_bar and log.total_episodes is None,
+        )
+    except sb3_kwta.DivergenceError as exc:  # a legitimate outcome: the network diverged
+        status, error = "diverged", str(exc)
+    wall = time.perf_counter() - start
+
+    if save_model and status == "ok":
+        model.save(out / "model.zip")
+    pd.DataFrame(log.rows).to_csv(out / "episodes.csv", index=False)
+    if test is not None:
+        pd.DataFrame(test.results).to_csv(out / "test.csv", index=False)
+    summary = {
+        "status": status,
+        "error": error,
+        "wall_time_s": wall,
+        "env_steps": int(model.num_timesteps),
+        "episodes": int(log.n_episodes),
+        "stop_reason": None if stop is None else (stop.stop_reason or "n_timesteps"),
+        "converged": None if stop is None else bool(stop.converged),
+        "tensorboard": tb is not None,
+    }
+    with open(out / "summary.json", "w") as f:
+        json.dump(summary, f, indent=2)
+    env.close()
+    return summary
