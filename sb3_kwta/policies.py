@@ -14,6 +14,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any, NamedTuple
 
+import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
@@ -233,14 +234,98 @@ class KWTAPolicy(DQNPolicy):
         group = opt.param_groups[0]
         return group["momentum"] == 0 and group["weight_decay"] == 0 and not group.get("maximize", False)
 
-    @th.no_grad()
+    def closed_form_net(self) -> ClosedFormNet:
+        """The network as numpy arrays that share memory with its parameters (SARSA's fast path)."""
+        return ClosedFormNet(self)
+
     def q_values_with_cache(self, obs: th.Tensor) -> tuple[th.Tensor, HiddenCache]:
         """Q values of a batch of observations and the activity the update needs."""
-        cache = self.extractor.forward_cache(obs)
-        return self.head(cache.x if cache.h is None else cache.h), cache
+        q, cache = self.closed_form_net().q_values_with_cache(obs.detach().cpu().numpy())
+        return th.from_numpy(q), HiddenCache(*(None if a is None else th.from_numpy(a) for a in cache))
 
-    @th.no_grad()
     def td_update(self, cache: HiddenCache, actions: th.Tensor, step: th.Tensor) -> None:
+        """``w += sum_i step_i * grad_w q(s_i, a_i; w)`` in closed form (``step = alpha * delta``);
+        see :meth:`ClosedFormNet.td_update`."""
+        numpy_cache = HiddenCache(*(None if a is None else a.detach().cpu().numpy() for a in cache))
+        self.closed_form_net().td_update(numpy_cache, actions.cpu().numpy(), step.detach().cpu().numpy())
+
+
+# Gaussian codes far from a centre fall below float32's smallest normal number; arithmetic on
+# such subnormals is ~100x slower on x86 and they cannot change a float32 weight or net input
+# of the network's scale, so the fast path sets them to 0.
+_FLOAT32_TINY = np.finfo(np.float32).tiny
+# Above this many weights the hidden layer's matrix products go through torch (MKL, one pass,
+# in place), below it numpy's call overhead is lower (benchmarks/throughput.py).
+_TORCH_MATMUL_MIN_WEIGHTS = 50_000
+
+
+class ClosedFormNet:
+    """The policy's Q network and its closed-form SARSA update, in float32 numpy.
+
+    The arrays are views of the policy's (CPU) parameters: ``Tensor.numpy()`` shares
+    memory, so the in-place updates below change the torch parameters themselves. The
+    arithmetic is the torch modules' (:class:`GaussianEncoder`, ``nn.Linear``,
+    :func:`~sb3_kwta.kwta.kwta`) with a few microseconds of call overhead instead of tens.
+    Build one per ``learn()`` call; it stays valid while the parameter tensors are
+    updated in place (optimizer steps, ``load_state_dict``).
+    """
+
+    def __init__(self, policy: KWTAPolicy) -> None:
+        extractor, head = policy.extractor, policy.head
+        if head.weight.device.type != "cpu":
+            raise ValueError("the closed-form fast path runs on the CPU")
+        encoder = extractor.encoder
+        self.var_index = encoder.var_index.cpu().numpy()
+        self.centres = encoder.centres.cpu().numpy()
+        self.inv_two_sigma2 = encoder.inv_two_sigma2.cpu().numpy()
+        self.w2, self.b2 = head.weight.detach().numpy(), head.bias.detach().numpy()
+        self.w1 = self.b1 = None
+        self.kwta: KWTA | None = None
+        if extractor.hidden is not None:
+            self.w1_t = extractor.hidden.weight.detach()
+            self.w1, self.b1 = self.w1_t.numpy(), extractor.hidden.bias.detach().numpy()
+            self.kwta = extractor.activation if isinstance(extractor.activation, KWTA) else None
+            self.torch_matmul = self.w1.size >= _TORCH_MATMUL_MIN_WEIGHTS
+        self.n_actions = self.w2.shape[0]
+
+    def encode(self, obs: np.ndarray) -> np.ndarray:
+        """Gaussian population code (:class:`GaussianEncoder`), subnormals set to 0."""
+        x = obs.astype(np.float32, copy=False)[:, self.var_index] - self.centres
+        x *= x
+        x *= -self.inv_two_sigma2
+        np.exp(x, out=x)
+        x[x < _FLOAT32_TINY] = 0.0
+        return x
+
+    def hidden(self, x: np.ndarray) -> np.ndarray:
+        """Hidden activity: ``sigmoid(W1 x + b1)`` or ``KWTA(W1 x + b1)``."""
+        if self.torch_matmul:
+            eta = th.addmm(th.from_numpy(self.b1), th.from_numpy(x), self.w1_t.T).numpy()
+        else:
+            eta = x @ self.w1.T
+            eta += self.b1
+        if self.kwta is None:
+            return _sigmoid(eta)
+        k, n = self.kwta.k, eta.shape[1]
+        # Algorithm 2 needs only the k-th and (k+1)-th largest net inputs: one partial sort
+        # puts the (k+1)-th at n-k-1 and the k larger ones after it.
+        top = np.partition(eta, n - k - 1, axis=1)
+        eta_k1, eta_k = top[:, n - k - 1 : n - k], top[:, n - k :].min(axis=1, keepdims=True)
+        bias = eta_k - self.kwta.q * (eta_k - eta_k1)
+        h = _sigmoid(eta - bias - self.kwta.shunt)
+        if self.kwta.zero_losers:
+            h *= eta > bias
+        return h
+
+    def q_values_with_cache(self, obs: np.ndarray) -> tuple[np.ndarray, HiddenCache]:
+        """Q values of a batch of observations and the activity the update needs."""
+        x = self.encode(obs)
+        h = None if self.w1 is None else self.hidden(x)
+        q = (x if h is None else h) @ self.w2.T
+        q += self.b2
+        return q, HiddenCache(x, h)
+
+    def td_update(self, cache: HiddenCache, actions: np.ndarray, step: np.ndarray) -> None:
         """``w += sum_i step_i * grad_w q(s_i, a_i; w)`` in closed form (``step = alpha * delta``).
 
         ``cache`` may hold more rows than ``step`` (SARSA passes s and s' in one batch);
@@ -250,14 +335,22 @@ class KWTAPolicy(DQNPolicy):
         hidden layer treats the kWTA bias as a constant (paper, section 3), so the
         derivative of ``h = sigmoid(.)`` is ``h (1 - h)`` (and 0 for zeroed losers).
         """
-        n = step.shape[0]
+        n = len(step)
         x, h = cache.x[:n], None if cache.h is None else cache.h[:n]
-        out_err = th.zeros(n, self.head.out_features, dtype=step.dtype)
-        out_err[th.arange(n), actions] = step
-        features = x if h is None else h
+        out_err = np.zeros((n, self.n_actions), dtype=np.float32)
+        out_err[np.arange(n), actions] = step
         if h is not None:
-            hidden_err = (out_err @ self.head.weight) * h * (1.0 - h)  # with W2 before its change
-            self.extractor.hidden.weight.add_(hidden_err.T @ x)
-            self.extractor.hidden.bias.add_(hidden_err.sum(0))
-        self.head.weight.add_(out_err.T @ features)
-        self.head.bias.add_(out_err.sum(0))
+            hidden_err = (out_err @ self.w2) * h * (1.0 - h)  # with W2 before its change
+            self.w1_t.addmm_(th.from_numpy(hidden_err.T), th.from_numpy(x))  # W1 += hidden_err^T x
+            self.b1 += hidden_err.sum(axis=0)
+        self.w2 += out_err.T @ (x if h is None else h)
+        self.b2 += out_err.sum(axis=0)
+
+
+def _sigmoid(z: np.ndarray) -> np.ndarray:
+    """Logistic sigmoid in place, as ``(tanh(z / 2) + 1) / 2`` (no overflow for large |z|)."""
+    z *= 0.5
+    np.tanh(z, out=z)
+    z += 1.0
+    z *= 0.5
+    return z

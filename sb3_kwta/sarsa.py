@@ -16,7 +16,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import LinearSchedule, safe_mean, update_learning_rate
 
-from sb3_kwta.policies import KWTAPolicy
+from sb3_kwta.policies import ClosedFormNet, KWTAPolicy
 
 SelfSARSA = TypeVar("SelfSARSA", bound="SARSA")
 
@@ -132,7 +132,11 @@ class SARSA(BaseAlgorithm):
             )
 
     def _closed_form_available(self) -> bool:
-        return isinstance(self.policy, KWTAPolicy) and self.policy.has_closed_form_update()
+        return (
+            isinstance(self.policy, KWTAPolicy)
+            and self.policy.has_closed_form_update()
+            and self.policy.head.weight.device.type == "cpu"
+        )
 
     # --- Algorithm 1 --------------------------------------------------------------------
 
@@ -143,7 +147,9 @@ class SARSA(BaseAlgorithm):
         random_actions = self._rng.integers(n_actions, size=n)
         return np.where(explore, random_actions, q_values.argmax(axis=1))
 
-    def _q_values(self, obs: np.ndarray) -> np.ndarray:
+    def _q_values(self, obs: np.ndarray, net: ClosedFormNet | None = None) -> np.ndarray:
+        if net is not None:
+            return net.q_values_with_cache(obs)[0]
         with th.no_grad():
             return self.policy.q_net(th.as_tensor(obs, device=self.device)).cpu().numpy()
 
@@ -173,36 +179,40 @@ class SARSA(BaseAlgorithm):
             self._reset_episode_stats()
         assert self.env is not None
         n_envs = self.env.num_envs
-        if need_first_actions:
-            self._last_actions = self._epsilon_greedy(self._q_values(self._last_obs))
-
         use_closed_form = self.gradient == "closed_form" or (
             self.gradient == "auto" and self._closed_form_available()
         )
+        # numpy views of the parameters: the closed-form step without torch's per-op overhead
+        net = self.policy.closed_form_net() if use_closed_form else None
+        if need_first_actions:
+            self._last_actions = self._epsilon_greedy(self._q_values(self._last_obs, net))
+
         callback.on_training_start(locals(), globals())
         env_index = np.arange(n_envs)
+        not_terminated = np.zeros(n_envs, dtype=bool)
         while self.num_timesteps < total_timesteps:
             obs, actions = self._last_obs, self._last_actions
             new_obs, rewards, dones, infos = self.env.step(actions)
             self.num_timesteps += n_envs
             self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+            any_done = bool(dones.any())
 
             # s' of the TD target: the true final observation when an episode ended
-            next_obs, terminated = new_obs, np.zeros(n_envs, dtype=bool)
-            if dones.any():
+            next_obs, terminated = new_obs, not_terminated
+            if any_done:
+                terminated = np.zeros(n_envs, dtype=bool)
                 next_obs = new_obs.copy()
                 for i in np.flatnonzero(dones):
                     next_obs[i] = infos[i]["terminal_observation"]
                     terminated[i] = not infos[i].get("TimeLimit.truncated", False)
 
             lr = self.lr_schedule(self._current_progress_remaining)
-            obs_t = th.as_tensor(np.concatenate([obs, next_obs]), device=self.device)
-            actions_t = th.as_tensor(actions, device=self.device)
-            if use_closed_form:
-                q_both, cache = self.policy.q_values_with_cache(obs_t)
+            obs_both = np.concatenate([obs, next_obs])
+            if net is not None:
+                q_np, cache = net.q_values_with_cache(obs_both)
             else:
-                q_both = self.policy.q_net(obs_t)
-            q_np = q_both.detach().cpu().numpy()
+                q_both = self.policy.q_net(th.as_tensor(obs_both, device=self.device))
+                q_np = q_both.detach().cpu().numpy()
             q_s, q_next = q_np[:n_envs], q_np[n_envs:]
 
             next_actions = self._epsilon_greedy(q_next)  # a' chosen before the update
@@ -210,10 +220,11 @@ class SARSA(BaseAlgorithm):
             if not np.all(np.isfinite(td_errors)):
                 self._raise_divergence(td_errors, q_np, lr)
 
-            delta_t = th.as_tensor(td_errors, dtype=th.float32, device=self.device)
-            if use_closed_form:
-                self.policy.td_update(cache, actions_t, lr * delta_t)  # w += alpha delta grad q(s, a)
+            if net is not None:
+                net.td_update(cache, actions, lr * td_errors)  # w += alpha delta grad q(s, a)
             else:
+                delta_t = th.as_tensor(td_errors, dtype=th.float32, device=self.device)
+                actions_t = th.as_tensor(actions, device=self.device)
                 update_learning_rate(self.policy.optimizer, lr)
                 q_sa = q_both[:n_envs].gather(1, actions_t.long().unsqueeze(1)).squeeze(1)
                 loss = -(delta_t * q_sa).sum()  # an SGD step on it is w += alpha delta grad q(s, a)
@@ -224,11 +235,11 @@ class SARSA(BaseAlgorithm):
 
             self._ep_abs_td_sum += np.abs(td_errors)
             self._ep_steps += 1
-            if dones.any():
+            if any_done:
                 # Algorithm 1, "initialize s; choose a": the first action of a new episode is
                 # drawn at the reset observation with the weights as they are now.
                 done_idx = np.flatnonzero(dones)
-                next_actions[done_idx] = self._epsilon_greedy(self._q_values(new_obs[done_idx]))
+                next_actions[done_idx] = self._epsilon_greedy(self._q_values(new_obs[done_idx], net))
                 for i in done_idx:
                     mean_abs_td = float(self._ep_abs_td_sum[i] / self._ep_steps[i])
                     infos[i]["td_error"] = mean_abs_td
@@ -243,7 +254,7 @@ class SARSA(BaseAlgorithm):
             if not callback.on_step():
                 break
 
-            if dones.any():
+            if any_done:
                 for _ in range(int(dones.sum())):
                     self._episode_num += 1
                     if log_interval is not None and self._episode_num % log_interval == 0:
