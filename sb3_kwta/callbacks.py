@@ -21,6 +21,7 @@ with SB3's ``DQN`` (whose one-step TD error is recomputed here, see
 
 from __future__ import annotations
 
+import copy
 import random
 from typing import Any
 
@@ -164,6 +165,39 @@ class EpisodeStatsCallback(BaseCallback):
         if self.episode_length is None or len(self.episode_length) != n_envs:
             self.episode_abs_td_sum = np.zeros(n_envs, dtype=np.float64)
             self.episode_length = np.zeros(n_envs, dtype=np.int64)
+
+    #: Attributes that wire the callback to a running ``learn``, not state of the run.
+    _NOT_STATE = frozenset({"model", "locals", "globals", "parent"})
+
+    def state_dict(self) -> dict[str, Any]:
+        """
+        The callback's state: a deep copy of its plain attributes (step and episode
+        counters, per-env sums, epsilon and phase flags, recent episodes, test results).
+
+        Environments (e.g. :class:`FrozenTestCallback`'s ``test_env``) are left out;
+        :func:`sb3_kwta.checkpoint.save_checkpoint` saves their state separately.
+
+        :return: attribute name -> value
+        """
+        return copy.deepcopy(
+            {
+                k: v
+                for k, v in vars(self).items()
+                if k not in self._NOT_STATE and not isinstance(v, (gym.Env, VecEnv))
+            }
+        )
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """
+        Restore a state from :meth:`state_dict` (of a callback of the same class).
+
+        :param state: attribute name -> value
+        """
+        unknown = set(state) - set(vars(self))
+        if unknown:
+            raise ValueError(f"{type(self).__name__} has no attributes {sorted(unknown)} (state of another callback?)")
+        for key, value in copy.deepcopy(state).items():
+            setattr(self, key, value)
 
     def _step_td_errors(self) -> np.ndarray:
         td_errors = self.locals.get("td_errors")

@@ -1,0 +1,586 @@
+"""Resumable checkpoints and safe loading of trained weights.
+
+SB3's ``model.save`` keeps the weights, the optimizer and the algorithm's attributes,
+but a run resumed from it does not continue the way the uninterrupted run would: the
+environments restart, SARSA's epsilon-greedy generator is re-seeded by ``load``, and
+the callbacks (the paper's epsilon schedules, the stopping rule) start from scratch.
+A checkpoint here is an ordinary SB3 model zip with two more entries:
+
+- ``sb3_kwta.json``: plain JSON of what is needed to rebuild the network (policy
+  keyword arguments, the spaces) -- read by :func:`load_weights`, which never
+  unpickles anything;
+- ``sb3_kwta_resume.pkl``: a pickle of the rest of the run's state -- the algorithm's
+  generator and episode accumulators, Python/NumPy/torch global random states, every
+  environment's internal state and ``np_random``, each wrapper's (e.g. ``Monitor``'s
+  episode sums), and the callbacks' counters -- read by :func:`load_checkpoint`.
+
+So ``SARSA.load(checkpoint)`` still works, and a run resumed with
+:func:`load_checkpoint` takes bit-for-bit the steps the uninterrupted run takes.
+
+Trust: :func:`load_checkpoint` (like SB3's ``load``, which unpickles the ``data``
+entry with cloudpickle) can execute code stored in the file; use it only on your
+own files. :func:`load_weights` reads JSON and ``torch.load(weights_only=True)``
+tensors only and is the way to load a model from a file you do not trust.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+import pickle
+import random
+import zipfile
+from collections.abc import Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.callbacks import BaseCallback, CallbackList
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+
+from sb3_kwta.sarsa import SARSA, DivergenceError
+
+__all__ = [
+    "ResumableCheckpointCallback",
+    "check_model_file",
+    "get_env_state",
+    "load_checkpoint",
+    "load_weights",
+    "save_checkpoint",
+    "save_model",
+    "set_env_state",
+]
+
+FORMAT_VERSION = 1
+META_ENTRY = "sb3_kwta.json"
+RESUME_ENTRY = "sb3_kwta_resume.pkl"
+POLICY_ENTRY = "policy.pth"
+
+# Attributes that link an environment layer to the next one or to an open file: never state.
+_ENV_LINKS = frozenset({"env", "envs", "venv", "results_writer"})
+_OPTIMIZERS = {cls.__name__: cls for cls in (th.optim.SGD, th.optim.Adam, th.optim.AdamW, th.optim.RMSprop)}
+
+
+# --- files -------------------------------------------------------------------------------
+
+
+def _atomic_write(path: Path, payload: bytes) -> None:
+    """Write ``payload`` to ``path`` so that ``path`` is always the old or the new file, whole."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with open(tmp, "wb") as f:
+            f.write(payload)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    try:  # make the rename itself durable
+        dir_fd = os.open(path.parent, os.O_RDONLY)
+    except OSError:
+        return
+    try:
+        os.fsync(dir_fd)
+    finally:
+        os.close(dir_fd)
+
+
+def check_model_file(path: str | os.PathLike) -> Path:
+    """Raise a clear error unless ``path`` is a readable SB3 model zip; return it as a ``Path``.
+
+    :param path: the file (``.zip`` may be left off, as with SB3's ``load``)
+    :raises FileNotFoundError: no such file
+    :raises ValueError: the file is not a zip archive, is truncated or damaged, or
+        lacks the entries of a model (``data``, ``policy.pth``)
+    """
+    path = Path(path)
+    if not path.is_file() and path.suffix != ".zip" and path.with_suffix(path.suffix + ".zip").is_file():
+        path = path.with_suffix(path.suffix + ".zip")
+    if not path.exists():
+        raise FileNotFoundError(f"no model file at {str(path)!r}")
+    if not path.is_file():
+        raise ValueError(f"{str(path)!r} is not a file (a model is one .zip file)")
+    try:
+        with zipfile.ZipFile(path) as archive:
+            names = set(archive.namelist())
+            bad = archive.testzip()
+    except (zipfile.BadZipFile, EOFError, OSError) as e:
+        raise ValueError(f"{str(path)!r} is not a model file: not a valid zip archive (truncated or damaged?): {e}") from e
+    if bad is not None:
+        raise ValueError(f"{str(path)!r} is damaged: the entry {bad!r} fails its CRC check")
+    missing = {"data", POLICY_ENTRY} - names
+    if missing:
+        raise ValueError(
+            f"{str(path)!r} is a zip archive but not a saved model: it lacks {sorted(missing)} "
+            "(a model saved by SARSA.save / save_model / save_checkpoint has 'data' and 'policy.pth')"
+        )
+    return path
+
+
+# --- what SB3 does not save ------------------------------------------------------------
+
+
+def _pickled_attributes(obj: Any, skip: frozenset[str]) -> bytes:
+    state = {k: v for k, v in vars(obj).items() if k not in skip and not isinstance(v, io.IOBase)}
+    try:
+        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception as e:
+        for key, value in state.items():
+            try:
+                pickle.dumps(value)
+            except Exception:
+                raise TypeError(
+                    f"cannot checkpoint {type(obj).__name__}: its attribute {key!r} ({type(value).__name__}) "
+                    f"cannot be pickled ({e})"
+                ) from e
+        raise
+
+
+def _gym_layers(env: gym.Env) -> list[gym.Env]:
+    layers = [env]
+    while isinstance(layers[-1], gym.Wrapper):
+        layers.append(layers[-1].env)
+    return layers
+
+
+def _vec_layers(venv: VecEnv) -> list[VecEnv]:
+    layers = [venv]
+    while isinstance(layers[-1], VecEnvWrapper):
+        layers.append(layers[-1].venv)
+    return layers
+
+
+def get_env_state(env: VecEnv | gym.Env) -> dict[str, Any]:
+    """The internal state of an environment, all its wrappers and (for a VecEnv) all its envs.
+
+    Each layer's attributes are pickled, so ``np_random`` generators, a ``Monitor``'s
+    episode sums and a ``DummyVecEnv``'s buffers are included; links between layers
+    and open files (a ``Monitor``'s CSV writer) are not.
+
+    :param env: a ``VecEnv`` whose base exposes ``.envs`` (``DummyVecEnv``, or any
+        in-process VecEnv), or a Gymnasium env
+    :raises ValueError: for a VecEnv whose envs live in other processes
+    """
+    if isinstance(env, gym.Env):
+        return {"kind": "gym", "layers": [(type(e).__name__, _pickled_attributes(e, _ENV_LINKS)) for e in _gym_layers(env)]}
+    layers = _vec_layers(env)
+    base = layers[-1]
+    envs = getattr(base, "envs", None)
+    if envs is None and not hasattr(base, "np_random") and not hasattr(base, "_np_random"):
+        raise ValueError(
+            f"cannot checkpoint the environments of a {type(base).__name__}: their state lives outside this "
+            "process; use a DummyVecEnv (or an in-process VecEnv) for resumable training"
+        )
+    return {
+        "kind": "vec",
+        "layers": [(type(v).__name__, _pickled_attributes(v, _ENV_LINKS)) for v in layers],
+        "envs": None if envs is None else [get_env_state(e) for e in envs],
+    }
+
+
+def set_env_state(env: VecEnv | gym.Env, state: dict[str, Any]) -> None:
+    """Put back a state from :func:`get_env_state` into an environment of the same structure.
+
+    :raises ValueError: the wrappers, env classes or number of envs differ
+    """
+    if state["kind"] == "gym":
+        layers: list[Any] = _gym_layers(env) if isinstance(env, gym.Env) else []
+    else:
+        layers = _vec_layers(env) if isinstance(env, VecEnv) else []
+    saved_names = [name for name, _ in state["layers"]]
+    names = [type(e).__name__ for e in layers]
+    if names != saved_names:
+        raise ValueError(f"the checkpoint's environment is {' > '.join(saved_names)} but the given one is {' > '.join(names) or type(env).__name__}")
+    if state["kind"] == "vec":
+        envs = getattr(layers[-1], "envs", None)
+        if (envs is None) != (state["envs"] is None) or (envs is not None and len(envs) != len(state["envs"])):
+            n_saved = None if state["envs"] is None else len(state["envs"])
+            raise ValueError(f"the checkpoint has {n_saved} envs, the given VecEnv has {None if envs is None else len(envs)}")
+        for sub_env, sub_state in zip(envs or [], state["envs"] or []):
+            set_env_state(sub_env, sub_state)
+    for layer, (_, blob) in zip(layers, state["layers"]):
+        vars(layer).update(pickle.loads(blob))
+
+
+def _flat_callbacks(callbacks: BaseCallback | Iterable[BaseCallback] | None) -> list[BaseCallback]:
+    if callbacks is None:
+        return []
+    if isinstance(callbacks, BaseCallback):
+        callbacks = [callbacks]
+    flat: list[BaseCallback] = []
+    for cb in callbacks:
+        flat.append(cb)
+        if isinstance(cb, CallbackList):
+            flat.extend(_flat_callbacks(cb.callbacks))
+    return flat
+
+
+def _callback_state(cb: BaseCallback) -> dict[str, Any]:
+    state = cb.state_dict() if hasattr(cb, "state_dict") else {"n_calls": cb.n_calls, "num_timesteps": cb.num_timesteps}
+    envs = {k: get_env_state(v) for k, v in vars(cb).items() if isinstance(v, (VecEnv, gym.Env))}
+    return {"class": type(cb).__name__, "state": state, "envs": envs}
+
+
+def _restore_callback(cb: BaseCallback, saved: dict[str, Any]) -> None:
+    if saved["class"] != type(cb).__name__:
+        raise ValueError(f"the checkpoint holds a {saved['class']} where the given callbacks have a {type(cb).__name__}")
+    if hasattr(cb, "load_state_dict"):
+        cb.load_state_dict(saved["state"])
+    else:
+        cb.n_calls, cb.num_timesteps = saved["state"]["n_calls"], saved["state"]["num_timesteps"]
+    for name, env_state in saved["envs"].items():
+        set_env_state(getattr(cb, name), env_state)
+
+
+def _space_to_json(space: spaces.Space) -> dict[str, Any]:
+    if isinstance(space, spaces.Box):
+        return {"type": "Box", "low": space.low.tolist(), "high": space.high.tolist(), "shape": list(space.shape),
+                "dtype": str(space.dtype)}
+    if isinstance(space, spaces.Discrete):
+        return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
+    raise ValueError(f"cannot describe a {type(space).__name__} space in JSON (only Box and Discrete)")
+
+
+def _space_from_json(d: dict[str, Any]) -> spaces.Space:
+    if d.get("type") == "Box":
+        return spaces.Box(np.array(d["low"], dtype=d["dtype"]), np.array(d["high"], dtype=d["dtype"]), dtype=d["dtype"])
+    if d.get("type") == "Discrete":
+        return spaces.Discrete(int(d["n"]), start=int(d.get("start", 0)))
+    raise ValueError(f"unknown space description {d!r}")
+
+
+def _metadata(model: SARSA) -> dict[str, Any]:
+    """Everything :func:`load_weights` needs, as plain JSON."""
+    policy_kwargs = {k: v for k, v in model.policy._get_constructor_parameters().items()
+                     if k not in ("observation_space", "action_space", "lr_schedule")}
+    optimizer = policy_kwargs.pop("optimizer_class")
+    if optimizer.__name__ not in _OPTIMIZERS:
+        raise ValueError(f"cannot describe optimizer {optimizer!r} in JSON (only {sorted(_OPTIMIZERS)})")
+    policy_kwargs["optimizer_class"] = optimizer.__name__
+    lr = model.learning_rate
+    return {
+        "format_version": FORMAT_VERSION,
+        "algorithm": type(model).__name__,
+        "policy_class": type(model.policy).__name__,
+        "policy_kwargs": policy_kwargs,
+        "observation_space": _space_to_json(model.observation_space),
+        "action_space": _space_to_json(model.action_space),
+        "learning_rate": float(lr) if isinstance(lr, (int, float)) else None,
+        "gamma": float(model.gamma),
+        "gradient": model.gradient,
+        "exploration_rate": float(model.exploration_rate),
+        "num_timesteps": int(model.num_timesteps),
+        "seed": model.seed,
+    }
+
+
+def _resume_state(model: SARSA, callbacks: list[BaseCallback], pending_episodes: int) -> dict[str, Any]:
+    env = model.get_env()
+    return {
+        "format_version": FORMAT_VERSION,
+        "rng": model._rng.bit_generator.state,
+        "exploration_rate": model.exploration_rate,
+        "exploration_schedule": model.exploration_schedule,
+        "ep_abs_td_sum": getattr(model, "_ep_abs_td_sum", None),
+        "ep_steps": getattr(model, "_ep_steps", None),
+        "ep_td_error_buffer": getattr(model, "ep_td_error_buffer", None),
+        "ep_info_buffer": model.ep_info_buffer,
+        "ep_success_buffer": model.ep_success_buffer,
+        # SARSA counts a step's finished episodes after the callbacks: a checkpoint taken
+        # inside a callback counts them now, as the uninterrupted run is about to.
+        "episode_num": model._episode_num + pending_episodes,
+        "last_obs": model._last_obs,
+        "last_actions": model._last_actions,
+        "last_episode_starts": model._last_episode_starts,
+        "global_rng": (random.getstate(), np.random.get_state(), th.get_rng_state()),
+        "env": None if env is None else get_env_state(env),
+        "callbacks": [_callback_state(cb) for cb in callbacks],
+    }
+
+
+def _check_finite_weights(model: SARSA) -> None:
+    for name, param in model.policy.state_dict().items():
+        if param.is_floating_point() and not bool(th.isfinite(param).all()):
+            raise DivergenceError(
+                f"SARSA diverged by timestep {model.num_timesteps}: the weights {name!r} hold NaN or infinite "
+                "values, so no checkpoint was written (the last one is kept). The learning rate "
+                f"{model.lr_schedule(model._current_progress_remaining):g} is probably too large for this network; "
+                "lower `learning_rate`."
+            )
+
+
+def _model_zip(model: SARSA, extra: dict[str, bytes]) -> bytes:
+    buffer = io.BytesIO()
+    model.save(buffer)
+    with zipfile.ZipFile(buffer, mode="a", compression=zipfile.ZIP_DEFLATED) as archive:
+        for name, payload in extra.items():
+            archive.writestr(name, payload)
+    return buffer.getvalue()
+
+
+def save_model(model: SARSA, path: str | os.PathLike) -> Path:
+    """``model.save`` plus the JSON :func:`load_weights` reads, written atomically.
+
+    :param model: a trained SARSA model
+    :param path: the ``.zip`` file to write
+    :return: the path written
+    """
+    path = Path(path)
+    _check_finite_weights(model)
+    meta = json.dumps(_metadata(model), indent=1).encode()
+    _atomic_write(path, _model_zip(model, {META_ENTRY: meta}))
+    return path
+
+
+def save_checkpoint(
+    model: SARSA,
+    path: str | os.PathLike,
+    callbacks: BaseCallback | Iterable[BaseCallback] | None = None,
+    pending_episodes: int = 0,
+) -> Path:
+    """Write a resumable checkpoint of ``model``, its environment and ``callbacks``, atomically.
+
+    The file is written to a temporary name next to ``path`` and renamed over it, so
+    a crash during the save leaves the previous checkpoint whole. Weights with NaN or
+    infinite values are never written: that raises :class:`~sb3_kwta.DivergenceError`.
+
+    :param model: the SARSA model (its env must be an in-process VecEnv such as DummyVecEnv)
+    :param path: the ``.zip`` file
+    :param callbacks: the callbacks whose state to save, in the order :func:`load_checkpoint`
+        will be given them (``CallbackList`` s are searched)
+    :param pending_episodes: episodes finished on the current step that SARSA has not
+        counted yet (set by :class:`ResumableCheckpointCallback`)
+    :return: the path written
+    """
+    path = Path(path)
+    _check_finite_weights(model)
+    meta = json.dumps(_metadata(model), indent=1).encode()
+    state = pickle.dumps(_resume_state(model, _flat_callbacks(callbacks), pending_episodes), pickle.HIGHEST_PROTOCOL)
+    _atomic_write(path, _model_zip(model, {META_ENTRY: meta, RESUME_ENTRY: state}))
+    return path
+
+
+def load_checkpoint(
+    path: str | os.PathLike,
+    env: gym.Env | VecEnv | None = None,
+    callbacks: BaseCallback | Iterable[BaseCallback] | None = None,
+    device: th.device | str = "cpu",
+) -> SARSA:
+    """Load a checkpoint of :func:`save_checkpoint` so that training continues exactly.
+
+    Continue with ``model.learn(total - model.num_timesteps, callback=..., reset_num_timesteps=False)``.
+    **Unpickles the file: only for files you trust** (use :func:`load_weights` otherwise).
+
+    :param path: the checkpoint
+    :param env: an environment built as the checkpointed one was (same wrappers, same
+        number of envs); its state is overwritten by the saved one. ``None``: no env
+        (the model can predict but not continue training)
+    :param callbacks: callbacks constructed as the checkpointed ones, in the same order;
+        their state is overwritten by the saved one
+    :param device: torch device
+    :raises FileNotFoundError, ValueError: missing file, not a model, not a checkpoint,
+        or env/callbacks that do not match the saved ones
+    """
+    path = check_model_file(path)
+    with zipfile.ZipFile(path) as archive:
+        if RESUME_ENTRY not in archive.namelist():
+            raise ValueError(
+                f"{str(path)!r} is a model but not a resumable checkpoint (no {RESUME_ENTRY!r}); "
+                "load it with SARSA.load or load_weights"
+            )
+        state = pickle.loads(archive.read(RESUME_ENTRY))
+    if state.get("format_version") != FORMAT_VERSION:
+        raise ValueError(f"{str(path)!r} has checkpoint format {state.get('format_version')}, expected {FORMAT_VERSION}")
+    if env is not None and not isinstance(env, VecEnv):
+        env = SARSA._wrap_env(env)
+    model = SARSA.load(path, env=env, device=device, force_reset=False)
+    flat = _flat_callbacks(callbacks)
+    if len(flat) != len(state["callbacks"]):
+        raise ValueError(
+            f"the checkpoint holds the state of {len(state['callbacks'])} callbacks "
+            f"({[c['class'] for c in state['callbacks']]}), {len(flat)} were given ({[type(c).__name__ for c in flat]})"
+        )
+
+    # SB3's load re-runs _setup_model, which re-seeds all generators: put the saved ones back.
+    model._rng = np.random.default_rng()
+    model._rng.bit_generator.state = state["rng"]
+    model.exploration_rate = state["exploration_rate"]
+    model.exploration_schedule = state["exploration_schedule"]
+    if state["ep_abs_td_sum"] is not None:
+        model._ep_abs_td_sum, model._ep_steps = state["ep_abs_td_sum"], state["ep_steps"]
+        model.ep_td_error_buffer = state["ep_td_error_buffer"]
+    model.ep_info_buffer, model.ep_success_buffer = state["ep_info_buffer"], state["ep_success_buffer"]
+    model._episode_num = state["episode_num"]
+    py_state, np_state, th_state = state["global_rng"]
+    random.setstate(py_state)
+    np.random.set_state(np_state)
+    th.set_rng_state(th_state)
+    if env is not None:
+        if state["env"] is None:
+            raise ValueError(f"{str(path)!r} was saved without an environment")
+        set_env_state(model.get_env(), state["env"])
+        model._last_obs, model._last_actions = state["last_obs"], state["last_actions"]
+        model._last_episode_starts = state["last_episode_starts"]
+    for cb, saved in zip(flat, state["callbacks"]):
+        _restore_callback(cb, saved)
+    return model
+
+
+def load_weights(
+    path: str | os.PathLike,
+    env: gym.Env | VecEnv | str | None = None,
+    policy_kwargs: dict[str, Any] | None = None,
+    device: th.device | str = "cpu",
+) -> SARSA:
+    """Build a SARSA model from a saved file's weights **without unpickling anything**.
+
+    Safe for untrusted files: reads only the plain-JSON ``sb3_kwta.json`` entry (or,
+    for a plain ``model.save`` zip, the JSON-native entries of SB3's ``data``) and the
+    network's tensors with ``torch.load(weights_only=True)``. The model gets the
+    saved weights, ``gamma``, learning rate and exploration rate; the optimizer state,
+    episode statistics and random generators are not restored.
+
+    :param path: a file of :func:`save_model`, :func:`save_checkpoint` or ``SARSA.save``
+    :param env: an environment for the model; required for a plain ``SARSA.save`` zip
+        (whose spaces are stored only as pickles)
+    :param policy_kwargs: the policy's arguments, for a plain zip whose ``data`` stores
+        them as a pickle (e.g. with an ``optimizer_class``)
+    :param device: torch device
+    :raises FileNotFoundError, ValueError: missing file, not a model, or too little
+        plain information to rebuild the network
+    """
+    path = check_model_file(path)
+    with zipfile.ZipFile(path) as archive:
+        names = archive.namelist()
+        meta = json.loads(archive.read(META_ENTRY)) if META_ENTRY in names else None
+        data = json.loads(archive.read("data")) if meta is None else None
+        with archive.open(POLICY_ENTRY) as f:
+            try:
+                weights = th.load(f, map_location=device, weights_only=True)
+            except Exception as e:
+                raise ValueError(f"{str(path)!r}: {POLICY_ENTRY!r} is not a plain tensor state dict ({e})") from e
+
+    def plain(key: str) -> Any:
+        value = data.get(key)
+        return None if isinstance(value, dict) and ":serialized:" in value else value
+
+    if meta is not None:
+        kwargs = dict(meta["policy_kwargs"])
+        kwargs["optimizer_class"] = _OPTIMIZERS[kwargs["optimizer_class"]]
+        obs_space, act_space = _space_from_json(meta["observation_space"]), _space_from_json(meta["action_space"])
+        algo = {k: meta[k] for k in ("gamma", "gradient") if meta.get(k) is not None}
+        lr, eps, n_timesteps = meta.get("learning_rate"), meta.get("exploration_rate"), meta.get("num_timesteps", 0)
+    else:
+        if env is None:
+            raise ValueError(
+                f"{str(path)!r} was saved by SARSA.save, which stores the spaces only as pickles: pass `env` "
+                "(or save with sb3_kwta.checkpoint.save_model) to load its weights safely"
+            )
+        kwargs = policy_kwargs if policy_kwargs is not None else plain("policy_kwargs")
+        if kwargs is None:
+            raise ValueError(f"{str(path)!r} stores its policy_kwargs as a pickle: pass `policy_kwargs` to load its weights safely")
+        obs_space = act_space = None
+        algo = {k: plain(k) for k in ("gamma", "gradient") if plain(k) is not None}
+        lr, eps, n_timesteps = plain("learning_rate"), plain("exploration_rate"), plain("num_timesteps") or 0
+    if policy_kwargs is not None:
+        kwargs = dict(policy_kwargs)
+    if not isinstance(lr, (int, float)):
+        lr = 0.005  # a schedule was saved; the weights do not depend on it
+
+    if env is not None:
+        model = SARSA("KWTAPolicy", env, learning_rate=lr, policy_kwargs=kwargs, device=device, **algo)
+        if obs_space is not None and (model.observation_space != obs_space or model.action_space != act_space):
+            raise ValueError(
+                f"the env's spaces {model.observation_space}, {model.action_space} differ from the saved "
+                f"{obs_space}, {act_space}"
+            )
+    else:
+        model = SARSA("KWTAPolicy", None, learning_rate=lr, policy_kwargs=kwargs, device=device,
+                      _init_setup_model=False, **algo)
+        model.observation_space, model.action_space, model.n_envs = obs_space, act_space, 1
+        model._setup_model()
+    try:
+        model.policy.load_state_dict(weights, strict=True)
+    except RuntimeError as e:
+        raise ValueError(f"the weights in {str(path)!r} do not fit the network described with them: {e}") from e
+    if isinstance(eps, (int, float)):
+        model.exploration_rate = float(eps)
+    model.num_timesteps = int(n_timesteps)
+    return model
+
+
+# --- the callback --------------------------------------------------------------------------
+
+
+class ResumableCheckpointCallback(CallbackList):
+    """Run ``callbacks``, then every ``save_freq`` calls write a resumable checkpoint to ``path``.
+
+    The wrapped callbacks run first at each step, so the checkpoint holds their state
+    after the step; give this one callback to ``learn`` in place of the others. The
+    file ``path`` is replaced atomically, so it is always a complete checkpoint.
+
+    Resume a run of ``total`` steps::
+
+        cb = ResumableCheckpointCallback(save_freq, path, [MountainCarEpsilon(), StopOnConvergence(...)])
+        if Path(path).exists():
+            model = load_checkpoint(path, env, callbacks=cb)
+        else:
+            model = SARSA(..., env)
+        model.learn(total - model.num_timesteps, callback=cb, reset_num_timesteps=False)
+
+    :param save_freq: calls of ``on_step`` (vectorised steps) between checkpoints
+    :param path: the checkpoint file (``.zip``)
+    :param callbacks: the callbacks to run and to checkpoint
+    :param save_on_training_end: also write one when ``learn`` returns
+    :param verbose: 1 prints each save
+    """
+
+    def __init__(
+        self,
+        save_freq: int,
+        path: str | os.PathLike,
+        callbacks: Sequence[BaseCallback] = (),
+        save_on_training_end: bool = True,
+        verbose: int = 0,
+    ) -> None:
+        if not (isinstance(save_freq, int) and save_freq >= 1):
+            raise ValueError(f"save_freq must be an integer >= 1, got {save_freq!r}")
+        super().__init__(list(callbacks))
+        self.verbose = verbose
+        self.save_freq = save_freq
+        self.path = Path(path)
+        self.save_on_training_end = save_on_training_end
+        self.n_saves = 0
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"n_calls": self.n_calls, "num_timesteps": self.num_timesteps, "n_saves": self.n_saves}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        self.n_calls, self.num_timesteps, self.n_saves = state["n_calls"], state["num_timesteps"], state["n_saves"]
+
+    def save(self, pending_episodes: int = 0) -> Path:
+        """Write the checkpoint now."""
+        self.n_saves += 1
+        path = save_checkpoint(self.model, self.path, callbacks=self, pending_episodes=pending_episodes)
+        if self.verbose >= 1:
+            print(f"Saved checkpoint at timestep {self.model.num_timesteps} to {path}")
+        return path
+
+    def _on_step(self) -> bool:
+        continue_training = super()._on_step()
+        if self.n_calls % self.save_freq == 0:
+            # SARSA skips counting this step's episodes when training stops here.
+            pending = int(np.sum(self.locals.get("dones", 0))) if continue_training else 0
+            self.save(pending)
+        return continue_training
+
+    def _on_training_end(self) -> None:
+        super()._on_training_end()
+        if self.save_on_training_end and self.n_calls % self.save_freq != 0:
+            self.save()
