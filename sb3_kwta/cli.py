@@ -1,9 +1,24 @@
-"""Command-line interface: ``python -m sb3_kwta <command>`` or ``sb3-kwta <command>``."""
+"""Command-line interface: ``python -m sb3_kwta <command>`` or ``sb3-kwta <command>``.
+
+Commands, in the spirit of RL Baselines3 Zoo:
+
+- ``train``: one run from ``hyperparams/<algo>.yml`` (network, seed, zoo-style
+  ``--hyperparams key:value`` overrides, ``--n-episodes``/``--n-timesteps``), writing
+  the model, config, monitor CSVs, training curves (and TensorBoard logs if installed);
+- ``evaluate``: the paper's frozen-weights evaluation of a saved run;
+- ``plot``: the paper's figures from saved runs;
+- ``reproduce``: the whole study (``--quick``: the puddle-world comparison in minutes);
+- ``demo``: each task with a hand-written policy, as a picture.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import shlex
+import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 
 def _demo(args: argparse.Namespace) -> None:
@@ -13,15 +28,157 @@ def _demo(args: argparse.Namespace) -> None:
         print(f"saved {path}")
 
 
+def _train(args: argparse.Namespace) -> None:
+    from sb3_kwta.experiment import parse_overrides, resolve_config, train_run
+
+    config = resolve_config(
+        args.algo, args.env, args.net, seed=args.seed, hyperparams=parse_overrides(args.hyperparams),
+        n_episodes=args.n_episodes, n_timesteps=args.n_timesteps,
+        eval_every=args.eval_every, n_test_episodes=args.n_test_episodes,
+        hyperparams_dir=args.hyperparams_dir,
+    )
+    out = Path(args.out) if args.out else Path(args.log_folder) / args.algo / f"{config['task']}_{config['net']}_seed{args.seed}"
+    print(f"training {args.algo} ({config['net']}) on {config['env_id']}, seed {args.seed} -> {out}")
+    summary = train_run(config, out, progress_bar=not args.no_progress)
+    print(json.dumps(summary, indent=2))
+    if summary["status"] == "ok" and not args.no_eval:
+        _print_evaluation(out, config)
+
+
+def _print_evaluation(run_dir: Path, config: dict) -> None:
+    from sb3_kwta.analysis.study import evaluate_run
+
+    result = evaluate_run(run_dir, config)
+    with open(run_dir / "evaluation.json", "w") as f:
+        json.dump(result, f, indent=2)
+    print("evaluation (frozen weights, no exploration):")
+    print(json.dumps(result, indent=2))
+
+
+def _evaluate(args: argparse.Namespace) -> None:
+    from sb3_kwta.experiment import load_config
+
+    run = Path(args.run)
+    if not (run / "model.zip").exists() or not (run / "config.yml").exists():
+        raise SystemExit(f"error: {run} is not a run folder (needs model.zip and config.yml from `train`)")
+    config = load_config(run)
+    if args.n_test_episodes:
+        config["n_test_episodes"] = args.n_test_episodes
+    _print_evaluation(run, config)
+
+
+def _plot(args: argparse.Namespace) -> None:
+    from sb3_kwta.analysis import figures
+    from sb3_kwta.experiment import load_config
+
+    runs = {}
+    for item in args.runs:
+        run = Path(item)
+        if not (run / "config.yml").exists():
+            raise SystemExit(f"error: {run} is not a run folder (no config.yml)")
+        runs[load_config(run)["net"]] = run
+    tasks = {load_config(r)["task"] for r in runs.values()}
+    if len(tasks) != 1:
+        raise SystemExit(f"error: the runs must be of one task, got {sorted(tasks)}")
+    task = tasks.pop()
+    out = Path(args.out)
+    if task == "puddle_world":
+        paths = [figures.puddle_world_figure(runs, out / "puddle_world_3x3.png"),
+                 figures.representation_figure(runs, out / "puddle_world_representation.png")[0]]
+    elif task == "mountain_car":
+        paths = [figures.mountain_car_figure(runs, out / "mountain_car_3x3.png")]
+    else:
+        paths = [figures.acrobot_figure(runs, out / "acrobot_2x3.png")]
+    for path in paths:
+        print(f"saved {path}")
+
+
+def _reproduce(args: argparse.Namespace) -> None:
+    from sb3_kwta.analysis.study import BUDGETS, run_study, summarize
+
+    budget = BUDGETS["quick" if args.quick else args.budget]
+    out = Path(args.out or ("results/quick" if budget.name == "quick" else f"results/{budget.name}"))
+    print(f"study '{budget.name}': {budget.description}\noutput: {out}")
+    if not args.report_only:
+        run_study(budget, out, workers=args.workers, seeds=args.seeds, tasks=args.tasks, agents=args.agents,
+                  progress=not args.no_progress)
+    command = "python -m sb3_kwta " + " ".join(shlex.quote(a) for a in (args.argv or []))
+    report = summarize(out, command=command)
+    print(f"report: {report}")
+    print(report.read_text().split("\n## ", 1)[-1][:3000])
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="sb3-kwta", description=__doc__)
+    from sb3_kwta.analysis.study import AGENTS, BUDGETS
+    from sb3_kwta.experiment import ALGO_NETS, ALGOS, ENV_TASK, TASKS
+
+    envs = [*TASKS, *ENV_TASK]
+    parser = argparse.ArgumentParser(prog="sb3-kwta", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True)
+
     demo = commands.add_parser("demo", help="run each task with a hand-written policy and save a picture of it")
     demo.add_argument("--out", default="runs/demo", help="folder for the pictures (default: runs/demo)")
     demo.set_defaults(func=_demo)
+
+    train = commands.add_parser("train", help="train one agent with the settings of hyperparams/<algo>.yml")
+    train.add_argument("--algo", choices=list(ALGOS), default="sarsa", help="algorithm (default: sarsa)")
+    train.add_argument("--env", choices=envs, default="puddle_world", metavar="ENV",
+                       help=f"task or environment id, one of: {', '.join(envs)} (default: puddle_world)")
+    all_nets = sorted({n for nets in ALGO_NETS.values() for n in nets})
+    train.add_argument("--net", choices=all_nets, default=None,
+                       help="network: linear, regular, kwta (SARSA and DQN) or mlp (DQN only); "
+                            "default: kwta for sarsa, mlp for dqn")
+    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--hyperparams", "-params", nargs="+", metavar="KEY:VALUE", default=None,
+                       help='overrides as in the zoo, e.g. learning_rate:0.01 policy_kwargs:"dict(n_hidden=100)" '
+                            "(policy_kwargs and env_kwargs are merged into the entry's)")
+    train.add_argument("--n-episodes", type=int, default=None, help="cap on training episodes")
+    train.add_argument("--n-timesteps", "-n", type=int, default=None, help="environment steps (overrides the file)")
+    train.add_argument("--eval-every", type=int, default=-1,
+                       help="frozen test every this many episodes (default: 1000 for mountain car and acrobot, "
+                            "none for puddle world; 0: none)")
+    train.add_argument("--n-test-episodes", type=int, default=None, help="episodes per test phase")
+    train.add_argument("--out", default=None, help="run folder (default: <log-folder>/<algo>/<task>_<net>_seed<seed>)")
+    train.add_argument("--log-folder", "-f", default="runs", help="parent of the default run folder (default: runs)")
+    train.add_argument("--hyperparams-dir", default=None, help="folder of sarsa.yml and dqn.yml (default: the repo's)")
+    train.add_argument("--no-eval", action="store_true", help="skip the evaluation after training")
+    train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.set_defaults(func=_train)
+
+    evaluate = commands.add_parser("evaluate", help="the paper's frozen-weights evaluation of a saved run")
+    evaluate.add_argument("run", help="a run folder written by `train`")
+    evaluate.add_argument("--n-test-episodes", type=int, default=None,
+                          help="test episodes (mountain car, acrobot; default: the run's)")
+    evaluate.set_defaults(func=_evaluate)
+
+    plot = commands.add_parser("plot", help="the paper's figures from saved runs of one task (one run per network)")
+    plot.add_argument("runs", nargs="+", help="run folders written by `train`")
+    plot.add_argument("--out", default="figures", help="folder for the PNGs (default: figures)")
+    plot.set_defaults(func=_plot)
+
+    reproduce = commands.add_parser("reproduce", help="the study: tasks x agents x seeds on all cores, with REPORT.md")
+    reproduce.add_argument("--quick", action="store_true", help="the quick puddle-world comparison (= --budget quick)")
+    reproduce.add_argument("--budget", choices=list(BUDGETS), default="full",
+                           help="; ".join(f"{b.name}: {b.description}" for b in BUDGETS.values()))
+    reproduce.add_argument("--out", default=None, help="output folder (default: results/<budget>)")
+    reproduce.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    reproduce.add_argument("--seeds", type=int, default=None, help="seeds per agent (default: the budget's)")
+    reproduce.add_argument("--tasks", nargs="+", choices=list(TASKS), default=None, help="only these tasks")
+    reproduce.add_argument("--agents", nargs="+", choices=list(AGENTS), default=None, help="only these agents")
+    reproduce.add_argument("--report-only", action="store_true", help="only rebuild the tables, figures and report")
+    reproduce.add_argument("--no-progress", action="store_true", help="no progress bar")
+    reproduce.set_defaults(func=_reproduce)
     return parser
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    args = build_parser().parse_args(argv)
-    args.func(args)
+    from sb3_kwta.experiment import ConfigError
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    args.argv = argv
+    try:
+        args.func(args)
+    except ConfigError as exc:  # a user mistake: a message, not a stack trace
+        parser.exit(2, f"{parser.prog}: error: {exc}\n")

@@ -1,0 +1,441 @@
+"""The whole study: tasks x agents x seeds, spread over the machine's cores.
+
+Agents: SARSA with the paper's Linear, Regular and kWTA networks, and SB3's DQN with
+the zoo's MlpPolicy and with the paper's kWTA network (``KWTAPolicy``). Every run is
+one :func:`sb3_kwta.experiment.train_run` in a worker process followed by the paper's
+evaluation; its folder ``<out>/runs/<task>/<agent>/seed<k>/`` gets ``result.json``
+(written last, atomically) when it finishes, so a crash loses at most the runs in
+flight and a rerun skips every run that has one. A run whose network diverges is a
+result (``status: diverged``, success 0), not a crash.
+
+:func:`summarize` then writes per task ``summary_<task>.csv`` (mean and s.e.m. over
+seeds), ``ttests_<task>.csv`` (Welch's and Student's t between networks), the
+figures, and ``REPORT.md`` beside the paper's published numbers.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import platform
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+#: agent name -> (algo, net)
+AGENTS: dict[str, tuple[str, str]] = {
+    "sarsa-linear": ("sarsa", "linear"),
+    "sarsa-regular": ("sarsa", "regular"),
+    "sarsa-kwta": ("sarsa", "kwta"),
+    "dqn-mlp": ("dqn", "mlp"),
+    "dqn-kwta": ("dqn", "kwta"),
+}
+SARSA_AGENTS = ("sarsa-linear", "sarsa-regular", "sarsa-kwta")
+
+#: The paper's puddle-world numbers (NOTES.md; 20 runs per network).
+PAPER_PUDDLE = {
+    "success_rate": {"sarsa-linear": 0.933, "sarsa-regular": 0.990, "sarsa-kwta": 0.999},
+    "ttests": {
+        ("mse", "sarsa-regular", "sarsa-linear"): 4.692,
+        ("mse", "sarsa-kwta", "sarsa-regular"): 6.663,
+        ("success_rate", "sarsa-linear", "sarsa-regular"): 2.306,
+        ("success_rate", "sarsa-regular", "sarsa-kwta"): 2.205,
+    },
+}
+
+#: Pairs compared by t-tests (the paper's: Regular vs Linear, kWTA vs Regular).
+PAIRS = [("sarsa-regular", "sarsa-linear"), ("sarsa-kwta", "sarsa-regular"), ("sarsa-kwta", "sarsa-linear"),
+         ("dqn-kwta", "dqn-mlp")]
+
+METRICS = {
+    "puddle_world": ["success_rate", "mse", "rmse", "mse_discounted", "episodes", "env_steps", "wall_time_s"],
+    "mountain_car": ["test_steps", "test_success_rate", "test_td_error", "value_rmse", "value_corr",
+                     "episodes", "env_steps", "wall_time_s"],
+    "acrobot": ["test_steps", "test_success_rate", "test_td_error", "episodes", "env_steps", "wall_time_s"],
+}
+TEST_METRICS = {"puddle_world": ["mse", "success_rate"], "mountain_car": ["test_steps", "value_rmse"],
+                "acrobot": ["test_steps"]}
+
+
+@dataclass
+class TaskBudget:
+    """How much of one task to run: ``n_episodes`` None means the paper's cap (and
+    stopping rule); ``dqn_timesteps`` None means the zoo's n_timesteps."""
+
+    agents: tuple[str, ...]
+    seeds: int
+    n_episodes: int | None = None
+    dqn_timesteps: int | None = None
+    eval_every: int | None = -1
+    n_test_episodes: int | None = None
+    hyperparams: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class Budget:
+    name: str
+    description: str
+    tasks: dict[str, TaskBudget]
+
+
+BUDGETS: dict[str, Budget] = {
+    "tiny": Budget(
+        "tiny", "smoke test: seconds",
+        {"puddle_world": TaskBudget(("sarsa-linear", "sarsa-kwta"), seeds=2, n_episodes=5)},
+    ),
+    "quick": Budget(
+        "quick",
+        "puddle world, SARSA Linear/Regular/kWTA, 3 seeds x 2000 episodes (paper: 20 x up to 44,100): "
+        "about 6 minutes on 2 cores",
+        {"puddle_world": TaskBudget(SARSA_AGENTS, seeds=3, n_episodes=2000)},
+    ),
+    "medium": Budget(
+        "medium",
+        "puddle world, all five agents, 5 seeds x 6000 episodes (DQN 1e5 steps); mountain car and acrobot, "
+        "SARSA networks, 2 seeds x 300 episodes with a test every 100: about 1.5-2 hours on 2 cores",
+        {
+            "puddle_world": TaskBudget(tuple(AGENTS), seeds=5, n_episodes=6000, dqn_timesteps=100_000),
+            "mountain_car": TaskBudget(SARSA_AGENTS, seeds=2, n_episodes=300, eval_every=100, n_test_episodes=5),
+            "acrobot": TaskBudget(SARSA_AGENTS, seeds=2, n_episodes=300, eval_every=100),
+        },
+    ),
+    "full": Budget(
+        "full",
+        "the paper's study: 3 tasks x 5 agents x 20 seeds, the paper's caps (44,100 / 200,000 / 200,000 "
+        "episodes) and stopping rules, DQN at the zoo's n_timesteps. At the measured ~1,000 SARSA steps/s "
+        "per core (220 hidden units; far slower with 2604 and 8400) a puddle-world run takes up to ~1 h, a "
+        "mountain-car or acrobot run that hits the cap days: weeks on 2 cores",
+        {
+            "puddle_world": TaskBudget(tuple(AGENTS), seeds=20),
+            "mountain_car": TaskBudget(tuple(AGENTS), seeds=20),
+            "acrobot": TaskBudget(tuple(AGENTS), seeds=20),
+        },
+    ),
+}
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    task: str
+    agent: str
+    seed: int
+    n_episodes: int | None
+    n_timesteps: int | None
+    eval_every: int | None
+    n_test_episodes: int | None
+    hyperparams: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def algo(self) -> str:
+        return AGENTS[self.agent][0]
+
+    @property
+    def net(self) -> str:
+        return AGENTS[self.agent][1]
+
+    def folder(self, out: Path) -> Path:
+        return Path(out) / "runs" / self.task / self.agent / f"seed{self.seed}"
+
+
+def plan(budget: Budget, seeds: int | None = None, tasks: list[str] | None = None,
+         agents: list[str] | None = None) -> list[RunSpec]:
+    """Every run of a budget (optionally fewer seeds, a subset of tasks or agents)."""
+    specs = []
+    for task, tb in budget.tasks.items():
+        if tasks and task not in tasks:
+            continue
+        for agent in tb.agents:
+            if agents and agent not in agents:
+                continue
+            is_dqn = AGENTS[agent][0] == "dqn"
+            for seed in range(seeds or tb.seeds):
+                specs.append(RunSpec(
+                    task=task, agent=agent, seed=seed,
+                    n_episodes=None if is_dqn and tb.dqn_timesteps else tb.n_episodes,
+                    n_timesteps=tb.dqn_timesteps if is_dqn else None,
+                    eval_every=tb.eval_every, n_test_episodes=tb.n_test_episodes,
+                    hyperparams=tuple(sorted(tb.hyperparams.items())),
+                ))
+    return specs
+
+
+def _write_json(path: Path, data: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".tmp")
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=2, default=float)
+    os.replace(tmp, path)
+
+
+def evaluate_run(run_dir: Path, config: dict[str, Any]) -> dict[str, Any]:
+    """The paper's evaluation of a finished run folder (writes ``evaluation_episodes.csv``)."""
+    import gymnasium as gym
+
+    from sb3_kwta.analysis.evaluation import compare_mountain_car_values, evaluate_frozen, evaluate_puddle_world
+    from sb3_kwta.experiment import load_model
+
+    model = load_model(run_dir)
+    env_kwargs = dict(config["hyperparams"].get("env_kwargs") or {})
+    task = config["task"]
+    if task == "puddle_world":
+        result = evaluate_puddle_world(model, env_kwargs)
+    else:
+        result = evaluate_frozen(model, lambda: gym.make(config["env_id"], **env_kwargs),
+                                 n_episodes=int(config["n_test_episodes"]), seed=config["seed"] + 20_000)
+        if task == "mountain_car":
+            values = compare_mountain_car_values(model)
+            result.update({k: values[k] for k in ("value_rmse", "value_mae", "value_corr")})
+    result.pop("episodes").to_csv(run_dir / "evaluation_episodes.csv", index=False)
+    return result
+
+
+def run_one(spec: RunSpec, out: str | Path) -> dict[str, Any]:
+    """Train, evaluate and write ``result.json`` for one run (in a worker process)."""
+    import torch
+
+    from sb3_kwta.experiment import resolve_config, train_run
+
+    torch.set_num_threads(1)
+    folder = spec.folder(Path(out))
+    config = resolve_config(spec.algo, spec.task, spec.net, seed=spec.seed, hyperparams=dict(spec.hyperparams),
+                            n_episodes=spec.n_episodes, n_timesteps=spec.n_timesteps,
+                            eval_every=spec.eval_every, n_test_episodes=spec.n_test_episodes)
+    summary = train_run(config, folder)
+    result: dict[str, Any] = {**asdict(spec), "algo": spec.algo, "net": spec.net, **summary}
+    result.pop("hyperparams")
+    if summary["status"] == "ok":
+        result.update(evaluate_run(folder, config))
+    else:  # diverged: nothing to evaluate; it reached no goal
+        result.update({"success_rate": 0.0, "test_success_rate": 0.0})
+    _write_json(folder / "result.json", result)
+    return result
+
+
+def run_study(budget: Budget, out: str | Path, workers: int | None = None, seeds: int | None = None,
+              tasks: list[str] | None = None, agents: list[str] | None = None, progress: bool = True) -> list[dict]:
+    """Run every not yet finished run of ``budget`` on ``workers`` processes (default: all cores)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    specs = plan(budget, seeds, tasks, agents)
+    todo = [s for s in specs if not (s.folder(out) / "result.json").exists()]
+    with open(out / "study.json", "w") as f:
+        json.dump({"budget": budget.name, "description": budget.description, "n_runs": len(specs),
+                   "seeds": seeds, "tasks": tasks, "agents": agents}, f, indent=2)
+    print(f"{len(specs)} runs, {len(specs) - len(todo)} already finished, {len(todo)} to run")
+    results = []
+    if not todo:
+        return results
+    workers = workers or os.cpu_count() or 1
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(todo), unit="run", desc="study", dynamic_ncols=True)
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
+        futures = {pool.submit(run_one, spec, str(out)): spec for spec in todo}
+        for future in as_completed(futures):
+            spec = futures[future]
+            try:
+                results.append(future.result())
+            except Exception as exc:  # a crash of one run: record it, keep going, retry on rerun
+                folder = spec.folder(out)
+                folder.mkdir(parents=True, exist_ok=True)
+                (folder / "failed.txt").write_text("".join(traceback.format_exception(exc)))
+                print(f"run {spec.task}/{spec.agent}/seed{spec.seed} failed: {exc!r}")
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix_str(f"{spec.task}/{spec.agent}/seed{spec.seed}")
+    if bar is not None:
+        bar.close()
+    return results
+
+
+# ----------------------------------------------------------------------- summaries
+def collect(out: str | Path) -> pd.DataFrame:
+    """All finished runs' ``result.json`` as one DataFrame."""
+    rows = []
+    for path in sorted(Path(out).glob("runs/*/*/seed*/result.json")):
+        with open(path) as f:
+            rows.append(json.load(f))
+    return pd.DataFrame(rows)
+
+
+def summary_table(results: pd.DataFrame, task: str) -> pd.DataFrame:
+    """Mean and s.e.m. over seeds of each metric, one row per agent (in AGENTS order)."""
+    from sb3_kwta.analysis.stats import mean_sem
+
+    df = results[results["task"] == task]
+    rows = []
+    for agent in [a for a in AGENTS if a in set(df["agent"])]:
+        sub = df[df["agent"] == agent]
+        row: dict[str, Any] = {"agent": agent, "seeds": len(sub),
+                               "diverged": int((sub["status"] == "diverged").sum()) if "status" in sub else 0}
+        for metric in METRICS[task]:
+            if metric in sub:
+                row[f"{metric}_mean"], row[f"{metric}_sem"] = mean_sem(sub[metric].astype(float))
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def ttest_table(results: pd.DataFrame, task: str) -> pd.DataFrame:
+    """Welch's (and Student's) t between the network pairs of :data:`PAIRS` for the task's metrics."""
+    from sb3_kwta.analysis.stats import welch_ttest
+
+    df = results[results["task"] == task]
+    rows = []
+    for metric in TEST_METRICS[task]:
+        if metric not in df:
+            continue
+        for a, b in PAIRS:
+            xa, xb = df.loc[df["agent"] == a, metric].astype(float), df.loc[df["agent"] == b, metric].astype(float)
+            if len(xa) == 0 or len(xb) == 0:
+                continue
+            t = welch_ttest(xa, xb)
+            # the paper gives |t| for its two pairs, in either order
+            paper = None
+            if task == "puddle_world":
+                paper = PAPER_PUDDLE["ttests"].get((metric, a, b), PAPER_PUDDLE["ttests"].get((metric, b, a)))
+            rows.append({"metric": metric, "a": a, "b": b, **t.as_dict(), "paper_t38": paper,
+                         "report": t.paper_style()})
+    return pd.DataFrame(rows)
+
+
+def markdown_table(df: pd.DataFrame, floatfmt: str = ".4g") -> str:
+    """A DataFrame as a GitHub markdown table (no tabulate dependency)."""
+    def cell(v: Any) -> str:
+        if isinstance(v, (float, np.floating)):
+            return "n/a" if not np.isfinite(v) else format(v, floatfmt)
+        return str(v)
+
+    head = "| " + " | ".join(map(str, df.columns)) + " |"
+    rule = "|" + "|".join("---" for _ in df.columns) + "|"
+    body = ["| " + " | ".join(cell(v) for v in row) + " |" for row in df.itertuples(index=False)]
+    return "\n".join([head, rule, *body])
+
+
+def _pm(table: pd.DataFrame, metric: str, scale: float = 1.0, fmt: str = ".3g") -> list[str]:
+    m, s = table.get(f"{metric}_mean"), table.get(f"{metric}_sem")
+    if m is None:
+        return ["n/a"] * len(table)
+    out = []
+    for mv, sv in zip(m, s):
+        if not np.isfinite(mv):
+            out.append("n/a")
+        elif not np.isfinite(sv):
+            out.append(format(mv * scale, fmt))
+        else:
+            out.append(f"{format(mv * scale, fmt)} ± {format(sv * scale, fmt)}")
+    return out
+
+
+def display_table(table: pd.DataFrame, task: str) -> pd.DataFrame:
+    """The summary as ``mean ± s.e.m.`` strings, with the paper's numbers where published."""
+    out = pd.DataFrame({"agent": table["agent"], "seeds": table["seeds"]})
+    if task == "puddle_world":
+        out["success % (ours)"] = _pm(table, "success_rate", 100)
+        out["success % (paper)"] = [
+            f"{100 * PAPER_PUDDLE['success_rate'][a]:.1f}" if a in PAPER_PUDDLE["success_rate"] else "-"
+            for a in table["agent"]]
+        out["MSE from optimal"] = _pm(table, "mse")
+        out["RMSE"] = _pm(table, "rmse")
+        out["MSE (discounted)"] = _pm(table, "mse_discounted")
+    else:
+        out["test steps"] = _pm(table, "test_steps")
+        out["test success %"] = _pm(table, "test_success_rate", 100)
+        out["test mean abs TD"] = _pm(table, "test_td_error")
+        if task == "mountain_car":
+            out["RMSE max_a Q vs optimum"] = _pm(table, "value_rmse")
+            out["corr with optimum"] = _pm(table, "value_corr")
+    out["training episodes"] = _pm(table, "episodes", fmt=".5g")
+    out["env steps"] = _pm(table, "env_steps", fmt=".4g")
+    out["wall time (s)"] = _pm(table, "wall_time_s", fmt=".3g")
+    out["diverged"] = table["diverged"]
+    return out
+
+
+def representative_runs(out: Path, task: str, agents=SARSA_AGENTS) -> dict[str, Path]:
+    """The lowest seed with a saved model for each agent (the figures' runs), keyed by net."""
+    runs = {}
+    for agent in agents:
+        folders = sorted((out / "runs" / task / agent).glob("seed*"), key=lambda p: int(p.name[4:]))
+        for folder in folders:
+            if (folder / "model.zip").exists() and (folder / "result.json").exists():
+                runs[AGENTS[agent][1]] = folder
+                break
+    return runs
+
+
+def make_figures(out: str | Path, results: pd.DataFrame) -> dict[str, list[Path]]:
+    from sb3_kwta.analysis import figures
+
+    out = Path(out)
+    fig_dir = out / "figures"
+    made: dict[str, list[Path]] = {}
+    for task in sorted(set(results["task"])):
+        runs = representative_runs(out, task)
+        paths: list[Path] = []
+        if runs:
+            if task == "puddle_world":
+                paths.append(figures.puddle_world_figure(runs, fig_dir / "puddle_world_3x3.png"))
+                rep_path, rep = figures.representation_figure(runs, fig_dir / "puddle_world_representation.png")
+                rep.to_csv(out / "representation_puddle_world.csv", index=False)
+                paths.append(rep_path)
+            elif task == "mountain_car":
+                paths.append(figures.mountain_car_figure(runs, fig_dir / "mountain_car_3x3.png"))
+            else:
+                paths.append(figures.acrobot_figure(runs, fig_dir / "acrobot_2x3.png"))
+        if task == "puddle_world":
+            table = summary_table(results, task)
+            paper = {a: 100 * v for a, v in PAPER_PUDDLE["success_rate"].items()}
+            paths.append(figures.mse_bar_chart(table, fig_dir / "puddle_world_mse.png", paper=paper))
+        made[task] = paths
+    return made
+
+
+def summarize(out: str | Path, command: str | None = None) -> Path:
+    """Write the summary tables, t-tests, figures and ``REPORT.md`` of a study folder."""
+    out = Path(out)
+    results = collect(out)
+    if results.empty:
+        raise ValueError(f"no finished runs under {out}/runs")
+    results.to_csv(out / "results.csv", index=False)
+    figs = make_figures(out, results)
+    study = json.loads((out / "study.json").read_text()) if (out / "study.json").exists() else {}
+    lines = [f"# Study report: {study.get('budget', '?')}", ""]
+    if command:
+        lines += ["Command:", "", "```", command, "```", ""]
+    if study.get("description"):
+        lines += [f"Budget: {study['description']}.", ""]
+    lines += [f"Generated {time.strftime('%Y-%m-%d %H:%M')} on {platform.node() or 'this machine'} "
+              f"({os.cpu_count()} cores, Python {platform.python_version()}). "
+              f"{len(results)} finished runs. Tables: mean ± s.e.m. over seeds.", ""]
+    for task in [t for t in METRICS if t in set(results["task"])]:
+        table = summary_table(results, task)
+        table.to_csv(out / f"summary_{task}.csv", index=False)
+        tt = ttest_table(results, task)
+        tt.to_csv(out / f"ttests_{task}.csv", index=False)
+        lines += [f"## {task.replace('_', ' ').title()}", "", markdown_table(display_table(table, task)), ""]
+        if task == "puddle_world":
+            lines += ["Success: greedy episodes with frozen weights from all non-puddle grid starts that reach the "
+                      "goal within T. MSE: mean over successful starts of (G - G*)^2 with G the undiscounted return "
+                      "and G* the exact optimal agent's (value iteration); the paper's values are published only "
+                      "as a bar chart (kWTA: less than one reward point from optimal).", ""]
+        if not tt.empty:
+            show = tt[["metric", "a", "b", "mean_a", "mean_b", "report", "paper_t38"]].copy()
+            show["paper_t38"] = [("-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.3f}")
+                                 for v in show["paper_t38"]]
+            lines += ["t-tests (a vs b; Student's t with the paper's df n_a + n_b - 2, Welch's t and df in brackets; "
+                      "ours is signed, positive when a has the larger mean; the paper gives magnitudes |t(38)|):", "",
+                      markdown_table(show), ""]
+        for path in figs.get(task, []):
+            lines += [f"![{path.stem}](figures/{path.name})", ""]
+    report = out / "REPORT.md"
+    report.write_text("\n".join(lines))
+    return report
