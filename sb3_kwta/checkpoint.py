@@ -307,9 +307,10 @@ def _resume_state(model: SARSA, callbacks: list[BaseCallback], pending_episodes:
 def _check_finite_weights(model: SARSA) -> None:
     for name, param in model.policy.state_dict().items():
         if param.is_floating_point() and not bool(th.isfinite(param).all()):
+            bad = float(param[~th.isfinite(param)].flatten()[0])
             raise DivergenceError(
-                f"SARSA diverged by timestep {model.num_timesteps}: the weights {name!r} hold NaN or infinite "
-                "values, so no checkpoint was written (the last one is kept). The learning rate "
+                f"SARSA diverged by timestep {model.num_timesteps}: the weights {name!r} hold {bad} "
+                "(NaN or infinite), so no checkpoint was written (the last one is kept). The learning rate "
                 f"{model.lr_schedule(model._current_progress_remaining):g} is probably too large for this network; "
                 "lower `learning_rate`."
             )

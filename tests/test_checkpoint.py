@@ -100,12 +100,11 @@ def wait_for(predicate, timeout: float, process: subprocess.Popen) -> None:
 
 def test_sigkill_mid_run_then_resume_in_a_new_process_equals_uninterrupted_run(tmp_path):
     total, n_envs, net = 400, 2, "kwta"
-    reference, ref_callbacks = train(tmp_path / "reference.zip", total, net, n_envs, SAVE_FREQ)
-    expected = fingerprint(reference, ref_callbacks)
-
     path, out = tmp_path / "run.zip", tmp_path / "out.json"
     args = (path, total, out, "--net", net, "--n-envs", n_envs, "--save-freq", SAVE_FREQ)
     process = run_driver(*args, "--sleep", 0.01)
+    reference, ref_callbacks = train(tmp_path / "reference.zip", total, net, n_envs, SAVE_FREQ)  # while it starts
+    expected = fingerprint(reference, ref_callbacks)
     wait_for(lambda: path.exists() and checkpoint_timesteps(path) >= 2 * SAVE_FREQ * n_envs, 60, process)
     process.send_signal(signal.SIGKILL)
     assert process.wait(10) == -signal.SIGKILL
@@ -216,7 +215,7 @@ def test_a_checkpoint_with_non_finite_weights_is_refused_and_the_old_one_kept(tm
     before = file_hash(path)
     with th.no_grad():
         model.policy.head.weight[0, 0] = math.inf
-    with pytest.raises(DivergenceError, match=r"timestep 20: the weights 'q_net\.q_net\.0\.weight'.*learning rate"):
+    with pytest.raises(DivergenceError, match=r"timestep 20: the weights 'q_net\.q_net\.0\.weight' hold inf .*learning rate"):
         save_checkpoint(model, path)
     assert file_hash(path) == before
 
