@@ -39,7 +39,8 @@ def _train(args: argparse.Namespace) -> None:
     )
     out = Path(args.out) if args.out else Path(args.log_folder) / args.algo / f"{config['task']}_{config['net']}_seed{args.seed}"
     print(f"training {args.algo} ({config['net']}) on {config['env_id']}, seed {args.seed} -> {out}")
-    summary = train_run(config, out, progress_bar=not args.no_progress)
+    summary = train_run(config, out, progress_bar=not args.no_progress,
+                        checkpoint_every=args.checkpoint_every, resume=args.resume)
     print(json.dumps(summary, indent=2))
     if summary["status"] == "ok" and not args.no_eval:
         _print_evaluation(out, config)
@@ -143,6 +144,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--hyperparams-dir", default=None, help="folder of sarsa.yml and dqn.yml (default: the repo's)")
     train.add_argument("--no-eval", action="store_true", help="skip the evaluation after training")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument("--checkpoint-every", type=int, default=10_000, metavar="STEPS",
+                       help="write <out>/checkpoint.zip every this many vectorised steps, SARSA only (0: never; default 10000)")
+    train.add_argument("--resume", action="store_true",
+                       help="continue a killed run from <out>/checkpoint.zip, exactly as it would have run")
     train.set_defaults(func=_train)
 
     evaluate = commands.add_parser("evaluate", help="the paper's frozen-weights evaluation of a saved run")

@@ -347,6 +347,8 @@ class EpisodeLogCallback(EpisodeStatsCallback):
     """Records every training episode (length, return, mean |delta|, goal reached,
     epsilon) for the training curves, and shows an episode progress bar if asked."""
 
+    _NOT_STATE = EpisodeStatsCallback._NOT_STATE | {"_bar"}  # a checkpoint keeps no progress bar
+
     def __init__(self, total_episodes: int | None = None, progress_bar: bool = False):
         super().__init__()
         self.rows: list[dict[str, Any]] = []
@@ -401,19 +403,33 @@ def load_model(run_dir: str | Path):
     return ALGOS[config["algo"]].load(Path(run_dir) / "model.zip", device="cpu")
 
 
-def train_run(config: dict[str, Any], out_dir: str | Path, progress_bar: bool = False, save_model: bool = True) -> dict[str, Any]:
+def train_run(
+    config: dict[str, Any],
+    out_dir: str | Path,
+    progress_bar: bool = False,
+    save_model: bool = True,
+    checkpoint_every: int | None = None,
+    resume: bool = False,
+) -> dict[str, Any]:
     """Train the run described by ``config`` and write its folder (see the module doc).
+
+    With ``checkpoint_every`` (SARSA only) a resumable ``checkpoint.zip`` is written every
+    that many vectorised steps; with ``resume`` a run folder holding one continues from it
+    exactly as the uninterrupted run would have (:mod:`sb3_kwta.checkpoint`).
 
     :return: the run's summary (also ``summary.json``)
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    checkpoint_path = out / "checkpoint.zip"
+    resuming = resume and checkpoint_path.exists()
+    if resuming and (out / "config.yml").exists() and load_config(out) != json.loads(json.dumps(config)):
+        raise ConfigError(f"cannot resume {out}: its config.yml differs from this command's settings")
     write_yaml(out / "config.yml", config)
     entry = config["hyperparams"]
 
     env = make_env(config, monitor_dir=str(out / "monitor"))
     tb = str(out / "tensorboard") if tensorboard_available() else None
-    # A resumed run (--resume) would load model and callback state here instead.
     model = build_model(config, env, tensorboard_log=tb)
     callbacks = build_callbacks(entry)
     stop = next((cb for cb in callbacks if isinstance(cb, StopOnConvergence)), None)
@@ -427,14 +443,22 @@ def train_run(config: dict[str, Any], out_dir: str | Path, progress_bar: bool = 
             n_test_episodes=int(config["n_test_episodes"]),
         )
         callbacks.append(test)
+    run_callback: BaseCallback = CallbackList([log, *callbacks])
+    if checkpoint_every and config["algo"] == "sarsa":
+        from sb3_kwta.checkpoint import ResumableCheckpointCallback, load_checkpoint
+
+        run_callback = ResumableCheckpointCallback(checkpoint_every, checkpoint_path, [log, *callbacks])
+        if resuming:
+            model = load_checkpoint(checkpoint_path, env, callbacks=run_callback)
 
     start = time.perf_counter()
     status = "ok"
     error = None
     try:
         model.learn(
-            int(entry["n_timesteps"]),
-            callback=CallbackList([log, *callbacks]),
+            int(entry["n_timesteps"]) - model.num_timesteps,
+            callback=run_callback,
+            reset_num_timesteps=model.num_timesteps == 0,
             log_interval=None if tb is None else 100,
             progress_bar=progress_bar and log.total_episodes is None,
         )
