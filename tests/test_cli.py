@@ -1,0 +1,168 @@
+"""The hyperparameter files, the overrides and the command-line interface."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from sb3_kwta.cli import main
+from sb3_kwta.experiment import (
+    ConfigError,
+    HYPERPARAMS_DIR,
+    TASKS,
+    algorithm_kwargs,
+    build_callbacks,
+    build_model,
+    eval_kwargs,
+    kwargs_to_str,
+    load_config,
+    load_model,
+    make_env,
+    parse_overrides,
+    read_hyperparams,
+    resolve_config,
+)
+
+
+def _zoo_callback_names(entry):
+    """The dotted names and kwargs as rl_zoo3's get_callback_list reads them."""
+    out = []
+    for item in entry.get("callback") or []:
+        if isinstance(item, dict):
+            assert len(item) == 1
+            name = next(iter(item))
+            out.append((name, item[name] or {}))
+        else:
+            out.append((item, {}))
+    return out
+
+
+@pytest.mark.parametrize("algo", ["sarsa", "dqn"])
+def test_yaml_files_have_an_entry_per_task_in_zoo_format(algo):
+    entries = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text())
+    assert set(entries) == set(TASKS.values())
+    for entry in entries.values():
+        assert {"n_timesteps", "policy", "policy_kwargs", "gamma", "learning_rate", "n_envs", "env_kwargs"} <= set(entry)
+        assert isinstance(entry["policy_kwargs"], str) and entry["policy_kwargs"].startswith("dict(")
+        assert isinstance(eval_kwargs(entry["policy_kwargs"]), dict)  # as the zoo evaluates it
+        for name, _ in _zoo_callback_names(entry):
+            assert "." in name
+
+
+def test_sarsa_entries_carry_the_papers_settings():
+    pw = read_hyperparams("sarsa", "puddle_world")
+    assert eval_kwargs(pw["policy_kwargs"]) == dict(net="kwta", n_hidden=220, k_ratio=0.1, n_bins=20)
+    assert (pw["learning_rate"], pw["gamma"], pw["env_kwargs"]["max_steps"]) == (0.005, 0.99, 80)
+    mc = read_hyperparams("sarsa", "mountain_car")
+    assert eval_kwargs(mc["policy_kwargs"])["n_hidden"] == 2604 and mc["learning_rate"] == 0.001
+    ac = read_hyperparams("sarsa", "acrobot")
+    assert eval_kwargs(ac["policy_kwargs"])["n_hidden"] == 8400 and ac["env_kwargs"]["max_steps"] == 2000
+    caps = {t: dict(_zoo_callback_names(read_hyperparams("sarsa", t)))["sb3_kwta.callbacks.StopOnConvergence"]["max_episodes"]
+            for t in TASKS}
+    assert caps == {"puddle_world": 44100, "mountain_car": 200000, "acrobot": 200000}
+
+
+@pytest.mark.parametrize("task", list(TASKS))
+@pytest.mark.parametrize("algo,net", [("sarsa", "linear"), ("sarsa", "regular"), ("sarsa", "kwta"), ("dqn", "mlp"), ("dqn", "kwta")])
+def test_every_entry_builds_a_model(algo, net, task):
+    small = {"policy_kwargs": {"n_hidden": 20}} if net in ("regular", "kwta") else {}
+    config = resolve_config(algo, task, net, hyperparams=small)
+    env = make_env(config)
+    model = build_model(config, env)
+    assert model.policy is not None
+    assert len(build_callbacks(config["hyperparams"])) == len(config["hyperparams"].get("callback") or [])
+    env.close()
+
+
+def test_net_override_changes_only_the_network():
+    config = resolve_config("sarsa", "mountain_car", "regular")
+    kwargs = eval_kwargs(config["hyperparams"]["policy_kwargs"])
+    assert kwargs == dict(net="regular", n_hidden=2604, k_ratio=0.1, n_bins=60)
+
+
+def test_overrides_merge_policy_kwargs_and_replace_other_keys():
+    over = parse_overrides(["learning_rate:0.01", "policy_kwargs:dict(n_hidden=100)", "env_kwargs:dict(max_steps=40)"])
+    config = resolve_config("sarsa", "puddle_world", "kwta", hyperparams=over, n_episodes=7)
+    entry = config["hyperparams"]
+    assert entry["learning_rate"] == 0.01
+    assert eval_kwargs(entry["policy_kwargs"]) == dict(net="kwta", n_hidden=100, k_ratio=0.1, n_bins=20)
+    assert entry["env_kwargs"]["max_steps"] == 40
+    assert entry["n_timesteps"] == 7 * 40
+    assert algorithm_kwargs(config)["policy_kwargs"]["n_hidden"] == 100
+
+
+def test_dqn_kwta_uses_the_papers_network_with_adam():
+    import torch as th
+
+    config = resolve_config("dqn", "puddle_world", "kwta")
+    kwargs = eval_kwargs(config["hyperparams"]["policy_kwargs"])
+    assert config["hyperparams"]["policy"] == "KWTAPolicy"
+    assert kwargs["n_hidden"] == 220 and kwargs["optimizer_class"] is th.optim.Adam
+    assert eval_kwargs(kwargs_to_str(kwargs)) == kwargs
+
+
+@pytest.mark.parametrize(
+    "call, message",
+    [
+        (lambda: resolve_config("sarsa", "CartPole-v1"), "unknown env"),
+        (lambda: resolve_config("ppo", "puddle_world"), "unknown algo"),
+        (lambda: resolve_config("sarsa", "puddle_world", "mlp"), "unknown net"),
+        (lambda: resolve_config("sarsa", "puddle_world", hyperparams={"lerning_rate": 1}), "unknown hyperparameter"),
+        (lambda: parse_overrides(["learning_rate"]), "key:value"),
+    ],
+)
+def test_user_mistakes_raise_a_clear_config_error(call, message):
+    with pytest.raises(ConfigError, match=message):
+        call()
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["train", "--env", "nowhere"],
+        ["train", "--algo", "ppo"],
+        ["train", "--net", "cnn"],
+        ["train", "--algo", "sarsa", "--net", "mlp"],
+        ["train", "--hyperparams", "bogus:1"],
+    ],
+)
+def test_cli_user_mistakes_exit_with_a_message_not_a_traceback(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "error" in err and "Traceback" not in err
+
+
+def test_train_writes_model_config_monitor_and_curves(tmp_path: Path):
+    out = tmp_path / "run"
+    main(["train", "--env", "puddle_world", "--net", "linear", "--seed", "3", "--n-episodes", "5",
+          "--hyperparams", "learning_rate:0.01", "--out", str(out), "--no-progress"])
+    for name in ("model.zip", "config.yml", "episodes.csv", "summary.json", "evaluation.json"):
+        assert (out / name).exists(), name
+    assert list((out / "monitor").glob("*.monitor.csv"))
+    config = load_config(out)
+    assert config["seed"] == 3 and config["hyperparams"]["learning_rate"] == 0.01
+    model = load_model(out)
+    assert model.policy.net == "linear"
+    assert json.loads((out / "summary.json").read_text())["episodes"] == 5
+    evaluation = json.loads((out / "evaluation.json").read_text())
+    assert 0.0 <= evaluation["success_rate"] <= 1.0
+
+
+def test_evaluate_and_plot_commands_on_a_saved_run(tmp_path: Path, capsys):
+    out = tmp_path / "run"
+    main(["train", "--n-episodes", "3", "--out", str(out), "--no-progress", "--no-eval",
+          "--hyperparams", "policy_kwargs:dict(n_hidden=30)"])
+    main(["evaluate", str(out)])
+    assert "success_rate" in capsys.readouterr().out
+    main(["plot", str(out), "--out", str(tmp_path / "fig")])
+    assert (tmp_path / "fig" / "puddle_world_3x3.png").exists()
+
+
+def test_evaluate_rejects_a_folder_that_is_not_a_run(tmp_path: Path):
+    with pytest.raises(SystemExit, match="not a run folder"):
+        main(["evaluate", str(tmp_path)])

@@ -1,0 +1,119 @@
+"""The paper's evaluation: puddle-world success and MSE, frozen tests, mountain-car optimum."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from sb3_kwta import SARSA
+from sb3_kwta.analysis.evaluation import (
+    compare_mountain_car_values,
+    evaluate_frozen,
+    evaluate_puddle_world,
+    optimal_puddle_agent,
+    puddle_world_starts,
+)
+from sb3_kwta.analysis.mountain_car_optimum import mountain_car_optimum, mountain_car_step
+from sb3_kwta.analysis.optimum import puddle_world_optimum
+from sb3_kwta.envs import MountainCarEnv, PuddleWorldEnv
+
+
+@pytest.fixture(scope="module")
+def tiny_puddle_model():
+    model = SARSA("KWTAPolicy", gym.make("sb3_kwta/PuddleWorld-v0"), policy_kwargs=dict(net="kwta", n_hidden=20), seed=0)
+    return model.learn(300)
+
+
+def test_starts_are_the_grid_cells_outside_puddles_and_goal():
+    env = PuddleWorldEnv()
+    starts = puddle_world_starts(env)
+    assert (20, 20) not in starts
+    assert all(not env.is_in_puddle(*env.position_of(c)) for c in starts)
+    assert 0 < len(starts) < 441
+
+
+def test_the_exact_optimal_agent_succeeds_everywhere_with_zero_mse():
+    optimum = puddle_world_optimum(gamma=0.99)
+    result = evaluate_puddle_world(optimal_puddle_agent(optimum), optimum=optimum)
+    assert result["success_rate"] == 1.0
+    assert result["mse"] == 0.0 and result["mse_discounted"] == 0.0
+    assert result["n_success"] == result["n_starts"]
+
+
+def test_a_detour_costs_its_squared_extra_steps():
+    optimum = puddle_world_optimum(gamma=0.99)
+    best = optimal_puddle_agent(optimum)
+    env = optimum.env
+    # from the start (0, 1) the optimal path goes east; first try north (a wall, -2) once
+    tried = set()
+
+    def agent(obs):
+        acts = best(obs)
+        for k, (x, y) in enumerate(obs):
+            if (round(x, 2), round(y, 2)) == (0.0, 1.0) and "done" not in tried:
+                tried.add("done")
+                acts[k] = 0
+        return acts
+
+    result = evaluate_puddle_world(agent, optimum=optimum)
+    episodes = result["episodes"]
+    row = episodes[(episodes.x == 0.0) & (episodes.y == 1.0)].iloc[0]
+    assert row["return"] - row["optimal_return"] == -2.0  # the wall bump, then the same path
+    assert result["mse"] == pytest.approx(4.0 / result["n_success"])
+    assert env.max_steps == 80
+
+
+def test_a_trained_model_gets_a_rate_in_unit_interval_and_nonnegative_mse(tiny_puddle_model):
+    result = evaluate_puddle_world(tiny_puddle_model)
+    assert 0.0 <= result["success_rate"] <= 1.0
+    assert np.isnan(result["mse"]) or result["mse"] >= 0.0
+    assert result["return_compared"] == "undiscounted"
+    assert len(result["episodes"]) == result["n_starts"]
+
+
+def test_frozen_evaluation_leaves_weights_unchanged(tiny_puddle_model):
+    before = [p.detach().clone() for p in tiny_puddle_model.policy.parameters()]
+    result = evaluate_frozen(tiny_puddle_model, lambda: gym.make("sb3_kwta/PuddleWorld-v0"), n_episodes=3)
+    after = list(tiny_puddle_model.policy.parameters())
+    assert all((b == a).all() for b, a in zip(before, after))
+    assert 1 <= result["test_steps"] <= 80 and 0.0 <= result["test_success_rate"] <= 1.0
+    assert result["test_td_error"] >= 0.0
+
+
+def test_mountain_car_step_matches_the_environment():
+    env = MountainCarEnv()
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        x, v, a = rng.uniform(-1.2, 0.49), rng.uniform(-0.07, 0.07), int(rng.integers(3))
+        env.reset(options={"state": (x, v)})
+        obs, _, terminated, _, _ = env.step(a)
+        x2, v2, term = mountain_car_step(np.array(x), np.array(v), a)
+        assert list(obs) == pytest.approx([float(x2), float(v2)], abs=1e-6) and bool(term) == terminated
+
+
+def test_mountain_car_optimum_gives_the_steps_of_its_greedy_path():
+    opt = mountain_car_optimum(n_x=121, n_v=121)
+    assert opt.V.max() <= 0.0 and opt.V.min() > -100.0
+    # from the valley floor at rest: follow the greedy policy, count steps, compare with V
+    x, v, steps = np.array(-0.5), np.array(0.0), 0
+    while steps < 400:
+        q = []
+        for a in range(3):
+            x2, v2, t = mountain_car_step(x, v, a)
+            q.append(-1.0 + (0.0 if t else opt.gamma * opt.value(x2, v2)))
+        x, v, t = mountain_car_step(x, v, int(np.argmax(q)))
+        steps += 1
+        if t:
+            break
+    predicted = -(1 - opt.gamma ** (steps - 1)) / (1 - opt.gamma)
+    assert steps < 130
+    assert float(opt.value(np.array(-0.5), np.array(0.0))) == pytest.approx(predicted, abs=3.0)
+
+
+def test_value_comparison_reports_errors_on_the_grid():
+    model = SARSA("KWTAPolicy", gym.make("sb3_kwta/MountainCar-v0"), policy_kwargs=dict(net="linear", n_bins=10), seed=0)
+    opt = mountain_car_optimum(n_x=41, n_v=41)
+    result = compare_mountain_car_values(model, opt)
+    assert result["learned"].shape == opt.V.shape
+    assert result["value_rmse"] > 10.0  # an untrained net is far from V* (values near 0)
