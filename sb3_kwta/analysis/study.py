@@ -21,7 +21,7 @@ import os
 import platform
 import time
 import traceback
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -218,8 +218,13 @@ def run_one(spec: RunSpec, out: str | Path) -> dict[str, Any]:
 
 
 def run_study(budget: Budget, out: str | Path, workers: int | None = None, seeds: int | None = None,
-              tasks: list[str] | None = None, agents: list[str] | None = None, progress: bool = True) -> list[dict]:
-    """Run every not yet finished run of ``budget`` on ``workers`` processes (default: all cores)."""
+              tasks: list[str] | None = None, agents: list[str] | None = None, progress: bool = True,
+              executor: Executor | None = None) -> list[dict]:
+    """Run every not yet finished run of ``budget`` on ``workers`` processes (default: all cores).
+
+    ``executor`` replaces the local process pool (e.g. :class:`sb3_kwta.distributed.RayExecutor`):
+    it gets ``submit(run_one, spec, out)`` per run and is shut down at the end.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     specs = plan(budget, seeds, tasks, agents)
@@ -237,8 +242,10 @@ def run_study(budget: Budget, out: str | Path, workers: int | None = None, seeds
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(todo), unit="run", desc="study", dynamic_ncols=True)
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx) as pool:
+    if executor is None:
+        ctx = multiprocessing.get_context("spawn")
+        executor = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx)
+    with executor as pool:
         futures = {pool.submit(run_one, spec, str(out)): spec for spec in todo}
         for future in as_completed(futures):
             spec = futures[future]
