@@ -101,8 +101,11 @@ def _reproduce(args: argparse.Namespace) -> None:
     out = Path(args.out or ("results/quick" if budget.name == "quick" else f"results/{budget.name}"))
     print(f"study '{budget.name}': {budget.description}\noutput: {out}")
     if not args.report_only:
+        from sb3_kwta.distributed import make_executor
+
+        executor = make_executor(args.backend, args.ray_address, workers=args.workers)
         run_study(budget, out, workers=args.workers, seeds=args.seeds, tasks=args.tasks, agents=args.agents,
-                  progress=not args.no_progress)
+                  progress=not args.no_progress, executor=executor)
     command = "python -m sb3_kwta " + " ".join(shlex.quote(a) for a in (args.argv or []))
     report = summarize(out, command=command)
     print(f"report: {report}")
@@ -172,6 +175,10 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--agents", nargs="+", choices=list(AGENTS), default=None, help="only these agents")
     reproduce.add_argument("--report-only", action="store_true", help="only rebuild the tables, figures and report")
     reproduce.add_argument("--no-progress", action="store_true", help="no progress bar")
+    reproduce.add_argument("--backend", choices=["local", "ray"], default="local",
+                           help="local: a process pool (default); ray: each run a Ray task (pip install sb3-kwta[ray])")
+    reproduce.add_argument("--ray-address", default=None, metavar="ADDRESS",
+                           help="run on this Ray cluster (implies --backend ray; default: a Ray started on this machine)")
     reproduce.set_defaults(func=_reproduce)
     return parser
 
