@@ -1,0 +1,90 @@
+"""The study on Ray: same results as the local pool, failures retried then reported."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray")
+
+from sb3_kwta.analysis.study import BUDGETS, Budget, RunSpec, TaskBudget, plan, run_study  # noqa: E402
+from sb3_kwta.distributed import RayExecutor, make_executor  # noqa: E402
+
+TINY = BUDGETS["tiny"]  # puddle world, SARSA Linear and kWTA, 2 seeds x 5 episodes
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    ray.init(num_cpus=2, include_dashboard=False)
+    # the attempt-counting run below lives in this test module, which workers cannot import
+    ray.cloudpickle.register_pickle_by_value(sys.modules[__name__])
+    yield
+    ray.shutdown()
+
+
+def results(out: Path) -> dict[str, dict]:
+    found = {}
+    for path in sorted(out.glob("runs/*/*/seed*/result.json")):
+        result = json.loads(path.read_text())
+        result.pop("wall_time_s")
+        found[str(path.relative_to(out))] = result
+    return found
+
+
+def files(folder: Path) -> set[str]:
+    return {str(p.relative_to(folder)) for p in folder.rglob("*") if p.is_file()}
+
+
+def failing_run(spec: RunSpec, out: str) -> dict:
+    attempts = Path(out) / "attempts.txt"
+    with open(attempts, "a") as f:
+        f.write("attempt\n")
+    raise RuntimeError(f"run {spec.agent}/seed{spec.seed} broke")
+
+
+def test_without_ray_or_backend_the_study_uses_its_local_pool():
+    assert make_executor("local") is None
+    assert isinstance(make_executor("ray"), RayExecutor)
+    with pytest.raises(ValueError, match="backend"):
+        make_executor("dask")
+
+
+def test_tiny_study_on_local_ray_gives_the_local_pool_s_per_run_results_and_resumes(local_ray, tmp_path, capsys):
+    run_study(TINY, tmp_path / "local", workers=2, progress=False)
+    # ship_files=True: every run takes the path of a task on another node (scratch folder sent back)
+    executor = RayExecutor(max_retries=1, ship_files=True)
+    run_study(TINY, tmp_path / "ray", progress=False, executor=executor)
+
+    local, on_ray = results(tmp_path / "local"), results(tmp_path / "ray")
+    assert len(local) == len(plan(TINY)) == 4
+    assert on_ray == local
+    for spec in plan(TINY):
+        assert files(spec.folder(tmp_path / "ray")) == files(spec.folder(tmp_path / "local"))
+        assert (spec.folder(tmp_path / "ray") / "model.zip").is_file()
+
+    capsys.readouterr()
+    run_study(TINY, tmp_path / "ray", progress=False, executor=RayExecutor())
+    assert "0 to run" in capsys.readouterr().out
+
+
+def test_a_run_that_raises_is_retried_then_reported_failed_with_its_error(local_ray, tmp_path, capsys):
+    bad = Budget("bad", "gamma out of range", {
+        "puddle_world": TaskBudget(("sarsa-kwta",), seeds=1, n_episodes=2, hyperparams={"gamma": 2.0}),
+    })
+    executor = RayExecutor(max_retries=1)
+    run_study(bad, tmp_path, progress=False, executor=executor)
+    (spec,) = plan(bad)
+    failed = (spec.folder(tmp_path) / "failed.txt").read_text()
+    assert "gamma must lie in [0, 1], got 2.0" in failed
+    assert "failed" in capsys.readouterr().out
+    assert not (spec.folder(tmp_path) / "result.json").exists()
+
+    executor = RayExecutor(max_retries=2)
+    with executor:
+        future = executor.submit(failing_run, spec, str(tmp_path))
+        with pytest.raises(RuntimeError, match="run sarsa-kwta/seed0 broke"):
+            future.result(timeout=60)
+    assert (tmp_path / "attempts.txt").read_text().count("attempt") == 3  # 1 + max_retries
