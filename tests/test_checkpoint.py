@@ -309,3 +309,40 @@ def test_load_weights_refuses_a_policy_file_holding_objects(tmp_path):
     with pytest.raises(ValueError, match="not a plain tensor state dict"):
         load_weights(rebuilt)
     assert not (tmp_path / "pwned.txt").exists()
+
+
+# --- the command line ---------------------------------------------------------------------
+
+
+def cli_train(out: Path, *extra: str) -> subprocess.Popen:
+    command = [sys.executable, "-m", "sb3_kwta", "train", "--env", "puddle_world", "--net", "kwta", "-n", "4000",
+               "--hyperparams", "n_envs:2", "--eval-every", "10", "--n-test-episodes", "2",
+               "--checkpoint-every", "100", "--out", str(out), "--no-eval", "--no-progress", *extra]
+    return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def policy_tensors(model_zip: Path) -> dict[str, th.Tensor]:
+    with zipfile.ZipFile(model_zip) as archive, archive.open("policy.pth") as f:
+        return th.load(f, weights_only=True)
+
+
+def test_cli_train_resumes_a_sigkilled_run_exactly(tmp_path):
+    reference, run = tmp_path / "reference", tmp_path / "run"
+    uninterrupted, victim = cli_train(reference), cli_train(run)
+    ckpt = run / "checkpoint.zip"
+    wait_for(lambda: ckpt.exists() and checkpoint_timesteps(ckpt) >= 400, 120, victim)
+    victim.send_signal(signal.SIGKILL)
+    assert victim.wait(10) == -signal.SIGKILL
+    assert checkpoint_timesteps(ckpt) < 4000 and not (run / "summary.json").exists()
+
+    resumed = cli_train(run, "--resume")
+    assert resumed.wait(120) == 0, resumed.stderr.read()
+    assert uninterrupted.wait(120) == 0, uninterrupted.stderr.read()
+    for name in ("episodes.csv", "test.csv"):
+        assert (run / name).read_text() == (reference / name).read_text(), name
+    a, b = policy_tensors(run / "model.zip"), policy_tensors(reference / "model.zip")
+    assert a.keys() == b.keys() and all(th.equal(a[k], b[k]) for k in a)
+    summary, expected = (json.loads((d / "summary.json").read_text()) for d in (run, reference))
+    assert {k: summary[k] for k in ("env_steps", "episodes", "stop_reason")} == {
+        k: expected[k] for k in ("env_steps", "episodes", "stop_reason")
+    }
