@@ -237,6 +237,13 @@ def resolve_config(
     check_algo(algo)
     task, env_id = task_of(env), env_id_of(env)
     entry = read_hyperparams(algo, env_id, hyperparams_dir)
+    known = [p for p in inspect.signature(ALGOS[algo].__init__).parameters if p not in _RUN_KEYS]
+    unknown_entry = sorted(set(entry) - {*ZOO_KEYS, *known})
+    if unknown_entry:
+        raise ConfigError(
+            f"unknown key(s) {', '.join(map(repr, unknown_entry))} in the {env_id} entry of {algo}.yml; "
+            f"allowed: {', '.join(sorted({*ZOO_KEYS, *known}))}"
+        )
     default_net = "kwta" if algo == "sarsa" else "mlp"
     net = check_net(algo, net or default_net)
 
@@ -271,6 +278,8 @@ def resolve_config(
             n_timesteps = int(n_episodes) * max_steps * int(entry.get("n_envs", 1))
     if n_timesteps is not None:
         entry["n_timesteps"] = int(n_timesteps)
+    if not (isinstance(entry.get("n_timesteps"), (int, float)) and int(entry["n_timesteps"]) >= 1):
+        raise ConfigError(f"n_timesteps must be a number >= 1, got {entry.get('n_timesteps')!r}")
     if eval_every == -1:
         eval_every = DEFAULT_EVAL_EVERY[task]
     if n_test_episodes is None:
@@ -302,21 +311,30 @@ def build_callbacks(entry: dict[str, Any]) -> list[BaseCallback]:
     for item in _callback_list(entry):
         name = _callback_name(item)
         kwargs = {} if isinstance(item, str) else dict(item[name] or {})
-        out.append(_import(name)(**kwargs))
+        try:
+            out.append(_import(name)(**kwargs))
+        except (TypeError, ValueError) as exc:
+            raise ConfigError(f"bad arguments for callback {name}: {exc}") from None
     return out
 
 
 def make_env(config: dict[str, Any], n_envs: int | None = None, seed: int | None = None, monitor_dir: str | None = None):
     """The run's VecEnv (SB3's ``make_vec_env``, each env in a Monitor recording success)."""
     entry = config["hyperparams"]
-    return make_vec_env(
-        config["env_id"],
-        n_envs=int(entry.get("n_envs", 1)) if n_envs is None else n_envs,
-        seed=config["seed"] if seed is None else seed,
-        env_kwargs=dict(entry.get("env_kwargs") or {}),
-        monitor_dir=monitor_dir,
-        monitor_kwargs={"info_keywords": ("is_success",)},
-    )
+    n_envs = int(entry.get("n_envs", 1)) if n_envs is None else n_envs
+    if n_envs < 1:
+        raise ConfigError(f"n_envs must be an integer >= 1, got {n_envs!r}")
+    try:
+        return make_vec_env(
+            config["env_id"],
+            n_envs=n_envs,
+            seed=config["seed"] if seed is None else seed,
+            env_kwargs=dict(entry.get("env_kwargs") or {}),
+            monitor_dir=monitor_dir,
+            monitor_kwargs={"info_keywords": ("is_success",)},
+        )
+    except (TypeError, ValueError) as exc:  # the environment's own check of its env_kwargs
+        raise ConfigError(f"bad env_kwargs for {config['env_id']}: {exc}") from None
 
 
 def algorithm_kwargs(config: dict[str, Any]) -> dict[str, Any]:
@@ -335,7 +353,7 @@ def build_model(config: dict[str, Any], env, tensorboard_log: str | None = None)
     cls = ALGOS[config["algo"]]
     try:
         return cls(env=env, seed=config["seed"], verbose=0, device="cpu", tensorboard_log=tensorboard_log, **algorithm_kwargs(config))
-    except TypeError as exc:
+    except (TypeError, ValueError) as exc:  # the constructors' own checks name the parameter
         raise ConfigError(f"bad hyperparameters for {config['algo']}: {exc}") from None
 
 
