@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import io
+import os
 import sys
 import time
 from collections import deque
@@ -143,9 +145,11 @@ class SARSA(BaseAlgorithm):
     def _epsilon_greedy(self, q_values: np.ndarray) -> np.ndarray:
         """One independent epsilon-greedy draw per row (paper, eq. eps-greedy)."""
         n, n_actions = q_values.shape
+        actions = q_values.argmax(axis=1)
         explore = self._rng.random(n) < self.exploration_rate
-        random_actions = self._rng.integers(n_actions, size=n)
-        return np.where(explore, random_actions, q_values.argmax(axis=1))
+        if explore.any():  # random actions are drawn only for the envs that explore
+            actions[explore] = self._rng.integers(n_actions, size=int(explore.sum()))
+        return actions
 
     def _q_values(self, obs: np.ndarray, net: ClosedFormNet | None = None) -> np.ndarray:
         if net is not None:
@@ -315,6 +319,30 @@ class SARSA(BaseAlgorithm):
                 return np.array([self.action_space.sample() for _ in range(np.shape(observation)[0])]), state
             return np.array(self.action_space.sample()), state
         return self.policy.predict(observation, state, episode_start, deterministic)
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfSARSA],
+        path: str | os.PathLike | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        **kwargs: Any,
+    ) -> SelfSARSA:
+        """SB3's ``load``, after checking that ``path`` is a model file.
+
+        A missing, truncated or foreign file raises ``FileNotFoundError``/``ValueError``
+        naming the path, rather than a zipfile or assertion error from inside SB3.
+        This unpickles the file (cloudpickle): only for trusted files; for others use
+        :func:`sb3_kwta.checkpoint.load_weights`.
+        """
+        if isinstance(path, (str, os.PathLike)):
+            from sb3_kwta.checkpoint import check_model_file  # a file-format helper; imports this module
+
+            path = check_model_file(path)
+        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_ep_abs_td_sum", "_ep_steps"]
