@@ -311,8 +311,9 @@ def build_callbacks(entry: dict[str, Any]) -> list[BaseCallback]:
     for item in _callback_list(entry):
         name = _callback_name(item)
         kwargs = {} if isinstance(item, str) else dict(item[name] or {})
+        cls = _import(name)
         try:
-            out.append(_import(name)(**kwargs))
+            out.append(cls(**kwargs))
         except (TypeError, ValueError) as exc:
             raise ConfigError(f"bad arguments for callback {name}: {exc}") from None
     return out
