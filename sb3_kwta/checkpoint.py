@@ -91,6 +91,16 @@ def _atomic_write(path: Path, payload: bytes) -> None:
         os.close(dir_fd)
 
 
+def _ends_with_end_of_archive(path: Path) -> bool:
+    """Whether the file's last 22 bytes are a zip end record (SB3 and this module write no comment)."""
+    with open(path, "rb") as f:
+        f.seek(0, os.SEEK_END)
+        if f.tell() < 22:
+            return False
+        f.seek(-22, os.SEEK_END)
+        return f.read(4) == b"PK\x05\x06"
+
+
 def check_model_file(path: str | os.PathLike) -> Path:
     """Raise a clear error unless ``path`` is a readable SB3 model zip; return it as a ``Path``.
 
@@ -115,6 +125,12 @@ def check_model_file(path: str | os.PathLike) -> Path:
     if bad is not None:
         raise ValueError(f"{str(path)!r} is damaged: the entry {bad!r} fails its CRC check")
     missing = {"data", POLICY_ENTRY} - names
+    if missing and not _ends_with_end_of_archive(path):
+        # zipfile found the end record of a zip inside the file (torch's .pth files are zips)
+        raise ValueError(
+            f"{str(path)!r} is not a model file: truncated or damaged (the file does not end with a zip "
+            "end-of-archive record)"
+        )
     if missing:
         raise ValueError(
             f"{str(path)!r} is a zip archive but not a saved model: it lacks {sorted(missing)} "
