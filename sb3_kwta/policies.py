@@ -250,10 +250,12 @@ class KWTAPolicy(DQNPolicy):
         self.closed_form_net().td_update(numpy_cache, actions.cpu().numpy(), step.detach().cpu().numpy())
 
 
-# Gaussian codes far from a centre fall below float32's smallest normal number; arithmetic on
-# such subnormals is ~100x slower on x86 and they cannot change a float32 weight or net input
-# of the network's scale, so the fast path sets them to 0.
-_FLOAT32_TINY = np.finfo(np.float32).tiny
+# Gaussian codes far from a centre (beyond ~9.6 bin widths) are set to 0 below this value.
+# Neither they nor their products with errors can change a float32 weight or net input of
+# the network's scale (whose resolution is ~1e-9), but those products would land in
+# float32's subnormal range, where x86 arithmetic is ~100x slower (measured: 15x for a
+# whole SARSA step in puddle world).
+_CODE_CUTOFF = np.float32(1e-20)
 # Above this many weights the hidden layer's matrix products go through torch (MKL, one pass,
 # in place), below it numpy's call overhead is lower (benchmarks/throughput.py).
 _TORCH_MATMUL_MIN_WEIGHTS = 50_000
@@ -287,14 +289,15 @@ class ClosedFormNet:
             self.kwta = extractor.activation if isinstance(extractor.activation, KWTA) else None
             self.torch_matmul = self.w1.size >= _TORCH_MATMUL_MIN_WEIGHTS
         self.n_actions = self.w2.shape[0]
+        self._row_index = np.arange(1)
 
     def encode(self, obs: np.ndarray) -> np.ndarray:
-        """Gaussian population code (:class:`GaussianEncoder`), subnormals set to 0."""
+        """Gaussian population code (:class:`GaussianEncoder`), values below ``_CODE_CUTOFF`` set to 0."""
         x = obs.astype(np.float32, copy=False)[:, self.var_index] - self.centres
         x *= x
         x *= -self.inv_two_sigma2
         np.exp(x, out=x)
-        x[x < _FLOAT32_TINY] = 0.0
+        x[x < _CODE_CUTOFF] = 0.0
         return x
 
     def hidden(self, x: np.ndarray) -> np.ndarray:
@@ -338,13 +341,19 @@ class ClosedFormNet:
         n = len(step)
         x, h = cache.x[:n], None if cache.h is None else cache.h[:n]
         out_err = np.zeros((n, self.n_actions), dtype=np.float32)
-        out_err[np.arange(n), actions] = step
+        out_err[self._rows(n), actions] = step
         if h is not None:
-            hidden_err = (out_err @ self.w2) * h * (1.0 - h)  # with W2 before its change
+            hidden_err = out_err @ self.w2  # with W2 before its change
+            hidden_err *= h * (1.0 - h)
             self.w1_t.addmm_(th.from_numpy(hidden_err.T), th.from_numpy(x))  # W1 += hidden_err^T x
-            self.b1 += hidden_err.sum(axis=0)
+            self.b1 += hidden_err.sum(axis=0) if n > 1 else hidden_err[0]
         self.w2 += out_err.T @ (x if h is None else h)
-        self.b2 += out_err.sum(axis=0)
+        self.b2 += out_err.sum(axis=0) if n > 1 else out_err[0]
+
+    def _rows(self, n: int) -> np.ndarray:
+        if len(self._row_index) != n:
+            self._row_index = np.arange(n)
+        return self._row_index
 
 
 def _sigmoid(z: np.ndarray) -> np.ndarray:

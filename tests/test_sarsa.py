@@ -264,3 +264,38 @@ def test_divergence_stops_training_with_a_clear_error():
     with pytest.raises(DivergenceError, match="learning rate"):
         model.learn(5000)
     assert not math.isnan(model.exploration_rate)
+
+
+@pytest.mark.parametrize("net", ["linear", "regular", "kwta"])
+@pytest.mark.parametrize("n_envs", [1, 4])
+@pytest.mark.parametrize("env_id", ["sb3_kwta/PuddleWorld-v0", "sb3_kwta/MountainCar-v0", "sb3_kwta/Acrobot-v0"])
+def test_closed_form_fast_path_equals_autograd_on_the_real_tasks(env_id, n_envs, net):
+    from sb3_kwta.envs.vec_env import make_vec_env
+
+    runs = {}
+    for gradient in ("closed_form", "autograd"):
+        venv = make_vec_env(env_id, n_envs=n_envs, seed=4, env_kwargs=dict(max_steps=60))
+        model = SARSA(
+            "KWTAPolicy",
+            venv,
+            learning_rate=0.01 / n_envs,
+            gradient=gradient,
+            seed=4,
+            policy_kwargs=dict(net=net, n_hidden=50, k=5, n_bins=8),
+        )
+        model.learn(400)
+        runs[gradient] = (
+            th.cat([p.detach().flatten() for p in model.policy.q_net.parameters()]),
+            model._episode_num,
+        )
+    assert runs["closed_form"][1] == runs["autograd"][1]
+    assert th.allclose(runs["closed_form"][0], runs["autograd"][0], atol=1e-5)
+
+
+def test_closed_form_net_arrays_are_the_policys_parameters():
+    model = SARSA("KWTAPolicy", ChainEnv(n=6), policy_kwargs=dict(net="kwta", n_hidden=10, k=2, n_bins=3))
+    net = model.policy.closed_form_net()
+    net.w1[0, 0] += 1.0
+    net.b2[1] = 7.0
+    assert model.policy.extractor.hidden.weight[0, 0].item() == pytest.approx(net.w1[0, 0])
+    assert model.policy.head.bias[1].item() == 7.0

@@ -182,9 +182,9 @@ class PuddleWorldVecEnv(ArrayVecEnv):
         self.cell = np.zeros(self.num_envs, dtype=np.int64)
 
     def _step_arrays(self, actions):
-        c = self.cell
-        rewards, terminated, hit_wall = self.rewards[c, actions], self.terminates[c, actions], self.hits_wall[c, actions]
-        self.cell = self.next_cell[c, actions]
+        c, a = self.cell, actions
+        rewards, terminated, hit_wall = self.rewards[c, a], self.terminates[c, a], self.hits_wall[c, a]
+        self.cell = self.next_cell[c, a]
         return self.positions[self.cell], rewards, terminated, {"hit_wall": hit_wall}
 
     def _load(self, i: int) -> None:
