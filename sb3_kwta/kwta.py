@@ -47,7 +47,10 @@ def kwta(
     :param zero_losers: set the losers' activity, and so their gradient, to zero
         (the variant of the authors' Matlab code ``kwta_NN_forward`` and of Numenta's
         KWinners). The paper's default keeps the graded activity of all units.
-        With ties at the k-th value every tied unit counts as a winner.
+        A unit is a winner when ``eta > b``: with a tie across the boundary
+        (``eta'_k == eta'_{k+1}``) the bias equals the tied value and the tied units
+        are losers, so fewer than k units stay active. Net inputs must differ by less
+        than float32's largest value (about 3.4e38), else ``b`` overflows.
     """
     b = kwta_bias(eta, k, q)
     h = th.sigmoid(eta - b - shunt)
