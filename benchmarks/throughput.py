@@ -13,9 +13,9 @@ For each task (puddle world, mountain car, acrobot) with the paper's network siz
 All speed measurements run in this one process, one after another, round-robin over
 the configurations for ``--reps`` repetitions (so a load change on a shared machine
 hits every configuration alike); the median is reported. Peak memory is measured
-separately, one subprocess per configuration: the increase of the process's peak
-resident set size (``resource.getrusage(RUSAGE_SELF).ru_maxrss``) from after the
-imports to after a short run.
+separately, one subprocess per configuration: the process's peak resident set size
+(Linux ``VmHWM``, reset after the imports) minus its size after the imports, over the
+model's construction and a short run.
 
 Time to solve (puddle world): env steps and training wall-clock time until the greedy
 policy first succeeds from >= 99 % of the grid starts outside the puddles
@@ -34,7 +34,6 @@ import argparse
 import json
 import os
 import platform
-import resource
 import statistics
 import subprocess
 import sys
@@ -114,7 +113,7 @@ class BareNumpy:
         self.W2, self.b2 = u(n_actions, n_feat), u(n_actions)
 
     def forward(self, s2):
-        x = np.exp(-((s2[:, self.var] - self.c) ** 2) * self.inv)
+        x = np.exp(-((s2.take(self.var, axis=1) - self.c) ** 2) * self.inv)
         x[x < 1e-20] = 0.0  # as the fast path: products would be subnormal (slow) and change nothing
         if self.net == "linear":
             return x, None, x @ self.W2.T + self.b2
@@ -151,7 +150,7 @@ class BareTorch(BareNumpy):
     @th.no_grad()
     def forward(self, s2):
         s2 = th.from_numpy(s2)
-        x = th.exp(-((s2[:, self.var] - self.c) ** 2) * self.inv)
+        x = th.exp(-((s2.index_select(1, self.var) - self.c) ** 2) * self.inv).contiguous()
         x[x < 1e-20] = 0.0
         if self.net == "linear":
             return x, None, th.addmm(self.b2, x, self.W2.T).numpy()
@@ -272,20 +271,29 @@ def measure_speeds(configs, args) -> None:
         config["vec_steps_per_s"] = config["steps_per_s"] / config["n_envs"]  # VecEnv.step calls/s
 
 
-def peak_rss_mib() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # Linux: KiB
+def _status_mib(field: str) -> float:
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith(field + ":"):
+            return int(line.split()[1]) / 1024  # kB
+    raise KeyError(field)
 
 
 def memory_child(config: dict[str, Any], n_steps: int, threads: int) -> dict[str, float]:
+    """Peak RSS of this process during one configuration's construction and a short run.
+
+    Linux: writing 5 to /proc/self/clear_refs resets the peak (VmHWM) to the current RSS,
+    so the import-time peak of torch does not mask the run's own.
+    """
     th.set_num_threads(threads)
-    before = peak_rss_mib()
+    Path("/proc/self/clear_refs").write_text("5")
+    before = _status_mib("VmRSS")
     if config["kind"].startswith("bare"):
         bare_loop(config["kind"][5:], config["env_id"], config["net"], n_steps)
     else:
         model = make_model(config["kind"], config["env_id"], config["net"], config["n_envs"])
         warm_up(model, config["kind"], n_steps)
-    after = peak_rss_mib()
-    return dict(peak_rss_mib=after, peak_rss_increase_mib=after - before)
+    peak = _status_mib("VmHWM")
+    return dict(peak_rss_mib=peak, peak_rss_increase_mib=peak - before)
 
 
 def measure_memory(configs, args) -> None:
@@ -452,7 +460,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
     parser.add_argument("--solve-seeds", type=int, default=3)
     parser.add_argument("--solve-max-episodes", type=int, default=20000)
-    parser.add_argument("--solve-max-seconds", type=float, default=300.0)
+    parser.add_argument("--solve-max-seconds", type=float, default=120.0)
     parser.add_argument("--no-memory", action="store_true")
     parser.add_argument("--no-solve", action="store_true")
     parser.add_argument("--quick", action="store_true", help="small N, 3 reps, 1 solve seed with a small budget")
@@ -478,7 +486,10 @@ def main(argv: list[str] | None = None) -> None:
         measure_memory(configs, args)
     result["measurements"] = configs
     result["ratios"] = ratios(configs)
-    result["memory_method"] = "peak RSS increase (resource.getrusage ru_maxrss) of one subprocess per config"
+    result["memory_method"] = (
+        "one subprocess per configuration: peak RSS (VmHWM, reset after the imports via /proc/self/clear_refs) "
+        "minus RSS after the imports, over model construction and a --memory-steps run"
+    )
     if not args.no_solve:
         result["time_to_solve"] = measure_time_to_solve(args)
     result["machine"]["load_average_at_end"] = os.getloadavg()

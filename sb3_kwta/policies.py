@@ -293,7 +293,8 @@ class ClosedFormNet:
 
     def encode(self, obs: np.ndarray) -> np.ndarray:
         """Gaussian population code (:class:`GaussianEncoder`), values below ``_CODE_CUTOFF`` set to 0."""
-        x = obs.astype(np.float32, copy=False)[:, self.var_index] - self.centres
+        x = obs.astype(np.float32, copy=False).take(self.var_index, axis=1)  # C order: fast matmuls
+        x -= self.centres
         x *= x
         x *= -self.inv_two_sigma2
         np.exp(x, out=x)

@@ -279,9 +279,28 @@ class AcrobotVecEnv(ArrayVecEnv):
             np.minimum(np.maximum(s[:, 3], -E.MAX_VEL_2), E.MAX_VEL_2),
         ], axis=1)
 
+    #: Below this many envs, each env's own scalar :meth:`AcrobotEnv.integrate` is faster
+    #: than ~200 numpy calls on tiny arrays (21 us against 200 us per step for one env).
+    ARRAY_MIN_ENVS = 8
+
     def _step_arrays(self, actions):
+        if self.num_envs < self.ARRAY_MIN_ENVS:
+            s = np.array([
+                env.integrate(state, AcrobotEnv.TORQUES[a]) for env, state, a in zip(self.envs, self.state, actions.tolist())
+            ])
+        else:
+            s = self._integrate(self.state, self.torques[actions])
+        self.state = s
         E = AcrobotEnv
-        torque, s, dt = self.torques[actions], self.state, E.DT
+        tip_height = -E.LINK_LENGTH_1 * np.cos(s[:, 0]) - E.LINK_LENGTH_2 * np.cos(s[:, 0] + s[:, 1])
+        terminated = tip_height > E.GOAL_HEIGHT
+        rewards = np.where(terminated, E.GOAL_REWARD, E.STEP_REWARD)
+        return s.astype(np.float32), rewards, terminated, {}
+
+    def _integrate(self, s: np.ndarray, torque: np.ndarray) -> np.ndarray:
+        """:meth:`AcrobotEnv.integrate` on a batch of states."""
+        E = AcrobotEnv
+        dt = E.DT
         for _ in range(E.SUBSTEPS):
             if self.integrator == "euler":
                 ddth1, ddth2 = self.accelerations(s, torque)
@@ -295,11 +314,7 @@ class AcrobotVecEnv(ArrayVecEnv):
                 k4 = self._derivative(s + dt * k3, torque)
                 s = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
             s = self._bound_and_wrap(s)
-        self.state = s
-        tip_height = -E.LINK_LENGTH_1 * np.cos(s[:, 0]) - E.LINK_LENGTH_2 * np.cos(s[:, 0] + s[:, 1])
-        terminated = tip_height > E.GOAL_HEIGHT
-        rewards = np.where(terminated, E.GOAL_REWARD, E.STEP_REWARD)
-        return s.astype(np.float32), rewards, terminated, {}
+        return s
 
     def _load(self, i: int) -> None:
         self.state[i] = self.envs[i].state
