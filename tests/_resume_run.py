@@ -3,9 +3,8 @@
 As a script it trains (or resumes) the run and writes its fingerprint as JSON:
 
     python _resume_run.py CHECKPOINT TOTAL OUT.json [--net kwta] [--n-envs 2] [--save-freq 50]
-                          [--sleep SECONDS] [--hang-in-save N]
+                          [--hang-in-save N]
 
-``--sleep`` slows every step so that a test can kill the process mid-run;
 ``--hang-in-save N`` makes the N-th save write half of its temporary file and then
 hang, as a crash in the middle of a save would leave it.
 """
@@ -100,16 +99,6 @@ def train(path: Path, total: int, net: str, n_envs: int, save_freq: int, extra: 
     return model, callbacks
 
 
-class Sleep(BaseCallback):
-    def __init__(self, seconds: float):
-        super().__init__()
-        self.seconds = seconds
-
-    def _on_step(self) -> bool:
-        time.sleep(self.seconds)
-        return True
-
-
 def _hang_in_save(n: int, marker: Path) -> None:
     real_write = checkpoint._atomic_write
     calls = [0]
@@ -134,13 +123,11 @@ def main(argv: list[str]) -> None:
     parser.add_argument("--net", default="kwta")
     parser.add_argument("--n-envs", type=int, default=2)
     parser.add_argument("--save-freq", type=int, default=50)
-    parser.add_argument("--sleep", type=float, default=0.0)
     parser.add_argument("--hang-in-save", type=int, default=0)
     args = parser.parse_args(argv)
     if args.hang_in_save:
         _hang_in_save(args.hang_in_save, args.out.with_suffix(".hanging"))
-    extra = [Sleep(args.sleep)] if args.sleep else []
-    model, callbacks = train(args.checkpoint, args.total, args.net, args.n_envs, args.save_freq, extra)
+    model, callbacks = train(args.checkpoint, args.total, args.net, args.n_envs, args.save_freq)
     args.out.write_text(json.dumps(fingerprint(model, callbacks)))
 
 

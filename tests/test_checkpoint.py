@@ -22,6 +22,7 @@ from _resume_run import build_callbacks, build_env, build_model, fingerprint, tr
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_kwta import SARSA, DivergenceError, checkpoint
+from sb3_kwta.cli import main
 from sb3_kwta.checkpoint import (
     META_ENTRY,
     RESUME_ENTRY,
@@ -98,36 +99,22 @@ def wait_for(predicate, timeout: float, process: subprocess.Popen) -> None:
         time.sleep(0.02)
 
 
-def test_sigkill_mid_run_then_resume_in_a_new_process_equals_uninterrupted_run(tmp_path):
+def test_sigkill_during_a_save_keeps_the_last_checkpoint_and_a_new_process_resumes_exactly(tmp_path):
     total, n_envs, net = 400, 2, "kwta"
     path, out = tmp_path / "run.zip", tmp_path / "out.json"
     args = (path, total, out, "--net", net, "--n-envs", n_envs, "--save-freq", SAVE_FREQ)
-    process = run_driver(*args, "--sleep", 0.01)
+    process = run_driver(*args, "--hang-in-save", 3)  # the 3rd save hangs half written
     reference, ref_callbacks = train(tmp_path / "reference.zip", total, net, n_envs, SAVE_FREQ)  # while it starts
     expected = fingerprint(reference, ref_callbacks)
-    wait_for(lambda: path.exists() and checkpoint_timesteps(path) >= 2 * SAVE_FREQ * n_envs, 60, process)
+    wait_for(out.with_suffix(".hanging").exists, 120, process)
     process.send_signal(signal.SIGKILL)
     assert process.wait(10) == -signal.SIGKILL
-    killed_at = checkpoint_timesteps(path)
-    assert 0 < killed_at < total and not out.exists()
+    assert (tmp_path / ".run.zip.tmp-crash").exists() and not out.exists()
+    assert checkpoint_timesteps(path) == 2 * SAVE_FREQ * n_envs  # still the 2nd checkpoint, whole
 
     resume = run_driver(*args)
-    assert resume.wait(60) == 0
+    assert resume.wait(120) == 0
     assert json.loads(out.read_text()) == json.loads(json.dumps(expected))  # bitwise, across processes
-
-
-def test_sigkill_during_a_save_leaves_the_previous_checkpoint_whole(tmp_path):
-    path, out = tmp_path / "run.zip", tmp_path / "out.json"
-    process = run_driver(path, 1000, out, "--n-envs", 1, "--save-freq", SAVE_FREQ, "--hang-in-save", 3)
-    wait_for(out.with_suffix(".hanging").exists, 60, process)  # the 3rd save is half written
-    process.send_signal(signal.SIGKILL)
-    process.wait(10)
-    assert (tmp_path / ".run.zip.tmp-crash").exists()
-    assert checkpoint_timesteps(path) == 2 * SAVE_FREQ  # still the 2nd checkpoint, whole
-    callbacks = build_callbacks()
-    model = load_checkpoint(path, build_env(1), callbacks=ResumableCheckpointCallback(SAVE_FREQ, path, callbacks))
-    assert model.num_timesteps == 2 * SAVE_FREQ
-    model.learn(10, reset_num_timesteps=False)
 
 
 def test_a_failed_save_keeps_the_previous_checkpoint_and_leaves_no_temporary_file(tmp_path, monkeypatch):
@@ -314,10 +301,12 @@ def test_load_weights_refuses_a_policy_file_holding_objects(tmp_path):
 # --- the command line ---------------------------------------------------------------------
 
 
+CLI_ARGS = ["train", "--env", "puddle_world", "--net", "kwta", "-n", "4000", "--hyperparams", "n_envs:2",
+            "--eval-every", "10", "--n-test-episodes", "2", "--checkpoint-every", "100", "--no-eval", "--no-progress"]
+
+
 def cli_train(out: Path, *extra: str) -> subprocess.Popen:
-    command = [sys.executable, "-m", "sb3_kwta", "train", "--env", "puddle_world", "--net", "kwta", "-n", "4000",
-               "--hyperparams", "n_envs:2", "--eval-every", "10", "--n-test-episodes", "2",
-               "--checkpoint-every", "100", "--out", str(out), "--no-eval", "--no-progress", *extra]
+    command = [sys.executable, "-m", "sb3_kwta", *CLI_ARGS, "--out", str(out), *extra]
     return subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
@@ -328,7 +317,7 @@ def policy_tensors(model_zip: Path) -> dict[str, th.Tensor]:
 
 def test_cli_train_resumes_a_sigkilled_run_exactly(tmp_path):
     reference, run = tmp_path / "reference", tmp_path / "run"
-    uninterrupted, victim = cli_train(reference), cli_train(run)
+    victim = cli_train(run)
     ckpt = run / "checkpoint.zip"
     wait_for(lambda: ckpt.exists() and checkpoint_timesteps(ckpt) >= 400, 120, victim)
     victim.send_signal(signal.SIGKILL)
@@ -336,8 +325,8 @@ def test_cli_train_resumes_a_sigkilled_run_exactly(tmp_path):
     assert checkpoint_timesteps(ckpt) < 4000 and not (run / "summary.json").exists()
 
     resumed = cli_train(run, "--resume")
+    main(CLI_ARGS + ["--out", str(reference)])  # the uninterrupted run, in this process meanwhile
     assert resumed.wait(120) == 0, resumed.stderr.read()
-    assert uninterrupted.wait(120) == 0, uninterrupted.stderr.read()
     for name in ("episodes.csv", "test.csv"):
         assert (run / name).read_text() == (reference / name).read_text(), name
     a, b = policy_tensors(run / "model.zip"), policy_tensors(reference / "model.zip")
