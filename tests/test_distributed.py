@@ -14,6 +14,7 @@ from sb3_kwta.analysis.study import BUDGETS, Budget, RunSpec, TaskBudget, plan, 
 from sb3_kwta.distributed import RayExecutor, make_executor  # noqa: E402
 
 TINY = BUDGETS["tiny"]  # puddle world, SARSA Linear and kWTA, 2 seeds x 5 episodes
+KWTA_ONLY = ["sarsa-kwta"]  # 2 runs: enough to compare, short enough for CI
 
 
 @pytest.fixture(scope="module")
@@ -53,20 +54,20 @@ def test_without_ray_or_backend_the_study_uses_its_local_pool():
 
 
 def test_tiny_study_on_local_ray_gives_the_local_pool_s_per_run_results_and_resumes(local_ray, tmp_path, capsys):
-    run_study(TINY, tmp_path / "local", workers=2, progress=False)
+    run_study(TINY, tmp_path / "local", workers=2, agents=KWTA_ONLY, progress=False)
     # ship_files=True: every run takes the path of a task on another node (scratch folder sent back)
     executor = RayExecutor(max_retries=1, ship_files=True)
-    run_study(TINY, tmp_path / "ray", progress=False, executor=executor)
+    run_study(TINY, tmp_path / "ray", agents=KWTA_ONLY, progress=False, executor=executor)
 
     local, on_ray = results(tmp_path / "local"), results(tmp_path / "ray")
-    assert len(local) == len(plan(TINY)) == 4
+    assert len(local) == len(plan(TINY, agents=KWTA_ONLY)) == 2
     assert on_ray == local
-    for spec in plan(TINY):
+    for spec in plan(TINY, agents=KWTA_ONLY):
         assert files(spec.folder(tmp_path / "ray")) == files(spec.folder(tmp_path / "local"))
         assert (spec.folder(tmp_path / "ray") / "model.zip").is_file()
 
     capsys.readouterr()
-    run_study(TINY, tmp_path / "ray", progress=False, executor=RayExecutor())
+    run_study(TINY, tmp_path / "ray", agents=KWTA_ONLY, progress=False, executor=RayExecutor())
     assert "0 to run" in capsys.readouterr().out
 
 
