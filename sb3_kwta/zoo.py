@@ -5,14 +5,14 @@
 
     python -m sb3_kwta.zoo train --algo sarsa --env sb3_kwta/PuddleWorld-v0 -n 100000 -f logs
     python -m sb3_kwta.zoo enjoy --algo sarsa --env sb3_kwta/PuddleWorld-v0 -f logs
-    python -m sb3_kwta.zoo train --algo sarsa --env sb3_kwta/PuddleWorld-v0 -n 50000 \\
-        -optimize --n-trials 20 --storage sqlite:///logs/sarsa/optuna.db --study-name puddle
+    python -m sb3_kwta.zoo train --algo sarsa --env sb3_kwta/PuddleWorld-v0 -n 50000 -f logs \\
+        -optimize --n-trials 20 [--storage postgresql://user@host/db --study-name puddle]
 
-The zoo learns about a new algorithm through its tables (rl_zoo3's README, "How to
-add a new algorithm"): :func:`register` puts :class:`~sb3_kwta.SARSA` into
-``rl_zoo3.utils.ALGOS`` and its Optuna search space (:mod:`sb3_kwta.hyperparams_opt`)
-into ``HYPERPARAMS_SAMPLER``/``HYPERPARAMS_CONVERTER``, in place, so rl_zoo3's own
-``train``/``enjoy`` see it. Importing :mod:`sb3_kwta` registers the environments, so
+rl_zoo3 knows its algorithms only through module-level tables (see rl_zoo3 2.9's
+``train.py``, ``enjoy.py`` and ``exp_manager.py``): :func:`register` puts
+:class:`~sb3_kwta.SARSA` into ``rl_zoo3.utils.ALGOS`` and its Optuna search space
+(:mod:`sb3_kwta.hyperparams_opt`) into ``HYPERPARAMS_SAMPLER``/``HYPERPARAMS_CONVERTER``,
+in place, so rl_zoo3's own ``train``/``enjoy`` see it. Importing :mod:`sb3_kwta` registers the environments, so
 no ``--gym-packages`` is needed. Beyond that this module only fills in defaults,
 each of which an explicit argument overrides:
 
