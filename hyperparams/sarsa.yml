@@ -13,9 +13,9 @@
 # StopOnConvergence (mean |delta| below a threshold and the goal consistently
 # reached, or the episode cap), which ends `learn` long before.
 #
-# env_kwargs: the tasks' episode cap T (the environments' own defaults too). rl_zoo3
-# takes env kwargs from its `--env-kwargs` command-line option rather than from the
-# file; sb3-kwta reads them from the entry.
+# env_kwargs: the tasks' episode cap T (the environments' own defaults too). Both
+# rl_zoo3 (2.9) and sb3-kwta read them from the entry; rl_zoo3's `--env-kwargs`
+# option overrides them.
 
 sb3_kwta/PuddleWorld-v0:
   n_timesteps: 3528000            # 44,100 episodes x T = 80
