@@ -46,7 +46,7 @@ import torch as th
 import yaml
 
 import sb3_kwta  # noqa: F401  (registers the envs)
-from sb3_kwta import SARSA
+from sb3_kwta import SARSA, DivergenceError
 from sb3_kwta.envs.vec_env import make_vec_env
 
 HERE = Path(__file__).resolve().parent
@@ -259,15 +259,21 @@ def measure_speeds(configs, args) -> None:
             if config["kind"].startswith("bare"):
                 speed = bare_loop(config["kind"][5:], config["env_id"], config["net"], n, seed=rep)
             else:
-                if i not in models:
-                    models[i] = make_model(config["kind"], config["env_id"], config["net"], config["n_envs"])
-                    warm_up(models[i], config["kind"], max(200, n // 10))
-                speed = timed_learn(models[i], n)
+                try:
+                    if i not in models:
+                        models[i] = make_model(config["kind"], config["env_id"], config["net"], config["n_envs"])
+                        warm_up(models[i], config["kind"], max(200, n // 10))
+                    speed = timed_learn(models[i], n)
+                except DivergenceError as error:  # recorded, and a fresh model next repetition
+                    speed = float("nan")
+                    config.setdefault("errors", []).append(str(error))
+                    models.pop(i, None)
             config.setdefault("steps_per_s_reps", []).append(speed)
             print(f"rep {rep} {config['kind']:11s} {config['env_id']:24s} {config['net']:7s} "
                   f"n_envs={config['n_envs']:2d} {speed:9.0f} steps/s", flush=True)
     for config in configs:
-        config["steps_per_s"] = statistics.median(config["steps_per_s_reps"])
+        finite = [v for v in config["steps_per_s_reps"] if v == v]
+        config["steps_per_s"] = statistics.median(finite) if finite else float("nan")
         config["vec_steps_per_s"] = config["steps_per_s"] / config["n_envs"]  # VecEnv.step calls/s
 
 
@@ -454,7 +460,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--steps", type=int, default=5000, help="SARSA env steps per measurement (x4 for n_envs 16)")
     parser.add_argument("--dqn-steps", type=int, default=2000, help="DQN env steps per measurement")
     parser.add_argument("--bare-steps", type=int, default=5000, help="bare-loop steps per measurement")
-    parser.add_argument("--reps", type=int, default=5, help="repetitions (median reported)")
+    parser.add_argument("--reps", type=int, default=3, help="repetitions (median reported)")
     parser.add_argument("--memory-steps", type=int, default=2000, help="steps of each memory run")
     parser.add_argument("--torch-threads", type=int, default=1, help="torch.set_num_threads for the whole run")
     parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
