@@ -16,6 +16,13 @@ from gymnasium import spaces
 from torch import nn
 
 
+#: Code values below this are set to 0 (beyond ~9.6 bin widths from a centre). Neither they
+#: nor their products with TD errors can change a float32 weight or net input of the
+#: network's scale, but those products would be float32 subnormals, on which x86
+#: arithmetic is ~100x slower (measured: 15x for a whole SARSA step in puddle world).
+CODE_CUTOFF = np.float32(1e-20)
+
+
 class GaussianEncoder(nn.Module):
     """Population code of a ``Box`` observation; has no trainable parameters.
 
@@ -48,6 +55,8 @@ class GaussianEncoder(nn.Module):
         self.register_buffer("inv_two_sigma2", th.as_tensor(0.5 / np.concatenate(sigmas) ** 2, dtype=th.float32))
         self.register_buffer("var_index", th.as_tensor(var_index, dtype=th.long))
         self.n_inputs = int(var_index.size)
+        # numpy views of the buffers (shared memory) for encode_numpy's hot path
+        self._numpy = (self.var_index.numpy(), self.centres.numpy(), self.inv_two_sigma2.numpy())
 
     @classmethod
     def from_space(
@@ -77,7 +86,19 @@ class GaussianEncoder(nn.Module):
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
         x = obs.float()[..., self.var_index]
-        return th.exp(-((x - self.centres) ** 2) * self.inv_two_sigma2)
+        code = th.exp(-((x - self.centres) ** 2) * self.inv_two_sigma2)
+        return code.masked_fill_(code < CODE_CUTOFF, 0.0)
+
+    def encode_numpy(self, obs: np.ndarray) -> np.ndarray:
+        """:meth:`forward` for a numpy batch ``(batch, n_vars)``, in float32 (SARSA's fast path)."""
+        var_index, centres, inv_two_sigma2 = self._numpy
+        x = obs.astype(np.float32, copy=False).take(var_index, axis=1)  # C order: fast matmuls
+        x -= centres
+        x *= x
+        x *= -inv_two_sigma2
+        np.exp(x, out=x)
+        x[x < CODE_CUTOFF] = 0.0
+        return x
 
     def extra_repr(self) -> str:
         return f"n_bins={self.n_bins}, n_inputs={self.n_inputs}"

@@ -7,10 +7,14 @@ above and all others below a common threshold by subtracting one bias per sample
     h = sigmoid(eta - b - shunt),              (paper: gain 1, offset -1)
 
 so winners end above ``sigmoid(-shunt)`` (0.269 for shunt = 1) and losers below.
+
+:func:`kwta` works on torch tensors (autograd, SB3's DQN); :func:`kwta_numpy` is the
+same arithmetic on float32 numpy arrays for SARSA's closed-form fast path.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import torch as th
 from torch import nn
 
@@ -56,6 +60,34 @@ def kwta(
     h = th.sigmoid(eta - b - shunt)
     if zero_losers:
         h = h * (eta > b)
+    return h
+
+
+def sigmoid_numpy(z: np.ndarray) -> np.ndarray:
+    """Logistic sigmoid in place, as ``(tanh(z / 2) + 1) / 2`` (no overflow for large |z|)."""
+    z *= 0.5
+    np.tanh(z, out=z)
+    z += 1.0
+    z *= 0.5
+    return z
+
+
+def kwta_numpy(
+    eta: np.ndarray, k: int, q: float = 0.25, shunt: float = 1.0, zero_losers: bool = False
+) -> np.ndarray:
+    """:func:`kwta` for a numpy array of shape ``(batch, n_hidden)``.
+
+    Algorithm 2 needs only the k-th and (k+1)-th largest net inputs: one partial sort
+    (``np.partition``, O(n)) puts the (k+1)-th at index ``n - k - 1`` and the k larger
+    ones after it, so ``eta'_k`` is the smallest of those.
+    """
+    n = eta.shape[1]
+    top = np.partition(eta, n - k - 1, axis=1)
+    eta_k1, eta_k = top[:, n - k - 1 : n - k], top[:, n - k :].min(axis=1, keepdims=True)
+    b = eta_k - q * (eta_k - eta_k1)
+    h = sigmoid_numpy(eta - b - shunt)
+    if zero_losers:
+        h *= eta > b
     return h
 
 

@@ -23,7 +23,7 @@ from stable_baselines3.dqn.policies import DQNPolicy
 from torch import nn
 
 from sb3_kwta.encoding import GaussianEncoder
-from sb3_kwta.kwta import KWTA, check_kwta_args
+from sb3_kwta.kwta import KWTA, check_kwta_args, kwta_numpy, sigmoid_numpy
 
 NETS = ("linear", "regular", "kwta")
 
@@ -250,12 +250,6 @@ class KWTAPolicy(DQNPolicy):
         self.closed_form_net().td_update(numpy_cache, actions.cpu().numpy(), step.detach().cpu().numpy())
 
 
-# Gaussian codes far from a centre (beyond ~9.6 bin widths) are set to 0 below this value.
-# Neither they nor their products with errors can change a float32 weight or net input of
-# the network's scale (whose resolution is ~1e-9), but those products would land in
-# float32's subnormal range, where x86 arithmetic is ~100x slower (measured: 15x for a
-# whole SARSA step in puddle world).
-_CODE_CUTOFF = np.float32(1e-20)
 # Above this many weights the hidden layer's matrix products go through torch (MKL, one pass,
 # in place), below it numpy's call overhead is lower (benchmarks/throughput.py).
 _TORCH_MATMUL_MIN_WEIGHTS = 50_000
@@ -276,10 +270,7 @@ class ClosedFormNet:
         extractor, head = policy.extractor, policy.head
         if head.weight.device.type != "cpu":
             raise ValueError("the closed-form fast path runs on the CPU")
-        encoder = extractor.encoder
-        self.var_index = encoder.var_index.cpu().numpy()
-        self.centres = encoder.centres.cpu().numpy()
-        self.inv_two_sigma2 = encoder.inv_two_sigma2.cpu().numpy()
+        self.encode = extractor.encoder.encode_numpy
         self.w2, self.b2 = head.weight.detach().numpy(), head.bias.detach().numpy()
         self.w1 = self.b1 = None
         self.kwta: KWTA | None = None
@@ -291,16 +282,6 @@ class ClosedFormNet:
         self.n_actions = self.w2.shape[0]
         self._row_index = np.arange(1)
 
-    def encode(self, obs: np.ndarray) -> np.ndarray:
-        """Gaussian population code (:class:`GaussianEncoder`), values below ``_CODE_CUTOFF`` set to 0."""
-        x = obs.astype(np.float32, copy=False).take(self.var_index, axis=1)  # C order: fast matmuls
-        x -= self.centres
-        x *= x
-        x *= -self.inv_two_sigma2
-        np.exp(x, out=x)
-        x[x < _CODE_CUTOFF] = 0.0
-        return x
-
     def hidden(self, x: np.ndarray) -> np.ndarray:
         """Hidden activity: ``sigmoid(W1 x + b1)`` or ``KWTA(W1 x + b1)``."""
         if self.torch_matmul:
@@ -309,17 +290,8 @@ class ClosedFormNet:
             eta = x @ self.w1.T
             eta += self.b1
         if self.kwta is None:
-            return _sigmoid(eta)
-        k, n = self.kwta.k, eta.shape[1]
-        # Algorithm 2 needs only the k-th and (k+1)-th largest net inputs: one partial sort
-        # puts the (k+1)-th at n-k-1 and the k larger ones after it.
-        top = np.partition(eta, n - k - 1, axis=1)
-        eta_k1, eta_k = top[:, n - k - 1 : n - k], top[:, n - k :].min(axis=1, keepdims=True)
-        bias = eta_k - self.kwta.q * (eta_k - eta_k1)
-        h = _sigmoid(eta - bias - self.kwta.shunt)
-        if self.kwta.zero_losers:
-            h *= eta > bias
-        return h
+            return sigmoid_numpy(eta)
+        return kwta_numpy(eta, self.kwta.k, self.kwta.q, self.kwta.shunt, self.kwta.zero_losers)
 
     def q_values_with_cache(self, obs: np.ndarray) -> tuple[np.ndarray, HiddenCache]:
         """Q values of a batch of observations and the activity the update needs."""
@@ -355,12 +327,3 @@ class ClosedFormNet:
         if len(self._row_index) != n:
             self._row_index = np.arange(n)
         return self._row_index
-
-
-def _sigmoid(z: np.ndarray) -> np.ndarray:
-    """Logistic sigmoid in place, as ``(tanh(z / 2) + 1) / 2`` (no overflow for large |z|)."""
-    z *= 0.5
-    np.tanh(z, out=z)
-    z += 1.0
-    z *= 0.5
-    return z

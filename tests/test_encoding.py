@@ -68,3 +68,15 @@ def test_bad_n_bins_raises(n_bins):
 def test_empty_range_raises():
     with pytest.raises(ValueError, match="high"):
         GaussianEncoder([1.0], [1.0])
+
+
+def test_numpy_fast_path_equals_the_torch_encoder():
+    enc = GaussianEncoder([-1.2, -0.07], [0.5, 0.07], n_bins=60)
+    obs = np.random.default_rng(0).uniform([-1.2, -0.07], [0.5, 0.07], size=(9, 2)).astype(np.float32)
+    np.testing.assert_allclose(enc.encode_numpy(obs), enc(th.as_tensor(obs)).numpy(), rtol=1e-6)
+
+
+def test_far_tails_of_the_code_are_exactly_zero():
+    # 0.0 is 20 bin widths from the centre 1.0: exp(-200) is a float32 subnormal or 0
+    code = GaussianEncoder([0.0], [1.0], n_bins=20)(th.tensor([[0.0]]))[0]
+    assert code[-1].item() == 0.0 and code[1].item() > 0.5

@@ -2,10 +2,11 @@
 
 import math
 
+import numpy as np
 import pytest
 import torch as th
 
-from sb3_kwta.kwta import KWTA, kwta, kwta_bias
+from sb3_kwta.kwta import KWTA, kwta, kwta_bias, kwta_numpy
 
 SIGMOID_OFFSET = 1.0 / (1.0 + math.exp(1.0))  # sigmoid(-1): the winner/loser boundary
 
@@ -93,3 +94,11 @@ def test_module_matches_function_and_validates_k():
         KWTA(3, q=1.5)
     with pytest.raises(ValueError, match="k=4"):
         KWTA(4)(th.randn(2, 4))
+
+
+@pytest.mark.parametrize("zero_losers", [False, True])
+def test_numpy_fast_path_equals_the_torch_function(zero_losers):
+    eta = th.randn(16, 220, generator=th.Generator().manual_seed(7)) * 3
+    expected = kwta(eta, 22, q=0.3, shunt=1.0, zero_losers=zero_losers).numpy()
+    got = kwta_numpy(eta.numpy().copy(), 22, q=0.3, shunt=1.0, zero_losers=zero_losers)
+    np.testing.assert_allclose(got, expected, rtol=1e-5, atol=1e-6)
