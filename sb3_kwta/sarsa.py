@@ -129,8 +129,9 @@ class SARSA(BaseAlgorithm):
         self.exploration_rate = self.exploration_initial_eps
         if self.gradient == "closed_form" and not self._closed_form_available():
             raise ValueError(
-                "gradient='closed_form' needs a KWTAPolicy with plain SGD (no momentum, no weight decay); "
-                f"got policy {type(self.policy).__name__} with optimizer {type(self.policy.optimizer).__name__}"
+                "gradient='closed_form' needs a KWTAPolicy on the CPU with plain SGD (no momentum, no "
+                f"weight decay); got policy {type(self.policy).__name__} on {self.device} with optimizer "
+                f"{type(self.policy.optimizer).__name__} (use gradient='auto' or 'autograd')"
             )
 
     def _closed_form_available(self) -> bool:
