@@ -175,22 +175,32 @@ class AcrobotEnv(gym.Env):
     def accelerations(self, state, torque: float) -> tuple[float, float]:
         """(theta1'', theta2'') at ``state`` under ``torque`` on the second joint."""
         th1, th2, dth1, dth2 = (float(s) for s in state)
-        m1, m2 = self.LINK_MASS_1, self.LINK_MASS_2
-        l1, lc1, lc2 = self.LINK_LENGTH_1, self.LINK_COM_POS_1, self.LINK_COM_POS_2
-        I1, I2, g = self.LINK_MOI_1, self.LINK_MOI_2, self.GRAVITY
+        return self.equations_of_motion(th1, th2, dth1, dth2, torque, self.dynamics == "book")
 
-        d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * math.cos(th2)) + I1 + I2
-        d2 = m2 * (lc2**2 + l1 * lc2 * math.cos(th2)) + I2
-        phi2 = m2 * lc2 * g * math.cos(th1 + th2 - math.pi / 2)
+    @classmethod
+    def equations_of_motion(cls, th1, th2, dth1, dth2, torque, book: bool = False, cos=math.cos, sin=math.sin):
+        """The paper's (corrected) equations: (theta1'', theta2'').
+
+        Scalars with the default ``math`` functions, or arrays of states with
+        ``cos=np.cos, sin=np.sin`` (the vectorised env uses this very function).
+        ``book=True`` adds the Sutton & Barto book's ``- m2 l1 lc2 theta1'^2 sin(theta2)`` term.
+        """
+        m1, m2 = cls.LINK_MASS_1, cls.LINK_MASS_2
+        l1, lc1, lc2 = cls.LINK_LENGTH_1, cls.LINK_COM_POS_1, cls.LINK_COM_POS_2
+        I1, I2, g = cls.LINK_MOI_1, cls.LINK_MOI_2, cls.GRAVITY
+
+        d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * cos(th2)) + I1 + I2
+        d2 = m2 * (lc2**2 + l1 * lc2 * cos(th2)) + I2
+        phi2 = m2 * lc2 * g * cos(th1 + th2 - math.pi / 2)
         phi1 = (
-            -m2 * l1 * lc2 * dth2**2 * math.sin(th2)
-            - 2 * m2 * l1 * lc2 * dth2 * dth1 * math.sin(th2)
-            + (m1 * lc1 + m2 * l1) * g * math.cos(th1 - math.pi / 2)
+            -m2 * l1 * lc2 * dth2**2 * sin(th2)
+            - 2 * m2 * l1 * lc2 * dth2 * dth1 * sin(th2)
+            + (m1 * lc1 + m2 * l1) * g * cos(th1 - math.pi / 2)
             + phi2
         )
         numerator = torque + d2 / d1 * phi1 - phi2
-        if self.dynamics == "book":
-            numerator -= m2 * l1 * lc2 * dth1**2 * math.sin(th2)
+        if book:
+            numerator = numerator - m2 * l1 * lc2 * dth1**2 * sin(th2)
         ddth2 = numerator / (m2 * lc2**2 + I2 - d2**2 / d1)
         ddth1 = -(d2 * ddth2 + phi1) / d1
         return ddth1, ddth2

@@ -242,28 +242,10 @@ class AcrobotVecEnv(ArrayVecEnv):
         self.torques = np.array(AcrobotEnv.TORQUES)
 
     def accelerations(self, s: np.ndarray, torque: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`AcrobotEnv.accelerations`, term for term, on a batch of states."""
-        E = AcrobotEnv
-        th1, th2, dth1, dth2 = s[:, 0], s[:, 1], s[:, 2], s[:, 3]
-        m1, m2 = E.LINK_MASS_1, E.LINK_MASS_2
-        l1, lc1, lc2 = E.LINK_LENGTH_1, E.LINK_COM_POS_1, E.LINK_COM_POS_2
-        I1, I2, g = E.LINK_MOI_1, E.LINK_MOI_2, E.GRAVITY
-
-        d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * np.cos(th2)) + I1 + I2
-        d2 = m2 * (lc2**2 + l1 * lc2 * np.cos(th2)) + I2
-        phi2 = m2 * lc2 * g * np.cos(th1 + th2 - math.pi / 2)
-        phi1 = (
-            -m2 * l1 * lc2 * dth2**2 * np.sin(th2)
-            - 2 * m2 * l1 * lc2 * dth2 * dth1 * np.sin(th2)
-            + (m1 * lc1 + m2 * l1) * g * np.cos(th1 - math.pi / 2)
-            + phi2
+        """:meth:`AcrobotEnv.equations_of_motion` on a batch of states."""
+        return AcrobotEnv.equations_of_motion(
+            s[:, 0], s[:, 1], s[:, 2], s[:, 3], torque, self.dynamics == "book", cos=np.cos, sin=np.sin
         )
-        numerator = torque + d2 / d1 * phi1 - phi2
-        if self.dynamics == "book":
-            numerator = numerator - m2 * l1 * lc2 * dth1**2 * np.sin(th2)
-        ddth2 = numerator / (m2 * lc2**2 + I2 - d2**2 / d1)
-        ddth1 = -(d2 * ddth2 + phi1) / d1
-        return ddth1, ddth2
 
     def _derivative(self, s: np.ndarray, torque: np.ndarray) -> np.ndarray:
         ddth1, ddth2 = self.accelerations(s, torque)
