@@ -109,9 +109,10 @@ BUDGETS: dict[str, Budget] = {
     "full": Budget(
         "full",
         "the paper's study: 3 tasks x 5 agents x 20 seeds, the paper's caps (44,100 / 200,000 / 200,000 "
-        "episodes) and stopping rules, DQN at the zoo's n_timesteps. At the measured ~1,000 SARSA steps/s "
-        "per core (220 hidden units; far slower with 2604 and 8400) a puddle-world run takes up to ~1 h, a "
-        "mountain-car or acrobot run that hits the cap days: weeks on 2 cores",
+        "episodes) and stopping rules, DQN at the zoo's n_timesteps. At the measured SARSA-kWTA speeds "
+        "(benchmarks/README.md: ~14,000 / 3,500 / 1,500 steps/s per core) a puddle-world run takes at most "
+        "~5 min, a mountain-car or acrobot run that reaches the 200,000-episode cap hours to days: "
+        "days to weeks on 2 cores",
         {
             "puddle_world": TaskBudget(tuple(AGENTS), seeds=20),
             "mountain_car": TaskBudget(tuple(AGENTS), seeds=20),
