@@ -22,18 +22,28 @@ policy first succeeds from >= 99 % of the grid starts outside the puddles
 (:func:`sb3_kwta.analysis.evaluation.evaluate_puddle_world`), checked every 1000
 episodes, for SARSA-kWTA (with the paper's epsilon schedule) and DQN, median over seeds.
 
+Targets (issue 5): SARSA n_envs=1 >= 5x DQN's steps/s on every task; >= 0.5x the bare
+loop; n_envs=16 >= 6x the agent-steps/s of n_envs=1 in puddle world. For every SARSA
+configuration that misses the bare-loop target, ``learn()`` is profiled (cProfile) and
+its time split into the environment step, the forward pass, the update, the
+epsilon-greedy draws, the callback hand-off and the loop's own code: the JSON's
+``targets`` and ``profiles`` sections.
+
 Writes ``benchmarks/results/throughput.json`` and the table in ``benchmarks/README.md``.
 
     python benchmarks/throughput.py            # full run
     python benchmarks/throughput.py --quick    # a few minutes
+    python benchmarks/throughput.py --targets-only   # re-profile the misses of the existing JSON
 """
 
 from __future__ import annotations
 
 import argparse
+import cProfile
 import json
 import os
 import platform
+import pstats
 import statistics
 import subprocess
 import sys
@@ -402,6 +412,83 @@ def ratios(configs) -> list[dict[str, Any]]:
     return rows
 
 
+TARGETS = (
+    # (ratio key, threshold, tasks it applies to, what it says)
+    ("sarsa_over_dqn", 5.0, None, "SARSA (n_envs=1) >= 5x DQN's steps/s"),
+    ("sarsa_over_bare", 0.5, None, "SARSA (n_envs=1) >= 0.5x the bare loop"),
+    ("agent_steps_16_over_1", 6.0, ("sb3_kwta/PuddleWorld-v0",), "n_envs=16 >= 6x the agent-steps/s of n_envs=1"),
+)
+
+#: Where learn()'s time goes: cumulative time of these functions (by name), the rest is the loop itself.
+PROFILE_PARTS = {
+    "env step (VecEnv.step: dynamics, infos, episode stats)": ("step",),
+    "forward pass (encode, hidden layer, Q head)": ("q_values_with_cache",),
+    "weight update (closed form)": ("td_update",),
+    "epsilon-greedy draws": ("_epsilon_greedy",),
+    "callback hand-off (locals(), on_step)": ("update_locals", "on_step"),
+    "episode-end bookkeeping (info buffer, logs)": ("_update_info_buffer", "dump_logs"),
+}
+
+
+def check_targets(ratio_rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    rows = []
+    for key, threshold, tasks, text in TARGETS:
+        for r in ratio_rows:
+            if tasks is None or r["env_id"] in tasks:
+                rows.append(dict(target=text, env_id=r["env_id"], net=r["net"], ratio=r[key],
+                                 threshold=threshold, met=bool(r[key] >= threshold)))
+    return rows
+
+
+def profile_learn(env_id: str, net: str, n_steps: int) -> dict[str, Any]:
+    """Split ``SARSA.learn(n_steps)`` (n_envs=1) into :data:`PROFILE_PARTS` with cProfile."""
+    model = make_model("sarsa", env_id, net, 1)
+    warm_up(model, "sarsa", max(200, n_steps // 10))
+    profiler = cProfile.Profile()
+    profiler.enable()
+    model.learn(n_steps, reset_num_timesteps=False)
+    profiler.disable()
+    stats = pstats.Stats(profiler).stats  # (file, line, name) -> (cc, nc, tottime, cumtime, callers)
+
+    def cumulative(names: tuple[str, ...], called_from_learn: bool = True) -> float:
+        total = 0.0
+        for (_, _, name), (_, _, _, cum, callers) in stats.items():
+            if name in names and (not called_from_learn or any(c[2] == "learn" for c in callers)):
+                total += cum
+        return total
+
+    learn = cumulative(("learn",), called_from_learn=False)
+    parts = {part: cumulative(names) / learn for part, names in PROFILE_PARTS.items()}
+    parts["the loop's own code (TD error, finite check, episode sums)"] = 1.0 - sum(parts.values())
+    return dict(env_id=env_id, net=net, n_steps=n_steps, profiled_seconds=learn,
+                shares={k: round(v, 3) for k, v in parts.items()},
+                note="cProfile adds a similar cost to every Python call, so shares are indicative")
+
+
+def explain(profile: dict[str, Any]) -> str:
+    shares = profile["shares"]
+    arithmetic = sum(v for k, v in shares.items() if k.startswith(("forward", "weight")))
+    others = ", ".join(f"{k.split(' (')[0]} {v:.0%}" for k, v in shares.items() if not k.startswith(("forward", "weight")))
+    return (f"forward pass + update {arithmetic:.0%} of learn(); {others}. The bare loop runs on pre-drawn "
+            "observations, so the environment's own dynamics and SB3's VecEnv/info/callback contract are "
+            "what it does not pay")
+
+
+def add_targets_and_profiles(result: dict[str, Any], profile_steps: int) -> None:
+    result["targets"] = check_targets(result["ratios"])
+    missed = [t for t in result["targets"] if not t["met"] and "bare" in t["target"]]
+    result["profiles"] = []
+    for t in missed:
+        prof = profile_learn(t["env_id"], t["net"], profile_steps)
+        prof["explanation"] = explain(prof)
+        t["explanation"] = prof["explanation"]
+        result["profiles"].append(prof)
+        print(f"profile {t['env_id']} {t['net']}: {prof['explanation']}", flush=True)
+    for t in result["targets"]:
+        if not t["met"] and "explanation" not in t:
+            t["explanation"] = "not profiled: see benchmarks/README.md"
+
+
 def machine(threads: int) -> dict[str, Any]:
     return dict(
         platform=platform.platform(), processor=platform.processor() or platform.machine(),
@@ -441,6 +528,13 @@ def write_readme(result: dict[str, Any], path: Path) -> None:
             f"| {fmt(dqn['steps_per_s'])} | {row['sarsa_over_dqn']:.1f} | {row['sarsa_over_bare']:.2f} "
             f"| {row['agent_steps_16_over_1']:.1f} | {mem} |"
         )
+    if result.get("targets"):
+        lines += ["", "Targets (ratios measured in this one run):", "",
+                  "| target | task | net | ratio | met | where the time goes (cProfile of learn(), n_envs=1) |",
+                  "|---|---|---|---|---|---|"]
+        for t in result["targets"]:
+            lines.append(f"| {t['target']} | {t['env_id'].split('/')[1]} | {t['net']} | {t['ratio']:.2f} "
+                         f"| {'yes' if t['met'] else '**no**'} | {t.get('explanation', '')} |")
     solve = result.get("time_to_solve")
     if solve:
         lines += ["", "Time to solve puddle world (greedy success >= 99 % of the non-puddle grid starts, "
@@ -472,6 +566,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--quick", action="store_true", help="small N, 3 reps, 1 solve seed with a small budget")
     parser.add_argument("--out", type=Path, default=HERE / "results" / "throughput.json")
     parser.add_argument("--readme", type=Path, default=HERE / "README.md")
+    parser.add_argument("--profile-steps", type=int, default=20000, help="steps of each profiled learn()")
+    parser.add_argument("--targets-only", action="store_true",
+                        help="keep the measurements of --out; only recheck the targets and re-profile the misses")
     parser.add_argument("--_memory-child", dest="memory_child", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
 
@@ -483,6 +580,14 @@ def main(argv: list[str] | None = None) -> None:
         args.memory_steps, args.solve_seeds = 500, 1
         args.solve_max_episodes, args.solve_max_seconds = 3000, 60.0
     th.set_num_threads(args.torch_threads)
+    if args.targets_only:
+        result = json.loads(args.out.read_text())
+        add_targets_and_profiles(result, args.profile_steps)
+        result["profiles_load_average"] = os.getloadavg()
+        args.out.write_text(json.dumps(result, indent=1, default=str) + "\n")
+        write_readme(result, args.readme)
+        print(f"wrote {args.out} and {args.readme}")
+        return
     command = "python benchmarks/throughput.py " + " ".join(sys.argv[1:] if argv is None else argv)
     result: dict[str, Any] = dict(command=command.strip(), machine=machine(args.torch_threads),
                                   dqn_settings={e: dqn_settings(e) for e in args.tasks})
@@ -496,6 +601,7 @@ def main(argv: list[str] | None = None) -> None:
         "one subprocess per configuration: peak RSS (VmHWM, reset after the imports via /proc/self/clear_refs) "
         "minus RSS after the imports, over model construction and a --memory-steps run"
     )
+    add_targets_and_profiles(result, args.profile_steps)
     if not args.no_solve:
         result["time_to_solve"] = measure_time_to_solve(args)
     result["machine"]["load_average_at_end"] = os.getloadavg()
