@@ -24,8 +24,7 @@ from pathlib import Path
 def _demo(args: argparse.Namespace) -> None:
     from sb3_kwta.demo import main as demo
 
-    for path in demo(out_dir=args.out):
-        print(f"saved {path}")
+    demo(out_dir=args.out)  # prints each saved picture
 
 
 def _train(args: argparse.Namespace) -> None:
