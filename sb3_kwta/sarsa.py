@@ -9,6 +9,7 @@ import time
 from collections import deque
 from typing import Any, ClassVar, TypeVar
 
+import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
@@ -18,6 +19,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import LinearSchedule, safe_mean, update_learning_rate
 
+from sb3_kwta.envs.vec_env import as_array_vec_env
 from sb3_kwta.policies import ClosedFormNet, KWTAPolicy
 
 SelfSARSA = TypeVar("SelfSARSA", bound="SARSA")
@@ -133,6 +135,14 @@ class SARSA(BaseAlgorithm):
                 f"weight decay); got policy {type(self.policy).__name__} on {self.device} with optimizer "
                 f"{type(self.policy.optimizer).__name__} (use gradient='auto' or 'autograd')"
             )
+
+    @staticmethod
+    def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True):
+        """SB3's wrapping, except that a single env of the three tasks (bare or straight from
+        ``gymnasium.make``) is stepped by its array VecEnv, which gives the same transitions and
+        Monitor's episode info at a fraction of the per-step cost (:mod:`sb3_kwta.envs.vec_env`)."""
+        fast = as_array_vec_env(env) if isinstance(env, gym.Env) and monitor_wrapper else None
+        return fast if fast is not None else BaseAlgorithm._wrap_env(env, verbose, monitor_wrapper)
 
     def _closed_form_available(self) -> bool:
         return (

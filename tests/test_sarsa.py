@@ -299,3 +299,31 @@ def test_closed_form_net_arrays_are_the_policys_parameters():
     net.b2[1] = 7.0
     assert model.policy.extractor.hidden.weight[0, 0].item() == pytest.approx(net.w1[0, 0])
     assert model.policy.head.bias[1].item() == 7.0
+
+
+def test_a_task_env_from_gymnasium_make_is_stepped_by_its_array_vec_env_with_identical_learning():
+    import gymnasium as gym
+    from stable_baselines3.common.monitor import Monitor
+
+    from sb3_kwta.envs.vec_env import ArrayVecEnv
+
+    fast = SARSA("KWTAPolicy", gym.make("sb3_kwta/MountainCar-v0", max_steps=50), seed=4,
+                 policy_kwargs=dict(net="kwta", n_hidden=40, n_bins=10))
+    sb3_stack = DummyVecEnv([lambda: Monitor(gym.make("sb3_kwta/MountainCar-v0", max_steps=50))])
+    reference = SARSA("KWTAPolicy", sb3_stack, seed=4, policy_kwargs=dict(net="kwta", n_hidden=40, n_bins=10))
+    assert isinstance(fast.env, ArrayVecEnv) and not isinstance(reference.env, ArrayVecEnv)
+    fast.learn(600)
+    reference.learn(600)
+    for p, r in zip(fast.policy.q_net.parameters(), reference.policy.q_net.parameters()):
+        assert th.equal(p, r)
+    assert [ep["r"] for ep in fast.ep_info_buffer] == [ep["r"] for ep in reference.ep_info_buffer]
+
+
+def test_a_user_wrapper_keeps_sb3_s_own_env_stack():
+    import gymnasium as gym
+
+    from sb3_kwta.envs.vec_env import ArrayVecEnv
+
+    wrapped = gym.wrappers.TransformReward(gym.make("sb3_kwta/PuddleWorld-v0"), lambda r: 2 * r)
+    model = SARSA("KWTAPolicy", wrapped, seed=0, policy_kwargs=dict(net="linear"))
+    assert not isinstance(model.env, ArrayVecEnv)

@@ -313,6 +313,25 @@ VEC_ENVS: dict[str, type[ArrayVecEnv]] = {
 }
 
 
+#: Gymnasium wrappers that ``gymnasium.make`` adds and that only check API use.
+_CHECK_WRAPPERS = (gym.wrappers.OrderEnforcing, gym.wrappers.PassiveEnvChecker)
+
+
+def as_array_vec_env(env: gym.Env) -> ArrayVecEnv | None:
+    """The array VecEnv of a single task env, bare or as ``gymnasium.make`` returns it.
+
+    ``None`` for anything else: another env, a noisy puddle world, or an env with any wrapper
+    beyond make()'s API checks (a user's wrapper must keep running, so SB3's own stack is used).
+    """
+    inner = env
+    while isinstance(inner, _CHECK_WRAPPERS):
+        inner = inner.env
+    vec_class = next((c for c in VEC_ENVS.values() if type(inner) is c.env_class), None)
+    if vec_class is None or getattr(inner, "noise_std", 0.0) != 0.0:
+        return None
+    return vec_class([lambda: inner])
+
+
 def make_vec_env(
     env_id: str,
     n_envs: int = 1,
