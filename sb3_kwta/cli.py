@@ -105,7 +105,8 @@ def _reproduce(args: argparse.Namespace) -> None:
         executor = make_executor(args.backend, args.ray_address, workers=args.workers)
         run_study(budget, out, workers=args.workers, seeds=args.seeds, tasks=args.tasks, agents=args.agents,
                   progress=not args.no_progress, executor=executor)
-    command = "python -m sb3_kwta " + " ".join(shlex.quote(a) for a in (args.argv or []))
+    # the command that runs the study (a --report-only rebuild shows the study's own command)
+    command = "python -m sb3_kwta " + " ".join(shlex.quote(a) for a in (args.argv or []) if a != "--report-only")
     report = summarize(out, command=command)
     print(f"report: {report}")
     print(report.read_text().split("\n## ", 1)[-1][:3000])

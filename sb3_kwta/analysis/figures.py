@@ -153,7 +153,7 @@ def mse_bar_chart(table: pd.DataFrame, path: str | Path, paper: dict[str, float]
 def mountain_car_figure(runs: dict[str, Path], path: str | Path, resolution: int = 61) -> Path:
     """3 x 3: value map max_a Q over (x, v); training TD error and steps; test TD error and steps."""
     nets = list(runs)
-    fig, axes = plt.subplots(3, len(nets), figsize=(4.6 * len(nets), 11), squeeze=False)
+    fig, axes = plt.subplots(3, len(nets), figsize=(4.6 * len(nets), 11), squeeze=False, layout="constrained")
     for col, net in enumerate(nets):
         run = Path(runs[net])
         ax = axes[0, col]
@@ -187,7 +187,7 @@ def _test_curves(ax, run: Path) -> None:
 def acrobot_figure(runs: dict[str, Path], path: str | Path) -> Path:
     """2 x 3: training curves (TD error, steps) and test curves per network."""
     nets = list(runs)
-    fig, axes = plt.subplots(2, len(nets), figsize=(4.6 * len(nets), 7.5), squeeze=False)
+    fig, axes = plt.subplots(2, len(nets), figsize=(4.6 * len(nets), 7.5), squeeze=False, layout="constrained")
     for col, net in enumerate(nets):
         run = Path(runs[net])
         _td_and_steps(axes[0, col], _episodes(run))
