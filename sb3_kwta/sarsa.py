@@ -20,7 +20,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import LinearSchedule, safe_mean, update_learning_rate
 
 from sb3_kwta.envs.vec_env import as_array_vec_env
-from sb3_kwta.policies import ClosedFormNet, KWTAPolicy
+from sb3_kwta.policies import ClosedFormNet, HiddenCache, KWTAPolicy
 
 SelfSARSA = TypeVar("SelfSARSA", bound="SARSA")
 
@@ -59,6 +59,10 @@ class SARSA(BaseAlgorithm):
     :param gradient: ``"closed_form"`` (the network's gradient written out, fast),
         ``"autograd"`` (loss ``-delta q(s, a)`` through the policy's optimizer) or
         ``"auto"``: closed form whenever the optimizer is plain SGD
+    :param carry_forward: ``False`` (default): ``q(s, a)`` and ``grad q(s, a)`` come from a pass
+        at the current weights. ``True``: the authors' Matlab loop, which carries ``q(s', .)``
+        and the hidden activity of ``s'`` from the pass before an update into the next step's
+        TD error and gradient (one pass per step, one update old). Needs the closed form.
     :param stats_window_size: episodes averaged for the rollout logs
     :param policy_kwargs: arguments of the policy (``net``, ``n_hidden``, ``k``, ...)
     :param tensorboard_log: folder for TensorBoard logs (None: none)
@@ -82,6 +86,7 @@ class SARSA(BaseAlgorithm):
         exploration_final_eps: float = 0.0001,
         exploration_fraction: float = 0.5,
         gradient: str = "auto",
+        carry_forward: bool = False,
         stats_window_size: int = 100,
         policy_kwargs: dict[str, Any] | None = None,
         tensorboard_log: str | None = None,
@@ -111,6 +116,8 @@ class SARSA(BaseAlgorithm):
         self.exploration_fraction = exploration_fraction
         self.exploration_rate = exploration_initial_eps
         self.gradient = gradient
+        self.carry_forward = bool(carry_forward)
+        self._carried: tuple[np.ndarray, HiddenCache] | None = None  # carry_forward: q(s, .) and its activity
         self._n_updates = 0
         self._last_actions: np.ndarray | None = None
         if _init_setup_model:
@@ -134,6 +141,11 @@ class SARSA(BaseAlgorithm):
                 "gradient='closed_form' needs a KWTAPolicy on the CPU with plain SGD (no momentum, no "
                 f"weight decay); got policy {type(self.policy).__name__} on {self.device} with optimizer "
                 f"{type(self.policy.optimizer).__name__} (use gradient='auto' or 'autograd')"
+            )
+        if self.carry_forward and (self.gradient == "autograd" or not self._closed_form_available()):
+            raise ValueError(
+                "carry_forward=True needs the closed-form update (gradient='auto' or 'closed_form' with a "
+                "KWTAPolicy on the CPU and plain SGD)"
             )
 
     @staticmethod
@@ -201,6 +213,7 @@ class SARSA(BaseAlgorithm):
         net = self.policy.closed_form_net() if use_closed_form else None
         if need_first_actions:
             self._last_actions = self._epsilon_greedy(self._q_values(self._last_obs, net))
+            self._carried = None
 
         callback.on_training_start(locals(), globals())
         env_index = np.arange(n_envs)
@@ -222,13 +235,17 @@ class SARSA(BaseAlgorithm):
                     terminated[i] = not infos[i].get("TimeLimit.truncated", False)
 
             lr = self.lr_schedule(self._current_progress_remaining)
-            obs_both = np.concatenate([obs, next_obs])
-            if net is not None:
-                q_np, cache = net.q_values_with_cache(obs_both)
+            if self._carried is not None:  # carry_forward: the authors' loop, one pass per step
+                (q_s, cache), (q_next, next_cache) = self._carried, net.q_values_with_cache(next_obs)
+                q_np = q_next
+            elif net is not None:
+                q_np, cache = net.q_values_with_cache(np.concatenate([obs, next_obs]))
+                q_s, q_next = q_np[:n_envs], q_np[n_envs:]
+                next_cache = HiddenCache(*(None if a is None else a[n_envs:] for a in cache))
             else:
-                q_both = self.policy.q_net(th.as_tensor(obs_both, device=self.device))
+                q_both = self.policy.q_net(th.as_tensor(np.concatenate([obs, next_obs]), device=self.device))
                 q_np = q_both.detach().cpu().numpy()
-            q_s, q_next = q_np[:n_envs], q_np[n_envs:]
+                q_s, q_next = q_np[:n_envs], q_np[n_envs:]
 
             next_actions = self._epsilon_greedy(q_next)  # a' chosen before the update
             td_errors = rewards + self.gamma * (~terminated) * q_next[env_index, next_actions] - q_s[env_index, actions]
@@ -254,7 +271,15 @@ class SARSA(BaseAlgorithm):
                 # Algorithm 1, "initialize s; choose a": the first action of a new episode is
                 # drawn at the reset observation with the weights as they are now.
                 done_idx = np.flatnonzero(dones)
-                next_actions[done_idx] = self._epsilon_greedy(self._q_values(new_obs[done_idx], net))
+                if self.carry_forward:  # the new episode's s: its pass at the updated weights is carried
+                    q_reset, reset_cache = net.q_values_with_cache(new_obs[done_idx])
+                    q_next[done_idx] = q_reset
+                    for carried, fresh in zip(next_cache, reset_cache):
+                        if carried is not None:
+                            carried[done_idx] = fresh
+                else:
+                    q_reset = self._q_values(new_obs[done_idx], net)
+                next_actions[done_idx] = self._epsilon_greedy(q_reset)
                 for i in done_idx:
                     mean_abs_td = float(self._ep_abs_td_sum[i] / self._ep_steps[i])
                     infos[i]["td_error"] = mean_abs_td
@@ -262,6 +287,8 @@ class SARSA(BaseAlgorithm):
                     self._ep_abs_td_sum[i], self._ep_steps[i] = 0.0, 0
                 self._update_info_buffer(infos, dones)
             self._last_obs, self._last_actions = new_obs, next_actions
+            if self.carry_forward:
+                self._carried = (q_next, next_cache)
 
             if self.exploration_schedule is not None:
                 self.exploration_rate = float(self.exploration_schedule(self._current_progress_remaining))

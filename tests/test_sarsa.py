@@ -327,3 +327,42 @@ def test_a_user_wrapper_keeps_sb3_s_own_env_stack():
     wrapped = gym.wrappers.TransformReward(gym.make("sb3_kwta/PuddleWorld-v0"), lambda r: 2 * r)
     model = SARSA("KWTAPolicy", wrapped, seed=0, policy_kwargs=dict(net="linear"))
     assert not isinstance(model.env, ArrayVecEnv)
+
+
+def test_carry_forward_uses_the_pass_before_the_last_update_as_the_authors_loop():
+    model = linear_sarsa(ChainEnv(n=6, start=0), carry_forward=True)
+    set_weights(model, W0, B0)
+    model.learn(2)
+    # step 1 (s=0 -> 0.2) as without carrying; step 2 (s=0.2 -> 0.4) uses q(0.2, a) of the
+    # pass made at W0, before step 1's update, and that pass's input code
+    w1, b1 = W0.copy(), B0.copy()
+    delta1 = -1.0 + GAMMA * q(W0, B0, 0.2)[1] - q(W0, B0, 0.0)[1]
+    w1[1] += ALPHA * delta1 * code(0.0)
+    b1[1] += ALPHA * delta1
+    delta2 = -1.0 + GAMMA * q(w1, b1, 0.4)[1] - q(W0, B0, 0.2)[1]
+    w2, b2 = w1.copy(), b1.copy()
+    w2[1] += ALPHA * delta2 * code(0.2)
+    b2[1] += ALPHA * delta2
+    np.testing.assert_allclose(weights(model)[0], w2, rtol=1e-5)
+    np.testing.assert_allclose(weights(model)[1], b2, rtol=1e-5)
+
+    fresh = linear_sarsa(ChainEnv(n=6, start=0))
+    set_weights(fresh, W0, B0)
+    fresh.learn(2)
+    assert not np.allclose(weights(fresh)[1], b2, rtol=1e-7)
+
+
+@pytest.mark.parametrize("net", ["regular", "kwta"])
+def test_carry_forward_learns_and_survives_episode_ends_and_save_load(net, tmp_path):
+    venv = DummyVecEnv([lambda: ChainEnv(n=6, start=None, max_steps=8)] * 3)
+    model = SARSA("KWTAPolicy", venv, carry_forward=True, seed=0, learning_rate=0.05,
+                  policy_kwargs=dict(net=net, n_hidden=30, n_bins=5))
+    model.learn(600)
+    assert model._carried is not None and model._episode_num > 10
+    model.save(tmp_path / "m.zip")
+    assert SARSA.load(tmp_path / "m.zip").carry_forward
+
+
+def test_carry_forward_needs_the_closed_form():
+    with pytest.raises(ValueError, match="carry_forward"):
+        SARSA("KWTAPolicy", ChainEnv(), carry_forward=True, gradient="autograd")
