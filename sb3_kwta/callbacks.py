@@ -96,8 +96,8 @@ def one_step_td_error(
     :param infos: the step's info dicts
     :param gamma: discount factor
     :param next_q_net: network evaluating ``s'``; defaults to ``policy.q_net``
-    :param vec_normalize_env: the training env's ``VecNormalize``, if any, to normalise
-        terminal observations as the network saw the others
+    :param vec_normalize_env: unused (kept for compatibility): ``VecNormalize`` already
+        normalises the terminal observations it puts into the infos
     :return: the TD error per env, float array of shape ``(n_envs,)``
     """
     next_obs = np.array(new_obs, copy=True)
@@ -106,8 +106,7 @@ def one_step_td_error(
         terminated[i] = not infos[i].get("TimeLimit.truncated", False)
         terminal_obs = infos[i].get("terminal_observation")
         if terminal_obs is not None:
-            if vec_normalize_env is not None:
-                terminal_obs = vec_normalize_env.normalize_obs(terminal_obs)
+            # VecNormalize already normalises infos["terminal_observation"] in its step_wait
             next_obs[i] = terminal_obs
     q_net = policy.q_net
     next_q_net = q_net if next_q_net is None else next_q_net
@@ -159,10 +158,11 @@ class EpisodeStatsCallback(BaseCallback):
         self.episode_length: np.ndarray | None = None
 
     def _init_callback(self) -> None:
-        self._reset_episode_sums(int(self.model.n_envs))
+        # a learn() that starts at step 0 also resets the envs: no episode is under way
+        self._reset_episode_sums(int(self.model.n_envs), fresh=self.model.num_timesteps == 0)
 
-    def _reset_episode_sums(self, n_envs: int) -> None:
-        if self.episode_length is None or len(self.episode_length) != n_envs:
+    def _reset_episode_sums(self, n_envs: int, fresh: bool = False) -> None:
+        if fresh or self.episode_length is None or len(self.episode_length) != n_envs:
             self.episode_abs_td_sum = np.zeros(n_envs, dtype=np.float64)
             self.episode_length = np.zeros(n_envs, dtype=np.int64)
 

@@ -46,6 +46,10 @@ class SARSA(BaseAlgorithm):
     ``n_envs > 1`` the errors of all envs of one step form one update (their sum).
     Both Q values of a step come from one forward pass at the current weights.
 
+    Epsilon: callbacks run after each step's update (SB3's order), so an epsilon a callback
+    changes at an episode's end applies from the second action of the next episode on (the
+    first one is drawn at the reset state within the step, before the callback runs).
+
     :param policy: ``"KWTAPolicy"`` (alias ``"MlpPolicy"``) or a policy class
     :param env: the environment (a Gymnasium env, its registered id, or a VecEnv)
     :param learning_rate: alpha, a float or a schedule of the remaining progress
@@ -127,15 +131,17 @@ class SARSA(BaseAlgorithm):
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         # The algorithm's own generator drives every epsilon-greedy draw; it is saved with
-        # the model, so a resumed run draws what an uninterrupted one would have.
-        self._rng = np.random.default_rng(self.seed)
+        # the model, so a resumed run draws what an uninterrupted one would have. (``load``
+        # restores the saved attributes before calling _setup_model: keep them.)
+        if "_rng" not in self.__dict__:
+            self._rng = np.random.default_rng(self.seed)
         self.policy = self.policy_class(
             self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
         ).to(self.device)
-        self.exploration_schedule = LinearSchedule(
-            self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction
-        )
-        self.exploration_rate = self.exploration_initial_eps
+        if "exploration_schedule" not in self.__dict__:  # a loaded model keeps its (callback's) schedule
+            self.exploration_schedule = LinearSchedule(
+                self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction
+            )
         if self.gradient == "closed_form" and not self._closed_form_available():
             raise ValueError(
                 "gradient='closed_form' needs a KWTAPolicy on the CPU with plain SGD (no momentum, no "
@@ -203,7 +209,7 @@ class SARSA(BaseAlgorithm):
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
         if reset_num_timesteps or not hasattr(self, "_ep_abs_td_sum"):
-            self._reset_episode_stats()
+            self._reset_episode_stats(keep_td_window=not reset_num_timesteps)
         assert self.env is not None
         n_envs = self.env.num_envs
         use_closed_form = self.gradient == "closed_form" or (
@@ -211,11 +217,10 @@ class SARSA(BaseAlgorithm):
         )
         # numpy views of the parameters: the closed-form step without torch's per-op overhead
         net = self.policy.closed_form_net() if use_closed_form else None
+        callback.on_training_start(locals(), globals())  # the paper's epsilon callbacks set epsilon here
         if need_first_actions:
             self._last_actions = self._epsilon_greedy(self._q_values(self._last_obs, net))
             self._carried = None
-
-        callback.on_training_start(locals(), globals())
         env_index = np.arange(n_envs)
         not_terminated = np.zeros(n_envs, dtype=bool)
         while self.num_timesteps < total_timesteps:
@@ -305,11 +310,15 @@ class SARSA(BaseAlgorithm):
         callback.on_training_end()
         return self
 
-    def _reset_episode_stats(self) -> None:
+    def _reset_episode_stats(self, keep_td_window: bool = False) -> None:
+        """Zero the per-env episode sums; start a new ``train/td_error`` window unless kept
+        (a loaded model continuing with ``reset_num_timesteps=False`` keeps it, as SB3 keeps
+        ``ep_info_buffer``)."""
         n_envs = self.env.num_envs if self.env is not None else 1
         self._ep_abs_td_sum = np.zeros(n_envs)
         self._ep_steps = np.zeros(n_envs, dtype=np.int64)
-        self.ep_td_error_buffer: deque[float] = deque(maxlen=self._stats_window_size)
+        if not (keep_td_window and hasattr(self, "ep_td_error_buffer")):
+            self.ep_td_error_buffer: deque[float] = deque(maxlen=self._stats_window_size)
 
     def _raise_divergence(self, td_errors: np.ndarray, q_values: np.ndarray, lr: float) -> None:
         bad = td_errors[~np.isfinite(td_errors)][0]

@@ -366,3 +366,16 @@ def test_carry_forward_learns_and_survives_episode_ends_and_save_load(net, tmp_p
 def test_carry_forward_needs_the_closed_form():
     with pytest.raises(ValueError, match="carry_forward"):
         SARSA("KWTAPolicy", ChainEnv(), carry_forward=True, gradient="autograd")
+
+
+def test_load_keeps_the_exploration_rate_schedule_and_random_generator(tmp_path):
+    from sb3_kwta.callbacks import set_exploration_rate
+
+    model = SARSA("KWTAPolicy", ChainEnv(start=None), seed=2, policy_kwargs=dict(net="linear"))
+    model.learn(300)
+    set_exploration_rate(model, 0.0123)
+    model.save(tmp_path / "m.zip")
+    loaded = SARSA.load(tmp_path / "m.zip")
+    assert loaded.exploration_rate == 0.0123
+    assert loaded.exploration_schedule(0.5) == 0.0123
+    assert loaded._rng.bit_generator.state == model._rng.bit_generator.state
