@@ -140,11 +140,13 @@ def test_encoder_codes_every_state_inside_the_range_with_a_unit_near_its_peak(en
     obs = (low + fractions * (high - low)).astype(np.float32)
     x = encoder(th.as_tensor(obs)[None])[0].numpy()
     start = 0
-    for b in encoder.n_bins:
+    for i, b in enumerate(encoder.n_bins):
         block = x[start : start + b + 1]
         start += b + 1
-        # the nearest centre is at most half a bin (sigma / 2) away: exp(-1/8) = 0.8825
-        assert block.max() >= math.exp(-0.125) - 1e-3
+        # the nearest centre is at most half a bin (sigma / 2) away: exp(-1/8) = 0.8825, give
+        # or take the float32 rounding of the observation and the centres (in bin widths)
+        rounding = 4 * np.finfo(np.float32).eps * max(abs(low[i]), abs(high[i])) / ((high[i] - low[i]) / b)
+        assert block.max() >= math.exp(-0.5 * (0.5 + rounding) ** 2) - 1e-6
 
 
 @SETTINGS
