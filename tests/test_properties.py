@@ -13,7 +13,8 @@ from sb3_kwta.envs import AcrobotEnv, MountainCarEnv, PuddleWorldEnv
 from sb3_kwta.kwta import kwta, kwta_bias
 
 _BIG = float(np.float32(1e38))
-SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# derandomize: every run (and CI) checks the same examples; set it False locally to explore further
+SETTINGS = settings(max_examples=60, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
 
 # finite float32 values, from tiny to huge, with many repeats (ties)
 FLOATS = st.one_of(
