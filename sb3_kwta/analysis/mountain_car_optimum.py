@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sb3_kwta.analysis.optimum import value_iteration
 from sb3_kwta.envs.mountain_car import MountainCarEnv
 
 
@@ -96,16 +97,7 @@ def mountain_car_optimum(
     reward, cont = np.stack(reward, 1), np.stack(cont, 1)  # (N, 3)
     # grid states at the goal itself are terminal: V = 0
     at_goal = x >= env.GOAL_POSITION
-    values = np.zeros(len(x))
-    for iteration in range(1, max_iterations + 1):
-        q = reward + cont * (values[idx] * w).sum(-1)
-        new = np.where(at_goal, 0.0, q.max(1))
-        change = np.max(np.abs(new - values))
-        values = new
-        if change <= tol:
-            break
-    else:
-        raise RuntimeError(f"value iteration did not converge in {max_iterations} sweeps")
-    q = reward + cont * (values[idx] * w).sum(-1)
-    q[at_goal] = 0.0
+    values, q, iteration = value_iteration(
+        lambda v: reward + cont * (v[idx] * w).sum(-1), at_goal, tol, max_iterations
+    )
     return MountainCarOptimum(xs, vs, values.reshape(n_x, n_v), q.reshape(n_x, n_v, 3), float(gamma), iteration)

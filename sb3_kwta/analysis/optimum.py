@@ -22,7 +22,7 @@ rollout equals V at its start.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -115,6 +115,30 @@ def transition_tables(env: PuddleWorldEnv) -> tuple[np.ndarray, np.ndarray, np.n
     return next_state, reward, terminated
 
 
+def value_iteration(
+    backup: Callable[[np.ndarray], np.ndarray], terminal: np.ndarray, tol: float, max_iterations: int
+) -> tuple[np.ndarray, np.ndarray, int]:
+    """Iterate ``V <- max_a Q`` with ``Q = backup(V)`` (shape ``(n_states, n_actions)``) until no
+    value changes by more than ``tol``; ``V = Q = 0`` at the ``terminal`` states.
+
+    :return: ``V``, ``Q`` and the number of sweeps; RuntimeError after ``max_iterations`` sweeps
+    """
+    v = np.zeros(len(terminal))
+    for iteration in range(1, max_iterations + 1):
+        q = backup(v)
+        q[terminal] = 0.0
+        v_new = q.max(axis=1)
+        change = np.max(np.abs(v_new - v))
+        v = v_new
+        if change <= tol:
+            break
+    else:
+        raise RuntimeError(f"value iteration did not converge in {max_iterations} sweeps")
+    q = backup(v)
+    q[terminal] = 0.0
+    return v, q, iteration
+
+
 def puddle_world_optimum(
     env_or_kwargs: PuddleWorldEnv | Mapping[str, Any] | None = None,
     gamma: float = 0.99,
@@ -145,20 +169,7 @@ def puddle_world_optimum(
     goal = np.array([env.is_goal_cell(c) for c in env.grid_cells()])
     continuation = np.where(terminated, 0.0, gamma)
 
-    v = np.zeros(len(goal))
-    for iteration in range(1, max_iterations + 1):
-        q = reward + continuation * v[next_state]
-        q[goal] = 0.0
-        v_new = q.max(axis=1)
-        delta = np.max(np.abs(v_new - v))
-        v = v_new
-        if delta <= tol:
-            break
-    else:
-        raise RuntimeError(f"value iteration did not converge in {max_iterations} sweeps")
-
-    q = reward + continuation * v[next_state]
-    q[goal] = 0.0
+    v, q, iteration = value_iteration(lambda v: reward + continuation * v[next_state], goal, tol, max_iterations)
     policy = np.argmax(q, axis=1)
     policy[goal] = -1
     g = env.grid_size
