@@ -26,13 +26,6 @@ CASES = [
 ]
 
 
-@pytest.fixture(params=["scalar", "array"])
-def acrobot_path(request, monkeypatch):
-    """Run the acrobot cases through both of AcrobotVecEnv's integrators."""
-    monkeypatch.setattr(AcrobotVecEnv, "ARRAY_MIN_ENVS", 1 if request.param == "array" else 10**6)
-    return request.param
-
-
 def rollouts(venv, n_steps: int, seed: int = 0):
     rng = np.random.default_rng(seed)
     steps = [venv.reset()]
@@ -50,7 +43,7 @@ def comparable(info: dict) -> dict:
 
 
 @pytest.mark.parametrize(("env_id", "env_kwargs"), CASES)
-def test_array_vec_env_steps_exactly_like_dummy_vec_env_of_single_envs(env_id, env_kwargs, acrobot_path):
+def test_array_vec_env_steps_exactly_like_dummy_vec_env_of_single_envs(env_id, env_kwargs):
     fast = make_vec_env(env_id, n_envs=4, seed=5, env_kwargs=env_kwargs)
     reference = env_util.make_vec_env(env_id, n_envs=4, seed=5, env_kwargs=env_kwargs)
     assert isinstance(fast, ArrayVecEnv) and not isinstance(reference, ArrayVecEnv)

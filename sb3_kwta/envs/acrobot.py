@@ -6,6 +6,7 @@ import math
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 import gymnasium as gym
 from gymnasium import spaces
@@ -14,10 +15,110 @@ from sb3_kwta.envs._render import check_render_mode, figure_to_rgb, new_figure
 
 _TWO_PI = 2.0 * math.pi
 
+# The paper's constants (module level, so the compiled functions below read them as constants)
+LINK_LENGTH_1 = 1.0  # l1 [m]
+LINK_LENGTH_2 = 1.0  # l2 [m]
+LINK_MASS_1 = 1.0  # m1 [kg]
+LINK_MASS_2 = 1.0  # m2 [kg]
+LINK_COM_POS_1 = 0.5  # lc1 [m]
+LINK_COM_POS_2 = 0.5  # lc2 [m]
+LINK_MOI_1 = 1.0  # I1 [kg m^2]
+LINK_MOI_2 = 1.0  # I2 [kg m^2]
+GRAVITY = 9.8  # g [m/s^2]
+MAX_VEL_1 = 4 * math.pi
+MAX_VEL_2 = 9 * math.pi
+DT = 0.05  #: integration time step [s]
+SUBSTEPS = 4  #: integration steps per action (actions at 5 Hz)
+GOAL_HEIGHT = 1.0  #: the tip must rise above the bar by more than this
+TORQUES = (-1.0, 0.0, 1.0)  #: torque of each action; ``TORQUES[a] == a - 1``
+STEP_REWARD = -1.0
+GOAL_REWARD = 0.0
 
+
+@njit(cache=True)
 def wrap_angle(theta: float) -> float:
     """Wrap an angle to [-pi, pi)."""
     return (theta + math.pi) % _TWO_PI - math.pi
+
+
+@njit(cache=True)
+def equations_of_motion(th1, th2, dth1, dth2, torque, book=False):
+    """The paper's (corrected) equations: ``(theta1'', theta2'')`` (see :class:`AcrobotEnv`).
+
+    ``book=True`` adds the Sutton & Barto book's ``- m2 l1 lc2 theta1'^2 sin(theta2)`` term.
+    """
+    m1, m2 = LINK_MASS_1, LINK_MASS_2
+    l1, lc1, lc2 = LINK_LENGTH_1, LINK_COM_POS_1, LINK_COM_POS_2
+    I1, I2, g = LINK_MOI_1, LINK_MOI_2, GRAVITY
+
+    d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * math.cos(th2)) + I1 + I2
+    d2 = m2 * (lc2**2 + l1 * lc2 * math.cos(th2)) + I2
+    phi2 = m2 * lc2 * g * math.cos(th1 + th2 - math.pi / 2)
+    phi1 = (
+        -m2 * l1 * lc2 * dth2**2 * math.sin(th2)
+        - 2 * m2 * l1 * lc2 * dth2 * dth1 * math.sin(th2)
+        + (m1 * lc1 + m2 * l1) * g * math.cos(th1 - math.pi / 2)
+        + phi2
+    )
+    numerator = torque + d2 / d1 * phi1 - phi2
+    if book:
+        numerator = numerator - m2 * l1 * lc2 * dth1**2 * math.sin(th2)
+    ddth2 = numerator / (m2 * lc2**2 + I2 - d2**2 / d1)
+    ddth1 = -(d2 * ddth2 + phi1) / d1
+    return ddth1, ddth2
+
+
+@njit(cache=True)
+def _bound_and_wrap(th1, th2, dth1, dth2):
+    return (
+        wrap_angle(th1),
+        wrap_angle(th2),
+        min(max(dth1, -MAX_VEL_1), MAX_VEL_1),
+        min(max(dth2, -MAX_VEL_2), MAX_VEL_2),
+    )
+
+
+@njit(cache=True)
+def integrate(state, torque, book=False, rk4=False):
+    """The state one action (``SUBSTEPS`` x ``DT``) after ``state`` under ``torque``, a new array.
+
+    Euler (the authors' code): accelerations at the sub-step's start, velocities updated and
+    bounded first, angles advanced with the new velocities. ``rk4``: one classical Runge-Kutta
+    step per sub-step. After every sub-step velocities are bounded and angles wrapped. The one
+    definition of the dynamics: the env, the array VecEnv and the compiled SARSA engine call it.
+    """
+    th1, th2, dth1, dth2 = state[0], state[1], state[2], state[3]
+    dt = DT
+    for _ in range(SUBSTEPS):
+        if not rk4:
+            ddth1, ddth2 = equations_of_motion(th1, th2, dth1, dth2, torque, book)
+            dth1 = min(max(dth1 + dt * ddth1, -MAX_VEL_1), MAX_VEL_1)
+            dth2 = min(max(dth2 + dt * ddth2, -MAX_VEL_2), MAX_VEL_2)
+            th1, th2 = th1 + dt * dth1, th2 + dt * dth2
+        else:
+            a1, a2 = equations_of_motion(th1, th2, dth1, dth2, torque, book)
+            k1 = (dth1, dth2, a1, a2)
+            s2 = (th1 + dt / 2 * k1[0], th2 + dt / 2 * k1[1], dth1 + dt / 2 * k1[2], dth2 + dt / 2 * k1[3])
+            a1, a2 = equations_of_motion(s2[0], s2[1], s2[2], s2[3], torque, book)
+            k2 = (s2[2], s2[3], a1, a2)
+            s3 = (th1 + dt / 2 * k2[0], th2 + dt / 2 * k2[1], dth1 + dt / 2 * k2[2], dth2 + dt / 2 * k2[3])
+            a1, a2 = equations_of_motion(s3[0], s3[1], s3[2], s3[3], torque, book)
+            k3 = (s3[2], s3[3], a1, a2)
+            s4 = (th1 + dt * k3[0], th2 + dt * k3[1], dth1 + dt * k3[2], dth2 + dt * k3[3])
+            a1, a2 = equations_of_motion(s4[0], s4[1], s4[2], s4[3], torque, book)
+            k4 = (s4[2], s4[3], a1, a2)
+            th1 = th1 + dt / 6 * (k1[0] + 2 * k2[0] + 2 * k3[0] + k4[0])
+            th2 = th2 + dt / 6 * (k1[1] + 2 * k2[1] + 2 * k3[1] + k4[1])
+            dth1 = dth1 + dt / 6 * (k1[2] + 2 * k2[2] + 2 * k3[2] + k4[2])
+            dth2 = dth2 + dt / 6 * (k1[3] + 2 * k2[3] + 2 * k3[3] + k4[3])
+        th1, th2, dth1, dth2 = _bound_and_wrap(th1, th2, dth1, dth2)
+    return np.array([th1, th2, dth1, dth2])
+
+
+@njit(cache=True)
+def tip_height(th1, th2):
+    """Height of the tip above the bar: -l1 cos(theta1) - l2 cos(theta1 + theta2)."""
+    return -LINK_LENGTH_1 * math.cos(th1) - LINK_LENGTH_2 * math.cos(th1 + th2)
 
 
 class AcrobotEnv(gym.Env):
@@ -117,26 +218,16 @@ class AcrobotEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
 
-    LINK_LENGTH_1 = 1.0  # l1 [m]
-    LINK_LENGTH_2 = 1.0  # l2 [m]
-    LINK_MASS_1 = 1.0  # m1 [kg]
-    LINK_MASS_2 = 1.0  # m2 [kg]
-    LINK_COM_POS_1 = 0.5  # lc1 [m]
-    LINK_COM_POS_2 = 0.5  # lc2 [m]
-    LINK_MOI_1 = 1.0  # I1 [kg m^2]
-    LINK_MOI_2 = 1.0  # I2 [kg m^2]
-    GRAVITY = 9.8  # g [m/s^2]
+    LINK_LENGTH_1, LINK_LENGTH_2 = LINK_LENGTH_1, LINK_LENGTH_2
+    LINK_MASS_1, LINK_MASS_2 = LINK_MASS_1, LINK_MASS_2
+    LINK_COM_POS_1, LINK_COM_POS_2 = LINK_COM_POS_1, LINK_COM_POS_2
+    LINK_MOI_1, LINK_MOI_2 = LINK_MOI_1, LINK_MOI_2
+    GRAVITY = GRAVITY
+    MAX_VEL_1, MAX_VEL_2 = MAX_VEL_1, MAX_VEL_2
+    TORQUES = TORQUES
+    DT, SUBSTEPS, GOAL_HEIGHT = DT, SUBSTEPS, GOAL_HEIGHT
 
-    MAX_VEL_1 = 4 * math.pi
-    MAX_VEL_2 = 9 * math.pi
-    TORQUES = (-1.0, 0.0, 1.0)
-
-    DT = 0.05  #: integration time step [s]
-    SUBSTEPS = 4  #: integration steps per action (actions at 5 Hz)
-    GOAL_HEIGHT = 1.0  #: the tip must rise above the bar by more than this
-
-    STEP_REWARD = -1.0
-    GOAL_REWARD = 0.0
+    STEP_REWARD, GOAL_REWARD = STEP_REWARD, GOAL_REWARD
 
     DYNAMICS = ("sutton1996", "book")
     INTEGRATORS = ("euler", "rk4")
@@ -174,73 +265,18 @@ class AcrobotEnv(gym.Env):
     # ---------------------------------------------------------------- physics
     def accelerations(self, state, torque: float) -> tuple[float, float]:
         """(theta1'', theta2'') at ``state`` under ``torque`` on the second joint."""
-        th1, th2, dth1, dth2 = (float(s) for s in state)
-        return self.equations_of_motion(th1, th2, dth1, dth2, torque, self.dynamics == "book")
-
-    @classmethod
-    def equations_of_motion(cls, th1, th2, dth1, dth2, torque, book: bool = False, cos=math.cos, sin=math.sin):
-        """The paper's (corrected) equations: (theta1'', theta2'').
-
-        Scalars with the default ``math`` functions, or arrays of states with
-        ``cos=np.cos, sin=np.sin`` (the vectorised env uses this very function).
-        ``book=True`` adds the Sutton & Barto book's ``- m2 l1 lc2 theta1'^2 sin(theta2)`` term.
-        """
-        m1, m2 = cls.LINK_MASS_1, cls.LINK_MASS_2
-        l1, lc1, lc2 = cls.LINK_LENGTH_1, cls.LINK_COM_POS_1, cls.LINK_COM_POS_2
-        I1, I2, g = cls.LINK_MOI_1, cls.LINK_MOI_2, cls.GRAVITY
-
-        d1 = m1 * lc1**2 + m2 * (l1**2 + lc2**2 + 2 * l1 * lc2 * cos(th2)) + I1 + I2
-        d2 = m2 * (lc2**2 + l1 * lc2 * cos(th2)) + I2
-        phi2 = m2 * lc2 * g * cos(th1 + th2 - math.pi / 2)
-        phi1 = (
-            -m2 * l1 * lc2 * dth2**2 * sin(th2)
-            - 2 * m2 * l1 * lc2 * dth2 * dth1 * sin(th2)
-            + (m1 * lc1 + m2 * l1) * g * cos(th1 - math.pi / 2)
-            + phi2
-        )
-        numerator = torque + d2 / d1 * phi1 - phi2
-        if book:
-            numerator = numerator - m2 * l1 * lc2 * dth1**2 * sin(th2)
-        ddth2 = numerator / (m2 * lc2**2 + I2 - d2**2 / d1)
-        ddth1 = -(d2 * ddth2 + phi1) / d1
-        return ddth1, ddth2
-
-    def _derivative(self, s: np.ndarray, torque: float) -> np.ndarray:
-        ddth1, ddth2 = self.accelerations(s, torque)
-        return np.array([s[2], s[3], ddth1, ddth2])
-
-    def _bound_and_wrap(self, s: np.ndarray) -> np.ndarray:
-        return np.array([
-            wrap_angle(s[0]),
-            wrap_angle(s[1]),
-            min(max(s[2], -self.MAX_VEL_1), self.MAX_VEL_1),
-            min(max(s[3], -self.MAX_VEL_2), self.MAX_VEL_2),
-        ])
+        th1, th2, dth1, dth2 = (float(v) for v in state)
+        return equations_of_motion(th1, th2, dth1, dth2, float(torque), self.dynamics == "book")
 
     def integrate(self, state, torque: float) -> np.ndarray:
         """The state one action (``SUBSTEPS`` x ``DT``) after ``state`` under ``torque``."""
-        s = np.array(state, dtype=np.float64)
-        dt = self.DT
-        for _ in range(self.SUBSTEPS):
-            if self.integrator == "euler":
-                ddth1, ddth2 = self.accelerations(s, torque)
-                dth1 = min(max(s[2] + dt * ddth1, -self.MAX_VEL_1), self.MAX_VEL_1)
-                dth2 = min(max(s[3] + dt * ddth2, -self.MAX_VEL_2), self.MAX_VEL_2)
-                s = np.array([s[0] + dt * dth1, s[1] + dt * dth2, dth1, dth2])
-            else:
-                k1 = self._derivative(s, torque)
-                k2 = self._derivative(s + dt / 2 * k1, torque)
-                k3 = self._derivative(s + dt / 2 * k2, torque)
-                k4 = self._derivative(s + dt * k3, torque)
-                s = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            s = self._bound_and_wrap(s)
-        return s
+        s = np.asarray(state, dtype=np.float64)
+        return integrate(s, float(torque), self.dynamics == "book", self.integrator == "rk4")
 
     @classmethod
     def tip_height(cls, state) -> float:
         """Height of the tip above the bar: -l1 cos(theta1) - l2 cos(theta1 + theta2)."""
-        th1, th2 = float(state[0]), float(state[1])
-        return -cls.LINK_LENGTH_1 * math.cos(th1) - cls.LINK_LENGTH_2 * math.cos(th1 + th2)
+        return tip_height(float(state[0]), float(state[1]))
 
     @classmethod
     def is_goal(cls, state) -> bool:
@@ -251,8 +287,7 @@ class AcrobotEnv(gym.Env):
         super().reset(seed=seed)
         state = (options or {}).get("state")
         if state is not None:
-            s = np.array(state, dtype=np.float64).reshape(4)
-            s = self._bound_and_wrap(s)
+            s = np.array(_bound_and_wrap(*(float(v) for v in np.reshape(state, 4))))
             if self.is_goal(s):
                 raise ValueError(f"state must not be a goal state, got {state!r}")
         elif self.start == "rest":

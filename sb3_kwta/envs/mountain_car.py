@@ -7,11 +7,36 @@ import numbers
 from typing import Any
 
 import numpy as np
+from numba import njit
 
 import gymnasium as gym
 from gymnasium import spaces
 
 from sb3_kwta.envs._render import check_render_mode, figure_to_rgb, new_figure
+
+MIN_POSITION = -1.2
+MAX_POSITION = 0.5
+MAX_SPEED = 0.07
+GOAL_POSITION = 0.5
+GRAVITY = 0.0025
+HILL_FREQUENCY = 3.0  #: the hill is sin(3 x); its slope enters as cos(3 x)
+STEP_REWARD = -1.0
+GOAL_REWARD = 0.0
+
+
+@njit(cache=True)
+def mountain_car_step(x: float, v: float, action: int, force: float) -> tuple[float, float, bool]:
+    """The paper's equations for one action ``a = action - 1`` from ``(x, v)``: ``(x', v', at goal)``.
+
+    The one definition of the dynamics: :meth:`MountainCarEnv.step`, the array VecEnv and the
+    compiled SARSA engine all call it.
+    """
+    acceleration = force * (action - 1) - GRAVITY * math.cos(HILL_FREQUENCY * x)
+    v = min(max(v + acceleration, -MAX_SPEED), MAX_SPEED)
+    x = min(max(x + v, MIN_POSITION), MAX_POSITION)
+    if x == MIN_POSITION and v < 0.0:
+        v = 0.0  # inelastic left wall
+    return x, v, x >= GOAL_POSITION
 
 
 class MountainCarEnv(gym.Env):
@@ -94,15 +119,15 @@ class MountainCarEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
-    MIN_POSITION = -1.2
-    MAX_POSITION = 0.5
-    MAX_SPEED = 0.07
-    GOAL_POSITION = 0.5
-    GRAVITY = 0.0025
-    HILL_FREQUENCY = 3.0  #: the hill is sin(3 x); its slope enters as cos(3 x)
+    MIN_POSITION = MIN_POSITION
+    MAX_POSITION = MAX_POSITION
+    MAX_SPEED = MAX_SPEED
+    GOAL_POSITION = GOAL_POSITION
+    GRAVITY = GRAVITY
+    HILL_FREQUENCY = HILL_FREQUENCY
 
-    STEP_REWARD = -1.0
-    GOAL_REWARD = 0.0
+    STEP_REWARD = STEP_REWARD
+    GOAL_REWARD = GOAL_REWARD
 
     START_DISTRIBUTIONS = ("uniform", "gymnasium")
 
@@ -155,16 +180,7 @@ class MountainCarEnv(gym.Env):
             raise ValueError(f"action must be in {{0, 1, 2}}, got {action!r}")
         if self.state is None:
             raise RuntimeError("Call reset() before step()")
-        x, v = float(self.state[0]), float(self.state[1])
-        a = int(action) - 1
-
-        acceleration = self.force * a - self.GRAVITY * math.cos(self.HILL_FREQUENCY * x)
-        v = min(max(v + acceleration, -self.MAX_SPEED), self.MAX_SPEED)
-        x = min(max(x + v, self.MIN_POSITION), self.MAX_POSITION)
-        if x == self.MIN_POSITION and v < 0.0:
-            v = 0.0  # inelastic left wall
-
-        terminated = bool(x >= self.GOAL_POSITION)
+        x, v, terminated = mountain_car_step(float(self.state[0]), float(self.state[1]), int(action), self.force)
         reward = self.GOAL_REWARD if terminated else self.STEP_REWARD
         self.state = np.array([x, v], dtype=np.float64)
         self._elapsed_steps += 1

@@ -19,36 +19,90 @@ before which the envs' states are brought up to date.
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from numba import njit
 from stable_baselines3.common import env_util
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
+from sb3_kwta.envs import acrobot, mountain_car
 from sb3_kwta.envs.acrobot import AcrobotEnv
 from sb3_kwta.envs.mountain_car import MountainCarEnv
 from sb3_kwta.envs.puddle_world import PuddleWorldEnv
 
-_TWO_PI = 2.0 * math.pi
+#: The puddle-world table of a VecEnv of another task (typed alike, so one compiled step serves all).
+_NO_TABLE = (
+    np.zeros((1, 1), dtype=np.int64),
+    np.zeros((1, 1)),
+    np.zeros((1, 1), dtype=bool),
+    np.zeros((1, 1), dtype=bool),
+    np.zeros((1, 2), dtype=np.float32),
+)
+
+#: Task codes of :func:`step_env`.
+PUDDLE_WORLD, MOUNTAIN_CAR, ACROBOT = 0, 1, 2
+
+
+@njit(cache=True)
+def step_env(task, i, action, state, cell, params, table, obs_out):
+    """Advance env ``i`` of an array VecEnv by ``action``: ``(reward, terminated, hit_wall)``.
+
+    Writes the new observation (float32) into ``obs_out``. The one stepping function of the
+    array VecEnvs and of the compiled SARSA engine (:mod:`sb3_kwta.engine`); it calls each
+    task's own compiled dynamics. The arrays are an :class:`ArrayVecEnv`'s (see
+    :meth:`ArrayVecEnv.engine_arrays`): ``state`` ``(n, d)`` float64 physical states,
+    ``cell`` the puddle-world grid cells, ``params`` per-env constants, ``table`` the
+    puddle world's tabulated :meth:`~PuddleWorldEnv.transition`.
+    """
+    if task == PUDDLE_WORLD:
+        next_cell, rewards, terminates, hits_wall, positions = table
+        c = cell[i]
+        new = next_cell[c, action]
+        cell[i] = new
+        obs_out[0], obs_out[1] = positions[new, 0], positions[new, 1]
+        return rewards[c, action], terminates[c, action], hits_wall[c, action]
+    if task == MOUNTAIN_CAR:
+        x, v, terminated = mountain_car.mountain_car_step(state[i, 0], state[i, 1], action, params[i, 0])
+        state[i, 0], state[i, 1] = x, v
+        obs_out[0], obs_out[1] = np.float32(x), np.float32(v)
+        reward = mountain_car.GOAL_REWARD if terminated else mountain_car.STEP_REWARD
+        return reward, terminated, False
+    s = acrobot.integrate(state[i], float(action) - 1.0, params[i, 0] != 0.0, params[i, 1] != 0.0)
+    for j in range(4):
+        state[i, j] = s[j]
+        obs_out[j] = np.float32(s[j])
+    terminated = acrobot.tip_height(s[0], s[1]) > acrobot.GOAL_HEIGHT
+    reward = acrobot.GOAL_REWARD if terminated else acrobot.STEP_REWARD
+    return reward, terminated, False
+
+
+@njit(cache=True)
+def step_envs(task, actions, state, cell, params, table, obs, rewards, terminated, hit_wall):
+    """:func:`step_env` for every env (the VecEnv's step)."""
+    for i in range(actions.shape[0]):
+        rewards[i], terminated[i], hit_wall[i] = step_env(task, i, actions[i], state, cell, params, table, obs[i])
 
 
 class ArrayVecEnv(DummyVecEnv):
     """A ``DummyVecEnv`` whose ``step`` advances all envs as arrays (see the module docstring).
 
-    Subclasses hold the state of every env in arrays and define :meth:`_step_arrays`,
-    :meth:`_load` (env -> arrays, after a reset) and :meth:`_store` (arrays -> env).
-    Infos per step: ``is_success`` (and what the single env adds), and at an episode's
-    end ``terminal_observation``, ``TimeLimit.truncated`` and Monitor's
-    ``episode = {"r", "l", "t"}``.
+    The state of every env lives in the arrays of :meth:`engine_arrays`, which the compiled
+    :func:`step_envs` advances; subclasses fill them and define :meth:`_load` (env -> arrays,
+    after a reset) and :meth:`_store` (arrays -> env). Infos per step: ``is_success`` (and
+    what the single env adds), and at an episode's end ``terminal_observation``,
+    ``TimeLimit.truncated`` and Monitor's ``episode = {"r", "l", "t"}``.
     """
 
     env_class: type[gym.Env]
+    task: int  #: task code of :func:`step_env`
+    state_dim: int = 1  #: columns of :attr:`state`
+    extra_info: tuple[str, ...] = ()  #: per-step info keys the single env adds (from ``hit_wall``)
 
     def __init__(self, env_fns: list[Callable[[], gym.Env]]) -> None:
         super().__init__(env_fns)
@@ -59,12 +113,25 @@ class ArrayVecEnv(DummyVecEnv):
         self.elapsed_steps = np.zeros(self.num_envs, dtype=np.int64)
         self.episode_returns = np.zeros(self.num_envs)
         self.t_start = time.time()
+        n = self.num_envs
+        self.state = np.zeros((n, self.state_dim))
+        self.cell = np.zeros(n, dtype=np.int64)
+        self.params = np.zeros((n, 2))
+        self.table = _NO_TABLE
 
-    # ------------------------------------------------------------- subclass API
+    def engine_arrays(self) -> tuple:
+        """``(task, state, cell, params, table)``: what :func:`step_env` steps, shared in place."""
+        return self.task, self.state, self.cell, self.params, self.table
+
     def _step_arrays(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """Advance every env by its action: ``(obs float32, rewards, terminated, extra info arrays)``."""
-        raise NotImplementedError
+        n = self.num_envs
+        obs = np.empty((n, self.observation_space.shape[0]), dtype=np.float32)
+        rewards, terminated, hit_wall = np.empty(n), np.empty(n, dtype=bool), np.empty(n, dtype=bool)
+        step_envs(self.task, actions.astype(np.int64), *self.engine_arrays()[1:], obs, rewards, terminated, hit_wall)
+        return obs, rewards, terminated, {key: hit_wall for key in self.extra_info}
 
+    # ------------------------------------------------------------- subclass API
     def _load(self, i: int) -> None:
         raise NotImplementedError
 
@@ -157,6 +224,8 @@ class PuddleWorldVecEnv(ArrayVecEnv):
     :meth:`~PuddleWorldEnv.transition` (next cell, reward, termination, wall)."""
 
     env_class = PuddleWorldEnv
+    task = PUDDLE_WORLD
+    extra_info = ("hit_wall",)
 
     def __init__(self, env_fns: list[Callable[[], gym.Env]]) -> None:
         super().__init__(env_fns)
@@ -168,24 +237,18 @@ class PuddleWorldVecEnv(ArrayVecEnv):
                 raise ValueError("PuddleWorldVecEnv needs the same layout and grid in every env")
         cells = env.grid_cells()  # cell index c = i * grid_size + j
         n_actions = env.action_space.n
-        self.next_cell = np.zeros((len(cells), n_actions), dtype=np.int64)
-        self.rewards = np.zeros((len(cells), n_actions))
-        self.terminates = np.zeros((len(cells), n_actions), dtype=bool)
-        self.hits_wall = np.zeros((len(cells), n_actions), dtype=bool)
+        next_cell = np.zeros((len(cells), n_actions), dtype=np.int64)
+        rewards = np.zeros((len(cells), n_actions))
+        terminates = np.zeros((len(cells), n_actions), dtype=bool)
+        hits_wall = np.zeros((len(cells), n_actions), dtype=bool)
         for c, cell in enumerate(cells):
             for a in range(n_actions):
-                next_cell, reward, terminated = env.transition(cell, a)
-                self.next_cell[c, a] = next_cell[0] * env.grid_size + next_cell[1]
-                self.rewards[c, a], self.terminates[c, a] = reward, terminated
-                self.hits_wall[c, a] = next_cell == cell
-        self.positions = np.array([env.position_of(cell) for cell in cells], dtype=np.float32)
-        self.cell = np.zeros(self.num_envs, dtype=np.int64)
-
-    def _step_arrays(self, actions):
-        c, a = self.cell, actions
-        rewards, terminated, hit_wall = self.rewards[c, a], self.terminates[c, a], self.hits_wall[c, a]
-        self.cell = self.next_cell[c, a]
-        return self.positions[self.cell], rewards, terminated, {"hit_wall": hit_wall}
+                new_cell, reward, terminated = env.transition(cell, a)
+                next_cell[c, a] = new_cell[0] * env.grid_size + new_cell[1]
+                rewards[c, a], terminates[c, a] = reward, terminated
+                hits_wall[c, a] = new_cell == cell
+        positions = np.array([env.position_of(cell) for cell in cells], dtype=np.float32)
+        self.table = (next_cell, rewards, terminates, hits_wall, positions)
 
     def _load(self, i: int) -> None:
         env = self.envs[i]
@@ -201,102 +264,31 @@ class MountainCarVecEnv(ArrayVecEnv):
     """:class:`MountainCarEnv`'s ``step()`` on arrays of positions and velocities."""
 
     env_class = MountainCarEnv
+    task = MOUNTAIN_CAR
+    state_dim = 2
 
     def __init__(self, env_fns: list[Callable[[], gym.Env]]) -> None:
         super().__init__(env_fns)
-        self.force = np.array([env.force for env in self.envs])
-        self.x, self.v = np.zeros(self.num_envs), np.zeros(self.num_envs)
-
-    def _step_arrays(self, actions):
-        E = MountainCarEnv
-        a = actions.astype(np.int64) - 1
-        acceleration = self.force * a - E.GRAVITY * np.cos(E.HILL_FREQUENCY * self.x)
-        v = np.minimum(np.maximum(self.v + acceleration, -E.MAX_SPEED), E.MAX_SPEED)
-        x = np.minimum(np.maximum(self.x + v, E.MIN_POSITION), E.MAX_POSITION)
-        v[(x == E.MIN_POSITION) & (v < 0.0)] = 0.0  # inelastic left wall
-        terminated = x >= E.GOAL_POSITION
-        rewards = np.where(terminated, E.GOAL_REWARD, E.STEP_REWARD)
-        self.x, self.v = x, v
-        return np.stack([x, v], axis=1).astype(np.float32), rewards, terminated, {}
+        self.params[:, 0] = [env.force for env in self.envs]
 
     def _load(self, i: int) -> None:
-        self.x[i], self.v[i] = self.envs[i].state
+        self.state[i] = self.envs[i].state
 
     def _store(self, i: int) -> None:
-        self.envs[i].state = np.array([self.x[i], self.v[i]], dtype=np.float64)
+        self.envs[i].state = self.state[i].copy()
 
 
 class AcrobotVecEnv(ArrayVecEnv):
-    """:class:`AcrobotEnv`'s ``integrate()`` on an ``(n_envs, 4)`` array of states."""
+    """:class:`AcrobotEnv`'s compiled ``integrate()`` on an ``(n_envs, 4)`` array of states."""
 
     env_class = AcrobotEnv
+    task = ACROBOT
+    state_dim = 4
 
     def __init__(self, env_fns: list[Callable[[], gym.Env]]) -> None:
         super().__init__(env_fns)
-        env = self.envs[0]
-        for other in self.envs:
-            if (other.dynamics, other.integrator) != (env.dynamics, env.integrator):
-                raise ValueError("AcrobotVecEnv needs the same dynamics and integrator in every env")
-        self.dynamics, self.integrator = env.dynamics, env.integrator
-        self.state = np.zeros((self.num_envs, 4))
-        self.torques = np.array(AcrobotEnv.TORQUES)
-
-    def accelerations(self, s: np.ndarray, torque: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`AcrobotEnv.equations_of_motion` on a batch of states."""
-        return AcrobotEnv.equations_of_motion(
-            s[:, 0], s[:, 1], s[:, 2], s[:, 3], torque, self.dynamics == "book", cos=np.cos, sin=np.sin
-        )
-
-    def _derivative(self, s: np.ndarray, torque: np.ndarray) -> np.ndarray:
-        ddth1, ddth2 = self.accelerations(s, torque)
-        return np.stack([s[:, 2], s[:, 3], ddth1, ddth2], axis=1)
-
-    @staticmethod
-    def _bound_and_wrap(s: np.ndarray) -> np.ndarray:
-        E = AcrobotEnv
-        return np.stack([
-            np.remainder(s[:, 0] + math.pi, _TWO_PI) - math.pi,
-            np.remainder(s[:, 1] + math.pi, _TWO_PI) - math.pi,
-            np.minimum(np.maximum(s[:, 2], -E.MAX_VEL_1), E.MAX_VEL_1),
-            np.minimum(np.maximum(s[:, 3], -E.MAX_VEL_2), E.MAX_VEL_2),
-        ], axis=1)
-
-    #: Below this many envs, each env's own scalar :meth:`AcrobotEnv.integrate` is faster
-    #: than ~200 numpy calls on tiny arrays (21 us against 200 us per step for one env).
-    ARRAY_MIN_ENVS = 8
-
-    def _step_arrays(self, actions):
-        if self.num_envs < self.ARRAY_MIN_ENVS:
-            s = np.array([
-                env.integrate(state, AcrobotEnv.TORQUES[a]) for env, state, a in zip(self.envs, self.state, actions.tolist())
-            ])
-        else:
-            s = self._integrate(self.state, self.torques[actions])
-        self.state = s
-        E = AcrobotEnv
-        tip_height = -E.LINK_LENGTH_1 * np.cos(s[:, 0]) - E.LINK_LENGTH_2 * np.cos(s[:, 0] + s[:, 1])
-        terminated = tip_height > E.GOAL_HEIGHT
-        rewards = np.where(terminated, E.GOAL_REWARD, E.STEP_REWARD)
-        return s.astype(np.float32), rewards, terminated, {}
-
-    def _integrate(self, s: np.ndarray, torque: np.ndarray) -> np.ndarray:
-        """:meth:`AcrobotEnv.integrate` on a batch of states."""
-        E = AcrobotEnv
-        dt = E.DT
-        for _ in range(E.SUBSTEPS):
-            if self.integrator == "euler":
-                ddth1, ddth2 = self.accelerations(s, torque)
-                dth1 = np.minimum(np.maximum(s[:, 2] + dt * ddth1, -E.MAX_VEL_1), E.MAX_VEL_1)
-                dth2 = np.minimum(np.maximum(s[:, 3] + dt * ddth2, -E.MAX_VEL_2), E.MAX_VEL_2)
-                s = np.stack([s[:, 0] + dt * dth1, s[:, 1] + dt * dth2, dth1, dth2], axis=1)
-            else:
-                k1 = self._derivative(s, torque)
-                k2 = self._derivative(s + dt / 2 * k1, torque)
-                k3 = self._derivative(s + dt / 2 * k2, torque)
-                k4 = self._derivative(s + dt * k3, torque)
-                s = s + dt / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-            s = self._bound_and_wrap(s)
-        return s
+        self.params[:, 0] = [env.dynamics == "book" for env in self.envs]
+        self.params[:, 1] = [env.integrator == "rk4" for env in self.envs]
 
     def _load(self, i: int) -> None:
         self.state[i] = self.envs[i].state
