@@ -13,6 +13,7 @@ from collections.abc import Sequence
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from numba import njit
 from torch import nn
 
 
@@ -21,6 +22,21 @@ from torch import nn
 #: network's scale, but those products would be float32 subnormals, on which x86
 #: arithmetic is ~100x slower (measured: 15x for a whole SARSA step in puddle world).
 CODE_CUTOFF = np.float32(1e-20)
+
+
+@njit(cache=True)
+def encode_into(obs: np.ndarray, var_index: np.ndarray, centres: np.ndarray, inv_two_sigma2: np.ndarray,
+                out: np.ndarray) -> None:
+    """The population code of one observation into the float32 row ``out`` (compiled).
+
+    ``out[j] = exp(-(obs[var_index[j]] - centres[j])^2 * inv_two_sigma2[j])``, zeroed below
+    :data:`CODE_CUTOFF`: :meth:`GaussianEncoder.forward`'s arithmetic, for the closed-form
+    update and the compiled SARSA engine.
+    """
+    for j in range(out.shape[0]):
+        d = np.float32(obs[var_index[j]]) - centres[j]
+        code = np.exp((d * d) * -inv_two_sigma2[j])
+        out[j] = code if code >= CODE_CUTOFF else np.float32(0.0)
 
 
 class GaussianEncoder(nn.Module):
@@ -91,13 +107,9 @@ class GaussianEncoder(nn.Module):
 
     def encode_numpy(self, obs: np.ndarray) -> np.ndarray:
         """:meth:`forward` for a numpy batch ``(batch, n_vars)``, in float32 (SARSA's fast path)."""
-        var_index, centres, inv_two_sigma2 = self._numpy
-        x = obs.astype(np.float32, copy=False).take(var_index, axis=1)  # C order: fast matmuls
-        x -= centres
-        x *= x
-        x *= -inv_two_sigma2
-        np.exp(x, out=x)
-        x[x < CODE_CUTOFF] = 0.0
+        x = np.empty((len(obs), self.n_inputs), dtype=np.float32)
+        for row, out in zip(obs, x):
+            encode_into(row, *self._numpy, out)
         return x
 
     def extra_repr(self) -> str:

@@ -8,14 +8,16 @@ above and all others below a common threshold by subtracting one bias per sample
 
 so winners end above ``sigmoid(-shunt)`` (0.269 for shunt = 1) and losers below.
 
-:func:`kwta` works on torch tensors (autograd, SB3's DQN); :func:`kwta_numpy` is the
-same arithmetic on float32 numpy arrays for SARSA's closed-form fast path.
+:func:`kwta` works on torch tensors (autograd, SB3's DQN); :func:`kwta_into` is the
+same arithmetic compiled (numba) on one float32 row, in place, for SARSA's closed-form
+update and its compiled engine; :func:`kwta_numpy` applies it to a batch.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch as th
+from numba import njit
 from torch import nn
 
 
@@ -63,32 +65,41 @@ def kwta(
     return h
 
 
-def sigmoid_numpy(z: np.ndarray) -> np.ndarray:
-    """Logistic sigmoid in place, as ``(tanh(z / 2) + 1) / 2`` (no overflow for large |z|)."""
-    z *= 0.5
-    np.tanh(z, out=z)
-    z += 1.0
-    z *= 0.5
-    return z
+@njit(cache=True)
+def sigmoid_into(z: np.ndarray) -> None:
+    """Logistic sigmoid of a float32 row in place, as ``(tanh(z / 2) + 1) / 2`` (no overflow)."""
+    half = np.float32(0.5)
+    for j in range(z.shape[0]):
+        z[j] = (np.tanh(z[j] * half) + np.float32(1.0)) * half
+
+
+@njit(cache=True)
+def kwta_into(eta: np.ndarray, k: int, q: np.float32, shunt: np.float32, zero_losers: bool) -> None:
+    """:func:`kwta` of one float32 row of net inputs, in place (``eta`` becomes ``h``).
+
+    Algorithm 2 needs only the k-th and (k+1)-th largest net inputs: one partial sort
+    (``np.partition``, O(n)) puts the (k+1)-th at index ``n - k - 1`` and the k larger
+    ones after it, so ``eta'_k`` is the smallest of those. ``q`` and ``shunt`` are float32.
+    """
+    n = eta.shape[0]
+    top = np.partition(eta, n - k - 1)
+    eta_k1, eta_k = top[n - k - 1], top[n - k:].min()
+    b = eta_k - q * (eta_k - eta_k1)
+    half, one = np.float32(0.5), np.float32(1.0)
+    for j in range(n):
+        if zero_losers and not eta[j] > b:
+            eta[j] = 0.0
+        else:
+            eta[j] = (np.tanh((eta[j] - b - shunt) * half) + one) * half
 
 
 def kwta_numpy(
     eta: np.ndarray, k: int, q: float = 0.25, shunt: float = 1.0, zero_losers: bool = False
 ) -> np.ndarray:
-    """:func:`kwta` for a numpy array of shape ``(batch, n_hidden)``.
-
-    Algorithm 2 needs only the k-th and (k+1)-th largest net inputs: one partial sort
-    (``np.partition``, O(n)) puts the (k+1)-th at index ``n - k - 1`` and the k larger
-    ones after it, so ``eta'_k`` is the smallest of those.
-    """
-    n = eta.shape[1]
-    top = np.partition(eta, n - k - 1, axis=1)
-    eta_k1, eta_k = top[:, n - k - 1 : n - k], top[:, n - k :].min(axis=1, keepdims=True)
-    b = eta_k - q * (eta_k - eta_k1)
-    h = sigmoid_numpy(eta - b - shunt)
-    if zero_losers:
-        h *= eta > b
-    return h
+    """:func:`kwta` for a float32 numpy array of shape ``(batch, n_hidden)``, in place (:func:`kwta_into`)."""
+    for row in eta:
+        kwta_into(row, k, np.float32(q), np.float32(shunt), zero_losers)
+    return eta
 
 
 def check_kwta_args(n_hidden: int, k: int, q: float) -> None:

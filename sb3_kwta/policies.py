@@ -17,13 +17,14 @@ from typing import Any, NamedTuple
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from numba import njit
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from stable_baselines3.common.type_aliases import Schedule
-from stable_baselines3.dqn.policies import DQNPolicy
+from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
-from sb3_kwta.encoding import GaussianEncoder
-from sb3_kwta.kwta import KWTA, check_kwta_args, kwta_numpy, sigmoid_numpy
+from sb3_kwta.encoding import GaussianEncoder, encode_into
+from sb3_kwta.kwta import KWTA, check_kwta_args, kwta_into, sigmoid_into
 
 NETS = ("linear", "regular", "kwta")
 
@@ -44,6 +45,7 @@ class PopulationCodeExtractor(BaseFeaturesExtractor):
     :param high: explicit upper range per variable (default: the space's bounds)
     :param n_hidden: hidden units; ``None`` for no hidden layer (Linear network)
     :param activation: the hidden layer's activation, ``None`` with no hidden layer
+    :param bias: whether the hidden layer has a bias
     """
 
     def __init__(
@@ -54,11 +56,12 @@ class PopulationCodeExtractor(BaseFeaturesExtractor):
         high: Sequence[float] | None = None,
         n_hidden: int | None = None,
         activation: nn.Module | None = None,
+        bias: bool = True,
     ) -> None:
         encoder = GaussianEncoder.from_space(observation_space, n_bins, low, high)
         super().__init__(observation_space, encoder.n_inputs if n_hidden is None else n_hidden)
         self.encoder = encoder
-        self.hidden = None if n_hidden is None else nn.Linear(encoder.n_inputs, n_hidden)
+        self.hidden = None if n_hidden is None else nn.Linear(encoder.n_inputs, n_hidden, bias=bias)
         self.activation = activation
 
     def forward_cache(self, observations: th.Tensor) -> HiddenCache:
@@ -83,9 +86,15 @@ class RegularExtractor(PopulationCodeExtractor):
     """Regular backpropagation network: one logistic-sigmoid hidden layer."""
 
     def __init__(
-        self, observation_space: spaces.Box, n_hidden: int = 220, n_bins: int | Sequence[int] = 20, low=None, high=None
+        self,
+        observation_space: spaces.Box,
+        n_hidden: int = 220,
+        n_bins: int | Sequence[int] = 20,
+        low=None,
+        high=None,
+        bias: bool = True,
     ) -> None:
-        super().__init__(observation_space, n_bins, low, high, n_hidden, nn.Sigmoid())
+        super().__init__(observation_space, n_bins, low, high, n_hidden, nn.Sigmoid(), bias)
 
 
 class KWTAExtractor(PopulationCodeExtractor):
@@ -102,9 +111,10 @@ class KWTAExtractor(PopulationCodeExtractor):
         n_bins: int | Sequence[int] = 20,
         low=None,
         high=None,
+        bias: bool = True,
     ) -> None:
         check_kwta_args(n_hidden, k, q)
-        super().__init__(observation_space, n_bins, low, high, n_hidden, KWTA(k, q, shunt, zero_losers))
+        super().__init__(observation_space, n_bins, low, high, n_hidden, KWTA(k, q, shunt, zero_losers), bias)
 
 
 class KWTAPolicy(DQNPolicy):
@@ -126,6 +136,9 @@ class KWTAPolicy(DQNPolicy):
     :param high: explicit upper range per observation variable for the code
     :param init_range: weights and biases start uniform on ``[-init_range, init_range]``
         (paper: 0.05)
+    :param bias: whether the hidden layer and the Q head have biases (default ``True``; the
+        authors' code zeroes the hidden and output biases of the Regular and kWTA networks
+        after every update, i.e. ``bias=False``, while its Linear network learns its output bias)
     :param optimizer_class: optimizer; plain SGD (default) is the paper's
         ``w += alpha delta grad q`` and lets SARSA use its closed-form update
     :param optimizer_kwargs: extra optimizer arguments, excluding the learning rate
@@ -148,6 +161,7 @@ class KWTAPolicy(DQNPolicy):
         low: Sequence[float] | None = None,
         high: Sequence[float] | None = None,
         init_range: float = 0.05,
+        bias: bool = True,
         optimizer_class: type[th.optim.Optimizer] = th.optim.SGD,
         optimizer_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = False,
@@ -164,20 +178,24 @@ class KWTAPolicy(DQNPolicy):
             k = max(1, round(k_ratio * n_hidden))
         if not init_range > 0:
             raise ValueError(f"init_range must be > 0, got {init_range!r}")
+        if not isinstance(bias, (bool, np.bool_)):
+            raise ValueError(f"bias must be True or False, got {bias!r}")
         self.net, self.n_hidden, self.k, self.k_ratio = net, n_hidden, k, k_ratio
         self.n_bins, self.q, self.shunt, self.zero_losers = n_bins, q, shunt, zero_losers
         self.low = None if low is None else [float(v) for v in low]
         self.high = None if high is None else [float(v) for v in high]
         self.init_range = init_range
+        self.bias = bool(bias)
 
         extractor_kwargs: dict[str, Any] = dict(n_bins=n_bins, low=self.low, high=self.high)
         if net == "linear":
             extractor_class: type[PopulationCodeExtractor] = LinearExtractor
         elif net == "regular":
-            extractor_class, extractor_kwargs["n_hidden"] = RegularExtractor, n_hidden
+            extractor_class = RegularExtractor
+            extractor_kwargs.update(n_hidden=n_hidden, bias=self.bias)
         else:
             extractor_class = KWTAExtractor
-            extractor_kwargs.update(n_hidden=n_hidden, k=k, q=q, shunt=shunt, zero_losers=zero_losers)
+            extractor_kwargs.update(n_hidden=n_hidden, k=k, q=q, shunt=shunt, zero_losers=zero_losers, bias=self.bias)
         super().__init__(
             observation_space,
             action_space,
@@ -189,6 +207,13 @@ class KWTAPolicy(DQNPolicy):
             optimizer_class=optimizer_class,
             optimizer_kwargs=optimizer_kwargs,
         )
+
+    def make_q_net(self) -> QNetwork:
+        q_net = super().make_q_net()
+        if not self.bias:  # SB3's QNetwork always gives its head a bias
+            head = q_net.q_net[0]
+            q_net.q_net[0] = nn.Linear(head.in_features, head.out_features, bias=False)
+        return q_net
 
     def _build(self, lr_schedule: Schedule) -> None:
         super()._build(lr_schedule)
@@ -213,6 +238,7 @@ class KWTAPolicy(DQNPolicy):
             low=self.low,
             high=self.high,
             init_range=self.init_range,
+            bias=self.bias,
         )
         return data
 
@@ -250,18 +276,88 @@ class KWTAPolicy(DQNPolicy):
         self.closed_form_net().td_update(numpy_cache, actions.cpu().numpy(), step.detach().cpu().numpy())
 
 
-# Above this many weights the hidden layer's matrix products go through torch (MKL, one pass,
-# in place), below it numpy's call overhead is lower (benchmarks/throughput.py).
-_TORCH_MATMUL_MIN_WEIGHTS = 50_000
+#: Network codes of the compiled kernels.
+LINEAR_NET, REGULAR_NET, KWTA_NET = 0, 1, 2
+_NET_CODES = {"linear": LINEAR_NET, "regular": REGULAR_NET, "kwta": KWTA_NET}
+
+
+@njit(cache=True, fastmath={"reassoc", "nsz", "contract"})
+def _affine_into(w: np.ndarray, b: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+    """``out = w x + b`` (float32; ``b`` of length 0: no bias). fastmath lets the dot
+    products vectorise; every caller uses this one function, so all paths round alike."""
+    for i in range(w.shape[0]):
+        acc = np.float32(0.0)
+        for j in range(x.shape[0]):
+            acc += w[i, j] * x[j]
+        out[i] = acc + b[i] if b.shape[0] > 0 else acc
+
+
+@njit(cache=True)
+def q_values_into(net, encoder, obs, x, h, q) -> None:
+    """Forward pass of every row of ``obs``: code ``x``, hidden activity ``h``, Q values ``q``.
+
+    ``net = (kind, w1, b1, w2, b2, k, q_kwta, shunt, zero_losers)`` and
+    ``encoder = (var_index, centres, inv_two_sigma2)`` as :class:`ClosedFormNet` builds them.
+    """
+    kind, w1, b1, w2, b2, k, q_kwta, shunt, zero_losers = net
+    for r in range(obs.shape[0]):
+        encode_into(obs[r], encoder[0], encoder[1], encoder[2], x[r])
+        if kind == LINEAR_NET:
+            _affine_into(w2, b2, x[r], q[r])
+            continue
+        _affine_into(w1, b1, x[r], h[r])
+        if kind == KWTA_NET:
+            kwta_into(h[r], k, q_kwta, shunt, zero_losers)
+        else:
+            sigmoid_into(h[r])
+        _affine_into(w2, b2, h[r], q[r])
+
+
+@njit(cache=True)
+def td_update_into(net, x, h, actions, steps) -> None:
+    """``w += sum_i steps_i * grad_w q(s_i, a_i; w)`` in closed form, in place (compiled).
+
+    Rows ``i < len(steps)`` of ``x``/``h`` are the updated states. Only the taken action's
+    output gets an error; backpropagation through the hidden layer holds the kWTA bias
+    constant (paper, section 3), so the derivative of ``h = sigmoid(.)`` is ``h (1 - h)``
+    (0 for zeroed losers). All hidden errors use W2 before its change.
+    """
+    kind, w1, b1, w2, b2 = net[0], net[1], net[2], net[3], net[4]
+    n = steps.shape[0]
+    if kind != LINEAR_NET:
+        n_hidden = w1.shape[0]
+        hidden_err = np.empty((n, n_hidden), dtype=np.float32)
+        for r in range(n):
+            for j in range(n_hidden):
+                hidden_err[r, j] = (steps[r] * w2[actions[r], j]) * (h[r, j] * (np.float32(1.0) - h[r, j]))
+        for j in range(n_hidden):
+            for r in range(n):
+                e = hidden_err[r, j]
+                if e != 0.0:
+                    for m in range(w1.shape[1]):
+                        w1[j, m] += e * x[r, m]
+                    if b1.shape[0] > 0:
+                        b1[j] += e
+    features = x if kind == LINEAR_NET else h
+    for r in range(n):
+        a = actions[r]
+        for j in range(w2.shape[1]):
+            w2[a, j] += steps[r] * features[r, j]
+        if b2.shape[0] > 0:
+            b2[a] += steps[r]
+
+
+_NO_BIAS = np.zeros(0, dtype=np.float32)
 
 
 class ClosedFormNet:
-    """The policy's Q network and its closed-form SARSA update, in float32 numpy.
+    """The policy's Q network and its closed-form SARSA update, compiled, on float32 arrays.
 
     The arrays are views of the policy's (CPU) parameters: ``Tensor.numpy()`` shares
-    memory, so the in-place updates below change the torch parameters themselves. The
+    memory, so the in-place updates change the torch parameters themselves. The
     arithmetic is the torch modules' (:class:`GaussianEncoder`, ``nn.Linear``,
-    :func:`~sb3_kwta.kwta.kwta`) with a few microseconds of call overhead instead of tens.
+    :func:`~sb3_kwta.kwta.kwta`) through the compiled :func:`q_values_into` and
+    :func:`td_update_into`, which SARSA's compiled engine (:mod:`sb3_kwta.engine`) calls too.
     Build one per ``learn()`` call; it stays valid while the parameter tensors are
     updated in place (optimizer steps, ``load_state_dict``).
     """
@@ -270,35 +366,38 @@ class ClosedFormNet:
         extractor, head = policy.extractor, policy.head
         if head.weight.device.type != "cpu":
             raise ValueError("the closed-form fast path runs on the CPU")
-        self.encode = extractor.encoder.encode_numpy
-        self.w2, self.b2 = head.weight.detach().numpy(), head.bias.detach().numpy()
-        self.w1 = self.b1 = None
-        self.kwta: KWTA | None = None
-        if extractor.hidden is not None:
-            self.w1_t = extractor.hidden.weight.detach()
-            self.w1, self.b1 = self.w1_t.numpy(), extractor.hidden.bias.detach().numpy()
-            self.kwta = extractor.activation if isinstance(extractor.activation, KWTA) else None
-            self.torch_matmul = self.w1.size >= _TORCH_MATMUL_MIN_WEIGHTS
-        self.n_actions = self.w2.shape[0]
-        self._row_index = np.arange(1)
 
-    def hidden(self, x: np.ndarray) -> np.ndarray:
-        """Hidden activity: ``sigmoid(W1 x + b1)`` or ``KWTA(W1 x + b1)``."""
-        if self.torch_matmul:
-            eta = th.addmm(th.from_numpy(self.b1), th.from_numpy(x), self.w1_t.T).numpy()
-        else:
-            eta = x @ self.w1.T
-            eta += self.b1
-        if self.kwta is None:
-            return sigmoid_numpy(eta)
-        return kwta_numpy(eta, self.kwta.k, self.kwta.q, self.kwta.shunt, self.kwta.zero_losers)
+        def array(param: th.Tensor | None) -> np.ndarray:
+            return _NO_BIAS if param is None else param.detach().numpy()
+
+        w2, b2 = array(head.weight), array(head.bias)
+        hidden = extractor.hidden
+        w1 = np.zeros((1, 1), dtype=np.float32) if hidden is None else array(hidden.weight)
+        b1 = _NO_BIAS if hidden is None else array(hidden.bias)
+        kwta = extractor.activation if isinstance(extractor.activation, KWTA) else None
+        self.kind = _NET_CODES[policy.net]
+        self.w2, self.b2 = w2, b2
+        self.w1, self.b1 = (None, None) if hidden is None else (w1, b1)
+        #: the kernels' view of the network and of the input code (shared memory)
+        self.arrays = (
+            self.kind, w1, b1, w2, b2,
+            0 if kwta is None else kwta.k,
+            np.float32(0.0 if kwta is None else kwta.q),
+            np.float32(0.0 if kwta is None else kwta.shunt),
+            False if kwta is None else kwta.zero_losers,
+        )
+        self.encoder = extractor.encoder._numpy
+        self.n_inputs = extractor.encoder.n_inputs
+        self.n_hidden = 0 if hidden is None else w1.shape[0]
+        self.n_actions = w2.shape[0]
 
     def q_values_with_cache(self, obs: np.ndarray) -> tuple[np.ndarray, HiddenCache]:
         """Q values of a batch of observations and the activity the update needs."""
-        x = self.encode(obs)
-        h = None if self.w1 is None else self.hidden(x)
-        q = (x if h is None else h) @ self.w2.T
-        q += self.b2
+        n = len(obs)
+        x = np.empty((n, self.n_inputs), dtype=np.float32)
+        h = None if self.kind == LINEAR_NET else np.empty((n, self.n_hidden), dtype=np.float32)
+        q = np.empty((n, self.n_actions), dtype=np.float32)
+        q_values_into(self.arrays, self.encoder, obs, x, x if h is None else h, q)
         return q, HiddenCache(x, h)
 
     def td_update(self, cache: HiddenCache, actions: np.ndarray, step: np.ndarray) -> None:
@@ -306,24 +405,6 @@ class ClosedFormNet:
 
         ``cache`` may hold more rows than ``step`` (SARSA passes s and s' in one batch);
         its first ``len(step)`` rows are the states that are updated.
-
-        Only the taken action's output gets an error; backpropagation through the
-        hidden layer treats the kWTA bias as a constant (paper, section 3), so the
-        derivative of ``h = sigmoid(.)`` is ``h (1 - h)`` (and 0 for zeroed losers).
         """
-        n = len(step)
-        x, h = cache.x[:n], None if cache.h is None else cache.h[:n]
-        out_err = np.zeros((n, self.n_actions), dtype=np.float32)
-        out_err[self._rows(n), actions] = step
-        if h is not None:
-            hidden_err = out_err @ self.w2  # with W2 before its change
-            hidden_err *= h * (1.0 - h)
-            self.w1_t.addmm_(th.from_numpy(hidden_err.T), th.from_numpy(x))  # W1 += hidden_err^T x
-            self.b1 += hidden_err.sum(axis=0) if n > 1 else hidden_err[0]
-        self.w2 += out_err.T @ (x if h is None else h)
-        self.b2 += out_err.sum(axis=0) if n > 1 else out_err[0]
-
-    def _rows(self, n: int) -> np.ndarray:
-        if len(self._row_index) != n:
-            self._row_index = np.arange(n)
-        return self._row_index
+        h = cache.x if cache.h is None else cache.h
+        td_update_into(self.arrays, cache.x, h, np.asarray(actions, dtype=np.int64), np.asarray(step, dtype=np.float32))

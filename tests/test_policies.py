@@ -116,3 +116,38 @@ def test_bad_arguments_raise_value_error_naming_them(kwargs, message):
 def test_non_discrete_action_space_raises():
     with pytest.raises(ValueError, match="Discrete"):
         KWTAPolicy(OBS, spaces.Box(-1, 1, shape=(1,)), LR)
+
+
+@pytest.mark.parametrize("net", ["linear", "regular", "kwta"])
+def test_bias_false_builds_networks_without_biases(net):
+    policy = make(net=net, n_hidden=20, bias=False)
+    assert all("bias" not in name for name, _ in policy.q_net.named_parameters())
+    assert policy.head.bias is None
+    assert policy._get_constructor_parameters()["bias"] is False
+
+
+def test_bias_false_closed_form_update_matches_autograd():
+    """With no biases the closed-form SARSA step is still exactly SGD on -delta q(s, a)."""
+    th.manual_seed(0)
+    policy = make(net="kwta", n_hidden=20, k=3, bias=False)
+    obs = th.rand(3, 2)
+    actions, step = th.tensor([0, 2, 1]), th.tensor([0.3, -0.2, 0.1])
+    reference = {k: v.clone() for k, v in policy.q_net.state_dict().items()}
+    q, cache = policy.q_values_with_cache(obs)
+    policy.td_update(cache, actions, step)
+    closed = {k: v.clone() for k, v in policy.q_net.state_dict().items()}
+
+    policy.q_net.load_state_dict(reference)
+    q_sa = policy.q_net(obs).gather(1, actions[:, None]).squeeze(1)
+    policy.q_net.zero_grad()
+    (-(step * q_sa).sum()).backward()
+    with th.no_grad():
+        for p in policy.q_net.parameters():
+            p -= p.grad
+    for name, value in policy.q_net.state_dict().items():
+        th.testing.assert_close(closed[name], value, rtol=1e-5, atol=1e-7)
+
+
+def test_bias_must_be_a_bool():
+    with pytest.raises(ValueError, match="bias must be True or False"):
+        make(bias="no")
