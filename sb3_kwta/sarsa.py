@@ -14,17 +14,25 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.callbacks import (
+    BaseCallback,
+    CallbackList,
+    ConvertCallback,
+    ProgressBarCallback,
+    StopTrainingOnMaxEpisodes,
+)
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import LinearSchedule, safe_mean, update_learning_rate
 
-from sb3_kwta.envs.vec_env import as_array_vec_env
+from sb3_kwta.engine import CompiledRun, Step, schedule_params
+from sb3_kwta.envs.vec_env import VEC_ENVS, as_array_vec_env
 from sb3_kwta.policies import ClosedFormNet, HiddenCache, KWTAPolicy
 
 SelfSARSA = TypeVar("SelfSARSA", bound="SARSA")
 
 GRADIENT_MODES = ("auto", "closed_form", "autograd")
+ENGINES = ("auto", "python", "compiled")
 
 
 class DivergenceError(RuntimeError):
@@ -67,6 +75,14 @@ class SARSA(BaseAlgorithm):
         at the current weights. ``True``: the authors' Matlab loop, which carries ``q(s', .)``
         and the hidden activity of ``s'`` from the pass before an update into the next step's
         TD error and gradient (one pass per step, one update old). Needs the closed form.
+    :param engine: ``"python"``: every step in Python (:meth:`_sarsa_step`); ``"compiled"``: whole
+        stretches of steps in compiled code (:mod:`sb3_kwta.engine`, the same arithmetic and
+        random draws), for one of the paper's tasks stepped by its array VecEnv, the closed-form
+        update, constant or linear schedules and episode-level callbacks (a callback is
+        episode-level when its class sets ``episode_level = True``: the paper's epsilon,
+        stopping, frozen-test and checkpoint callbacks; SB3's ``CallbackList``,
+        ``ProgressBarCallback`` and ``StopTrainingOnMaxEpisodes``); ``"auto"`` (default):
+        compiled whenever it can run, else Python. :attr:`engine_used` tells which ran.
     :param stats_window_size: episodes averaged for the rollout logs
     :param policy_kwargs: arguments of the policy (``net``, ``n_hidden``, ``k``, ...)
     :param tensorboard_log: folder for TensorBoard logs (None: none)
@@ -91,6 +107,7 @@ class SARSA(BaseAlgorithm):
         exploration_fraction: float = 0.5,
         gradient: str = "auto",
         carry_forward: bool = False,
+        engine: str = "auto",
         stats_window_size: int = 100,
         policy_kwargs: dict[str, Any] | None = None,
         tensorboard_log: str | None = None,
@@ -100,6 +117,8 @@ class SARSA(BaseAlgorithm):
         _init_setup_model: bool = True,
     ) -> None:
         _check_args(learning_rate, gamma, exploration_initial_eps, exploration_final_eps, exploration_fraction, gradient)
+        if engine not in ENGINES:
+            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         super().__init__(
             policy,
             env,
@@ -121,6 +140,8 @@ class SARSA(BaseAlgorithm):
         self.exploration_rate = exploration_initial_eps
         self.gradient = gradient
         self.carry_forward = bool(carry_forward)
+        self.engine = engine
+        self.engine_used: str | None = None  # which engine the last learn() ran
         self._carried: tuple[np.ndarray, HiddenCache] | None = None  # carry_forward: q(s, .) and its activity
         self._n_updates = 0
         self._last_actions: np.ndarray | None = None
@@ -197,8 +218,14 @@ class SARSA(BaseAlgorithm):
     ) -> SelfSARSA:
         """Train for ``total_timesteps`` environment steps (summed over envs).
 
+        Each step is :meth:`_sarsa_step` (Algorithm 1 in Python) or, when :attr:`engine` allows,
+        a compiled stretch of the same steps (:mod:`sb3_kwta.engine`); :meth:`_finish_step` then
+        handles episode ends, the epsilon schedule, the callbacks and the logs for both.
+
         :param total_timesteps: environment steps to take
-        :param callback: SB3 callback(s), called after every vectorised step
+        :param callback: SB3 callback(s), called after every vectorised step (with the compiled
+            engine: at every step on which an episode ends and at the steps they ask for, with
+            ``n_calls`` and ``num_timesteps`` as if called at every step)
         :param log_interval: write the logs every this many episodes (None: never)
         :param tb_log_name: name of the TensorBoard run
         :param reset_num_timesteps: start the step counter (and the episodes) anew
@@ -211,104 +238,146 @@ class SARSA(BaseAlgorithm):
         if reset_num_timesteps or not hasattr(self, "_ep_abs_td_sum"):
             self._reset_episode_stats(keep_td_window=not reset_num_timesteps)
         assert self.env is not None
-        n_envs = self.env.num_envs
         use_closed_form = self.gradient == "closed_form" or (
             self.gradient == "auto" and self._closed_form_available()
         )
-        # numpy views of the parameters: the closed-form step without torch's per-op overhead
+        # the network as compiled-kernel views of the parameters: the closed-form step without torch
         net = self.policy.closed_form_net() if use_closed_form else None
         callback.on_training_start(locals(), globals())  # the paper's epsilon callbacks set epsilon here
         if need_first_actions:
             self._last_actions = self._epsilon_greedy(self._q_values(self._last_obs, net))
             self._carried = None
-        env_index = np.arange(n_envs)
-        not_terminated = np.zeros(n_envs, dtype=bool)
+        compiled = self._compiled_run(net, callback)
+        self.engine_used = "python" if compiled is None else "compiled"
+        if self.verbose >= 1:
+            print(f"SARSA: {self.engine_used} engine")
         while self.num_timesteps < total_timesteps:
-            obs, actions = self._last_obs, self._last_actions
-            new_obs, rewards, dones, infos = self.env.step(actions)
-            self.num_timesteps += n_envs
-            self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
-            any_done = bool(dones.any())
-
-            # s' of the TD target: the true final observation when an episode ended
-            next_obs, terminated = new_obs, not_terminated
-            if any_done:
-                terminated = np.zeros(n_envs, dtype=bool)
-                next_obs = new_obs.copy()
-                for i in np.flatnonzero(dones):
-                    next_obs[i] = infos[i]["terminal_observation"]
-                    terminated[i] = not infos[i].get("TimeLimit.truncated", False)
-
-            lr = self.lr_schedule(self._current_progress_remaining)
-            if self._carried is not None:  # carry_forward: the authors' loop, one pass per step
-                (q_s, cache), (q_next, next_cache) = self._carried, net.q_values_with_cache(next_obs)
-                q_np = q_next
-            elif net is not None:
-                q_np, cache = net.q_values_with_cache(np.concatenate([obs, next_obs]))
-                q_s, q_next = q_np[:n_envs], q_np[n_envs:]
-                next_cache = HiddenCache(*(None if a is None else a[n_envs:] for a in cache))
+            if compiled is None:
+                step = self._sarsa_step(net)
             else:
-                q_both = self.policy.q_net(th.as_tensor(np.concatenate([obs, next_obs]), device=self.device))
-                q_np = q_both.detach().cpu().numpy()
-                q_s, q_next = q_np[:n_envs], q_np[n_envs:]
-
-            next_actions = self._epsilon_greedy(q_next)  # a' chosen before the update
-            td_errors = rewards + self.gamma * (~terminated) * q_next[env_index, next_actions] - q_s[env_index, actions]
-            if not np.all(np.isfinite(td_errors)):
-                self._raise_divergence(td_errors, q_np, lr)
-
-            if net is not None:
-                net.td_update(cache, actions, lr * td_errors)  # w += alpha delta grad q(s, a)
-            else:
-                delta_t = th.as_tensor(td_errors, dtype=th.float32, device=self.device)
-                actions_t = th.as_tensor(actions, device=self.device)
-                update_learning_rate(self.policy.optimizer, lr)
-                q_sa = q_both[:n_envs].gather(1, actions_t.long().unsqueeze(1)).squeeze(1)
-                loss = -(delta_t * q_sa).sum()  # an SGD step on it is w += alpha delta grad q(s, a)
-                self.policy.optimizer.zero_grad()
-                loss.backward()
-                self.policy.optimizer.step()
-            self._n_updates += 1
-
-            self._ep_abs_td_sum += np.abs(td_errors)
-            self._ep_steps += 1
-            if any_done:
-                # Algorithm 1, "initialize s; choose a": the first action of a new episode is
-                # drawn at the reset observation with the weights as they are now.
-                done_idx = np.flatnonzero(dones)
-                if self.carry_forward:  # the new episode's s: its pass at the updated weights is carried
-                    q_reset, reset_cache = net.q_values_with_cache(new_obs[done_idx])
-                    q_next[done_idx] = q_reset
-                    for carried, fresh in zip(next_cache, reset_cache):
-                        if carried is not None:
-                            carried[done_idx] = fresh
-                else:
-                    q_reset = self._q_values(new_obs[done_idx], net)
-                next_actions[done_idx] = self._epsilon_greedy(q_reset)
-                for i in done_idx:
-                    mean_abs_td = float(self._ep_abs_td_sum[i] / self._ep_steps[i])
-                    infos[i]["td_error"] = mean_abs_td
-                    self.ep_td_error_buffer.append(mean_abs_td)
-                    self._ep_abs_td_sum[i], self._ep_steps[i] = 0.0, 0
-                self._update_info_buffer(infos, dones)
-            self._last_obs, self._last_actions = new_obs, next_actions
-            if self.carry_forward:
-                self._carried = (q_next, next_cache)
-
-            if self.exploration_schedule is not None:
-                self.exploration_rate = float(self.exploration_schedule(self._current_progress_remaining))
-            callback.update_locals(locals())
-            if not callback.on_step():
+                step = compiled.run(self, total_timesteps, _calls_until_needed(callback))
+            if not self._finish_step(step, net, callback, log_interval):
                 break
-
-            if any_done:
-                for _ in range(int(dones.sum())):
-                    self._episode_num += 1
-                    if log_interval is not None and self._episode_num % log_interval == 0:
-                        self.dump_logs()
 
         callback.on_training_end()
         return self
+
+    def _sarsa_step(self, net: ClosedFormNet | None) -> Step:
+        """One step of Algorithm 1 for every env: act, observe, choose a', update."""
+        n_envs = self.env.num_envs
+        obs, actions = self._last_obs, self._last_actions
+        new_obs, rewards, dones, infos = self.env.step(actions)
+        self.num_timesteps += n_envs
+        self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
+
+        # s' of the TD target: the true final observation when an episode ended
+        next_obs, terminated = new_obs, np.zeros(n_envs, dtype=bool)
+        if dones.any():
+            next_obs = new_obs.copy()
+            for i in np.flatnonzero(dones):
+                next_obs[i] = infos[i]["terminal_observation"]
+                terminated[i] = not infos[i].get("TimeLimit.truncated", False)
+
+        lr = self.lr_schedule(self._current_progress_remaining)
+        next_cache = None
+        if self._carried is not None:  # carry_forward: the authors' loop, one pass per step
+            (q_s, cache), (q_next, next_cache) = self._carried, net.q_values_with_cache(next_obs)
+            q_np = q_next
+        elif net is not None:
+            q_np, cache = net.q_values_with_cache(np.concatenate([obs, next_obs]))
+            q_s, q_next = q_np[:n_envs], q_np[n_envs:]
+            next_cache = HiddenCache(*(None if a is None else a[n_envs:] for a in cache))
+        else:
+            q_both = self.policy.q_net(th.as_tensor(np.concatenate([obs, next_obs]), device=self.device))
+            q_np = q_both.detach().cpu().numpy()
+            q_s, q_next = q_np[:n_envs], q_np[n_envs:]
+
+        next_actions = self._epsilon_greedy(q_next)  # a' chosen before the update
+        env_index = np.arange(n_envs)
+        td_errors = rewards + self.gamma * (~terminated) * q_next[env_index, next_actions] - q_s[env_index, actions]
+        if not np.all(np.isfinite(td_errors)):
+            self._raise_divergence(td_errors, q_np, lr)
+
+        if net is not None:
+            net.td_update(cache, actions, lr * td_errors)  # w += alpha delta grad q(s, a)
+        else:
+            delta_t = th.as_tensor(td_errors, dtype=th.float32, device=self.device)
+            actions_t = th.as_tensor(actions, device=self.device)
+            update_learning_rate(self.policy.optimizer, lr)
+            q_sa = q_both[:n_envs].gather(1, actions_t.long().unsqueeze(1)).squeeze(1)
+            loss = -(delta_t * q_sa).sum()  # an SGD step on it is w += alpha delta grad q(s, a)
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            self.policy.optimizer.step()
+        self._n_updates += 1
+        self._ep_abs_td_sum += np.abs(td_errors)
+        self._ep_td_sum += td_errors
+        self._ep_steps += 1
+        return Step(obs, actions, new_obs, rewards, dones, infos, td_errors, next_actions, q_next, next_cache)
+
+    def _finish_step(self, step: Step, net: ClosedFormNet | None, callback: BaseCallback, log_interval: int | None) -> bool:
+        """The rest of a step, after its update: episode ends, epsilon schedule, callbacks, logs.
+
+        :return: whether training goes on
+        """
+        obs, actions, new_obs, rewards, dones, infos, td_errors, next_actions, q_next, next_cache, n_steps = step
+        any_done = bool(dones.any())
+        if any_done:
+            # Algorithm 1, "initialize s; choose a": the first action of a new episode is
+            # drawn at the reset observation with the weights as they are now.
+            done_idx = np.flatnonzero(dones)
+            if self.carry_forward:  # the new episode's s: its pass at the updated weights is carried
+                q_reset, reset_cache = net.q_values_with_cache(new_obs[done_idx])
+                q_next[done_idx] = q_reset
+                for carried, fresh in zip(next_cache, reset_cache):
+                    if carried is not None:
+                        carried[done_idx] = fresh
+            else:
+                q_reset = self._q_values(new_obs[done_idx], net)
+            next_actions[done_idx] = self._epsilon_greedy(q_reset)
+            for i in done_idx:
+                n_td = self._ep_steps[i]
+                mean_abs_td = float(self._ep_abs_td_sum[i] / n_td)
+                infos[i].update(td_error=mean_abs_td, td_error_signed=float(self._ep_td_sum[i] / n_td), td_error_steps=int(n_td))
+                self.ep_td_error_buffer.append(mean_abs_td)
+                self._ep_abs_td_sum[i] = self._ep_td_sum[i] = 0.0
+                self._ep_steps[i] = 0
+            self._update_info_buffer(infos, dones)
+        self._last_obs, self._last_actions = new_obs, next_actions
+        if self.carry_forward:
+            self._carried = (q_next, next_cache)
+
+        if self.exploration_schedule is not None:
+            self.exploration_rate = float(self.exploration_schedule(self._current_progress_remaining))
+        if n_steps > 1:  # a compiled stretch: the callbacks were not needed at its earlier steps
+            _skip_calls(callback, n_steps - 1, self.env.num_envs)
+        callback.update_locals(locals())
+        if not callback.on_step():
+            return False
+
+        if any_done:
+            for _ in range(int(dones.sum())):
+                self._episode_num += 1
+                if log_interval is not None and self._episode_num % log_interval == 0:
+                    self.dump_logs()
+        return True
+
+    def _compiled_run(self, net: ClosedFormNet | None, callback: BaseCallback) -> CompiledRun | None:
+        """The compiled engine for this ``learn()``, or ``None`` for the Python loop.
+
+        ``engine="auto"`` takes it when it can run: one of the paper's tasks stepped by its
+        array VecEnv, the closed-form update, schedules it can evaluate (constant or linear)
+        and only episode-level callbacks. ``engine="compiled"`` raises ``ValueError`` saying
+        which of these fails.
+        """
+        if self.engine == "python":
+            return None
+        reason = compiled_engine_refusal(self, net, callback)
+        if reason is None:
+            return CompiledRun(self, net)
+        if self.engine == "compiled":
+            raise ValueError(f"engine='compiled' cannot run here: {reason} (use engine='auto' or 'python')")
+        return None
 
     def _reset_episode_stats(self, keep_td_window: bool = False) -> None:
         """Zero the per-env episode sums; start a new ``train/td_error`` window unless kept
@@ -316,6 +385,7 @@ class SARSA(BaseAlgorithm):
         ``ep_info_buffer``)."""
         n_envs = self.env.num_envs if self.env is not None else 1
         self._ep_abs_td_sum = np.zeros(n_envs)
+        self._ep_td_sum = np.zeros(n_envs)
         self._ep_steps = np.zeros(n_envs, dtype=np.int64)
         if not (keep_td_window and hasattr(self, "ep_td_error_buffer")):
             self.ep_td_error_buffer: deque[float] = deque(maxlen=self._stats_window_size)
@@ -392,10 +462,58 @@ class SARSA(BaseAlgorithm):
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_ep_abs_td_sum", "_ep_steps"]
+        return [*super()._excluded_save_params(), "_ep_abs_td_sum", "_ep_td_sum", "_ep_steps"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []
+
+
+def compiled_engine_refusal(model: SARSA, net: ClosedFormNet | None, callback: BaseCallback) -> str | None:
+    """Why the compiled engine cannot run this ``learn()``, or ``None`` when it can."""
+    if net is None:
+        return "the update is not the closed form (gradient='autograd', or an optimizer other than plain SGD)"
+    if type(model.env) not in VEC_ENVS.values():
+        return f"the env is not one of the paper's tasks stepped by its array VecEnv (got {type(model.env).__name__})"
+    if schedule_params(model.lr_schedule) is None:
+        return f"the learning-rate schedule {model.lr_schedule!r} is neither constant nor SB3's LinearSchedule"
+    if model.exploration_schedule is not None and schedule_params(model.exploration_schedule) is None:
+        return f"the exploration schedule {model.exploration_schedule!r} is neither constant nor SB3's LinearSchedule"
+    step_level = _step_level_callback(callback)
+    if step_level is not None:
+        return f"callback {type(step_level).__name__} is not episode-level (it may act at any step)"
+    return None
+
+
+def _step_level_callback(callback: BaseCallback) -> BaseCallback | None:
+    """The first callback in the tree that is not episode-level (see ``SARSA(engine=...)``)."""
+    if isinstance(callback, CallbackList):
+        if type(callback) is not CallbackList and not getattr(callback, "episode_level", False):
+            return callback
+        return next((cb for cb in map(_step_level_callback, callback.callbacks) if cb is not None), None)
+    if isinstance(callback, (ProgressBarCallback, StopTrainingOnMaxEpisodes)) or getattr(callback, "episode_level", False):
+        return None
+    if isinstance(callback, ConvertCallback) and callback.callback is None:  # learn(callback=None)
+        return None
+    return callback
+
+
+def _calls_until_needed(callback: BaseCallback) -> int | None:
+    """Fewest ``on_step`` calls until some callback needs one (``steps_to_next_call()``), else ``None``."""
+    own = getattr(callback, "steps_to_next_call", None)
+    needs = [own()] if own is not None else []
+    needs += [_calls_until_needed(cb) for cb in getattr(callback, "callbacks", ())]
+    needs = [n for n in needs if n is not None]
+    return min(needs) if needs else None
+
+
+def _skip_calls(callback: BaseCallback, n_calls: int, n_envs: int) -> None:
+    """Advance every callback's ``n_calls`` over ``n_calls`` steps it was not called at (the
+    compiled engine's), as calling ``on_step`` at each would have; the progress bar moves too."""
+    callback.n_calls += n_calls
+    if isinstance(callback, ProgressBarCallback):
+        callback.pbar.update(n_calls * n_envs)
+    for child in getattr(callback, "callbacks", ()):
+        _skip_calls(child, n_calls, n_envs)
 
 
 def _check_args(

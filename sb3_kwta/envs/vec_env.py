@@ -155,6 +155,21 @@ class ArrayVecEnv(DummyVecEnv):
         self.elapsed_steps += 1
         self.episode_returns += rewards
         truncated = ~terminated & (self.elapsed_steps >= self.max_steps)
+        return self.complete_step(obs, rewards.astype(np.float32), terminated, truncated, extra)
+
+    def complete_step(
+        self,
+        obs: np.ndarray,
+        rewards: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        extra: dict[str, np.ndarray],
+    ) -> VecEnvStepReturn:
+        """The infos of a step whose arrays have advanced, and the resets of the envs it ended.
+
+        ``step_wait`` ends with it; so does a compiled SARSA stretch (:mod:`sb3_kwta.engine`),
+        which advances the arrays (and the step and return counters) itself.
+        """
         dones = terminated | truncated
         infos: list[dict[str, Any]] = [
             {"is_success": term, "TimeLimit.truncated": trunc}  # as DummyVecEnv: on every step
@@ -175,7 +190,7 @@ class ArrayVecEnv(DummyVecEnv):
                 # the env's own reset: its seeding, its start distribution
                 obs[i], self.reset_infos[i] = self.envs[i].reset()
                 self._reset_stats(i)
-        return obs, rewards.astype(np.float32), dones, infos
+        return obs, rewards, dones, infos
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         # the episode statistics are recorded as Monitor records them

@@ -1,0 +1,292 @@
+"""Compiled stretches of SARSA (Algorithm 1) on the paper's three tasks.
+
+:meth:`sb3_kwta.SARSA.learn` runs each step of Algorithm 1 in Python: step the envs, one
+forward pass on ``[s; s']``, draw ``a'``, form ``delta``, apply the closed-form update. With
+the paper's small networks the interpreter costs more than the arithmetic. :func:`run_steps`
+is the same step compiled with numba, repeated until an episode ends (or a step limit), so
+``learn()`` returns to Python once per episode instead of once per step.
+
+Nothing here is a second copy of the paper's equations: the envs are stepped by
+:func:`sb3_kwta.envs.vec_env.step_env` (the array VecEnv's own step, which calls each task's
+compiled dynamics), the network by :func:`sb3_kwta.policies.q_values_into` and
+:func:`sb3_kwta.policies.td_update_into` (the closed-form path's kernels, which call the
+encoder's and kWTA's compiled arithmetic). The random draws use the algorithm's own
+``numpy.random.Generator`` (numba shares its state), in the order of
+:meth:`SARSA._epsilon_greedy`, so both engines draw the same numbers.
+
+A stretch stops after the update of a step on which an episode ended, after ``max_steps``
+steps, at ``total_timesteps``, or before the update of a step whose TD error is not finite;
+``learn()`` finishes that last step in Python (resets, first actions, epsilon schedule,
+callbacks, logs) exactly as on the Python path.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+from numba import njit
+from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
+
+from sb3_kwta.envs.vec_env import ArrayVecEnv, step_env
+from sb3_kwta.policies import LINEAR_NET, ClosedFormNet, HiddenCache, q_values_into, td_update_into
+
+#: Why a stretch stopped.
+STEP_LIMIT, EPISODE_END, TOTAL_REACHED, DIVERGED = 0, 1, 2, 3
+#: Schedule kinds of :func:`schedule_params`.
+CONSTANT, LINEAR = 0, 1
+
+
+def schedule_params(schedule: Any) -> tuple[int, float, float, float] | None:
+    """A schedule as ``(kind, start, end, end_fraction)`` for the compiled loop.
+
+    Handles SB3's ``ConstantSchedule`` and ``LinearSchedule`` (also inside ``FloatSchedule``);
+    ``None`` for any other callable, which the compiled loop cannot evaluate.
+    """
+    while isinstance(schedule, FloatSchedule):
+        schedule = schedule.value_schedule
+    if isinstance(schedule, ConstantSchedule):
+        return CONSTANT, float(schedule.val), float(schedule.val), 1.0
+    if isinstance(schedule, LinearSchedule):
+        return LINEAR, float(schedule.start), float(schedule.end), float(schedule.end_fraction)
+    return None
+
+
+@njit(cache=True)
+def _schedule_value(params, progress_remaining):
+    """SB3's ``ConstantSchedule``/``LinearSchedule`` at ``progress_remaining``, the same float ops."""
+    kind, start, end, end_fraction = params
+    if kind == CONSTANT:
+        return start
+    if (1 - progress_remaining) > end_fraction:
+        return end
+    return start + (1 - progress_remaining) * (end - start) / end_fraction
+
+
+@njit(cache=True)
+def _epsilon_greedy_into(q, epsilon, rng, rows, actions, draws):
+    """:meth:`SARSA._epsilon_greedy` of ``q[rows]`` into ``actions[rows]``: all uniform draws
+    first, then one random action for each row that explores (numpy's draw order)."""
+    n_actions = q.shape[1]
+    for r in rows:
+        best = 0
+        for a in range(1, n_actions):
+            if q[r, a] > q[r, best]:
+                best = a
+        actions[r] = best
+        draws[r] = rng.random()
+    for r in rows:
+        if draws[r] < epsilon:
+            actions[r] = rng.integers(0, n_actions)
+
+
+class Step(NamedTuple):
+    """One step of Algorithm 1 for every env, up to and including the update, as ``learn()``
+    hands it to ``SARSA._finish_step`` (the last step of a stretch for the compiled engine)."""
+
+    obs: np.ndarray  #: s
+    actions: np.ndarray  #: a
+    new_obs: np.ndarray  #: the next observation as the VecEnv returns it (a reset one where an episode ended)
+    rewards: np.ndarray
+    dones: np.ndarray
+    infos: list[dict[str, Any]]
+    td_errors: np.ndarray  #: delta
+    next_actions: np.ndarray  #: a' (to be replaced by first actions where an episode ended)
+    q_next: np.ndarray  #: q(s', .)
+    next_cache: HiddenCache | None  #: the activity of s' (for ``carry_forward``)
+    n_steps: int = 1  #: steps this record closes (a compiled stretch: all of its steps)
+
+
+class Buffers(NamedTuple):
+    """Arrays the compiled loop reads and writes, one row per env (see :func:`run_steps`)."""
+
+    obs: np.ndarray  # s, float32 (n, d)
+    actions: np.ndarray  # a, int64 (n,)
+    new_obs: np.ndarray  # s' of the last step (the terminal observation where it ended)
+    next_actions: np.ndarray  # a' drawn at s'
+    rewards: np.ndarray  # r of the last step, float32 (what the VecEnv returns)
+    terminated: np.ndarray
+    truncated: np.ndarray
+    hit_wall: np.ndarray
+    td_errors: np.ndarray  # delta of the last step, float64
+    x: np.ndarray  # code and hidden activity of s (rows :n) and s' (rows n:)
+    h: np.ndarray
+    q: np.ndarray
+    carried_x: np.ndarray  # carry_forward: the pass on s kept from the step before
+    carried_h: np.ndarray
+    carried_q: np.ndarray
+    steps: np.ndarray  # float32 alpha * delta
+    draws: np.ndarray  # uniform draws of the epsilon-greedy choice
+
+    @classmethod
+    def allocate(cls, n_envs: int, obs_dim: int, n_inputs: int, n_hidden: int, n_actions: int) -> Buffers:
+        f32 = np.float32
+        return cls(
+            obs=np.zeros((n_envs, obs_dim), f32),
+            actions=np.zeros(n_envs, np.int64),
+            new_obs=np.zeros((n_envs, obs_dim), f32),
+            next_actions=np.zeros(n_envs, np.int64),
+            rewards=np.zeros(n_envs, f32),
+            terminated=np.zeros(n_envs, bool),
+            truncated=np.zeros(n_envs, bool),
+            hit_wall=np.zeros(n_envs, bool),
+            td_errors=np.zeros(n_envs),
+            x=np.zeros((2 * n_envs, n_inputs), f32),
+            h=np.zeros((2 * n_envs, max(n_hidden, 1)), f32),
+            q=np.zeros((2 * n_envs, n_actions), f32),
+            carried_x=np.zeros((n_envs, n_inputs), f32),
+            carried_h=np.zeros((n_envs, max(n_hidden, 1)), f32),
+            carried_q=np.zeros((n_envs, n_actions), f32),
+            steps=np.zeros(n_envs, f32),
+            draws=np.zeros(n_envs),
+        )
+
+
+@njit(cache=True)
+def run_steps(env, episodes, net, encoder, buffers, rng, settings, counters, max_steps):
+    """Up to ``max_steps`` SARSA steps of all envs; returns ``(steps taken, why it stopped)``.
+
+    :param env: ``ArrayVecEnv.engine_arrays()``, stepped in place
+    :param episodes: ``(elapsed_steps, max_steps, episode_returns)`` of the VecEnv, in place
+    :param net: ``ClosedFormNet.arrays`` (views of the policy's parameters, updated in place)
+    :param encoder: ``ClosedFormNet.encoder``
+    :param buffers: :class:`Buffers`
+    :param rng: the algorithm's generator
+    :param settings: ``(gamma, lr schedule, epsilon schedule or kind -1 for none, carry_forward,
+        total_timesteps)``
+    :param counters: float64 ``[num_timesteps, epsilon, has_carried, abs_td_sum..., td_sum...,
+        td_steps...]``, updated in place (per-env episode sums after the first three)
+    :param max_steps: most steps to take
+    """
+    task, state, cell, params, table = env
+    elapsed, step_limit, returns = episodes
+    gamma, lr_params, eps_params, carry_forward, total_timesteps = settings
+    b = buffers
+    n = b.obs.shape[0]
+    all_rows = np.arange(n)
+    s_rows, next_rows = np.arange(n), np.arange(n, 2 * n)
+    abs_td, td_sum, td_steps = counters[3:3 + n], counters[3 + n:3 + 2 * n], counters[3 + 2 * n:3 + 3 * n]
+    for t in range(max_steps):
+        any_done = False
+        for i in range(n):
+            reward, terminated, hit_wall = step_env(task, i, b.actions[i], state, cell, params, table, b.new_obs[i])
+            elapsed[i] += 1
+            returns[i] += reward
+            b.rewards[i] = np.float32(reward)
+            b.terminated[i], b.hit_wall[i] = terminated, hit_wall
+            b.truncated[i] = not terminated and elapsed[i] >= step_limit[i]
+            any_done = any_done or terminated or b.truncated[i]
+        counters[0] += n
+        progress_remaining = 1.0 - counters[0] / total_timesteps
+        lr = _schedule_value(lr_params, progress_remaining)
+
+        # q(s, .) at the current weights (or carried from the last pass), q(s', .)
+        if carry_forward and counters[2] != 0.0:
+            b.x[:n], b.h[:n], b.q[:n] = b.carried_x, b.carried_h, b.carried_q
+            q_values_into(net, encoder, b.new_obs, b.x[n:], b.h[n:], b.q[n:])
+        else:
+            q_values_into(net, encoder, b.obs, b.x[:n], b.h[:n], b.q[:n])
+            q_values_into(net, encoder, b.new_obs, b.x[n:], b.h[n:], b.q[n:])
+        q_next = b.q[n:]
+        _epsilon_greedy_into(q_next, counters[1], rng, all_rows, b.next_actions, b.draws)  # a' before the update
+
+        finite = True
+        for i in range(n):
+            bootstrap = 0.0 if b.terminated[i] else 1.0
+            delta = np.float64(b.rewards[i]) + gamma * bootstrap * np.float64(q_next[i, b.next_actions[i]])
+            delta -= np.float64(b.q[i, b.actions[i]])
+            b.td_errors[i] = delta
+            finite = finite and np.isfinite(delta)
+            b.steps[i] = np.float32(lr * delta)
+        if not finite:
+            return t + 1, DIVERGED
+        td_update_into(net, b.x[:n], b.h[:n], b.actions, b.steps)  # w += alpha delta grad q(s, a)
+        for i in range(n):
+            abs_td[i] += abs(b.td_errors[i])
+            td_sum[i] += b.td_errors[i]
+            td_steps[i] += 1
+
+        if any_done:
+            return t + 1, EPISODE_END
+        if counters[0] >= total_timesteps:
+            return t + 1, TOTAL_REACHED
+        if t + 1 == max_steps:
+            return t + 1, STEP_LIMIT
+        # the rest of the step, as learn() does it: epsilon schedule, carry s', a' forward
+        if eps_params[0] >= 0:
+            counters[1] = _schedule_value(eps_params, progress_remaining)
+        b.obs[:] = b.new_obs
+        b.actions[:] = b.next_actions
+        if carry_forward:
+            b.carried_x[:], b.carried_h[:], b.carried_q[:] = b.x[n:], b.h[n:], b.q[n:]
+            counters[2] = 1.0
+    return max_steps, STEP_LIMIT
+
+
+#: No step limit from the callbacks.
+_UNLIMITED = 2**62
+_NO_SCHEDULE = (-1, 0.0, 0.0, 0.0)
+
+
+class CompiledRun:
+    """The compiled engine of one ``learn()`` call: moves the model's state in and out of
+    :func:`run_steps` and finishes the VecEnv's part of the stretch's last step.
+
+    :param model: a ``SARSA`` whose env is an :class:`~sb3_kwta.envs.vec_env.ArrayVecEnv`
+    :param net: its :class:`~sb3_kwta.policies.ClosedFormNet`
+    """
+
+    def __init__(self, model: Any, net: ClosedFormNet) -> None:
+        env: ArrayVecEnv = model.env
+        self.env, self.net = env, net
+        self.n_envs = n = env.num_envs
+        self.buffers = Buffers.allocate(n, env.observation_space.shape[0], net.n_inputs, net.n_hidden, net.n_actions)
+        self.counters = np.zeros(3 + 3 * n)
+        self.max_steps = env.max_steps.astype(np.int64)
+        self.lr_params = schedule_params(model.lr_schedule)
+
+    def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
+        """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps``."""
+        b, c, n = self.buffers, self.counters, self.n_envs
+        b.obs[:], b.actions[:] = model._last_obs, model._last_actions
+        c[0], c[1], c[2] = model.num_timesteps, model.exploration_rate, model._carried is not None
+        if model._carried is not None:
+            q, cache = model._carried
+            b.carried_q[:], b.carried_x[:] = q, cache.x
+            if cache.h is not None:
+                b.carried_h[:] = cache.h
+        c[3:3 + n], c[3 + n:3 + 2 * n], c[3 + 2 * n:] = model._ep_abs_td_sum, model._ep_td_sum, model._ep_steps
+        schedule = model.exploration_schedule
+        settings = (
+            float(model.gamma),
+            self.lr_params,
+            _NO_SCHEDULE if schedule is None else schedule_params(schedule),
+            bool(model.carry_forward),
+            float(total_timesteps),
+        )
+        episodes = (self.env.elapsed_steps, self.max_steps, self.env.episode_returns)
+        n_steps, why = run_steps(
+            self.env.engine_arrays(), episodes, self.net.arrays, self.net.encoder, b, model._rng, settings, c,
+            _UNLIMITED if max_steps is None else max_steps,
+        )
+        model.num_timesteps = int(c[0])
+        model._update_current_progress_remaining(model.num_timesteps, model._total_timesteps)
+        model.exploration_rate = float(c[1])
+        model._ep_abs_td_sum[:], model._ep_td_sum[:] = c[3:3 + n], c[3 + n:3 + 2 * n]
+        model._ep_steps[:] = c[3 + 2 * n:]
+        model._n_updates += n_steps - (why == DIVERGED)
+        if why == DIVERGED:
+            model._raise_divergence(b.td_errors, b.q, model.lr_schedule(model._current_progress_remaining))
+
+        extra = {key: b.hit_wall.copy() for key in self.env.extra_info}
+        new_obs, rewards, dones, infos = self.env.complete_step(
+            b.new_obs.copy(), b.rewards.copy(), b.terminated.copy(), b.truncated.copy(), extra
+        )
+        q_next, x_next, h_next = b.q[n:], b.x[n:], b.h[n:]
+        if model.carry_forward:  # learn() keeps these as the carried pass: copies
+            q_next, x_next, h_next = q_next.copy(), x_next.copy(), h_next.copy()
+        cache = HiddenCache(x_next, None if self.net.kind == LINEAR_NET else h_next)
+        return Step(
+            b.obs.copy(), b.actions.copy(), new_obs, rewards, dones, infos, b.td_errors.copy(),
+            b.next_actions.copy(), q_next, cache, n_steps,
+        )
