@@ -132,11 +132,15 @@ class EpisodeStatsCallback(BaseCallback):
     reached, length)`` and starts that env's next episode from zero. Two envs ending
     on the same step are two episodes.
 
-    ``delta`` is ``locals["td_errors"]`` when the learn loop provides it (``SARSA``);
-    otherwise (SB3's ``DQN``) it is recomputed with :func:`one_step_td_error` from
-    ``model._last_obs`` (still the pre-step observation while callbacks run), the
-    online network and the target network. "Goal reached" is the finished episode's
-    ``info["is_success"]`` (``False`` if absent).
+    With ``SARSA`` (whose learn loop passes ``locals["td_errors"]``) the statistics of a
+    finished episode come from its ``info``, where SARSA puts them: ``td_error`` (mean
+    ``|delta|``), ``td_error_signed`` (mean ``delta``) and ``td_error_steps``. Nothing is done
+    at other steps, so these callbacks are episode-level (:attr:`episode_level`) and SARSA's
+    compiled engine calls them only when an episode ends. With SB3's ``DQN`` ``delta`` is
+    recomputed each step with :func:`one_step_td_error` from ``model._last_obs`` (still the
+    pre-step observation while callbacks run), the online network and the target network,
+    and summed here. "Goal reached" is the finished episode's ``info["is_success"]``
+    (``False`` if absent).
 
     A subclass whose rule ignores ``delta`` sets :attr:`uses_td_error` to ``False``:
     then no TD error is recomputed for DQN and ``mean_abs_td`` is NaN unless the learn
@@ -150,6 +154,8 @@ class EpisodeStatsCallback(BaseCallback):
     """
 
     uses_td_error: bool = True
+    #: SARSA needs to call ``on_step`` only at steps on which an episode ends
+    episode_level: bool = True
 
     def __init__(self, verbose: int = 0):
         super().__init__(verbose=verbose)
@@ -222,17 +228,23 @@ class EpisodeStatsCallback(BaseCallback):
     def _on_step(self) -> bool:
         dones = np.asarray(self.locals["dones"], dtype=bool).reshape(-1)
         infos = self.locals["infos"]
-        self._reset_episode_sums(len(dones))
-        assert self.episode_abs_td_sum is not None and self.episode_length is not None
-        self.episode_abs_td_sum += np.abs(self._step_td_errors())
-        self.episode_length += 1
+        from_infos = "td_errors" in self.locals  # SARSA reports each episode's statistics
+        if not from_infos:
+            self._reset_episode_sums(len(dones))
+            assert self.episode_abs_td_sum is not None and self.episode_length is not None
+            self.episode_abs_td_sum += np.abs(self._step_td_errors())
+            self.episode_length += 1
         continue_training = True
         for env_index in np.flatnonzero(dones):
-            length = int(self.episode_length[env_index])
-            mean_abs_td = float(self.episode_abs_td_sum[env_index] / length)
-            reached_goal = bool(infos[env_index].get("is_success", False))
-            self.episode_abs_td_sum[env_index] = 0.0
-            self.episode_length[env_index] = 0
+            info = infos[env_index]
+            if from_infos:
+                length, mean_abs_td = int(info["td_error_steps"]), float(info["td_error"])
+            else:
+                length = int(self.episode_length[env_index])
+                mean_abs_td = float(self.episode_abs_td_sum[env_index] / length)
+                self.episode_abs_td_sum[env_index] = 0.0
+                self.episode_length[env_index] = 0
+            reached_goal = bool(info.get("is_success", False))
             self.n_episodes += 1
             if self._on_episode_end(int(env_index), mean_abs_td, reached_goal, length) is False:
                 continue_training = False

@@ -101,6 +101,12 @@ def _ends_with_end_of_archive(path: Path) -> bool:
         return f.read(4) == b"PK\x05\x06"
 
 
+def _starts_like_a_zip(path: Path) -> bool:
+    """Whether the file begins with a zip local-file header (the cut-off start of an archive)."""
+    with open(path, "rb") as f:
+        return f.read(4) == b"PK\x03\x04"
+
+
 def check_model_file(path: str | os.PathLike) -> Path:
     """Raise a clear error unless ``path`` is a readable SB3 model zip; return it as a ``Path``.
 
@@ -116,21 +122,24 @@ def check_model_file(path: str | os.PathLike) -> Path:
         raise FileNotFoundError(f"no model file at {str(path)!r}")
     if not path.is_file():
         raise ValueError(f"{str(path)!r} is not a file (a model is one .zip file)")
+    truncated = ValueError(
+        f"{str(path)!r} is not a model file: truncated or damaged (the file does not end with a zip "
+        "end-of-archive record)"
+    )
     try:
         with zipfile.ZipFile(path) as archive:
             names = set(archive.namelist())
             bad = archive.testzip()
     except (zipfile.BadZipFile, EOFError, OSError) as e:
+        if _starts_like_a_zip(path) and not _ends_with_end_of_archive(path):
+            raise truncated from e
         raise ValueError(f"{str(path)!r} is not a model file: not a valid zip archive (truncated or damaged?): {e}") from e
     if bad is not None:
         raise ValueError(f"{str(path)!r} is damaged: the entry {bad!r} fails its CRC check")
     missing = {"data", POLICY_ENTRY} - names
     if missing and not _ends_with_end_of_archive(path):
         # zipfile found the end record of a zip inside the file (torch's .pth files are zips)
-        raise ValueError(
-            f"{str(path)!r} is not a model file: truncated or damaged (the file does not end with a zip "
-            "end-of-archive record)"
-        )
+        raise truncated
     if missing:
         raise ValueError(
             f"{str(path)!r} is a zip archive but not a saved model: it lacks {sorted(missing)} "
@@ -304,6 +313,7 @@ def _resume_state(model: SARSA, callbacks: list[BaseCallback], pending_episodes:
         "exploration_rate": model.exploration_rate,
         "exploration_schedule": model.exploration_schedule,
         "ep_abs_td_sum": getattr(model, "_ep_abs_td_sum", None),
+        "ep_td_sum": getattr(model, "_ep_td_sum", None),
         "ep_steps": getattr(model, "_ep_steps", None),
         "ep_td_error_buffer": getattr(model, "ep_td_error_buffer", None),
         "ep_info_buffer": model.ep_info_buffer,
@@ -431,6 +441,7 @@ def load_checkpoint(
     model.exploration_schedule = state["exploration_schedule"]
     if state["ep_abs_td_sum"] is not None:
         model._ep_abs_td_sum, model._ep_steps = state["ep_abs_td_sum"], state["ep_steps"]
+        model._ep_td_sum = state.get("ep_td_sum", np.zeros_like(state["ep_abs_td_sum"]))
         model.ep_td_error_buffer = state["ep_td_error_buffer"]
     model.ep_info_buffer, model.ep_success_buffer = state["ep_info_buffer"], state["ep_success_buffer"]
     model._episode_num = state["episode_num"]
@@ -574,6 +585,14 @@ class ResumableCheckpointCallback(CallbackList):
         self.path = Path(path)
         self.save_on_training_end = save_on_training_end
         self.n_saves = 0
+
+    #: With episode-level wrapped callbacks, SARSA's compiled engine calls this one at episode
+    #: ends and at every ``save_freq``-th call (:meth:`steps_to_next_call`).
+    episode_level = True
+
+    def steps_to_next_call(self) -> int:
+        """``on_step`` calls until the next checkpoint is due."""
+        return self.save_freq - self.n_calls % self.save_freq
 
     def state_dict(self) -> dict[str, Any]:
         return {"n_calls": self.n_calls, "num_timesteps": self.num_timesteps, "n_saves": self.n_saves}

@@ -86,7 +86,16 @@ def start(callback, n_envs: int = 1) -> SimpleNamespace:
 
 
 def step(callback, model, dones, infos, td_errors) -> bool:
+    """One step of a scripted SARSA stream: SARSA sums the TD errors of each env's episode and
+    puts the episode's statistics into the info of the step that ends it."""
     model.num_timesteps += len(dones)
+    sums = model.__dict__.setdefault("td_sums", {})
+    for i, (done, delta) in enumerate(zip(dones, td_errors)):
+        abs_sum, signed_sum, n = sums.get(i, (0.0, 0.0, 0))
+        sums[i] = (abs_sum + abs(delta), signed_sum + delta, n + 1)
+        if done:
+            abs_sum, signed_sum, n = sums.pop(i)
+            infos[i] = {**infos[i], "td_error": abs_sum / n, "td_error_signed": signed_sum / n, "td_error_steps": n}
     callback.update_locals({"dones": np.array(dones), "infos": infos, "td_errors": np.array(td_errors, dtype=float)})
     return callback.on_step()
 
@@ -135,6 +144,17 @@ def test_episode_stats_are_kept_per_env_and_restart_after_each_episode():
         (1, pytest.approx(0.4), False, 3),
     ]
     assert recorder.n_episodes == 3
+
+
+def test_episode_stats_with_sarsa_need_only_the_steps_that_end_episodes():
+    """SARSA's compiled engine calls episode-level callbacks only when an episode ends."""
+    recorder = Recorder()
+    model = start(recorder)
+    info = {"is_success": True, "td_error": 0.7, "td_error_signed": -0.1, "td_error_steps": 9}
+    recorder.update_locals({"dones": np.array([True]), "infos": [info], "td_errors": np.array([0.3])})
+    recorder.on_step()
+    assert recorder.ended == [(0, pytest.approx(0.7), True, 9)]
+    assert EpisodeStatsCallback.episode_level
 
 
 # --- PuddleWorldEpsilon ---------------------------------------------------------------
