@@ -11,7 +11,7 @@ it, trains, and writes the run folder:
 
     config.yml       the resolved config (enough to rebuild the run)
     model.zip        the trained model
-    monitor/         SB3 Monitor CSVs (return, length, success per episode)
+    monitor/         SB3 Monitor CSVs (return, length, success per episode; envs other than the paper's tasks)
     episodes.csv     per training episode: steps, return, mean |delta|, success, epsilon
     test.csv         the frozen-weights test phases (FrozenTestCallback), if any
     summary.json     wall time, environment steps, episodes, why training stopped
@@ -36,10 +36,10 @@ import torch as th
 import yaml
 from stable_baselines3 import DQN
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.env_util import make_vec_env
 
 import sb3_kwta  # noqa: F401  (registers the environments and DQN's "KWTAPolicy")
 from sb3_kwta.callbacks import EpisodeStatsCallback, FrozenTestCallback, StopOnConvergence
+from sb3_kwta.envs.vec_env import VEC_ENVS, make_vec_env
 from sb3_kwta.policies import NETS
 from sb3_kwta.sarsa import SARSA
 
@@ -320,19 +320,21 @@ def build_callbacks(entry: dict[str, Any]) -> list[BaseCallback]:
 
 
 def make_env(config: dict[str, Any], n_envs: int | None = None, seed: int | None = None, monitor_dir: str | None = None):
-    """The run's VecEnv (SB3's ``make_vec_env``, each env in a Monitor recording success)."""
+    """The run's VecEnv: the array VecEnv of one of the paper's tasks (SARSA's compiled engine
+    steps it; ``episodes.csv`` is the per-episode log), else SB3's ``make_vec_env`` with each env
+    in a Monitor recording success into ``monitor_dir``."""
     entry = config["hyperparams"]
     n_envs = int(entry.get("n_envs", 1)) if n_envs is None else n_envs
     if n_envs < 1:
         raise ConfigError(f"n_envs must be an integer >= 1, got {n_envs!r}")
+    monitor = {} if config["env_id"] in VEC_ENVS else {"monitor_dir": monitor_dir, "monitor_kwargs": {"info_keywords": ("is_success",)}}
     try:
         return make_vec_env(
             config["env_id"],
             n_envs=n_envs,
             seed=config["seed"] if seed is None else seed,
             env_kwargs=dict(entry.get("env_kwargs") or {}),
-            monitor_dir=monitor_dir,
-            monitor_kwargs={"info_keywords": ("is_success",)},
+            **monitor,
         )
     except (TypeError, ValueError) as exc:  # the environment's own check of its env_kwargs
         raise ConfigError(f"bad env_kwargs for {config['env_id']}: {exc}") from None
@@ -499,6 +501,7 @@ def train_run(
         "stop_reason": None if stop is None else (stop.stop_reason or "n_timesteps"),
         "converged": None if stop is None else bool(stop.converged),
         "tensorboard": tb is not None,
+        "engine": getattr(model, "engine_used", None),  # SARSA: which engine ran
     }
     with open(out / "summary.json", "w") as f:
         json.dump(summary, f, indent=2)

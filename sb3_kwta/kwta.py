@@ -65,32 +65,119 @@ def kwta(
     return h
 
 
+# Cephes' single-precision exp: exp(x) = 2^n exp(r), |r| <= ln(2)/2, a degree-6 polynomial
+# for exp(r), 2^n built from its bits. Within 2 ulp of exp, and unlike libm's expf it is
+# plain arithmetic, so the compiler vectorises the sigmoid of a whole layer.
+_LOG2E = np.float32(1.4426950408889634)
+_LN2_HI, _LN2_LO = np.float32(0.693359375), np.float32(-2.12194440e-4)
+_EXP_MAX = np.float32(87.0)  # exp(87) is a normal float32 far from overflow
+_P0, _P1, _P2 = np.float32(1.9875691500e-4), np.float32(1.3981999507e-3), np.float32(8.3334519073e-3)
+_P3, _P4, _P5 = np.float32(4.1665795894e-2), np.float32(1.6666665459e-1), np.float32(5.0000001201e-1)
+
+
 @njit(cache=True)
 def sigmoid_into(z: np.ndarray) -> None:
-    """Logistic sigmoid of a float32 row in place, as ``(tanh(z / 2) + 1) / 2`` (no overflow)."""
-    half = np.float32(0.5)
+    """Logistic sigmoid ``1 / (1 + exp(-z))`` of a float32 row, in place (compiled).
+
+    The exponent is clamped to [-87, 87], so no overflow and no subnormal results.
+    """
+    one = np.float32(1.0)
+    powers = np.empty(z.shape[0], dtype=np.int32)
     for j in range(z.shape[0]):
-        z[j] = (np.tanh(z[j] * half) + np.float32(1.0)) * half
+        x = min(max(-z[j], -_EXP_MAX), _EXP_MAX)
+        n = np.floor(x * _LOG2E + np.float32(0.5))
+        r = x - n * _LN2_HI - n * _LN2_LO
+        p = ((((_P0 * r + _P1) * r + _P2) * r + _P3) * r + _P4) * r + _P5
+        z[j] = p * r * r + r + one  # exp(r)
+        powers[j] = (np.int32(n) + np.int32(127)) << 23  # the bits of 2^n
+    scale = powers.view(np.float32)
+    for j in range(z.shape[0]):
+        z[j] = one / (one + z[j] * scale[j])
+
+
+@njit(cache=True)
+def _select(a: np.ndarray, p: int) -> np.float32:
+    """``a[p]`` of ``a`` in ascending order, reordering ``a`` so that ``a[p + 1:] >= a[p]`` (quickselect)."""
+    lo, hi = 0, a.shape[0] - 1
+    while lo < hi:
+        mid = (lo + hi) >> 1  # median of three as the pivot
+        if a[mid] < a[lo]:
+            a[mid], a[lo] = a[lo], a[mid]
+        if a[hi] < a[lo]:
+            a[hi], a[lo] = a[lo], a[hi]
+        if a[hi] < a[mid]:
+            a[hi], a[mid] = a[mid], a[hi]
+        pivot = a[mid]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while pivot < a[j]:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if p <= j:
+            hi = j
+        elif p >= i:
+            lo = i
+        else:
+            break
+    return a[p]
+
+
+@njit(cache=True)
+def top_k_pair(eta: np.ndarray, k: int) -> tuple[np.float32, np.float32]:
+    """``(eta'_{k+1}, eta'_k)``: the (k+1)-th and k-th largest values of a row (exact).
+
+    A threshold from every 8th value keeps only the values likely to be among the top
+    ~1.5 (k + 1); quickselect then runs on those few. If fewer than k + 1 values pass the
+    threshold, it runs on all of them instead, so the result never depends on the sample.
+    """
+    n = eta.shape[0]
+    work = np.empty(n, dtype=eta.dtype)
+    m = n // 8
+    count = n
+    if m >= 64:
+        for j in range(m):
+            work[j] = eta[8 * j]
+        rank = min(int(1.5 * (k + 1) * m / n) + 8, m - 1)  # from the top of the sample
+        threshold = _select(work[:m], m - 1 - rank)
+        count = 0
+        for j in range(n):
+            work[count] = eta[j]
+            count += eta[j] >= threshold
+        if count < k + 1:
+            count = n
+    if count == n:
+        work[:] = eta
+    candidates = work[:count]
+    p = count - k - 1
+    eta_k1 = _select(candidates, p)
+    eta_k = candidates[p + 1]
+    for j in range(p + 2, count):
+        eta_k = min(eta_k, candidates[j])
+    return eta_k1, eta_k
 
 
 @njit(cache=True)
 def kwta_into(eta: np.ndarray, k: int, q: np.float32, shunt: np.float32, zero_losers: bool) -> None:
     """:func:`kwta` of one float32 row of net inputs, in place (``eta`` becomes ``h``).
 
-    Algorithm 2 needs only the k-th and (k+1)-th largest net inputs: one partial sort
-    (``np.partition``, O(n)) puts the (k+1)-th at index ``n - k - 1`` and the k larger
-    ones after it, so ``eta'_k`` is the smallest of those. ``q`` and ``shunt`` are float32.
+    Algorithm 2 needs only the k-th and (k+1)-th largest net inputs (:func:`top_k_pair`,
+    a partial selection, not a sort). ``q`` and ``shunt`` are float32.
     """
-    n = eta.shape[0]
-    top = np.partition(eta, n - k - 1)
-    eta_k1, eta_k = top[n - k - 1], top[n - k:].min()
+    eta_k1, eta_k = top_k_pair(eta, k)
     b = eta_k - q * (eta_k - eta_k1)
-    half, one = np.float32(0.5), np.float32(1.0)
-    for j in range(n):
-        if zero_losers and not eta[j] > b:
-            eta[j] = 0.0
-        else:
-            eta[j] = (np.tanh((eta[j] - b - shunt) * half) + one) * half
+    winners = eta > b
+    for j in range(eta.shape[0]):
+        eta[j] = eta[j] - b - shunt
+    sigmoid_into(eta)
+    if zero_losers:
+        for j in range(eta.shape[0]):
+            if not winners[j]:
+                eta[j] = 0.0
 
 
 def kwta_numpy(

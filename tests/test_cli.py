@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pandas as pd
 import pytest
 import yaml
 
@@ -137,13 +138,14 @@ def test_cli_user_mistakes_exit_with_a_message_not_a_traceback(argv, capsys):
     assert "error" in err and "Traceback" not in err
 
 
-def test_train_writes_model_config_monitor_and_curves(tmp_path: Path):
+def test_train_writes_model_config_and_curves(tmp_path: Path):
     out = tmp_path / "run"
     main(["train", "--env", "puddle_world", "--net", "linear", "--seed", "3", "--n-episodes", "5",
           "--hyperparams", "learning_rate:0.01", "--out", str(out), "--no-progress"])
     for name in ("model.zip", "config.yml", "episodes.csv", "summary.json", "evaluation.json"):
         assert (out / name).exists(), name
-    assert list((out / "monitor").glob("*.monitor.csv"))
+    assert len(pd.read_csv(out / "episodes.csv")) == 5
+    assert json.loads((out / "summary.json").read_text())["engine"] == "compiled"
     config = load_config(out)
     assert config["seed"] == 3 and config["hyperparams"]["learning_rate"] == 0.01
     model = load_model(out)
