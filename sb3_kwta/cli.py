@@ -104,7 +104,7 @@ def _reproduce(args: argparse.Namespace) -> None:
 
         executor = make_executor(args.backend, args.ray_address, workers=args.workers)
         run_study(budget, out, workers=args.workers, seeds=args.seeds, tasks=args.tasks, agents=args.agents,
-                  progress=not args.no_progress, executor=executor)
+                  progress=not args.no_progress, executor=executor, engine=args.engine)
     # the command that runs the study (a --report-only rebuild shows the study's own command)
     command = "python -m sb3_kwta " + " ".join(shlex.quote(a) for a in (args.argv or []) if a != "--report-only")
     report = summarize(out, command=command)
@@ -174,6 +174,8 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--tasks", nargs="+", choices=list(TASKS), default=None, help="only these tasks")
     reproduce.add_argument("--agents", nargs="+", choices=list(AGENTS), default=None, help="only these agents")
     reproduce.add_argument("--report-only", action="store_true", help="only rebuild the tables, figures and report")
+    reproduce.add_argument("--engine", choices=["auto", "python", "compiled"], default=None,
+                           help="SARSA's engine for every run (default: the hyperparameter files', i.e. auto)")
     reproduce.add_argument("--no-progress", action="store_true", help="no progress bar")
     reproduce.add_argument("--backend", choices=["local", "ray"], default="local",
                            help="local: a process pool (default); ray: each run a Ray task (pip install sb3-kwta[ray])")

@@ -146,8 +146,9 @@ class RunSpec:
 
 
 def plan(budget: Budget, seeds: int | None = None, tasks: list[str] | None = None,
-         agents: list[str] | None = None) -> list[RunSpec]:
-    """Every run of a budget (optionally fewer seeds, a subset of tasks or agents)."""
+         agents: list[str] | None = None, engine: str | None = None) -> list[RunSpec]:
+    """Every run of a budget (optionally fewer seeds, a subset of tasks or agents; ``engine``
+    sets SARSA's ``engine`` argument, see :class:`sb3_kwta.SARSA`)."""
     specs = []
     for task, tb in budget.tasks.items():
         if tasks and task not in tasks:
@@ -156,13 +157,16 @@ def plan(budget: Budget, seeds: int | None = None, tasks: list[str] | None = Non
             if agents and agent not in agents:
                 continue
             is_dqn = AGENTS[agent][0] == "dqn"
+            hyperparams = dict(tb.hyperparams)
+            if engine is not None and not is_dqn:
+                hyperparams["engine"] = engine
             for seed in range(seeds or tb.seeds):
                 specs.append(RunSpec(
                     task=task, agent=agent, seed=seed,
                     n_episodes=None if is_dqn and tb.dqn_timesteps else tb.n_episodes,
                     n_timesteps=tb.dqn_timesteps if is_dqn else None,
                     eval_every=tb.eval_every, n_test_episodes=tb.n_test_episodes,
-                    hyperparams=tuple(sorted(tb.hyperparams.items())),
+                    hyperparams=tuple(sorted(hyperparams.items())),
                 ))
     return specs
 
@@ -220,7 +224,7 @@ def run_one(spec: RunSpec, out: str | Path) -> dict[str, Any]:
 
 def run_study(budget: Budget, out: str | Path, workers: int | None = None, seeds: int | None = None,
               tasks: list[str] | None = None, agents: list[str] | None = None, progress: bool = True,
-              executor: Executor | None = None) -> list[dict]:
+              executor: Executor | None = None, engine: str | None = None) -> list[dict]:
     """Run every not yet finished run of ``budget`` on ``workers`` processes (default: all cores).
 
     ``executor`` replaces the local process pool (e.g. :class:`sb3_kwta.distributed.RayExecutor`):
@@ -228,11 +232,11 @@ def run_study(budget: Budget, out: str | Path, workers: int | None = None, seeds
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    specs = plan(budget, seeds, tasks, agents)
+    specs = plan(budget, seeds, tasks, agents, engine)
     todo = [s for s in specs if not (s.folder(out) / "result.json").exists()]
     with open(out / "study.json", "w") as f:
         json.dump({"budget": budget.name, "description": budget.description, "n_runs": len(specs),
-                   "seeds": seeds, "tasks": tasks, "agents": agents}, f, indent=2)
+                   "seeds": seeds, "tasks": tasks, "agents": agents, "engine": engine}, f, indent=2)
     print(f"{len(specs)} runs, {len(specs) - len(todo)} already finished, {len(todo)} to run")
     results = []
     if not todo:

@@ -1,0 +1,250 @@
+"""The compiled engine (sb3_kwta.engine) learns exactly what the Python loop learns, and learn() picks it."""
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback, EvalCallback, ProgressBarCallback
+from stable_baselines3.common.utils import LinearSchedule
+
+from sb3_kwta import SARSA, DivergenceError
+from sb3_kwta.callbacks import FrozenTestCallback, MountainCarEpsilon, PuddleWorldEpsilon, StopOnConvergence
+from sb3_kwta.checkpoint import ResumableCheckpointCallback, load_checkpoint
+from sb3_kwta.encoding import GaussianEncoder
+from sb3_kwta.engine import schedule_params
+from sb3_kwta.envs.vec_env import make_vec_env
+from sb3_kwta.kwta import kwta, kwta_into, sigmoid_into, top_k_pair
+
+# hidden layers above 512 units take top_k_pair's sampled-threshold path
+TASKS = {
+    "sb3_kwta/PuddleWorld-v0": dict(n_bins=20, n_hidden=220, learning_rate=0.005),
+    "sb3_kwta/MountainCar-v0": dict(n_bins=60, n_hidden=600, learning_rate=0.001),
+    "sb3_kwta/Acrobot-v0": dict(n_bins=20, n_hidden=600, learning_rate=0.0001),
+}
+
+
+class EpisodeRecorder(BaseCallback):
+    """Every finished episode as SARSA reports it, and the callback counters at that step."""
+
+    episode_level = True
+
+    def __init__(self):
+        super().__init__()
+        self.episodes = []
+
+    def _on_step(self) -> bool:
+        for i in np.flatnonzero(self.locals["dones"]):
+            info = self.locals["infos"][i]
+            self.episodes.append((int(i), info["episode"]["r"], info["episode"]["l"], info["is_success"],
+                                  info["td_error"], info["td_error_signed"], self.n_calls, self.num_timesteps))
+        return True
+
+
+def weights_hash(model: SARSA) -> str:
+    digest = hashlib.sha256()
+    for name, tensor in model.policy.state_dict().items():
+        digest.update(name.encode() + tensor.numpy().tobytes())
+    return digest.hexdigest()
+
+
+def trained(engine: str, env_id: str, net: str, n_steps: int, n_envs: int = 1, carry_forward: bool = False,
+            callbacks=(), **kwargs):
+    cfg = TASKS[env_id]
+    model = SARSA(
+        "KWTAPolicy", make_vec_env(env_id, n_envs, seed=11), learning_rate=cfg["learning_rate"], seed=5,
+        engine=engine, carry_forward=carry_forward, exploration_initial_eps=0.2, exploration_final_eps=0.02,
+        policy_kwargs=dict(net=net, n_hidden=cfg["n_hidden"], n_bins=cfg["n_bins"]), **kwargs,
+    )
+    recorder = EpisodeRecorder()
+    model.learn(n_steps, callback=[recorder, *callbacks])
+    return model, recorder
+
+
+def assert_same_run(python, compiled):
+    (py_model, py_rec), (c_model, c_rec) = python, compiled
+    assert py_model.engine_used == "python" and c_model.engine_used == "compiled"
+    assert c_rec.episodes == py_rec.episodes  # rewards, lengths, successes, TD errors, counters per episode
+    assert weights_hash(c_model) == weights_hash(py_model)  # every update, so every action, was the same
+    assert c_model._rng.bit_generator.state == py_model._rng.bit_generator.state  # the same draws
+    np.testing.assert_array_equal(c_model._last_obs, py_model._last_obs)
+    np.testing.assert_array_equal(c_model._last_actions, py_model._last_actions)
+    assert c_model.num_timesteps == py_model.num_timesteps and c_model._n_updates == py_model._n_updates
+    assert c_model.exploration_rate == py_model.exploration_rate
+    assert c_model._episode_num == py_model._episode_num
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("net", ["linear", "regular", "kwta"])
+@pytest.mark.parametrize("env_id", list(TASKS))
+def test_compiled_engine_gives_the_python_loops_run_for_10000_steps(env_id, net):
+    python = trained("python", env_id, net, 10_000)
+    compiled = trained("compiled", env_id, net, 10_000)
+    assert_same_run(python, compiled)
+    assert len(python[1].episodes) >= (3 if "Puddle" in env_id else 0)
+
+
+@pytest.mark.parametrize(("n_envs", "carry_forward"), [(4, False), (3, True), (1, True)])
+@pytest.mark.parametrize("net", ["linear", "kwta"])
+def test_compiled_engine_matches_with_several_envs_and_the_carried_forward_loop(net, n_envs, carry_forward):
+    env_id = "sb3_kwta/PuddleWorld-v0"
+    python = trained("python", env_id, net, 3000, n_envs, carry_forward)
+    compiled = trained("compiled", env_id, net, 3000, n_envs, carry_forward)
+    assert_same_run(python, compiled)
+    assert len(python[1].episodes) > 20
+
+
+def test_compiled_engine_matches_under_the_papers_episode_callbacks():
+    """Epsilon changed by a callback at episode ends, a stopping rule and a frozen test phase."""
+    env_id = "sb3_kwta/PuddleWorld-v0"
+
+    def callbacks():
+        return [PuddleWorldEpsilon(td_threshold=0.6), StopOnConvergence(td_threshold=1e-9, window=5, max_episodes=150),
+                FrozenTestCallback(make_vec_env(env_id, 1, seed=3), eval_every_episodes=40)]
+
+    py_cbs, c_cbs = callbacks(), callbacks()
+    python = trained("python", env_id, "kwta", 50_000, callbacks=py_cbs)
+    compiled = trained("compiled", env_id, "kwta", 50_000, callbacks=c_cbs)
+    assert_same_run(python, compiled)
+    assert py_cbs[0].decay_started and python[0].exploration_rate < 0.1  # epsilon did move
+    assert c_cbs[1].stop_reason == py_cbs[1].stop_reason == "max_episodes"
+    assert c_cbs[2].results == py_cbs[2].results and len(c_cbs[2].results) == 3
+
+
+def test_auto_takes_the_compiled_engine_only_where_it_can_run():
+    env_id = "sb3_kwta/PuddleWorld-v0"
+    assert trained("auto", env_id, "kwta", 200)[0].engine_used == "compiled"
+    eval_cb = EvalCallback(make_vec_env(env_id, 1), eval_freq=10**9)
+    assert trained("auto", env_id, "kwta", 200, callbacks=[eval_cb])[0].engine_used == "python"
+    assert trained("auto", env_id, "kwta", 200, gradient="autograd")[0].engine_used == "python"
+    model = SARSA("KWTAPolicy", make_vec_env(env_id, 1), engine="auto", learning_rate=lambda p: 0.001 * p)
+    model.learn(100)
+    assert model.engine_used == "python"
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "callbacks", "reason"),
+    [
+        (dict(gradient="autograd"), [], "the update is not the closed form"),
+        (dict(learning_rate=lambda p: 0.001 * p), [], "the learning-rate schedule"),
+        (dict(), [EvalCallback(make_vec_env("sb3_kwta/PuddleWorld-v0", 1), eval_freq=10**9)],
+         "callback EvalCallback is not episode-level"),
+    ],
+)
+def test_compiled_refuses_with_the_reason(kwargs, callbacks, reason):
+    model = SARSA("KWTAPolicy", make_vec_env("sb3_kwta/PuddleWorld-v0", 1), engine="compiled", **kwargs)
+    with pytest.raises(ValueError, match=f"^engine='compiled' cannot run here: {reason}"):
+        model.learn(10, callback=callbacks)
+
+
+def test_compiled_refuses_an_env_it_cannot_step():
+    from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
+
+    model = SARSA("KWTAPolicy", sb3_make_vec_env("sb3_kwta/PuddleWorld-v0", 1), engine="compiled")
+    with pytest.raises(ValueError, match="the env is not one of the paper's tasks stepped by its array VecEnv"):
+        model.learn(10)
+
+
+def test_engine_must_be_a_known_name():
+    with pytest.raises(ValueError, match=r"^engine must be one of \('auto', 'python', 'compiled'\), got 'numba'$"):
+        SARSA("KWTAPolicy", "sb3_kwta/PuddleWorld-v0", engine="numba")
+
+
+def test_compiled_engine_raises_divergence_like_the_python_loop():
+    for engine in ("python", "compiled"):
+        model = SARSA("KWTAPolicy", make_vec_env("sb3_kwta/MountainCar-v0", 1, seed=0), learning_rate=5.0, seed=0,
+                      engine=engine, policy_kwargs=dict(net="regular", n_hidden=300, n_bins=60))
+        with pytest.raises(DivergenceError, match="SARSA diverged at timestep"):
+            model.learn(5000)
+        assert model.engine_used == engine
+
+
+def test_progress_bar_counts_every_step_on_the_compiled_engine():
+    model = SARSA("KWTAPolicy", make_vec_env("sb3_kwta/PuddleWorld-v0", 2, seed=0), seed=0)
+    bar = ProgressBarCallback()
+    model.learn(1000, callback=bar)
+    assert model.engine_used == "compiled"
+    assert bar.pbar.n == 1000 and bar.n_calls == 500
+
+
+def test_checkpoint_resume_on_the_compiled_engine_equals_the_uninterrupted_run(tmp_path):
+    env_id, total, save_freq = "sb3_kwta/PuddleWorld-v0", 6000, 500
+
+    def run(path, n_steps, model=None, callback=None):
+        callback = callback or ResumableCheckpointCallback(
+            save_freq, path, [MountainCarEpsilon(initial_epsilon=0.3, decay=0.97, floor=0.01)],
+            save_on_training_end=False)
+        if model is None:
+            model = SARSA("KWTAPolicy", make_vec_env(env_id, 2, seed=4), seed=9, policy_kwargs=dict(n_hidden=40))
+        model.learn(n_steps - model.num_timesteps, callback=callback, reset_num_timesteps=model.num_timesteps == 0)
+        return model, callback
+
+    reference, _ = run(tmp_path / "ref.zip", total)
+    assert reference.engine_used == "compiled"
+    path = tmp_path / "run.zip"
+    run(path, 2 * save_freq * 2 + 130)  # "killed" 65 steps after its second checkpoint
+    callback = ResumableCheckpointCallback(save_freq, path, [MountainCarEpsilon(initial_epsilon=0.3, decay=0.97,
+                                                                                floor=0.01)])
+    resumed = load_checkpoint(path, make_vec_env(env_id, 2, seed=4), callbacks=callback)
+    assert resumed.num_timesteps == 2 * save_freq * 2
+    resumed, _ = run(path, total, resumed, callback)
+    assert resumed.engine_used == "compiled"
+    assert weights_hash(resumed) == weights_hash(reference)
+    assert resumed._rng.bit_generator.state == reference._rng.bit_generator.state
+    assert resumed.exploration_rate == reference.exploration_rate and resumed._episode_num == reference._episode_num
+
+
+# --- the compiled kernels are the torch modules' arithmetic --------------------------------
+
+
+def test_compiled_population_code_equals_the_torch_encoder():
+    encoder = GaussianEncoder([-1.2, -0.07], [0.5, 0.07], n_bins=60)
+    obs = np.random.default_rng(0).uniform([-1.3, -0.08], [0.6, 0.08], size=(200, 2)).astype(np.float32)
+    np.testing.assert_allclose(encoder.encode_numpy(obs), encoder(th.from_numpy(obs)).numpy(), rtol=3e-7, atol=1e-30)
+
+
+@pytest.mark.parametrize("zero_losers", [False, True])
+@pytest.mark.parametrize(("n", "k"), [(10, 1), (220, 22), (2604, 260), (8400, 840)])
+def test_compiled_kwta_equals_the_torch_kwta(n, k, zero_losers):
+    eta = th.randn(8, n, generator=th.Generator().manual_seed(n)) * 3
+    want = kwta(eta, k, q=0.3, shunt=1.0, zero_losers=zero_losers).numpy()
+    got = eta.numpy().copy()
+    for row in got:
+        kwta_into(row, k, np.float32(0.3), np.float32(1.0), zero_losers)
+    np.testing.assert_allclose(got, want, rtol=3e-7, atol=1e-7)
+    assert ((got > 1 / (1 + np.e)).sum(axis=1) == k).all()
+
+
+@pytest.mark.parametrize("n", [5, 100, 513, 4000])
+def test_top_k_pair_is_exact_with_ties_and_constant_rows(n):
+    rng = np.random.default_rng(n)
+    for trial in range(60):
+        eta = rng.normal(size=n).astype(np.float32)
+        if trial % 3 == 0:
+            eta = np.round(eta, 1)  # many ties
+        if trial % 10 == 0:
+            eta[:] = 2.5
+        if trial % 7 == 0:
+            eta[: n // 2] = -100.0  # half the row far below: the sample misses the top
+        k = max(1, n // 10)
+        top = np.sort(eta)[::-1]
+        assert top_k_pair(eta, k) == (top[k], top[k - 1])
+
+
+def test_compiled_sigmoid_is_within_two_ulp_and_never_overflows():
+    z = np.linspace(-120, 120, 200_001).astype(np.float32)
+    got = z.copy()
+    sigmoid_into(got)
+    want = 1.0 / (1.0 + np.exp(-z.astype(np.float64)))
+    inside = np.abs(z) < 80
+    np.testing.assert_allclose(got[inside], want[inside], rtol=2.5 * 2**-23)
+    assert np.all(np.isfinite(got)) and got.min() >= np.finfo(np.float32).tiny and got.max() == 1.0
+
+
+def test_schedule_params_reads_sb3_schedules_and_nothing_else():
+    assert schedule_params(LinearSchedule(0.1, 0.01, 0.5)) == (1, 0.1, 0.01, 0.5)
+    assert schedule_params(SARSA("KWTAPolicy", "sb3_kwta/PuddleWorld-v0", learning_rate=0.003).lr_schedule) == (
+        0, 0.003, 0.003, 1.0)
+    assert schedule_params(lambda progress: 0.1) is None
+    json.dumps(schedule_params(LinearSchedule(0.1, 0.01, 0.5)))
