@@ -243,7 +243,6 @@ class CompiledRun:
         self.buffers = Buffers.allocate(n, env.observation_space.shape[0], net.n_inputs, net.n_hidden, net.n_actions)
         self.counters = np.zeros(3 + 3 * n)
         self.max_steps = env.max_steps.astype(np.int64)
-        self.lr_params = schedule_params(model.lr_schedule)
 
     def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
         """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps``."""
@@ -256,11 +255,18 @@ class CompiledRun:
             if cache.h is not None:
                 b.carried_h[:] = cache.h
         c[3:3 + n], c[3 + n:3 + 2 * n], c[3 + 2 * n:] = model._ep_abs_td_sum, model._ep_td_sum, model._ep_steps
-        schedule = model.exploration_schedule
+        # read at every stretch: a callback may have replaced a schedule at an episode's end
+        lr_params = schedule_params(model.lr_schedule)
+        eps_params = _NO_SCHEDULE if model.exploration_schedule is None else schedule_params(model.exploration_schedule)
+        if lr_params is None or eps_params is None:
+            raise ValueError(
+                "a callback replaced the learning-rate or exploration schedule by one the compiled engine cannot "
+                "evaluate (only SB3's ConstantSchedule and LinearSchedule); use SARSA(engine='python')"
+            )
         settings = (
             float(model.gamma),
-            self.lr_params,
-            _NO_SCHEDULE if schedule is None else schedule_params(schedule),
+            lr_params,
+            eps_params,
             bool(model.carry_forward),
             float(total_timesteps),
         )
