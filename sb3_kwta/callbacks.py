@@ -650,3 +650,272 @@ class FrozenTestCallback(EpisodeStatsCallback):
                 f"steps {np.mean([r['steps'] for r in rows]):.1f}"
             )
         return rows
+
+
+# ------------------------------------------------------------ mountain car and acrobot
+def set_learning_rate(model: Any, alpha: float) -> None:
+    """
+    Set the model's learning rate alpha from now on (at an episode's end).
+
+    SARSA reads ``model.lr_schedule`` at every step (its compiled engine at every stretch),
+    so a constant schedule makes ``alpha`` the step size of the next update.
+
+    :param model: an SB3 algorithm with ``lr_schedule``
+    :param alpha: the new learning rate
+    """
+    model.learning_rate = float(alpha)
+    model.lr_schedule = ConstantSchedule(float(alpha))
+
+
+class AuthorsAdaptiveRates(EpisodeStatsCallback):
+    """
+    The authors' code's rule for epsilon and alpha (repository ``root-master/td-sparse``,
+    commit a70aebe, ``main_MountainCar.m`` and ``main_Acrobot.m``), not the paper's text.
+
+    After each episode: if the goal was reached and more than ``warmup`` episodes have
+    been played, ``epsilon *= epsilon_success`` and ``alpha *= alpha_success``; otherwise
+    (every failure, and every episode of the warm-up) ``epsilon *= epsilon_failure`` and
+    ``alpha *= alpha_failure``. Both are clipped to their ``[min, max]`` bounds and start
+    at their maxima. Use it in place of the paper's epsilon callback.
+    Defaults: mountain car (:meth:`mountain_car`); :meth:`acrobot` gives acrobot's.
+
+    :param epsilon_bounds: ``(min, max)`` of epsilon
+    :param epsilon_success: factor after a success
+    :param epsilon_failure: factor after a failure
+    :param alpha_bounds: ``(min, max)`` of alpha
+    :param alpha_success: factor after a success
+    :param alpha_failure: factor after a failure
+    :param warmup: episodes during which every episode counts as a failure (the code's ``ei > 50``)
+    :param verbose: verbosity level
+    """
+
+    uses_td_error = False
+
+    def __init__(
+        self,
+        epsilon_bounds: tuple[float, float] = (1e-4, 0.1),
+        epsilon_success: float = 0.999,
+        epsilon_failure: float = 1.01,
+        alpha_bounds: tuple[float, float] = (2e-4, 1e-3),
+        alpha_success: float = 0.99,
+        alpha_failure: float = 1.1,
+        warmup: int = 50,
+        verbose: int = 0,
+    ):
+        super().__init__(verbose=verbose)
+        for name, (lo, hi) in (("epsilon_bounds", epsilon_bounds), ("alpha_bounds", alpha_bounds)):
+            if not 0.0 <= lo <= hi:
+                raise ValueError(f"{name} must be (min, max) with 0 <= min <= max, got {(lo, hi)!r}")
+        self.epsilon_bounds = (float(epsilon_bounds[0]), float(epsilon_bounds[1]))
+        self.alpha_bounds = (float(alpha_bounds[0]), float(alpha_bounds[1]))
+        self.epsilon_success, self.epsilon_failure = float(epsilon_success), float(epsilon_failure)
+        self.alpha_success, self.alpha_failure = float(alpha_success), float(alpha_failure)
+        self.warmup = int(warmup)
+        self.epsilon = self.epsilon_bounds[1]
+        self.alpha = self.alpha_bounds[1]
+
+    @classmethod
+    def mountain_car(cls, **kwargs: Any) -> AuthorsAdaptiveRates:
+        """``main_MountainCar.m``: epsilon in [1e-4, 0.1] x0.999 / x1.01, alpha in [2e-4, 1e-3] x0.99 / x1.1."""
+        return cls(**kwargs)
+
+    @classmethod
+    def acrobot(cls, **kwargs: Any) -> AuthorsAdaptiveRates:
+        """``main_Acrobot.m``: epsilon in [1e-4, 0.05] x0.99 / x1.01, alpha in [1e-5, 1e-4] x0.99 / x1.01."""
+        defaults = dict(epsilon_bounds=(1e-4, 0.05), epsilon_success=0.99, epsilon_failure=1.01,
+                        alpha_bounds=(1e-5, 1e-4), alpha_success=0.99, alpha_failure=1.01)
+        return cls(**{**defaults, **kwargs})
+
+    @staticmethod
+    def _clip(value: float, bounds: tuple[float, float]) -> float:
+        return min(max(value, bounds[0]), bounds[1])
+
+    def _on_training_start(self) -> None:
+        set_exploration_rate(self.model, self.epsilon)
+        set_learning_rate(self.model, self.alpha)
+
+    def _on_episode_end(self, env_index: int, mean_abs_td: float, reached_goal: bool, length: int) -> None:
+        success = reached_goal and self.n_episodes > self.warmup
+        self.epsilon = self._clip(self.epsilon * (self.epsilon_success if success else self.epsilon_failure),
+                                  self.epsilon_bounds)
+        self.alpha = self._clip(self.alpha * (self.alpha_success if success else self.alpha_failure), self.alpha_bounds)
+        set_exploration_rate(self.model, self.epsilon)
+        set_learning_rate(self.model, self.alpha)
+
+    def _after_step(self) -> bool:
+        self.logger.record("rollout/exploration_rate", self.epsilon)
+        self.logger.record("train/learning_rate", self.alpha)
+        return True
+
+
+def mountain_car_test_starts(n_random: int = 50, seed: int = 2024) -> np.ndarray:
+    """The fixed test starts of mountain car: ``(-0.5, 0)`` (the authors' test start) first, then
+    ``n_random`` states drawn uniformly from the paper's box x in [-1.2, 0.5), v in [-0.07, 0.07)
+    with a fixed generator, the same for every run. Shape ``(n_random + 1, 2)``."""
+    rng = np.random.default_rng(seed)
+    random_starts = np.stack([rng.uniform(-1.2, 0.5, n_random), rng.uniform(-0.07, 0.07, n_random)], axis=1)
+    return np.concatenate([[[-0.5, 0.0]], random_starts])
+
+
+def _grid_states(low: np.ndarray, high: np.ndarray, n: int) -> np.ndarray:
+    axes = [np.linspace(lo, hi, n) for lo, hi in zip(low, high)]
+    return np.stack([a.ravel() for a in np.meshgrid(*axes, indexing="ij")], axis=1).astype(np.float32)
+
+
+class GreedyStartsTestCallback(EpisodeStatsCallback):
+    """
+    Frozen greedy test from fixed start states every ``eval_every_episodes`` training episodes.
+
+    All starts are played at once, as one array VecEnv of the task (the environment's own
+    compiled step) with the greedy action ``argmax_a q(s, a)`` (lowest index on ties, as
+    ``predict``) of the frozen network: SARSA's compiled forward pass when it has one, else
+    the torch Q network (DQN). Episodes end at the goal or at the env's cap T. Nothing is
+    learned, no random number is drawn, so training continues exactly as without the test.
+
+    Each test phase adds one row to :attr:`results`: ``episodes``, ``timesteps``,
+    ``test_steps`` (mean over starts), ``test_success_rate``, ``test_return``, ``steps_first``
+    (the first start: mountain car's (-0.5, 0), acrobot's rest), and on a ``grid_size``^d grid of
+    states over the observation box: ``policy_change`` (fraction of grid states whose greedy
+    action differs from the previous test's), ``frac_forward`` (greedy action 2), ``max_q``
+    (max over the grid of max_a Q) and, if ``optimum`` is given (a callable from grid states to
+    optimal values), ``value_rmse`` of max_a Q against it. Per start, :attr:`start_steps`
+    keeps the steps of every phase.
+
+    :param make_test_env: ``n -> VecEnv`` of ``n`` envs of the task (an :class:`~sb3_kwta.envs.vec_env.ArrayVecEnv`)
+    :param starts: ``(n, d)`` physical start states
+    :param eval_every_episodes: training episodes between tests (the issue: 100; the paper: 1000)
+    :param grid_size: points per state variable of the policy grid (0: none)
+    :param optimum: optional ``states -> V*(states)`` for ``value_rmse``
+    :param eval_every_steps: test every this many environment steps instead (DQN, whose budget
+        is in steps; the callback is then step-level)
+    :param verbose: 1 prints each test
+    """
+
+    uses_td_error = False
+    _NOT_STATE = EpisodeStatsCallback._NOT_STATE | {"test_env", "optimum", "_grid", "_optimal"}
+
+    def __init__(
+        self,
+        make_test_env: Any,
+        starts: np.ndarray,
+        eval_every_episodes: int = 100,
+        grid_size: int = 0,
+        optimum: Any = None,
+        eval_every_steps: int | None = None,
+        verbose: int = 0,
+    ):
+        super().__init__(verbose=verbose)
+        self.eval_every_steps = None if eval_every_steps is None else int(eval_every_steps)
+        self.next_test_at_step = self.eval_every_steps
+        if self.eval_every_steps is not None:
+            self.episode_level = False  # an instance attribute: SARSA then runs its Python loop
+        self.starts = np.asarray(starts, dtype=np.float64)
+        self.test_env = make_test_env(len(self.starts))
+        self.eval_every_episodes = int(eval_every_episodes)
+        self.next_test_at = self.eval_every_episodes
+        self.grid_size = int(grid_size)
+        self.optimum = optimum
+        self._grid = None
+        self._optimal = None
+        self.previous_greedy: np.ndarray | None = None
+        self.results: list[dict[str, Any]] = []
+        self.start_steps: list[list[int]] = []
+
+    def _q_function(self) -> Any:
+        policy = self.model.policy
+        if getattr(policy, "has_closed_form_update", False):
+            net = policy.closed_form_net()
+            return lambda obs: net.q_values_with_cache(np.ascontiguousarray(obs, dtype=np.float32))[0]
+
+        def q(obs: np.ndarray) -> np.ndarray:
+            with th.no_grad():
+                return policy.q_net(th.as_tensor(np.asarray(obs, dtype=np.float32))).cpu().numpy()
+
+        return q
+
+    def _after_step(self) -> bool:
+        if self.eval_every_steps is not None:
+            if self.model.num_timesteps >= self.next_test_at_step:
+                while self.next_test_at_step <= self.model.num_timesteps:
+                    self.next_test_at_step += self.eval_every_steps
+                self.run_test_phase()
+        elif self.n_episodes >= self.next_test_at:
+            while self.next_test_at <= self.n_episodes:
+                self.next_test_at += self.eval_every_episodes
+            self.run_test_phase()
+        return True
+
+    def play(self, q: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Greedy episodes from every start: ``(steps, returns, success)``."""
+        from sb3_kwta.envs.vec_env import step_envs
+
+        venv = self.test_env
+        venv.reset()
+        task, state, cell, params, table = venv.engine_arrays()
+        n = len(self.starts)
+        state[:] = self.starts
+        obs = self.starts.astype(np.float32)
+        steps = np.zeros(n, dtype=np.int64)
+        returns = np.zeros(n)
+        success = np.zeros(n, dtype=bool)
+        active = np.ones(n, dtype=bool)
+        cap = np.asarray(venv.max_steps)
+        rewards, terminated, hit_wall = np.empty(n), np.empty(n, dtype=bool), np.empty(n, dtype=bool)
+        new_obs = obs.copy()
+        while active.any():
+            idx = np.flatnonzero(active)
+            actions = np.zeros(n, dtype=np.int64)
+            actions[idx] = q(obs[idx]).argmax(axis=1)
+            # every env is stepped (one compiled call); finished ones are frozen again below
+            frozen_state = state.copy()
+            step_envs(task, actions, state, cell, params, table, new_obs, rewards, terminated, hit_wall)
+            state[~active] = frozen_state[~active]
+            steps[idx] += 1
+            returns[idx] += rewards[idx]
+            success[idx] |= terminated[idx]
+            obs[idx] = new_obs[idx]
+            active &= ~terminated & (steps < cap)
+        return steps, returns, success
+
+    def run_test_phase(self) -> dict[str, Any]:
+        """Play the test now and record it; returns the row added to :attr:`results`."""
+        policy = self.model.policy
+        was_training = policy.training
+        policy.set_training_mode(False)
+        try:
+            q = self._q_function()
+            steps, returns, success = self.play(q)
+            row: dict[str, Any] = {
+                "episodes": self.n_episodes,
+                "timesteps": int(self.model.num_timesteps),
+                "test_steps": float(steps.mean()),
+                "test_success_rate": float(success.mean()),
+                "test_return": float(returns.mean()),
+                "steps_first": int(steps[0]),
+                "epsilon": float(getattr(self.model, "exploration_rate", np.nan)),
+                "alpha": float(self.model.lr_schedule(1.0)),
+            }
+            if self.grid_size:
+                if self._grid is None:
+                    space = self.model.observation_space
+                    self._grid = _grid_states(space.low, space.high, self.grid_size)
+                q_grid = np.concatenate([q(chunk) for chunk in np.array_split(self._grid, max(1, len(self._grid) // 512))])
+                greedy = q_grid.argmax(axis=1)
+                row["policy_change"] = (np.nan if self.previous_greedy is None
+                                        else float((greedy != self.previous_greedy).mean()))
+                self.previous_greedy = greedy
+                row["frac_forward"] = float((greedy == q_grid.shape[1] - 1).mean())
+                row["max_q"] = float(q_grid.max())
+                if self.optimum is not None:
+                    if self._optimal is None:
+                        self._optimal = self.optimum(self._grid)
+                    row["value_rmse"] = float(np.sqrt(np.mean((q_grid.max(axis=1) - self._optimal) ** 2)))
+        finally:
+            policy.set_training_mode(was_training)
+        self.results.append(row)
+        self.start_steps.append(steps.tolist())
+        for key in ("test_steps", "test_success_rate", "test_return"):
+            self.logger.record(f"test/{key}", row[key])
+        if self.verbose >= 1:
+            print(f"test after {self.n_episodes} episodes: {row}")
+        return row

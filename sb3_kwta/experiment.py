@@ -431,12 +431,19 @@ def train_run(
     save_model: bool = True,
     checkpoint_every: int | None = None,
     resume: bool = False,
+    stop_at_episodes: int | None = None,
 ) -> dict[str, Any]:
     """Train the run described by ``config`` and write its folder (see the module doc).
 
     With ``checkpoint_every`` (SARSA only) a resumable ``checkpoint.zip`` is written every
     that many vectorised steps; with ``resume`` a run folder holding one continues from it
     exactly as the uninterrupted run would have (:mod:`sb3_kwta.checkpoint`).
+    With ``stop_at_episodes`` (and a checkpoint) training pauses once that many episodes are
+    done: the checkpoint, ``episodes.csv`` and ``test.csv`` so far are written, the summary's
+    status is ``"partial"``, and a later call with ``resume=True`` continues (a staged study).
+    A config with a ``"test"`` entry (``{"starts": [...], "grid_size": n}``) tests from those fixed
+    starts every ``eval_every`` episodes (:class:`~sb3_kwta.callbacks.GreedyStartsTestCallback`)
+    instead of :class:`~sb3_kwta.callbacks.FrozenTestCallback`'s episodes.
 
     :return: the run's summary (also ``summary.json``)
     """
@@ -456,7 +463,10 @@ def train_run(
     stop = next((cb for cb in callbacks if isinstance(cb, StopOnConvergence)), None)
     log = EpisodeLogCallback(total_episodes=max_episodes_of(entry), progress_bar=progress_bar)
     test = None
-    if config.get("eval_every"):
+    if config.get("eval_every") and config.get("test"):
+        test = fixed_starts_test(config)
+        callbacks.append(test)
+    elif config.get("eval_every"):
         test_config = {**config, "hyperparams": {**entry, "n_envs": 1}}
         test = FrozenTestCallback(
             make_env(test_config, n_envs=1, seed=config["seed"] + 10_000),
@@ -471,6 +481,11 @@ def train_run(
         run_callback = ResumableCheckpointCallback(checkpoint_every, checkpoint_path, [log, *callbacks])
         if resuming:
             model = load_checkpoint(checkpoint_path, env, callbacks=run_callback)
+        if stop_at_episodes is not None:  # outside the checkpointed callbacks: each call sets its own
+            run_callback = CallbackList([run_callback, _PauseAtEpisodes(log, int(stop_at_episodes))])
+    previous_wall = 0.0
+    if resuming and (out / "summary.json").exists():
+        previous_wall = float(json.loads((out / "summary.json").read_text()).get("wall_time_s", 0.0))
 
     start = time.perf_counter()
     status = "ok"
@@ -485,13 +500,20 @@ def train_run(
         )
     except sb3_kwta.DivergenceError as exc:  # a legitimate outcome: the network diverged
         status, error = "diverged", str(exc)
-    wall = time.perf_counter() - start
+    wall = previous_wall + time.perf_counter() - start
+    paused = (status == "ok" and stop_at_episodes is not None and log.n_episodes >= int(stop_at_episodes)
+              and checkpoint_every and config["algo"] == "sarsa" and not (stop is not None and stop.stop_reason))
+    if paused:
+        status = "partial"
 
     if save_model and status == "ok":
         model.save(out / "model.zip")
     pd.DataFrame(log.rows).to_csv(out / "episodes.csv", index=False)
     if test is not None:
         pd.DataFrame(test.results).to_csv(out / "test.csv", index=False)
+        if hasattr(test, "start_steps"):
+            pd.DataFrame(test.start_steps, index=[r["episodes"] for r in test.results]).to_csv(
+                out / "test_starts.csv", index_label="episodes")
     summary = {
         "status": status,
         "error": error,
@@ -505,5 +527,44 @@ def train_run(
     }
     with open(out / "summary.json", "w") as f:
         json.dump(summary, f, indent=2)
+    if status != "partial" and checkpoint_path.exists() and (out / "model.zip").exists():
+        checkpoint_path.unlink()  # finished: the model and the logs are the result
     env.close()
     return summary
+
+
+class _PauseAtEpisodes(BaseCallback):
+    """Stops ``learn`` once ``counter.n_episodes`` reaches ``target`` (a stage of a staged study)."""
+
+    episode_level = True
+
+    def __init__(self, counter: EpisodeStatsCallback, target: int) -> None:
+        super().__init__()
+        self.counter, self.target = counter, target
+
+    def _on_step(self) -> bool:
+        return self.counter.n_episodes < self.target
+
+
+def fixed_starts_test(config: dict[str, Any]) -> BaseCallback:
+    """The :class:`~sb3_kwta.callbacks.GreedyStartsTestCallback` of a config with a ``"test"`` entry
+    (mountain car in the paper's range also scores max_a Q against the tabular optimum)."""
+    from sb3_kwta.callbacks import GreedyStartsTestCallback
+
+    spec = config["test"]
+    env_kwargs = dict(config["hyperparams"].get("env_kwargs") or {})
+    optimum = None
+    default_range = all(env_kwargs.get(k, d) == d for k, d in (("min_position", -1.2), ("max_position", 0.5)))
+    if config["task"] == "mountain_car" and default_range:
+        from sb3_kwta.analysis.mountain_car_optimum import mountain_car_optimum
+
+        gamma = float(config["hyperparams"].get("gamma", 0.99))
+        optimum = lambda states: mountain_car_optimum(gamma=gamma).value(states[:, 0], states[:, 1])  # noqa: E731
+
+    def make_test_env(n: int):
+        return make_vec_env(config["env_id"], n_envs=n, seed=config["seed"] + 10_000, env_kwargs=env_kwargs)
+
+    return GreedyStartsTestCallback(make_test_env, np.asarray(spec["starts"], dtype=np.float64),
+                                    eval_every_episodes=int(config["eval_every"]),
+                                    grid_size=int(spec.get("grid_size", 0)), optimum=optimum,
+                                    eval_every_steps=spec.get("every_steps") if config["algo"] == "dqn" else None)

@@ -21,6 +21,7 @@ CASES = [
     ("sb3_kwta/PuddleWorld-v0", dict(max_steps=15, layout="sutton1996")),
     ("sb3_kwta/MountainCar-v0", dict(max_steps=40)),
     ("sb3_kwta/MountainCar-v0", dict(max_steps=40, start="gymnasium", force=0.0015)),
+    ("sb3_kwta/MountainCar-v0", dict(max_steps=40, start="grid", min_position=-1.5, max_position=0.6)),
     ("sb3_kwta/Acrobot-v0", dict(max_steps=30, start="gymnasium")),
     ("sb3_kwta/Acrobot-v0", dict(max_steps=30, dynamics="book", integrator="rk4")),
 ]

@@ -36,6 +36,11 @@ AGENTS: dict[str, tuple[str, str]] = {
     "sarsa-kwta": ("sarsa", "kwta"),
     "dqn-mlp": ("dqn", "mlp"),
     "dqn-kwta": ("dqn", "kwta"),
+    # the authors' code's settings (sb3_kwta.analysis.control.AUTHORS_VARIANT) and DQN at 5e5 steps
+    "sarsa-regular-authors": ("sarsa", "regular"),
+    "sarsa-kwta-authors": ("sarsa", "kwta"),
+    "dqn-mlp-5e5": ("dqn", "mlp"),
+    "dqn-kwta-5e5": ("dqn", "kwta"),
 }
 SARSA_AGENTS = ("sarsa-linear", "sarsa-regular", "sarsa-kwta")
 
@@ -76,6 +81,14 @@ class TaskBudget:
     eval_every: int | None = -1
     n_test_episodes: int | None = None
     hyperparams: dict[str, Any] = field(default_factory=dict)
+    #: per agent: hyperparameter overrides, seeds, DQN timesteps (the control study's variants)
+    agent_hyperparams: dict[str, dict[str, Any]] = field(default_factory=dict)
+    agent_seeds: dict[str, int] = field(default_factory=dict)
+    agent_timesteps: dict[str, int] = field(default_factory=dict)
+    #: SARSA: a resumable checkpoint every this many steps (run_study resumes from it)
+    checkpoint_every: int | None = None
+    #: a "test" entry of the run's config (fixed-start greedy tests, see train_run)
+    test: dict[str, Any] | None = None
 
 
 @dataclass
@@ -83,6 +96,9 @@ class Budget:
     name: str
     description: str
     tasks: dict[str, TaskBudget]
+    #: staged order ``[(task, agents, episodes), ...]``: every unfinished run of ``agents`` on
+    #: ``task`` is trained to ``episodes`` (None: to its end) before the next round starts
+    rounds: list[tuple[str, tuple[str, ...], int | None]] | None = None
 
 
 BUDGETS: dict[str, Budget] = {
@@ -132,6 +148,8 @@ class RunSpec:
     eval_every: int | None
     n_test_episodes: int | None
     hyperparams: tuple[tuple[str, Any], ...] = ()
+    checkpoint_every: int | None = None
+    test: str | None = None  #: JSON of the config's "test" entry
 
     @property
     def algo(self) -> str:
@@ -157,16 +175,20 @@ def plan(budget: Budget, seeds: int | None = None, tasks: list[str] | None = Non
             if agents and agent not in agents:
                 continue
             is_dqn = AGENTS[agent][0] == "dqn"
-            hyperparams = dict(tb.hyperparams)
+            hyperparams = {**tb.hyperparams, **tb.agent_hyperparams.get(agent, {})}
             if engine is not None and not is_dqn:
                 hyperparams["engine"] = engine
-            for seed in range(seeds or tb.seeds):
+            dqn_timesteps = tb.agent_timesteps.get(agent, tb.dqn_timesteps)
+            n_seeds = min(seeds, tb.agent_seeds.get(agent, seeds)) if seeds else tb.agent_seeds.get(agent, tb.seeds)
+            for seed in range(n_seeds):
                 specs.append(RunSpec(
                     task=task, agent=agent, seed=seed,
-                    n_episodes=None if is_dqn and tb.dqn_timesteps else tb.n_episodes,
-                    n_timesteps=tb.dqn_timesteps if is_dqn else None,
+                    n_episodes=None if is_dqn and dqn_timesteps else tb.n_episodes,
+                    n_timesteps=dqn_timesteps if is_dqn else None,
                     eval_every=tb.eval_every, n_test_episodes=tb.n_test_episodes,
                     hyperparams=tuple(sorted(hyperparams.items())),
+                    checkpoint_every=None if is_dqn else tb.checkpoint_every,
+                    test=None if tb.test is None else json.dumps(tb.test),
                 ))
     return specs
 
@@ -200,8 +222,12 @@ def evaluate_run(run_dir: Path, config: dict[str, Any]) -> dict[str, Any]:
     return result
 
 
-def run_one(spec: RunSpec, out: str | Path) -> dict[str, Any]:
-    """Train, evaluate and write ``result.json`` for one run (in a worker process)."""
+def run_one(spec: RunSpec, out: str | Path, stop_at_episodes: int | None = None) -> dict[str, Any]:
+    """Train, evaluate and write ``result.json`` for one run (in a worker process).
+
+    A spec with ``checkpoint_every`` resumes from its folder's checkpoint; with
+    ``stop_at_episodes`` it pauses there (status ``partial``, no ``result.json``).
+    """
     import torch
 
     from sb3_kwta.experiment import resolve_config, train_run
@@ -211,9 +237,15 @@ def run_one(spec: RunSpec, out: str | Path) -> dict[str, Any]:
     config = resolve_config(spec.algo, spec.task, spec.net, seed=spec.seed, hyperparams=dict(spec.hyperparams),
                             n_episodes=spec.n_episodes, n_timesteps=spec.n_timesteps,
                             eval_every=spec.eval_every, n_test_episodes=spec.n_test_episodes)
-    summary = train_run(config, folder)
+    if spec.test is not None:
+        config["test"] = json.loads(spec.test)
+    summary = train_run(config, folder, checkpoint_every=spec.checkpoint_every, resume=spec.checkpoint_every is not None,
+                        stop_at_episodes=stop_at_episodes)
+    if summary["status"] == "partial":
+        return {**asdict(spec), **summary}
     result: dict[str, Any] = {**asdict(spec), "algo": spec.algo, "net": spec.net, **summary}
     result.pop("hyperparams")
+    result.pop("test", None)
     if summary["status"] == "ok":
         result.update(evaluate_run(folder, config))
     else:  # diverged: nothing to evaluate; it reached no goal
@@ -230,6 +262,11 @@ def run_study(budget: Budget, out: str | Path, workers: int | None = None, seeds
     ``executor`` replaces the local process pool (e.g. :class:`sb3_kwta.distributed.RayExecutor`):
     it gets ``submit(run_one, spec, out)`` per run and is shut down at the end.
     """
+    if budget.rounds is not None:
+        from sb3_kwta.analysis.control import run_rounds
+
+        return run_rounds(budget, out, workers=workers, seeds=seeds, tasks=tasks, agents=agents, progress=progress,
+                          executor=executor, engine=engine)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     specs = plan(budget, seeds, tasks, agents, engine)
@@ -451,3 +488,12 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
     report = out / "REPORT.md"
     report.write_text("\n".join(lines))
     return report
+
+
+def _register_control_budget() -> None:
+    from sb3_kwta.analysis.control import CONTROL_BUDGET
+
+    BUDGETS[CONTROL_BUDGET.name] = CONTROL_BUDGET
+
+
+_register_control_budget()

@@ -25,16 +25,21 @@ GOAL_REWARD = 0.0
 
 
 @njit(cache=True)
-def mountain_car_step(x: float, v: float, action: int, force: float) -> tuple[float, float, bool]:
+def mountain_car_step(
+    x: float, v: float, action: int, force: float,
+    min_position: float = MIN_POSITION, max_position: float = MAX_POSITION,
+) -> tuple[float, float, bool]:
     """The paper's equations for one action ``a = action - 1`` from ``(x, v)``: ``(x', v', at goal)``.
 
     The one definition of the dynamics: :meth:`MountainCarEnv.step`, the array VecEnv and the
-    compiled SARSA engine all call it.
+    compiled SARSA engine all call it. ``min_position`` (the inelastic wall) and
+    ``max_position`` are the paper's -1.2 and 0.5 by default; the authors' code uses -1.5
+    and 0.6 (the goal stays at 0.5).
     """
     acceleration = force * (action - 1) - GRAVITY * math.cos(HILL_FREQUENCY * x)
     v = min(max(v + acceleration, -MAX_SPEED), MAX_SPEED)
-    x = min(max(x + v, MIN_POSITION), MAX_POSITION)
-    if x == MIN_POSITION and v < 0.0:
+    x = min(max(x + v, min_position), max_position)
+    if x == min_position and v < 0.0:
         v = 0.0  # inelastic left wall
     return x, v, x >= GOAL_POSITION
 
@@ -94,6 +99,10 @@ class MountainCarEnv(gym.Env):
     - `start="uniform"` (default, the paper): x ~ U[-1.2, 0.5), v ~ U[-0.07, 0.07),
       uniformly over the whole state box (never at the goal).
     - `start="gymnasium"`: x ~ U[-0.6, -0.4), v = 0, as Gymnasium's `MountainCar-v0`.
+    - `start="grid"`: a random point of the input code's grid (`n_bins + 1` centres per
+      variable over the position and velocity ranges) with x < 0.5, as the authors' code
+      (`initializeState.m`; their grid points at or beyond the goal give empty episodes, which
+      are skipped here).
 
     `reset(options={"state": (x, v)})` starts from a given state inside the box with
     x < 0.5.
@@ -110,6 +119,11 @@ class MountainCarEnv(gym.Env):
     - `max_steps=3000`: the episode cap T.
     - `force=0.001`: engine force (see above for the paper's typo).
     - `start="uniform"`: the start distribution (see above).
+    - `min_position=-1.2`, `max_position=0.5`: the position range, the left wall at
+      `min_position`, and the observation space (hence the input code's range). The
+      authors' code (commit a70aebe, `main_MountainCar.m`) uses `-1.5` and `0.6`; the goal
+      stays at 0.5 either way.
+    - `n_bins=60`: only for `start="grid"`, the grid's bins per variable.
     - `render_mode=None` or `"rgb_array"`: the hill, the goal flag and the car.
 
     ## Version History
@@ -129,7 +143,7 @@ class MountainCarEnv(gym.Env):
     STEP_REWARD = STEP_REWARD
     GOAL_REWARD = GOAL_REWARD
 
-    START_DISTRIBUTIONS = ("uniform", "gymnasium")
+    START_DISTRIBUTIONS = ("uniform", "gymnasium", "grid")
 
     def __init__(
         self,
@@ -137,6 +151,9 @@ class MountainCarEnv(gym.Env):
         max_steps: int = 3000,
         force: float = 0.001,
         start: str = "uniform",
+        min_position: float = MIN_POSITION,
+        max_position: float = MAX_POSITION,
+        n_bins: int = 60,
     ) -> None:
         if isinstance(max_steps, bool) or not isinstance(max_steps, (int, np.integer)) or max_steps < 1:
             raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
@@ -144,13 +161,23 @@ class MountainCarEnv(gym.Env):
             raise ValueError(f"force must be a finite number > 0, got {force!r}")
         if start not in self.START_DISTRIBUTIONS:
             raise ValueError(f"start must be one of {list(self.START_DISTRIBUTIONS)}, got {start!r}")
+        if not (isinstance(min_position, numbers.Real) and isinstance(max_position, numbers.Real)
+                and min_position < -0.5 < self.GOAL_POSITION <= max_position):
+            raise ValueError(
+                f"need min_position < -0.5 < goal {self.GOAL_POSITION} <= max_position, got {min_position!r}, {max_position!r}"
+            )
+        if isinstance(n_bins, bool) or not isinstance(n_bins, (int, np.integer)) or n_bins < 1:
+            raise ValueError(f"n_bins must be an integer >= 1, got {n_bins!r}")
         self.render_mode = check_render_mode(render_mode, self.metadata["render_modes"])
+        self.min_position = float(min_position)
+        self.max_position = float(max_position)
+        self.n_bins = int(n_bins)
         self.max_steps = int(max_steps)
         self.force = float(force)
         self.start = start
 
-        self.low = np.array([self.MIN_POSITION, -self.MAX_SPEED], dtype=np.float32)
-        self.high = np.array([self.MAX_POSITION, self.MAX_SPEED], dtype=np.float32)
+        self.low = np.array([self.min_position, -self.MAX_SPEED], dtype=np.float32)
+        self.high = np.array([self.max_position, self.MAX_SPEED], dtype=np.float32)
         self.action_space = spaces.Discrete(3)
         self.observation_space = spaces.Box(self.low, self.high, dtype=np.float32)
 
@@ -163,11 +190,18 @@ class MountainCarEnv(gym.Env):
         state = (options or {}).get("state")
         if state is not None:
             x, v = float(state[0]), float(state[1])
-            if not (self.MIN_POSITION <= x < self.GOAL_POSITION and abs(v) <= self.MAX_SPEED):
-                raise ValueError(f"state must satisfy -1.2 <= x < 0.5 and |v| <= 0.07, got {state!r}")
+            if not (self.min_position <= x < self.GOAL_POSITION and abs(v) <= self.MAX_SPEED):
+                raise ValueError(
+                    f"state must satisfy {self.min_position} <= x < 0.5 and |v| <= 0.07, got {state!r}"
+                )
         elif self.start == "uniform":
-            x = self.np_random.uniform(self.MIN_POSITION, self.MAX_POSITION)
+            x = self.np_random.uniform(self.min_position, min(self.max_position, self.GOAL_POSITION))
             v = self.np_random.uniform(-self.MAX_SPEED, self.MAX_SPEED)
+        elif self.start == "grid":
+            xs = np.linspace(self.min_position, self.max_position, self.n_bins + 1)
+            vs = np.linspace(-self.MAX_SPEED, self.MAX_SPEED, self.n_bins + 1)
+            xs = xs[xs < self.GOAL_POSITION]
+            x, v = float(xs[self.np_random.integers(len(xs))]), float(vs[self.np_random.integers(len(vs))])
         else:
             x, v = self.np_random.uniform(-0.6, -0.4), 0.0
         self.state = np.array([x, v], dtype=np.float64)
@@ -180,7 +214,9 @@ class MountainCarEnv(gym.Env):
             raise ValueError(f"action must be in {{0, 1, 2}}, got {action!r}")
         if self.state is None:
             raise RuntimeError("Call reset() before step()")
-        x, v, terminated = mountain_car_step(float(self.state[0]), float(self.state[1]), int(action), self.force)
+        x, v, terminated = mountain_car_step(
+            float(self.state[0]), float(self.state[1]), int(action), self.force, self.min_position, self.max_position
+        )
         reward = self.GOAL_REWARD if terminated else self.STEP_REWARD
         self.state = np.array([x, v], dtype=np.float64)
         self._elapsed_steps += 1

@@ -68,7 +68,9 @@ def step_env(task, i, action, state, cell, params, table, obs_out):
         obs_out[0], obs_out[1] = positions[new, 0], positions[new, 1]
         return rewards[c, action], terminates[c, action], hits_wall[c, action]
     if task == MOUNTAIN_CAR:
-        x, v, terminated = mountain_car.mountain_car_step(state[i, 0], state[i, 1], action, params[i, 0])
+        x, v, terminated = mountain_car.mountain_car_step(
+            state[i, 0], state[i, 1], action, params[i, 0], params[i, 1], params[i, 2]
+        )
         state[i, 0], state[i, 1] = x, v
         obs_out[0], obs_out[1] = np.float32(x), np.float32(v)
         reward = mountain_car.GOAL_REWARD if terminated else mountain_car.STEP_REWARD
@@ -116,7 +118,7 @@ class ArrayVecEnv(DummyVecEnv):
         n = self.num_envs
         self.state = np.zeros((n, self.state_dim))
         self.cell = np.zeros(n, dtype=np.int64)
-        self.params = np.zeros((n, 2))
+        self.params = np.zeros((n, 3))
         self.table = _NO_TABLE
 
     def engine_arrays(self) -> tuple:
@@ -285,6 +287,8 @@ class MountainCarVecEnv(ArrayVecEnv):
     def __init__(self, env_fns: list[Callable[[], gym.Env]]) -> None:
         super().__init__(env_fns)
         self.params[:, 0] = [env.force for env in self.envs]
+        self.params[:, 1] = [env.min_position for env in self.envs]
+        self.params[:, 2] = [env.max_position for env in self.envs]
 
     def _load(self, i: int) -> None:
         self.state[i] = self.envs[i].state

@@ -1,0 +1,176 @@
+"""The control-task study: mountain car and acrobot at budgets that test the paper's claims.
+
+``sb3-kwta reproduce --budget control`` runs :data:`CONTROL_BUDGET` in *rounds*
+(:func:`run_rounds`): every unfinished SARSA run of a task is trained to 1000 episodes, then
+all to 3000, then to the cap, so a study stopped at any moment has informative partial
+results for every network and seed. Each SARSA run keeps a resumable checkpoint
+(:mod:`sb3_kwta.checkpoint`) in its folder, written every ``checkpoint_every`` steps and at
+each pause; rerunning the same command resumes every unfinished run from it (on another
+machine too, once the folder is copied) and skips every run with a ``result.json``. A
+finished run keeps its final model (float32), ``episodes.csv`` (every training episode),
+``test.csv`` (a frozen greedy test every 100 episodes) and ``test_starts.csv`` (steps per
+test start); its checkpoint is deleted.
+
+The tests (:class:`~sb3_kwta.callbacks.GreedyStartsTestCallback`): mountain car from the
+fixed states of :func:`~sb3_kwta.callbacks.mountain_car_test_starts` ((-0.5, 0) and 50
+uniform random states, the same for every run), with max_a Q against the tabular optimum
+and the greedy policy on a 41 x 41 grid; acrobot from rest.
+
+Agents: SARSA Linear / Regular / kWTA with the paper's settings; the authors' code's settings
+(:data:`AUTHORS_VARIANT`) for Regular and kWTA; SB3's DQN (zoo-derived settings of
+``hyperparams/dqn.yml``) with MlpPolicy and with the kWTA network at the zoo's budgets and at
+5e5 steps.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import traceback
+from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+from sb3_kwta.analysis.study import SARSA_AGENTS, Budget, RunSpec, TaskBudget, plan, run_one
+from sb3_kwta.callbacks import mountain_car_test_starts
+
+AUTHORS_AGENTS = ("sarsa-regular-authors", "sarsa-kwta-authors")
+DQN_ZOO = ("dqn-mlp", "dqn-kwta")
+DQN_LONG = ("dqn-mlp-5e5", "dqn-kwta-5e5")
+
+#: The authors' code (root-master/td-sparse at a70aebe; NOTES.md "The authors' code, read line by
+#: line") where it differs from the paper's text: no hidden/output biases, the carried loop
+#: (q(s', .) from the pass before the update), the adaptive epsilon and alpha rules; mountain car on
+#: [-1.5, 0.6] with grid starts and 2605 hidden units; acrobot's book dynamics and 16,800 hidden units.
+AUTHORS_VARIANT: dict[str, dict[str, Any]] = {
+    "mountain_car": {
+        "policy_kwargs": "dict(n_hidden=2605, bias=False)",
+        "carry_forward": True,
+        "env_kwargs": "dict(min_position=-1.5, max_position=0.6, start='grid')",
+        "callback": [{"sb3_kwta.callbacks.AuthorsAdaptiveRates": {}},
+                     {"sb3_kwta.callbacks.StopOnConvergence": {"td_threshold": 0.05}}],
+    },
+    "acrobot": {
+        "policy_kwargs": "dict(n_hidden=16800, bias=False)",
+        "carry_forward": True,
+        "env_kwargs": "dict(dynamics='book')",
+        "callback": [{"sb3_kwta.callbacks.AuthorsAdaptiveRates": {
+                          "epsilon_bounds": [1e-4, 0.05], "epsilon_success": 0.99, "epsilon_failure": 1.01,
+                          "alpha_bounds": [1e-5, 1e-4], "alpha_success": 0.99, "alpha_failure": 1.01}},
+                     {"sb3_kwta.callbacks.StopOnConvergence": {"td_threshold": 0.05}}],
+    },
+}
+
+#: DQN's budget is in steps: it is tested every ``every_steps`` environment steps instead.
+MOUNTAIN_CAR_TEST = {"starts": mountain_car_test_starts().tolist(), "grid_size": 41, "every_steps": 10_000}
+ACROBOT_TEST = {"starts": [[0.0, 0.0, 0.0, 0.0]], "grid_size": 0, "every_steps": 10_000}
+
+_ALL = (*SARSA_AGENTS, *AUTHORS_AGENTS, *DQN_ZOO, *DQN_LONG)
+_SARSA_ALL = (*SARSA_AGENTS, *AUTHORS_AGENTS)
+
+CONTROL_BUDGET = Budget(
+    "control",
+    "mountain car: SARSA Linear/Regular/kWTA 5 seeds x 10,000 episodes (or the paper's stopping rule), the authors' "
+    "settings for Regular/kWTA 3 seeds, DQN MlpPolicy/kWTA 5 seeds x 1.2e5 steps and 3 seeds x 5e5; acrobot: the "
+    "same nets x 5,000 episodes (2.5 % of the paper's cap), DQN 5 x 1e5 and 3 x 5e5; a frozen greedy test every "
+    "100 episodes; trained in rounds (all runs to 1000 episodes, then 3000, then the cap), resumable",
+    {
+        "mountain_car": TaskBudget(
+            _ALL, seeds=5, n_episodes=10_000, eval_every=100, n_test_episodes=10,
+            agent_hyperparams={a: AUTHORS_VARIANT["mountain_car"] for a in AUTHORS_AGENTS},
+            agent_seeds={**{a: 3 for a in AUTHORS_AGENTS}, **{a: 3 for a in DQN_LONG}},
+            agent_timesteps={a: 500_000 for a in DQN_LONG},
+            checkpoint_every=100_000, test=MOUNTAIN_CAR_TEST,
+        ),
+        "acrobot": TaskBudget(
+            _ALL, seeds=5, n_episodes=5_000, eval_every=100, n_test_episodes=1,
+            agent_hyperparams={a: AUTHORS_VARIANT["acrobot"] for a in AUTHORS_AGENTS},
+            agent_seeds={**{a: 3 for a in AUTHORS_AGENTS}, **{a: 3 for a in DQN_LONG}},
+            agent_timesteps={a: 500_000 for a in DQN_LONG},
+            checkpoint_every=100_000, test=ACROBOT_TEST,
+        ),
+    },
+    rounds=[
+        ("mountain_car", _SARSA_ALL, 1000),
+        ("mountain_car", DQN_ZOO, None),
+        ("mountain_car", _SARSA_ALL, 3000),
+        ("mountain_car", _SARSA_ALL, None),
+        ("acrobot", _SARSA_ALL, 500),
+        ("acrobot", DQN_ZOO, None),
+        ("acrobot", _SARSA_ALL, 1500),
+        ("acrobot", _SARSA_ALL, None),
+        ("mountain_car", DQN_LONG, None),
+        ("acrobot", DQN_LONG, None),
+    ],
+)
+
+
+def run_state(spec: RunSpec, out: Path) -> tuple[bool, int]:
+    """``(finished, training episodes so far)`` of a run folder."""
+    folder = spec.folder(out)
+    if (folder / "result.json").exists():
+        return True, -1
+    summary = folder / "summary.json"
+    if summary.exists() and (folder / "checkpoint.zip").exists():
+        return False, int(json.loads(summary.read_text()).get("episodes", 0))
+    return False, 0
+
+
+def interleaved(specs: list[RunSpec]) -> list[RunSpec]:
+    """Seed-major order, the agents of one seed together: partial results cover every agent."""
+    order = {a: i for i, a in enumerate(_ALL)}
+    return sorted(specs, key=lambda s: (s.seed, order.get(s.agent, 99)))
+
+
+def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seeds: int | None = None,
+               tasks: list[str] | None = None, agents: list[str] | None = None, progress: bool = True,
+               executor: Executor | None = None, engine: str | None = None) -> list[dict]:
+    """Run a budget with :attr:`Budget.rounds` (see the module doc); returns the finished runs' results."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    specs = interleaved(plan(budget, seeds, tasks, agents, engine))
+    with open(out / "study.json", "w") as f:
+        json.dump({"budget": budget.name, "description": budget.description, "n_runs": len(specs),
+                   "seeds": seeds, "tasks": tasks, "agents": agents, "engine": engine,
+                   "rounds": budget.rounds}, f, indent=2)
+    n_done = sum(run_state(s, out)[0] for s in specs)
+    print(f"{len(specs)} runs, {n_done} already finished, {len(specs) - n_done} to run, in {len(budget.rounds)} rounds",
+          flush=True)
+    results: list[dict] = []
+    workers = workers or os.cpu_count() or 1
+    own_executor = executor is None
+    for r, (task, round_agents, episodes) in enumerate(budget.rounds):
+        batch = []
+        for spec in specs:
+            if spec.task != task or spec.agent not in round_agents:
+                continue
+            finished, so_far = run_state(spec, out)
+            if finished or (episodes is not None and so_far >= episodes):
+                continue
+            stop = episodes if episodes is not None and spec.n_episodes and episodes < spec.n_episodes else None
+            batch.append((spec, stop))
+        if not batch:
+            continue
+        print(f"round {r + 1}/{len(budget.rounds)}: {task}, {len(batch)} runs to "
+              f"{episodes if episodes is not None else 'the end'}", flush=True)
+        pool = executor if not own_executor else ProcessPoolExecutor(
+            max_workers=min(workers, len(batch)), mp_context=multiprocessing.get_context("spawn"))
+        futures = {pool.submit(run_one, spec, str(out), stop): spec for spec, stop in batch}
+        for future in as_completed(futures):
+            spec = futures[future]
+            try:
+                res = future.result()
+                if res.get("status") != "partial":
+                    results.append(res)
+                if progress:
+                    print(f"  {spec.task}/{spec.agent}/seed{spec.seed}: {res.get('status')}, {res.get('episodes')} "
+                          f"episodes, {res.get('wall_time_s', 0):.0f} s", flush=True)
+            except Exception as exc:  # one run's crash: record it, keep going, retry on rerun
+                folder = spec.folder(out)
+                folder.mkdir(parents=True, exist_ok=True)
+                (folder / "failed.txt").write_text("".join(traceback.format_exception(exc)))
+                print(f"run {spec.task}/{spec.agent}/seed{spec.seed} failed: {exc!r}", flush=True)
+        if own_executor:
+            pool.shutdown()
+    return results

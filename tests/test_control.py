@@ -1,0 +1,162 @@
+"""The control-task study's pieces: the authors' mountain-car range, their adaptive rates,
+the fixed-start greedy test, and a staged run that pauses and resumes exactly."""
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from sb3_kwta import SARSA
+from sb3_kwta.callbacks import (
+    AuthorsAdaptiveRates,
+    GreedyStartsTestCallback,
+    MountainCarEpsilon,
+    mountain_car_test_starts,
+    set_learning_rate,
+)
+from sb3_kwta.envs import MountainCarEnv
+from sb3_kwta.envs.mountain_car import mountain_car_step
+from sb3_kwta.envs.vec_env import make_vec_env
+from sb3_kwta.experiment import resolve_config, train_run
+
+MC = "sb3_kwta/MountainCar-v0"
+SMALL = "dict(n_hidden=40, n_bins=8)"
+
+
+def test_the_authors_range_moves_the_wall_and_the_observation_space():
+    env = MountainCarEnv(min_position=-1.5, max_position=0.6)
+    assert env.observation_space.low[0] == np.float32(-1.5) and env.observation_space.high[0] == np.float32(0.6)
+    env.reset(seed=0, options={"state": (-1.45, -0.07)})
+    obs, *_ = env.step(0)
+    assert tuple(env.state) == (-1.5, 0.0)  # inelastic wall at -1.5
+    x, v, _ = mountain_car_step(-1.15, -0.07, 0, 0.001)  # the paper's wall at -1.2 by default
+    assert (x, v) == (-1.2, 0.0)
+
+
+def test_the_default_range_is_the_papers():
+    env = MountainCarEnv()
+    assert (env.min_position, env.max_position) == (-1.2, 0.5)
+    np.testing.assert_array_equal(env.observation_space.low, np.float32([-1.2, -0.07]))
+
+
+def test_grid_starts_are_points_of_the_input_grid_short_of_the_goal():
+    env = MountainCarEnv(min_position=-1.5, max_position=0.6, start="grid", n_bins=60)
+    xs, vs = np.linspace(-1.5, 0.6, 61), np.linspace(-0.07, 0.07, 61)
+    for seed in range(200):
+        obs, _ = env.reset(seed=seed)
+        x, v = env.state
+        assert x < 0.5 and np.min(np.abs(xs - x)) == 0.0 and np.min(np.abs(vs - v)) == 0.0
+
+
+def test_authors_rates_follow_the_codes_rule():
+    rates = AuthorsAdaptiveRates(warmup=2)
+
+    class Model:  # what the callback touches
+        exploration_rate = 0.0
+
+    rates.model = Model()
+    outcomes = [True, True, True, False, True]  # the first two are in the warm-up: failures
+    for n, reached in enumerate(outcomes, start=1):
+        rates.n_episodes = n
+        rates._on_episode_end(0, 0.0, reached, 10)
+    eps, alpha = 0.1, 1e-3
+    for n, reached in enumerate(outcomes, start=1):
+        ok = reached and n > 2
+        eps = min(max(eps * (0.999 if ok else 1.01), 1e-4), 0.1)
+        alpha = min(max(alpha * (0.99 if ok else 1.1), 2e-4), 1e-3)
+    assert rates.epsilon == pytest.approx(eps) and rates.alpha == pytest.approx(alpha)
+    assert rates.model.lr_schedule(1.0) == pytest.approx(alpha)
+    assert rates.model.exploration_rate == pytest.approx(eps)
+
+
+def test_acrobot_preset_has_the_acrobot_codes_bounds():
+    rates = AuthorsAdaptiveRates.acrobot()
+    assert rates.epsilon_bounds == (1e-4, 0.05) and rates.alpha_bounds == (1e-5, 1e-4)
+    assert (rates.epsilon, rates.alpha) == (0.05, 1e-4)
+
+
+def test_the_compiled_engine_runs_with_an_adaptive_learning_rate():
+    env = make_vec_env(MC, n_envs=1, seed=0, env_kwargs=dict(max_steps=100))
+    model = SARSA("KWTAPolicy", env, learning_rate=1e-3, seed=0, policy_kwargs=dict(net="kwta", n_hidden=40, n_bins=8))
+    rates = AuthorsAdaptiveRates(warmup=0)
+    model.learn(2000, callback=[rates])
+    assert model.engine_used == "compiled"
+    assert rates.n_episodes > 0 and model.lr_schedule(1.0) == pytest.approx(rates.alpha)
+    set_learning_rate(model, 5e-4)
+    assert model.lr_schedule(0.3) == 5e-4
+
+
+def test_mountain_car_test_starts_are_fixed_and_start_at_the_valley():
+    starts = mountain_car_test_starts()
+    assert starts.shape == (51, 2) and tuple(starts[0]) == (-0.5, 0.0)
+    np.testing.assert_array_equal(starts, mountain_car_test_starts())
+    assert (starts[1:, 0] >= -1.2).all() and (starts[1:, 0] < 0.5).all() and (np.abs(starts[:, 1]) <= 0.07).all()
+
+
+def _greedy_steps_by_predict(model, starts, max_steps):
+    steps = []
+    for start in starts:
+        env = MountainCarEnv(max_steps=max_steps)
+        obs, _ = env.reset(seed=0, options={"state": tuple(start)})
+        for t in range(1, max_steps + 1):
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, _ = env.step(int(action))
+            if terminated or truncated:
+                break
+        steps.append(t)
+    return steps
+
+
+def test_greedy_starts_test_plays_what_predict_plays():
+    env = make_vec_env(MC, n_envs=1, seed=0, env_kwargs=dict(max_steps=150))
+    model = SARSA("KWTAPolicy", env, learning_rate=1e-3, seed=0, policy_kwargs=dict(net="regular", n_hidden=40, n_bins=8))
+    model.learn(3000)
+    starts = mountain_car_test_starts(10)
+    test = GreedyStartsTestCallback(lambda n: make_vec_env(MC, n_envs=n, seed=1, env_kwargs=dict(max_steps=150)),
+                                    starts, grid_size=5)
+    test.model = model
+    row = test.run_test_phase()
+    assert test.start_steps[-1] == _greedy_steps_by_predict(model, starts, 150)
+    assert row["test_steps"] == pytest.approx(np.mean(test.start_steps[-1]))
+    assert 0.0 <= row["frac_forward"] <= 1.0 and math.isnan(row["policy_change"])
+
+
+def test_the_test_does_not_change_training():
+    def run(with_test):
+        env = make_vec_env(MC, n_envs=1, seed=0, env_kwargs=dict(max_steps=100))
+        model = SARSA("KWTAPolicy", env, learning_rate=1e-3, seed=0, policy_kwargs=dict(net="kwta", n_hidden=40, n_bins=8))
+        cbs = [MountainCarEpsilon()]
+        if with_test:
+            cbs.append(GreedyStartsTestCallback(lambda n: make_vec_env(MC, n_envs=n, seed=1, env_kwargs=dict(max_steps=100)),
+                                                mountain_car_test_starts(5), eval_every_episodes=3, grid_size=4))
+        model.learn(3000, callback=cbs)
+        return model.policy.head.weight.detach().numpy().copy(), cbs
+    plain, _ = run(False)
+    tested, cbs = run(True)
+    np.testing.assert_array_equal(plain, tested)
+    assert len(cbs[1].results) > 0
+
+
+def test_a_paused_and_resumed_run_ends_where_the_uninterrupted_run_ends(tmp_path):
+    def config():
+        c = resolve_config("sarsa", "mountain_car", "kwta", seed=3, n_episodes=12, eval_every=4,
+                           hyperparams={"policy_kwargs": SMALL, "env_kwargs": "dict(max_steps=150)"})
+        c["test"] = {"starts": mountain_car_test_starts(4).tolist(), "grid_size": 4}
+        return c
+
+    whole = train_run(config(), tmp_path / "whole", checkpoint_every=500, resume=True)
+    first = train_run(config(), tmp_path / "staged", checkpoint_every=500, resume=True, stop_at_episodes=5)
+    assert first["status"] == "partial" and first["episodes"] == 5
+    assert (tmp_path / "staged" / "checkpoint.zip").exists()
+    second = train_run(config(), tmp_path / "staged", checkpoint_every=500, resume=True)
+    assert whole["status"] == second["status"] == "ok"
+    assert whole["env_steps"] == second["env_steps"] and second["episodes"] == 12
+    for name in ("episodes.csv", "test.csv", "test_starts.csv"):
+        a, b = pd.read_csv(tmp_path / "whole" / name), pd.read_csv(tmp_path / "staged" / name)
+        pd.testing.assert_frame_equal(a, b)
+    assert not (tmp_path / "staged" / "checkpoint.zip").exists()  # a finished run keeps its model only
+    from sb3_kwta.experiment import load_model
+
+    np.testing.assert_array_equal(load_model(tmp_path / "whole").policy.head.weight.detach().numpy(),
+                                  load_model(tmp_path / "staged").policy.head.weight.detach().numpy())
