@@ -520,7 +520,7 @@ def train_run(
         "wall_time_s": wall,
         "env_steps": int(model.num_timesteps),
         "episodes": int(log.n_episodes),
-        "stop_reason": None if stop is None else (stop.stop_reason or "n_timesteps"),
+        "stop_reason": "paused" if status == "partial" else (None if stop is None else (stop.stop_reason or "n_timesteps")),
         "converged": None if stop is None else bool(stop.converged),
         "tensorboard": tb is not None,
         "engine": getattr(model, "engine_used", None),  # SARSA: which engine ran

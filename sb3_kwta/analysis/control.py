@@ -32,6 +32,8 @@ from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from sb3_kwta.analysis.study import SARSA_AGENTS, Budget, RunSpec, TaskBudget, plan, run_one
 from sb3_kwta.callbacks import mountain_car_test_starts
 
@@ -174,3 +176,122 @@ def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seed
         if own_executor:
             pool.shutdown()
     return results
+
+
+# ------------------------------------------------------------------ progress (partial) report
+def collect_tests(out: str | Path) -> "pd.DataFrame":
+    """Every test phase of every run folder, finished or not (``test.csv``, or for a paused run its
+    checkpoint's callbacks are not read: ``test.csv`` is written at each pause too)."""
+    import pandas as pd
+
+    rows = []
+    for path in sorted(Path(out).glob("runs/*/*/seed*/test.csv")):
+        if path.stat().st_size <= 1:
+            continue
+        df = pd.read_csv(path)
+        task, agent, seed = path.parts[-4], path.parts[-3], int(path.parts[-2][4:])
+        summary = json.loads((path.parent / "summary.json").read_text()) if (path.parent / "summary.json").exists() else {}
+        df["task"], df["agent"], df["seed"] = task, agent, seed
+        df["status"] = summary.get("status")
+        # wall time per env step of the run so far, to put the tests on a time axis
+        steps = max(int(summary.get("env_steps", 0)), 1)
+        df["wall_s"] = df["timesteps"] * float(summary.get("wall_time_s", np.nan)) / steps
+        rows.append(df)
+    return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame()
+
+
+def _band(ax, df, x, y, label, color=None):
+    """Mean over seeds and a 95 % t-interval band, at the x values all seeds reached."""
+    from scipy import stats
+
+    if x != "episodes":  # seeds reach different step counts: bin them
+        width = max(float(df[x].max()) / 40.0, 1.0)
+        df = df.assign(**{x: (np.floor(df[x] / width) + 0.5) * width})
+    g = df.groupby(x)[y]
+    m, s, n = g.mean(), g.std(ddof=1), g.count()
+    keep = n >= (n.max() if x == "episodes" else 1)
+    m, s, n = m[keep], s[keep], n[keep]
+    half = stats.t.ppf(0.975, np.maximum(n - 1, 1)) * s / np.sqrt(n)
+    line, = ax.plot(m.index, m.values, label=f"{label} (n={int(n.max()) if len(n) else 0})", color=color)
+    ax.fill_between(m.index, (m - half).values, (m + half).values, alpha=0.2, color=line.get_color())
+
+
+def progress_figures(out: str | Path) -> list[Path]:
+    """Test curves of every agent per task (mean and 95 % CI over seeds), partial runs included."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    tests = collect_tests(out)
+    paths = []
+    if tests.empty:
+        return paths
+    for task in sorted(set(tests["task"])):
+        df = tests[tests["task"] == task]
+        panels = [("episodes", "test_steps"), ("timesteps", "test_steps"), ("episodes", "test_success_rate")]
+        if task == "mountain_car":
+            panels += [("episodes", "value_rmse"), ("episodes", "policy_change")]
+        fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), constrained_layout=True)
+        for ax, (x, y) in zip(np.atleast_1d(axes), panels):
+            for agent in [a for a in _ALL if a in set(df["agent"])]:
+                sub = df[df["agent"] == agent]
+                if y not in sub or sub[y].isna().all() or (x == "episodes" and agent.startswith("dqn")):
+                    continue
+                _band(ax, sub.dropna(subset=[y]), x, y, agent)
+            ax.set_xlabel("training episodes" if x == "episodes" else "environment steps")
+            ax.set_ylabel(y.replace("_", " "))
+            if y == "test_steps":
+                ax.set_yscale("log")
+        np.atleast_1d(axes)[0].legend(fontsize=7)
+        fig.suptitle(f"{task.replace('_', ' ')}: frozen greedy tests (mean, 95 % CI over seeds) -- PARTIAL if runs are unfinished")
+        path = out / "figures" / f"{task}_progress.png"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=110)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+def progress_table(out: str | Path, last: int = 5) -> "pd.DataFrame":
+    """Per task and agent: seeds, episodes reached (min over seeds), and the mean over the last
+    ``last`` tests of each seed (test steps, success, value RMSE, policy change), mean ± s.e.m."""
+    import pandas as pd
+
+    from sb3_kwta.analysis.stats import mean_sem
+
+    tests = collect_tests(out)
+    rows = []
+    for (task, agent), df in tests.groupby(["task", "agent"], sort=False):
+        per_seed = df.sort_values("timesteps").groupby("seed").tail(last).groupby("seed")
+        row = {"task": task, "agent": agent, "seeds": df["seed"].nunique(),
+               "finished": int((df.groupby("seed")["status"].last() == "ok").sum()),
+               "episodes (min over seeds)": int(df.groupby("seed")["episodes"].max().min()),
+               "env steps (min)": int(df.groupby("seed")["timesteps"].max().min())}
+        for col in ("test_steps", "test_success_rate", "value_rmse", "policy_change", "frac_forward"):
+            if col in df and df[col].notna().any():
+                m, s = mean_sem(per_seed[col].mean().dropna())
+                row[col] = f"{m:.3g} ± {s:.2g}" if np.isfinite(s) else f"{m:.3g}"
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+
+    from sb3_kwta.analysis.study import markdown_table
+
+    parser = argparse.ArgumentParser(description="progress figures and table of a control study folder")
+    parser.add_argument("out")
+    args = parser.parse_args(argv)
+    paths = progress_figures(args.out)
+    table = progress_table(args.out)
+    table.to_csv(Path(args.out) / "progress.csv", index=False)
+    print(markdown_table(table))
+    for p in paths:
+        print(p)
+
+
+if __name__ == "__main__":
+    main()
