@@ -1,35 +1,39 @@
-"""Throughput of SARSA.learn() against SB3's DQN and a bare numpy/torch loop (issue 5).
+"""Throughput of SARSA.learn() on both engines, against the learn() of a past commit, SB3's DQN
+and bare loops of the same arithmetic (issues 5 and 12).
 
-For each task (puddle world, mountain car, acrobot) with the paper's network sizes:
+For each task (puddle world, mountain car, acrobot) with the paper's network sizes and epsilon 0.1:
 
-- ``sarsa``: ``SARSA(...).learn(N)`` env steps/s, nets linear/regular/kwta, n_envs 1 and 16
-  (on :func:`sb3_kwta.envs.vec_env.make_vec_env`);
-- ``dqn``: SB3 ``DQN("MlpPolicy")`` with the zoo-derived settings of ``hyperparams/dqn.yml``
-  (on the same VecEnv, n_envs 1);
-- ``bare``: the same SARSA arithmetic (encode, forward on [s; s'], a', TD error, weight
-  change) in plain numpy and in plain torch, no SB3 and no Gymnasium: observations are
-  drawn in advance from the observation box, so the loop is the arithmetic alone.
+- ``sarsa_python`` / ``sarsa_compiled``: ``SARSA(..., engine=...).learn(N)``, nets linear/regular/kwta,
+  n_envs 1 and 16 (on :func:`sb3_kwta.envs.vec_env.make_vec_env`);
+- ``baseline``: ``SARSA.learn(N)`` of the package as it was at ``--baseline-ref`` (default: the
+  commit before the compiled engine), exported with ``git archive`` and run in a subprocess in
+  each repetition, so "today's learn()" of issue 12 is measured in the same run;
+- ``dqn``: SB3 ``DQN("MlpPolicy")`` with the zoo-derived settings of ``hyperparams/dqn.yml``;
+- ``bare_compiled``: the engine's compiled stretch (:func:`sb3_kwta.engine.run_steps`) driven by a
+  compiled loop that also resets the envs, no Python at all: the machine's limit for this
+  arithmetic; ``bare_numpy`` / ``bare_torch``: the same arithmetic in plain numpy / torch on
+  pre-drawn observations.
 
-All speed measurements run in this one process, one after another, round-robin over
-the configurations for ``--reps`` repetitions (so a load change on a shared machine
-hits every configuration alike); the median is reported. Peak memory is measured
-separately, one subprocess per configuration: the process's peak resident set size
-(Linux ``VmHWM``, reset after the imports) minus its size after the imports, over the
-model's construction and a short run.
+Speeds are env steps per second of the process's CPU time (``time.process_time``; wall-clock
+steps/s are recorded too): on a shared machine the CPU time of a single-threaded loop moves far
+less with the load than wall time. All in-process measurements run round-robin over the
+configurations for ``--reps`` repetitions; the median is reported. BLAS and OpenMP are limited to
+one thread (``OPENBLAS_NUM_THREADS=1`` etc., set before numpy loads): with OpenBLAS's default of
+one thread per core, the bare numpy loop's small matrix products ran 9x slower on this 2-core
+machine (threads spinning against each other and against other processes), which is why the
+numpy reference once read slower than ``learn()`` itself.
 
-Time to solve (puddle world): env steps and training wall-clock time until the greedy
-policy first succeeds from >= 99 % of the grid starts outside the puddles
-(:func:`sb3_kwta.analysis.evaluation.evaluate_puddle_world`), checked every 1000
-episodes, for SARSA-kWTA (with the paper's epsilon schedule) and DQN, median over seeds.
+Peak memory: one subprocess per configuration, the process's peak resident set size (Linux
+``VmHWM``, reset after the imports) minus its size after the imports. Time to solve (puddle
+world): env steps and training time until the greedy policy first succeeds from >= 99 % of the
+non-puddle grid starts, checked every 1000 episodes, SARSA-kWTA and DQN, median over seeds.
 
-Targets (issue 5): SARSA n_envs=1 >= 5x DQN's steps/s on every task; >= 0.5x the bare
-loop; n_envs=16 >= 6x the agent-steps/s of n_envs=1 in puddle world. For every SARSA
-configuration that misses the bare-loop target, ``learn()`` is profiled (cProfile) and
-its time split into the environment step, the forward pass, the update, the
-epsilon-greedy draws, the callback hand-off and the loop's own code: the JSON's
-``targets`` and ``profiles`` sections.
+Targets (issue 12): the compiled engine >= 5x today's learn() (baseline) on puddle world for kWTA and
+Regular, >= 20x for Linear; >= 1.6x on mountain car and acrobot for Regular and kWTA; >= 0.8x the
+bare compiled loop everywhere. (Issue 5: SARSA >= 5x DQN.) Each miss is profiled (cProfile of
+``learn()``): the JSON's ``targets`` and ``profiles``.
 
-Writes ``benchmarks/results/throughput.json`` and the table in ``benchmarks/README.md``.
+Writes ``benchmarks/results/throughput.json`` and the throughput section of ``benchmarks/README.md``.
 
     python benchmarks/throughput.py            # full run
     python benchmarks/throughput.py --quick    # a few minutes
@@ -38,10 +42,15 @@ Writes ``benchmarks/results/throughput.json`` and the table in ``benchmarks/READ
 
 from __future__ import annotations
 
+import os
+
+# One BLAS/OpenMP thread, before numpy loads (see the module docstring).
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 import argparse
 import cProfile
 import json
-import os
 import platform
 import pstats
 import statistics
@@ -56,8 +65,12 @@ import torch as th
 import yaml
 
 import sb3_kwta  # noqa: F401  (registers the envs)
+from numba import njit
+
 from sb3_kwta import SARSA, DivergenceError
-from sb3_kwta.envs.vec_env import make_vec_env
+from sb3_kwta.engine import DIVERGED, run_steps
+from sb3_kwta.envs.vec_env import MOUNTAIN_CAR, PUDDLE_WORLD, make_vec_env
+from sb3_kwta.policies import q_values_into
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -186,7 +199,7 @@ class BareTorch(BareNumpy):
 
 
 def bare_loop(kind: str, env_id: str, net: str, n_steps: int, seed: int = 0) -> float:
-    """Env steps/s of the bare SARSA arithmetic on ``n_steps`` pre-drawn observations."""
+    """Env steps per CPU second of the bare SARSA arithmetic on ``n_steps`` pre-drawn observations."""
     import gymnasium as gym
 
     env = gym.make(env_id).unwrapped  # only for the observation box; not used in the loop
@@ -199,7 +212,7 @@ def bare_loop(kind: str, env_id: str, net: str, n_steps: int, seed: int = 0) -> 
     states = rng.uniform(low, high, size=(4096, len(low))).astype(np.float32)
     gamma, eps = 0.99, 0.1
     a = 0
-    start = time.perf_counter()
+    start = time.process_time()
     for t in range(n_steps):
         i = t % 4095
         x, h, q = model.forward(states[i : i + 2])  # [s; s'], one pass
@@ -207,18 +220,120 @@ def bare_loop(kind: str, env_id: str, net: str, n_steps: int, seed: int = 0) -> 
         delta = -1.0 + gamma * q[1, a_next] - q[0, a]
         model.update(x, h, a, cfg["learning_rate"] * delta)
         a = a_next
-    return n_steps / (time.perf_counter() - start)
+    return n_steps / (time.process_time() - start)
+
+
+@njit(cache=True)
+def _bare_compiled(env, episodes, net, encoder, buffers, rng, settings, counters, n_steps, start_cells, epsilon):
+    """The engine's compiled stretches back to back, the envs reset in compiled code too
+    (the tasks' start distributions, drawn from ``rng``): SARSA with no Python at all."""
+    task, state, cell, params, table = env
+    elapsed, _, returns = episodes
+    b = buffers
+    n = b.obs.shape[0]
+    done_steps = episodes_ended = 0
+    while done_steps < n_steps:
+        steps, why = run_steps(env, episodes, net, encoder, b, rng, settings, counters, n_steps - done_steps)
+        done_steps += steps
+        if why == DIVERGED:
+            return -1, episodes_ended
+        b.obs[:] = b.new_obs
+        b.actions[:] = b.next_actions
+        for i in range(n):
+            if not (b.terminated[i] or b.truncated[i]):
+                continue
+            episodes_ended += 1
+            if task == PUDDLE_WORLD:
+                c = start_cells[rng.integers(0, start_cells.shape[0])]
+                cell[i] = c
+                b.obs[i, 0], b.obs[i, 1] = table[4][c, 0], table[4][c, 1]
+            elif task == MOUNTAIN_CAR:
+                state[i, 0], state[i, 1] = rng.uniform(-1.2, 0.5), rng.uniform(-0.07, 0.07)
+                b.obs[i, 0], b.obs[i, 1] = np.float32(state[i, 0]), np.float32(state[i, 1])
+            else:
+                state[i, :] = 0.0
+                b.obs[i, :] = 0.0
+            elapsed[i], returns[i] = 0, 0.0
+            q_values_into(net, encoder, b.obs[i:i + 1], b.x[:1], b.h[:1], b.q[:1])
+            b.actions[i] = np.argmax(b.q[0]) if rng.random() >= epsilon else rng.integers(0, b.q.shape[1])
+        counters[2] = 0.0
+    return done_steps, episodes_ended
+
+
+def bare_compiled_loop(env_id: str, net: str, n_steps: int, warm_up_steps: int, seed: int = 0) -> tuple[float, float]:
+    """(env steps per CPU second, steps per episode) of SARSA entirely in compiled code (one env,
+    epsilon 0.1), from the network of a model trained ``warm_up_steps`` as the engine's is."""
+    from sb3_kwta.engine import Buffers, _NO_SCHEDULE
+
+    model = make_model("sarsa_compiled", env_id, net, 1, seed=seed)
+    warm_up(model, "sarsa_compiled", warm_up_steps)
+    venv, cf = model.env, model.policy.closed_form_net()
+    b = Buffers.allocate(1, venv.observation_space.shape[0], cf.n_inputs, cf.n_hidden, cf.n_actions)
+    b.obs[:] = venv.reset()
+    counters = np.zeros(6)
+    counters[1] = 0.1
+    settings = (0.99, (0, TASKS[env_id]["learning_rate"], 0.0, 1.0), _NO_SCHEDULE, False, float(2**62))
+    episodes = (venv.elapsed_steps, venv.max_steps.astype(np.int64), venv.episode_returns)
+    base = venv.envs[0]
+    start_cells = np.array([c[0] * base.grid_size + c[1] for c in getattr(base, "_start_cells", [(0, 0)])], np.int64)
+    rng = np.random.default_rng(seed)
+    args = (venv.engine_arrays(), episodes, cf.arrays, cf.encoder, b, rng, settings, counters)
+    _bare_compiled(*args, 100, start_cells, 0.1)  # compile (cached) and warm up
+    start = time.process_time()
+    done, ended = _bare_compiled(*args, n_steps, start_cells, 0.1)
+    seconds = time.process_time() - start
+    return (done / seconds if done > 0 else float("nan")), done / max(ended, 1)
+
+
+_BASELINE_CHILD = r"""
+import json, sys, time
+import numpy as np, torch as th
+th.set_num_threads(int(sys.argv[3]))
+import sb3_kwta
+from sb3_kwta import SARSA
+from sb3_kwta.envs.vec_env import make_vec_env
+assert sb3_kwta.__file__.startswith(sys.argv[1]), sb3_kwta.__file__
+out = []
+for cfg in json.loads(sys.argv[2]):
+    model = SARSA("KWTAPolicy", make_vec_env(cfg["env_id"], 1, seed=0), learning_rate=cfg["learning_rate"], seed=0,
+                  exploration_initial_eps=0.1, exploration_final_eps=0.1,
+                  policy_kwargs=dict(net=cfg["net"], n_bins=cfg["n_bins"], n_hidden=cfg["n_hidden"], k=cfg["k"]))
+    model.learn(max(200, cfg["n_steps"] // 10))
+    cpu, wall = time.process_time(), time.perf_counter()
+    model.learn(cfg["n_steps"], reset_num_timesteps=False)
+    out.append([cfg["n_steps"] / (time.process_time() - cpu), cfg["n_steps"] / (time.perf_counter() - wall)])
+print(json.dumps(out))
+"""
+
+
+def export_baseline(ref: str, folder: Path) -> Path:
+    """The package as it was at git ``ref``, exported to ``folder`` (no checkout of the repository)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", ref, "sb3_kwta"], capture_output=True, check=True)
+    subprocess.run(["tar", "-x", "-C", str(folder)], input=archive.stdout, check=True)
+    return folder
+
+
+def measure_baseline(configs: list[dict[str, Any]], folder: Path, threads: int) -> list[tuple[float, float]]:
+    """(CPU, wall) steps/s of the baseline's ``learn()`` for each config, in one subprocess."""
+    spec = [dict(env_id=c["env_id"], net=c["net"], n_steps=c["n_steps"], **TASKS[c["env_id"]]) for c in configs]
+    env = {**os.environ, "PYTHONPATH": str(folder)}
+    out = subprocess.run([sys.executable, "-c", _BASELINE_CHILD, str(folder), json.dumps(spec), str(threads)],
+                         capture_output=True, text=True, env=env, check=True, cwd=folder)
+    return [tuple(v) for v in json.loads(out.stdout.strip().splitlines()[-1])]
 
 
 # ------------------------------------------------------------------------ SB3 configs
 def make_model(algo: str, env_id: str, net: str | None, n_envs: int, seed: int = 0):
-    if algo == "sarsa":
+    """``algo``: ``sarsa_python``, ``sarsa_compiled`` (SARSA on that engine, epsilon 0.1) or ``dqn``."""
+    if algo.startswith("sarsa"):
         cfg = TASKS[env_id]
         venv = make_vec_env(env_id, n_envs, seed=seed)
         # one update sums the errors of all envs (Algorithm 1 with n_envs > 1): alpha / n_envs keeps
         # the step of the paper's alpha (with alpha itself the Regular net diverges at n_envs 16)
         return SARSA(
             "KWTAPolicy", venv, learning_rate=cfg["learning_rate"] / n_envs, seed=seed,
+            engine=algo.split("_")[1], exploration_initial_eps=0.1, exploration_final_eps=0.1,
             policy_kwargs=dict(net=net, n_bins=cfg["n_bins"], n_hidden=cfg["n_hidden"], k=cfg["k"]),
         )
     from stable_baselines3 import DQN
@@ -229,61 +344,92 @@ def make_model(algo: str, env_id: str, net: str | None, n_envs: int, seed: int =
 
 
 def warm_up(model, algo: str, n_steps: int) -> None:
-    # DQN: past learning_starts, so every timed step includes its gradient steps
+    # DQN: past learning_starts, so every timed step includes its gradient steps; SARSA compiles (cached)
     extra = getattr(model, "learning_starts", 0) if algo == "dqn" else 0
     model.learn(n_steps + extra)
 
 
-def timed_learn(model, n_steps: int) -> float:
-    start = time.perf_counter()
+def timed_learn(model, n_steps: int) -> tuple[float, float]:
+    """(CPU, wall) env steps/s of ``learn(n_steps)``."""
+    cpu, wall = time.process_time(), time.perf_counter()
     model.learn(n_steps, reset_num_timesteps=False)
-    return n_steps / (time.perf_counter() - start)
+    return n_steps / (time.process_time() - cpu), n_steps / (time.perf_counter() - wall)
 
 
 def configurations(tasks: list[str]) -> list[dict[str, Any]]:
     configs = []
     for env_id in tasks:
         for net in NETS:
-            for n_envs in (1, 16):
-                configs.append(dict(kind="sarsa", env_id=env_id, net=net, n_envs=n_envs))
+            for engine in ("python", "compiled"):
+                for n_envs in (1, 16):
+                    configs.append(dict(kind=f"sarsa_{engine}", env_id=env_id, net=net, n_envs=n_envs))
+            configs.append(dict(kind="baseline", env_id=env_id, net=net, n_envs=1))
         configs.append(dict(kind="dqn", env_id=env_id, net="mlp", n_envs=1))
         for net in NETS:
-            for backend in ("numpy", "torch"):
+            for backend in ("compiled", "numpy", "torch"):
                 configs.append(dict(kind=f"bare_{backend}", env_id=env_id, net=net, n_envs=1))
     return configs
+
+
+#: Relative cost of a step per task, so each measurement takes a similar time.
+_TASK_COST = {"sb3_kwta/PuddleWorld-v0": 1, "sb3_kwta/MountainCar-v0": 8, "sb3_kwta/Acrobot-v0": 20}
 
 
 def n_steps_of(config: dict[str, Any], args) -> int:
     if config["kind"] == "dqn":
         return args.dqn_steps
-    if config["kind"].startswith("bare"):
-        return args.bare_steps
-    return args.steps * (4 if config["n_envs"] > 1 else 1)
+    n = args.steps * (4 if config["n_envs"] > 1 else 1)
+    if config["kind"] in ("sarsa_compiled", "bare_compiled"):
+        n *= 5  # fast: more steps for a stable reading
+    if config["net"] != "linear":
+        n //= _TASK_COST[config["env_id"]]
+    return max(n, 200)
 
 
 def measure_speeds(configs, args) -> None:
     models = {}
+    baseline = [c for c in configs if c["kind"] == "baseline"]
+    folder = None if not baseline else export_baseline(args.baseline_ref, Path(args.baseline_dir))
     for rep in range(args.reps):
+        if baseline:  # today's learn(): one subprocess per repetition
+            for config in baseline:
+                config["n_steps"] = n_steps_of(config, args)
+            for config, (cpu, wall) in zip(baseline, measure_baseline(baseline, folder, args.torch_threads)):
+                config.setdefault("steps_per_s_reps", []).append(cpu)
+                config.setdefault("wall_steps_per_s_reps", []).append(wall)
         for i, config in enumerate(configs):
+            if config["kind"] == "baseline":
+                continue
             n = n_steps_of(config, args)
-            if config["kind"].startswith("bare"):
+            wall = float("nan")
+            if config["kind"] == "bare_compiled":
+                speed, per_episode = bare_compiled_loop(config["env_id"], config["net"], n, max(200, n // 10), seed=rep)
+                config.setdefault("steps_per_episode_reps", []).append(per_episode)
+            elif config["kind"].startswith("bare"):
                 speed = bare_loop(config["kind"][5:], config["env_id"], config["net"], n, seed=rep)
             else:
                 try:
                     if i not in models:
                         models[i] = make_model(config["kind"], config["env_id"], config["net"], config["n_envs"])
                         warm_up(models[i], config["kind"], max(200, n // 10))
-                    speed = timed_learn(models[i], n)
+                    episodes = models[i]._episode_num if config["kind"].startswith("sarsa") else 0
+                    speed, wall = timed_learn(models[i], n)
+                    if config["kind"].startswith("sarsa"):
+                        ended = models[i]._episode_num - episodes
+                        config.setdefault("steps_per_episode_reps", []).append(n / max(ended, 1))
                 except DivergenceError as error:  # recorded, and a fresh model next repetition
                     speed = float("nan")
                     config.setdefault("errors", []).append(str(error))
                     models.pop(i, None)
             config.setdefault("steps_per_s_reps", []).append(speed)
-            print(f"rep {rep} {config['kind']:11s} {config['env_id']:24s} {config['net']:7s} "
-                  f"n_envs={config['n_envs']:2d} {speed:9.0f} steps/s", flush=True)
+            config.setdefault("wall_steps_per_s_reps", []).append(wall)
+        for config in configs:
+            print(f"rep {rep} {config['kind']:14s} {config['env_id']:24s} {config['net']:7s} "
+                  f"n_envs={config['n_envs']:2d} {config['steps_per_s_reps'][-1]:11.0f} steps/CPU-s", flush=True)
     for config in configs:
-        finite = [v for v in config["steps_per_s_reps"] if v == v]
-        config["steps_per_s"] = statistics.median(finite) if finite else float("nan")
+        for key in ("steps_per_s", "wall_steps_per_s", "steps_per_episode"):
+            finite = [v for v in config.get(f"{key}_reps", []) if v == v]
+            config[key] = statistics.median(finite) if finite else float("nan")
         config["vec_steps_per_s"] = config["steps_per_s"] / config["n_envs"]  # VecEnv.step calls/s
 
 
@@ -303,7 +449,7 @@ def memory_child(config: dict[str, Any], n_steps: int, threads: int) -> dict[str
     th.set_num_threads(threads)
     Path("/proc/self/clear_refs").write_text("5")
     before = _status_mib("VmRSS")
-    if config["kind"].startswith("bare"):
+    if config["kind"].startswith("bare_"):
         bare_loop(config["kind"][5:], config["env_id"], config["net"], n_steps)
     else:
         model = make_model(config["kind"], config["env_id"], config["net"], config["n_envs"])
@@ -314,6 +460,8 @@ def memory_child(config: dict[str, Any], n_steps: int, threads: int) -> dict[str
 
 def measure_memory(configs, args) -> None:
     for config in configs:
+        if config["kind"] in ("baseline", "bare_compiled"):
+            continue
         spec = json.dumps({k: config[k] for k in ("kind", "env_id", "net", "n_envs")})
         out = subprocess.run(
             [sys.executable, __file__, "--_memory-child", spec, "--memory-steps", str(args.memory_steps),
@@ -334,28 +482,31 @@ def time_to_solve(algo: str, seed: int, max_episodes: int, max_seconds: float, c
     from sb3_kwta.callbacks import PuddleWorldEpsilon
 
     env_id = "sb3_kwta/PuddleWorld-v0"
-    model = make_model(algo, env_id, "kwta" if algo == "sarsa" else None, 1, seed=seed)
+    model = make_model("sarsa_compiled" if algo == "sarsa" else algo, env_id, "kwta" if algo == "sarsa" else None, 1,
+                       seed=seed)
     optimum = puddle_world_optimum(gamma=model.gamma)
 
     class Solved(BaseCallback):
+        episode_level = True  # counts episodes: the compiled engine may run
+
         def __init__(self):
             super().__init__()
             self.episodes, self.eval_seconds, self.result = 0, 0.0, None
-            self.t0 = time.perf_counter()
+            self.t0 = time.process_time()
 
         def _on_step(self) -> bool:
             self.episodes += int(np.sum(self.locals["dones"]))
             if self.episodes >= (self.n_checks + 1) * check_every:
-                t = time.perf_counter()
+                t = time.process_time()
                 success = evaluate_puddle_world(self.model, optimum=optimum)["success_rate"]
-                self.eval_seconds += time.perf_counter() - t
-                train_seconds = time.perf_counter() - self.t0 - self.eval_seconds
+                self.eval_seconds += time.process_time() - t
+                train_seconds = time.process_time() - self.t0 - self.eval_seconds
                 self.history.append((self.episodes, self.num_timesteps, round(train_seconds, 2), success))
                 if success >= 0.99:
                     self.result = dict(episodes=self.episodes, env_steps=self.num_timesteps,
                                        train_seconds=train_seconds)
                     return False
-            return self.episodes < max_episodes and time.perf_counter() - self.t0 - self.eval_seconds < max_seconds
+            return self.episodes < max_episodes and time.process_time() - self.t0 - self.eval_seconds < max_seconds
 
         n_checks = property(lambda self: len(self.history))
         history: list
@@ -401,49 +552,60 @@ def ratios(configs) -> list[dict[str, Any]]:
     for env_id in dict.fromkeys(c["env_id"] for c in configs):
         dqn = get("dqn", env_id, "mlp")
         for net in NETS:
-            one, sixteen = get("sarsa", env_id, net, 1), get("sarsa", env_id, net, 16)
-            bare = max(get("bare_numpy", env_id, net), get("bare_torch", env_id, net))
+            compiled, python = get("sarsa_compiled", env_id, net), get("sarsa_python", env_id, net)
             rows.append(dict(
                 env_id=env_id, net=net,
-                sarsa_over_dqn=one / dqn,
-                sarsa_over_bare=one / bare,
-                agent_steps_16_over_1=sixteen / one,  # steps/s of n_envs 16 count the steps of all envs
+                compiled_over_baseline=compiled / get("baseline", env_id, net),
+                compiled_over_python=compiled / python,
+                compiled_over_bare_compiled=compiled / get("bare_compiled", env_id, net),
+                compiled_over_dqn=compiled / dqn,
+                python_over_baseline=python / get("baseline", env_id, net),
+                # steps/s of n_envs 16 count the steps of all envs
+                agent_steps_16_over_1=get("sarsa_compiled", env_id, net, 16) / compiled,
             ))
     return rows
 
 
+_LINEAR_PUDDLE = (("sb3_kwta/PuddleWorld-v0",), ("linear",))
 TARGETS = (
-    # (ratio key, threshold, tasks it applies to, what it says)
-    ("sarsa_over_dqn", 5.0, None, "SARSA (n_envs=1) >= 5x DQN's steps/s"),
-    ("sarsa_over_bare", 0.5, None, "SARSA (n_envs=1) >= 0.5x the bare loop"),
-    ("agent_steps_16_over_1", 6.0, ("sb3_kwta/PuddleWorld-v0",), "n_envs=16 >= 6x the agent-steps/s of n_envs=1"),
+    # (ratio key, threshold, tasks, nets it applies to (None: all), what it says)
+    ("compiled_over_baseline", 20.0, *_LINEAR_PUDDLE, "compiled engine >= 20x today's learn()"),
+    ("compiled_over_baseline", 5.0, ("sb3_kwta/PuddleWorld-v0",), ("regular", "kwta"),
+     "compiled engine >= 5x today's learn()"),
+    ("compiled_over_baseline", 1.6, ("sb3_kwta/MountainCar-v0", "sb3_kwta/Acrobot-v0"), ("regular", "kwta"),
+     "compiled engine >= 1.6x today's learn()"),
+    ("compiled_over_bare_compiled", 0.8, None, None, "compiled engine >= 0.8x the bare compiled loop"),
+    ("compiled_over_dqn", 5.0, None, None, "SARSA (compiled, n_envs=1) >= 5x DQN's steps/s"),
 )
 
 #: Where learn()'s time goes: cumulative time of these functions (by name), the rest is the loop itself.
 PROFILE_PARTS = {
-    "env step (VecEnv.step: dynamics, infos, episode stats)": ("step",),
-    "forward pass (encode, hidden layer, Q head)": ("q_values_with_cache",),
-    "weight update (closed form)": ("td_update",),
-    "epsilon-greedy draws": ("_epsilon_greedy",),
+    "compiled stretches and their hand-over (CompiledRun.run without the VecEnv part)": ("run",),
+    "the last step's VecEnv part (infos, resets)": ("complete_step",),
+    "first actions of new episodes (forward pass, epsilon-greedy)": ("_q_values", "_epsilon_greedy"),
     "callback hand-off (locals(), on_step)": ("update_locals", "on_step"),
     "episode-end bookkeeping (info buffer, logs)": ("_update_info_buffer", "dump_logs"),
 }
 
 
+#: learn() and the functions of its loop (a profiled call counts when one of these made it).
+_LOOP_FUNCTIONS = {"learn", "_finish_step", "run"}
+
+
 def check_targets(ratio_rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     rows = []
-    for key, threshold, tasks, text in TARGETS:
+    for key, threshold, tasks, nets, text in TARGETS:
         for r in ratio_rows:
-            if tasks is None or r["env_id"] in tasks:
+            if (tasks is None or r["env_id"] in tasks) and (nets is None or r["net"] in nets):
                 rows.append(dict(target=text, env_id=r["env_id"], net=r["net"], ratio=r[key],
                                  threshold=threshold, met=bool(r[key] >= threshold)))
     return rows
 
 
 def profile_learn(env_id: str, net: str, n_steps: int) -> dict[str, Any]:
-    """Split ``SARSA.learn(n_steps)`` (n_envs=1) into :data:`PROFILE_PARTS` with cProfile."""
-    model = make_model("sarsa", env_id, net, 1)
-    warm_up(model, "sarsa", max(200, n_steps // 10))
+    """Split ``SARSA.learn(n_steps)`` (compiled engine, n_envs=1) into :data:`PROFILE_PARTS` with cProfile."""
+    model = make_model("sarsa_compiled", env_id, net, 1)
+    warm_up(model, "sarsa_compiled", max(200, n_steps // 10))
     profiler = cProfile.Profile()
     profiler.enable()
     model.learn(n_steps, reset_num_timesteps=False)
@@ -451,15 +613,18 @@ def profile_learn(env_id: str, net: str, n_steps: int) -> dict[str, Any]:
     stats = pstats.Stats(profiler).stats  # (file, line, name) -> (cc, nc, tottime, cumtime, callers)
 
     def cumulative(names: tuple[str, ...], called_from_learn: bool = True) -> float:
+        """Cumulative time of ``names`` called from learn()'s own functions (not nested twice)."""
         total = 0.0
         for (_, _, name), (_, _, _, cum, callers) in stats.items():
-            if name in names and (not called_from_learn or any(c[2] == "learn" for c in callers)):
+            if name in names and (not called_from_learn or any(c[2] in _LOOP_FUNCTIONS for c in callers)):
                 total += cum
         return total
 
     learn = cumulative(("learn",), called_from_learn=False)
     parts = {part: cumulative(names) / learn for part, names in PROFILE_PARTS.items()}
-    parts["the loop's own code (TD error, finite check, episode sums)"] = 1.0 - sum(parts.values())
+    first = next(iter(PROFILE_PARTS))
+    parts[first] -= parts["the last step's VecEnv part (infos, resets)"]  # run() calls complete_step
+    parts["learn()'s own Python (state in and out of the engine, episode ends)"] = 1.0 - sum(parts.values())
     return dict(env_id=env_id, net=net, n_steps=n_steps, profiled_seconds=learn,
                 shares={k: round(v, 3) for k, v in parts.items()},
                 note="cProfile adds a similar cost to every Python call, so shares are indicative")
@@ -467,16 +632,17 @@ def profile_learn(env_id: str, net: str, n_steps: int) -> dict[str, Any]:
 
 def explain(profile: dict[str, Any]) -> str:
     shares = profile["shares"]
-    arithmetic = sum(v for k, v in shares.items() if k.startswith(("forward", "weight")))
-    others = ", ".join(f"{k.split(' (')[0]} {v:.0%}" for k, v in shares.items() if not k.startswith(("forward", "weight")))
-    return (f"forward pass + update {arithmetic:.0%} of learn(); {others}. The bare loop runs on pre-drawn "
-            "observations, so the environment's own dynamics and SB3's VecEnv/info/callback contract are "
-            "what it does not pay")
+    compiled = next(v for k, v in shares.items() if k.startswith("compiled"))
+    others = ", ".join(f"{k.split(' (')[0]} {v:.0%}" for k, v in shares.items() if not k.startswith("compiled"))
+    return (f"compiled stretches {compiled:.0%} of learn(); Python once per episode: {others}. The bare "
+            "compiled loop pays none of the Python part")
 
 
 def add_targets_and_profiles(result: dict[str, Any], profile_steps: int) -> None:
     result["targets"] = check_targets(result["ratios"])
     missed = [t for t in result["targets"] if not t["met"] and "bare" in t["target"]]
+    missed += [t for t in result["targets"] if not t["met"] and "today" in t["target"]
+               and (t["env_id"], t["net"]) not in {(m["env_id"], m["net"]) for m in missed}]
     result["profiles"] = []
     for t in missed:
         prof = profile_learn(t["env_id"], t["net"], profile_steps)
@@ -494,40 +660,54 @@ def machine(threads: int) -> dict[str, Any]:
         platform=platform.platform(), processor=platform.processor() or platform.machine(),
         python=platform.python_version(), cpu_count=os.cpu_count(),
         load_average_at_start=os.getloadavg(), torch=th.__version__, numpy=np.__version__,
-        torch_threads=threads,
+        torch_threads=threads, blas_threads=os.environ.get("OPENBLAS_NUM_THREADS"),
     )
 
 
+README_START, README_END = "<!-- throughput: start -->", "<!-- throughput: end -->"
+
+
 def write_readme(result: dict[str, Any], path: Path) -> None:
+    """Replace the throughput section of ``path`` (between its markers), keeping the rest."""
+
     def fmt(v):
         return f"{v:,.0f}" if isinstance(v, float) else str(v)
 
     speeds = {(c["kind"], c["env_id"], c["net"], c["n_envs"]): c for c in result["measurements"]}
+    m = result["machine"]
     lines = [
-        "# Benchmarks", "",
+        README_START,
+        "## Throughput", "",
         "Generated by `benchmarks/throughput.py` from `results/throughput.json`; do not edit by hand.", "",
-        f"Command: `{result['command']}`  ", f"Machine: {result['machine']['platform']}, "
-        f"{result['machine']['cpu_count']} CPUs, torch {result['machine']['torch']} "
-        f"({result['machine']['torch_threads']} threads), numpy {result['machine']['numpy']}, "
-        f"load average at start {tuple(round(x, 1) for x in result['machine']['load_average_at_start'])}.", "",
-        "Env steps/s (median of repetitions, all measured round-robin in one process; "
-        "n_envs 16 counts the steps of all envs). Peak memory: increase of the peak RSS of a "
-        "subprocess per configuration during a short run.", "",
-        "| task | net | SARSA n=1 | SARSA n=16 | bare numpy | bare torch | DQN | "
-        "SARSA/DQN (>= 5) | SARSA/bare (>= 0.5) | n=16/n=1 (>= 6 puddle) | peak MiB SARSA n=1 / DQN |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        f"Command: `{result['command']}`  ", f"Machine: {m['platform']}, {m['cpu_count']} CPUs, torch {m['torch']} "
+        f"({m['torch_threads']} threads), numpy {m['numpy']}, BLAS threads {m.get('blas_threads', '?')}, load average "
+        f"{tuple(round(x, 1) for x in m['load_average_at_start'])} at the start, "
+        f"{tuple(round(x, 1) for x in m.get('load_average_at_end', ()))} at the end. "
+        f"Baseline (\"today's learn()\"): the package at `{result.get('baseline_ref', '?')}`.", "",
+        "Env steps per CPU second of the process (median of repetitions, measured round-robin in one run; "
+        "n_envs 16 counts the steps of all envs; epsilon 0.1; the paper's network sizes). Wall-clock steps/s "
+        "are in the JSON.", "",
+        "| task | net | compiled | compiled n=16 | python engine | baseline | bare compiled | bare numpy "
+        "| bare torch | DQN | compiled / baseline | compiled / bare compiled | compiled / DQN | peak MiB compiled / DQN |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in result["ratios"]:
         e, n = row["env_id"], row["net"]
         dqn = speeds[("dqn", e, "mlp", 1)]
-        s1 = speeds[("sarsa", e, n, 1)]
+        s1 = speeds[("sarsa_compiled", e, n, 1)]
         mem = f"{s1.get('peak_rss_increase_mib', float('nan')):.0f} / {dqn.get('peak_rss_increase_mib', float('nan')):.0f}"
         lines.append(
-            f"| {e.split('/')[1]} | {n} | {fmt(s1['steps_per_s'])} | {fmt(speeds[('sarsa', e, n, 16)]['steps_per_s'])} "
-            f"| {fmt(speeds[('bare_numpy', e, n, 1)]['steps_per_s'])} | {fmt(speeds[('bare_torch', e, n, 1)]['steps_per_s'])} "
-            f"| {fmt(dqn['steps_per_s'])} | {row['sarsa_over_dqn']:.1f} | {row['sarsa_over_bare']:.2f} "
-            f"| {row['agent_steps_16_over_1']:.1f} | {mem} |"
+            f"| {e.split('/')[1]} | {n} | {fmt(s1['steps_per_s'])} | {fmt(speeds[('sarsa_compiled', e, n, 16)]['steps_per_s'])} "
+            f"| {fmt(speeds[('sarsa_python', e, n, 1)]['steps_per_s'])} | {fmt(speeds[('baseline', e, n, 1)]['steps_per_s'])} "
+            f"| {fmt(speeds[('bare_compiled', e, n, 1)]['steps_per_s'])} | {fmt(speeds[('bare_numpy', e, n, 1)]['steps_per_s'])} "
+            f"| {fmt(speeds[('bare_torch', e, n, 1)]['steps_per_s'])} | {fmt(dqn['steps_per_s'])} "
+            f"| {row['compiled_over_baseline']:.1f} | {row['compiled_over_bare_compiled']:.2f} "
+            f"| {row['compiled_over_dqn']:.1f} | {mem} |"
         )
+    if result.get("compile_seconds"):
+        lines += ["", "First call of the compiled engine in a fresh process with an empty numba cache (compile "
+                  "time, once per machine; later processes load the cache): "
+                  + ", ".join(f"{k} {v:.1f} s" for k, v in result["compile_seconds"].items()) + "."]
     if result.get("targets"):
         lines += ["", "Targets (ratios measured in this one run):", "",
                   "| target | task | net | ratio | met | where the time goes (cProfile of learn(), n_envs=1) |",
@@ -538,22 +718,44 @@ def write_readme(result: dict[str, Any], path: Path) -> None:
     solve = result.get("time_to_solve")
     if solve:
         lines += ["", "Time to solve puddle world (greedy success >= 99 % of the non-puddle grid starts, "
-                  "checked every 1000 episodes; median over seeds; training time excludes the checks):", "",
-                  "| agent | reached | median env steps | median training seconds |", "|---|---|---|---|"]
-        for algo, name in (("sarsa", "SARSA-kWTA"), ("dqn", "DQN MlpPolicy")):
-            s = solve[algo]
-            lines.append(f"| {name} | {s['n_reached']}/{s['n_seeds']} | {fmt(s['median_env_steps'])} "
-                         f"| {s['median_train_seconds'] if isinstance(s['median_train_seconds'], str) else round(s['median_train_seconds'], 1)} |")
+                  "checked every 1000 episodes; median over seeds; training CPU time excludes the checks):", "",
+                  "| agent | reached | median env steps | median training CPU seconds |", "|---|---|---|---|"]
+        for algo, name in (("sarsa", "SARSA-kWTA (compiled)"), ("dqn", "DQN MlpPolicy")):
+            s_ = solve[algo]
+            lines.append(f"| {name} | {s_['n_reached']}/{s_['n_seeds']} | {fmt(s_['median_env_steps'])} "
+                         f"| {s_['median_train_seconds'] if isinstance(s_['median_train_seconds'], str) else round(s_['median_train_seconds'], 1)} |")
         b = solve["budget"]
         lines.append(f"\nBudget per run: {b['max_episodes']} episodes or {b['max_train_seconds']} s of training.")
-    path.write_text("\n".join(lines) + "\n")
+    lines.append(README_END)
+    section = "\n".join(lines)
+    text = path.read_text() if path.exists() else "# Benchmarks\n"
+    if README_START in text and README_END in text:
+        head, rest = text.split(README_START, 1)
+        text = head + section + rest.split(README_END, 1)[1]
+    else:
+        text = text.rstrip("\n") + "\n\n" + section + "\n"
+    path.write_text(text)
+
+
+def compile_seconds(tasks: list[str]) -> dict[str, float]:
+    """Seconds of the first compiled learn() in a fresh process with an empty numba cache."""
+    import tempfile
+
+    out = {}
+    for env_id in tasks:
+        code = ("import time, sb3_kwta; from sb3_kwta import SARSA; t = time.perf_counter(); "
+                f"SARSA('KWTAPolicy', {env_id!r}, engine='compiled').learn(10); print(time.perf_counter() - t)")
+        with tempfile.TemporaryDirectory() as cache:
+            run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                                 env={**os.environ, "NUMBA_CACHE_DIR": cache})
+        out[env_id.split("/")[1]] = float(run.stdout.strip().splitlines()[-1])
+    return out
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=5000, help="SARSA env steps per measurement (x4 for n_envs 16)")
     parser.add_argument("--dqn-steps", type=int, default=2000, help="DQN env steps per measurement")
-    parser.add_argument("--bare-steps", type=int, default=5000, help="bare-loop steps per measurement")
     parser.add_argument("--reps", type=int, default=3, help="repetitions (median reported)")
     parser.add_argument("--memory-steps", type=int, default=2000, help="steps of each memory run")
     parser.add_argument("--torch-threads", type=int, default=1, help="torch.set_num_threads for the whole run")
@@ -567,6 +769,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=HERE / "results" / "throughput.json")
     parser.add_argument("--readme", type=Path, default=HERE / "README.md")
     parser.add_argument("--profile-steps", type=int, default=20000, help="steps of each profiled learn()")
+    parser.add_argument("--baseline-ref", default="666f9c8",
+                        help="git ref of today's learn() (default: the last commit before the compiled engine)")
+    parser.add_argument("--baseline-dir", default="/tmp/sb3_kwta_baseline", help="where the baseline is exported")
     parser.add_argument("--targets-only", action="store_true",
                         help="keep the measurements of --out; only recheck the targets and re-profile the misses")
     parser.add_argument("--_memory-child", dest="memory_child", default=None, help=argparse.SUPPRESS)
@@ -576,7 +781,7 @@ def main(argv: list[str] | None = None) -> None:
         print(json.dumps(memory_child(json.loads(args.memory_child), args.memory_steps, args.torch_threads)))
         return
     if args.quick:
-        args.steps, args.dqn_steps, args.bare_steps, args.reps = 1000, 400, 1000, 3
+        args.steps, args.dqn_steps, args.reps = 1000, 400, 3
         args.memory_steps, args.solve_seeds = 500, 1
         args.solve_max_episodes, args.solve_max_seconds = 3000, 60.0
     th.set_num_threads(args.torch_threads)
@@ -590,7 +795,8 @@ def main(argv: list[str] | None = None) -> None:
         return
     command = "python benchmarks/throughput.py " + " ".join(sys.argv[1:] if argv is None else argv)
     result: dict[str, Any] = dict(command=command.strip(), machine=machine(args.torch_threads),
-                                  dqn_settings={e: dqn_settings(e) for e in args.tasks})
+                                  baseline_ref=args.baseline_ref, dqn_settings={e: dqn_settings(e) for e in args.tasks})
+    result["compile_seconds"] = compile_seconds(args.tasks)
     configs = configurations(args.tasks)
     measure_speeds(configs, args)
     if not args.no_memory:
