@@ -275,7 +275,8 @@ def bare_compiled_loop(env_id: str, net: str, n_steps: int, warm_up_steps: int, 
     settings = (0.99, (0, TASKS[env_id]["learning_rate"], 0.0, 1.0), _NO_SCHEDULE, False, float(2**62))
     episodes = (venv.elapsed_steps, venv.max_steps.astype(np.int64), venv.episode_returns)
     base = venv.envs[0]
-    start_cells = np.array([c[0] * base.grid_size + c[1] for c in getattr(base, "_start_cells", [(0, 0)])], np.int64)
+    cells = getattr(base, "_start_cells", [])  # puddle world's start cells (i, j)
+    start_cells = np.array([i * base.grid_size + j for i, j in cells] or [0], np.int64)
     rng = np.random.default_rng(seed)
     args = (venv.engine_arrays(), episodes, cf.arrays, cf.encoder, b, rng, settings, counters)
     _bare_compiled(*args, 100, start_cells, 0.1)  # compile (cached) and warm up
@@ -715,6 +716,13 @@ def write_readme(result: dict[str, Any], path: Path) -> None:
         for t in result["targets"]:
             lines.append(f"| {t['target']} | {t['env_id'].split('/')[1]} | {t['net']} | {t['ratio']:.2f} "
                          f"| {'yes' if t['met'] else '**no**'} | {t.get('explanation', '')} |")
+    if result.get("study_times"):
+        lines += ["", "Studies timed end to end (`--studies`; each run on the engine named, the study's worker processes "
+                  "included; wall time depends on the machine's load, CPU time much less):", "",
+                  "| study | engine | wall s | CPU s | load average |", "|---|---|---|---|---|"]
+        for r in result["study_times"]:
+            lines.append(f"| {r['study']} (`{' '.join(r['args'])}`) | {r['engine']} | {r['wall_seconds']:.0f} "
+                         f"| {r['cpu_seconds']:.0f} | {r['load_average'][0]:.1f} |")
     solve = result.get("time_to_solve")
     if solve:
         lines += ["", "Time to solve puddle world (greedy success >= 99 % of the non-puddle grid starts, "
@@ -735,6 +743,43 @@ def write_readme(result: dict[str, Any], path: Path) -> None:
     else:
         text = text.rstrip("\n") + "\n\n" + section + "\n"
     path.write_text(text)
+
+
+#: The studies timed by ``--studies``: (name, arguments of ``sb3-kwta reproduce``).
+STUDIES = {
+    "main job (./run: reproduce --quick)": ["--quick"],
+    "20-seed medium puddle study": ["--budget", "medium", "--tasks", "puddle_world", "--agents", "sarsa-linear",
+                                    "sarsa-regular", "sarsa-kwta", "--seeds", "20"],
+    "paper-budget puddle study": ["--budget", "full", "--tasks", "puddle_world", "--agents", "sarsa-linear",
+                                  "sarsa-regular", "sarsa-kwta", "--seeds", "10"],
+}
+
+
+def time_studies(names: list[str], engines: list[str], seeds: int | None, folder: Path) -> list[dict[str, Any]]:
+    """Wall and CPU seconds (all worker processes) of each study on each engine, run one after
+    another (``--seeds`` replaces the study's seed count when given)."""
+    import resource
+    import shutil
+
+    rows = []
+    for name in names:
+        for engine in engines:
+            argv = list(STUDIES[name])
+            if seeds is not None and "--seeds" in argv:
+                argv[argv.index("--seeds") + 1] = str(seeds)
+            out = folder / f"{abs(hash(name)) % 10**6}_{engine}"
+            shutil.rmtree(out, ignore_errors=True)
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            wall = time.perf_counter()
+            subprocess.run([sys.executable, "-m", "sb3_kwta", "reproduce", *argv, "--engine", engine, "--out", str(out),
+                            "--no-progress"], check=True, capture_output=True, cwd=ROOT)
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            rows.append(dict(study=name, engine=engine, args=argv, wall_seconds=time.perf_counter() - wall,
+                             cpu_seconds=(after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime),
+                             load_average=os.getloadavg()))
+            print(f"study {name} engine={engine}: {rows[-1]['wall_seconds']:.0f} s wall, "
+                  f"{rows[-1]['cpu_seconds']:.0f} s CPU", flush=True)
+    return rows
 
 
 def compile_seconds(tasks: list[str]) -> dict[str, float]:
@@ -774,6 +819,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--baseline-dir", default="/tmp/sb3_kwta_baseline", help="where the baseline is exported")
     parser.add_argument("--targets-only", action="store_true",
                         help="keep the measurements of --out; only recheck the targets and re-profile the misses")
+    parser.add_argument("--studies", nargs="*", default=None, choices=list(STUDIES), metavar="STUDY",
+                        help="only time these studies on each engine (all if none named), into --out's study_times")
+    parser.add_argument("--study-engines", nargs="+", default=["python", "compiled"], choices=["python", "compiled"])
+    parser.add_argument("--study-seeds", type=int, default=None, help="seeds per agent of the timed studies")
     parser.add_argument("--_memory-child", dest="memory_child", default=None, help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
 
@@ -785,6 +834,17 @@ def main(argv: list[str] | None = None) -> None:
         args.memory_steps, args.solve_seeds = 500, 1
         args.solve_max_episodes, args.solve_max_seconds = 3000, 60.0
     th.set_num_threads(args.torch_threads)
+    if args.studies is not None:
+        result = json.loads(args.out.read_text()) if args.out.exists() else {}
+        rows = time_studies(args.studies or list(STUDIES), args.study_engines, args.study_seeds,
+                            Path(args.baseline_dir).with_name("sb3_kwta_study_times"))
+        done = {(r["study"], r["engine"]) for r in rows}
+        result["study_times"] = [r for r in result.get("study_times", []) if (r["study"], r["engine"]) not in done] + rows
+        args.out.write_text(json.dumps(result, indent=1, default=str) + "\n")
+        if "measurements" in result:
+            write_readme(result, args.readme)
+        print(f"wrote {args.out}")
+        return
     if args.targets_only:
         result = json.loads(args.out.read_text())
         add_targets_and_profiles(result, args.profile_steps)
@@ -811,6 +871,8 @@ def main(argv: list[str] | None = None) -> None:
     if not args.no_solve:
         result["time_to_solve"] = measure_time_to_solve(args)
     result["machine"]["load_average_at_end"] = os.getloadavg()
+    if args.out.exists():  # keep the studies timed by an earlier --studies run
+        result.setdefault("study_times", json.loads(args.out.read_text()).get("study_times", []))
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=1, default=str) + "\n")
     write_readme(result, args.readme)

@@ -29,7 +29,14 @@ from numba import njit
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
 
 from sb3_kwta.envs.vec_env import ArrayVecEnv, step_env
-from sb3_kwta.policies import LINEAR_NET, ClosedFormNet, HiddenCache, q_values_into, td_update_into
+from sb3_kwta.policies import (
+    LINEAR_NET,
+    ClosedFormNet,
+    HiddenCache,
+    q_values_into,
+    td_update_into,
+    td_update_then_forward,
+)
 
 #: Why a stretch stopped.
 STEP_LIMIT, EPISODE_END, TOTAL_REACHED, DIVERGED = 0, 1, 2, 3
@@ -166,6 +173,7 @@ def run_steps(env, episodes, net, encoder, buffers, rng, settings, counters, max
     all_rows = np.arange(n)
     s_rows, next_rows = np.arange(n), np.arange(n, 2 * n)
     abs_td, td_sum, td_steps = counters[3:3 + n], counters[3 + n:3 + 2 * n], counters[3 + 2 * n:3 + 3 * n]
+    s_ready = False  # the pass on s was made with the update of the step before (fused)
     for t in range(max_steps):
         any_done = False
         for i in range(n):
@@ -181,7 +189,7 @@ def run_steps(env, episodes, net, encoder, buffers, rng, settings, counters, max
         lr = _schedule_value(lr_params, progress_remaining)
 
         # q(s, .) at the current weights (or carried from the last pass), q(s', .)
-        if carry_forward and counters[2] != 0.0:
+        if s_ready or (carry_forward and counters[2] != 0.0):
             b.x[:n], b.h[:n], b.q[:n] = b.carried_x, b.carried_h, b.carried_q
             q_values_into(net, encoder, b.new_obs, b.x[n:], b.h[n:], b.q[n:])
         else:
@@ -200,7 +208,13 @@ def run_steps(env, episodes, net, encoder, buffers, rng, settings, counters, max
             b.steps[i] = np.float32(lr * delta)
         if not finite:
             return t + 1, DIVERGED
-        td_update_into(net, b.x[:n], b.h[:n], b.actions, b.steps)  # w += alpha delta grad q(s, a)
+        last = any_done or counters[0] >= total_timesteps or t + 1 == max_steps
+        if carry_forward or last:
+            td_update_into(net, b.x[:n], b.h[:n], b.actions, b.steps)  # w += alpha delta grad q(s, a)
+        else:  # the same update, and with it the pass on s' at the new weights: the next step's s
+            td_update_then_forward(net, b.x[:n], b.h[:n], b.actions, b.steps, b.x[n:], b.carried_h, b.carried_q)
+            b.carried_x[:] = b.x[n:]
+            s_ready = True
         for i in range(n):
             abs_td[i] += abs(b.td_errors[i])
             td_sum[i] += b.td_errors[i]

@@ -281,15 +281,32 @@ LINEAR_NET, REGULAR_NET, KWTA_NET = 0, 1, 2
 _NET_CODES = {"linear": LINEAR_NET, "regular": REGULAR_NET, "kwta": KWTA_NET}
 
 
-@njit(cache=True, fastmath={"reassoc", "nsz", "contract"})
+@njit(cache=True, fastmath={"reassoc", "nsz", "contract"}, inline="always")
+def _affine_row(w: np.ndarray, b: np.ndarray, i: int, x: np.ndarray) -> np.float32:
+    """``(w x + b)[i]`` in float32 (``b`` of length 0: no bias). fastmath lets the dot product
+    vectorise; every forward pass computes its net inputs with this one function."""
+    acc = np.float32(0.0)
+    for j in range(x.shape[0]):
+        acc += w[i, j] * x[j]
+    return acc + b[i] if b.shape[0] > 0 else acc
+
+
+@njit(cache=True)
 def _affine_into(w: np.ndarray, b: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
-    """``out = w x + b`` (float32; ``b`` of length 0: no bias). fastmath lets the dot
-    products vectorise; every caller uses this one function, so all paths round alike."""
+    """``out = w x + b``."""
     for i in range(w.shape[0]):
-        acc = np.float32(0.0)
-        for j in range(x.shape[0]):
-            acc += w[i, j] * x[j]
-        out[i] = acc + b[i] if b.shape[0] > 0 else acc
+        out[i] = _affine_row(w, b, i, x)
+
+
+@njit(cache=True)
+def _hidden_and_head(net, h, q) -> None:
+    """From the hidden net inputs ``h`` (in place: the activity) to the Q values ``q``."""
+    kind, w2, b2, k, q_kwta, shunt, zero_losers = net[0], net[3], net[4], net[5], net[6], net[7], net[8]
+    if kind == KWTA_NET:
+        kwta_into(h, k, q_kwta, shunt, zero_losers)
+    else:
+        sigmoid_into(h)
+    _affine_into(w2, b2, h, q)
 
 
 @njit(cache=True)
@@ -299,18 +316,48 @@ def q_values_into(net, encoder, obs, x, h, q) -> None:
     ``net = (kind, w1, b1, w2, b2, k, q_kwta, shunt, zero_losers)`` and
     ``encoder = (var_index, centres, inv_two_sigma2)`` as :class:`ClosedFormNet` builds them.
     """
-    kind, w1, b1, w2, b2, k, q_kwta, shunt, zero_losers = net
+    kind, w1, b1, w2, b2 = net[0], net[1], net[2], net[3], net[4]
     for r in range(obs.shape[0]):
         encode_into(obs[r], encoder[0], encoder[1], encoder[2], x[r])
         if kind == LINEAR_NET:
             _affine_into(w2, b2, x[r], q[r])
-            continue
-        _affine_into(w1, b1, x[r], h[r])
-        if kind == KWTA_NET:
-            kwta_into(h[r], k, q_kwta, shunt, zero_losers)
         else:
-            sigmoid_into(h[r])
-        _affine_into(w2, b2, h[r], q[r])
+            _affine_into(w1, b1, x[r], h[r])
+            _hidden_and_head(net, h[r], q[r])
+
+
+@njit(cache=True)
+def _hidden_errors(w2, h, actions, steps):
+    """Backpropagated errors of the hidden units, ``step * w2[a] * h (1 - h)``, with W2 before its change."""
+    n, n_hidden = steps.shape[0], w2.shape[1]
+    hidden_err = np.empty((n, n_hidden), dtype=np.float32)
+    for r in range(n):
+        for j in range(n_hidden):
+            hidden_err[r, j] = (steps[r] * w2[actions[r], j]) * (h[r, j] * (np.float32(1.0) - h[r, j]))
+    return hidden_err
+
+
+@njit(cache=True, inline="always")
+def _update_hidden_row(w1, b1, j, hidden_err, x) -> None:
+    """Row ``j`` of ``W1 += sum_r hidden_err[r] x[r]^T`` (and ``b1``)."""
+    for r in range(hidden_err.shape[0]):
+        e = hidden_err[r, j]
+        if e != 0.0:
+            for m in range(w1.shape[1]):
+                w1[j, m] += e * x[r, m]
+            if b1.shape[0] > 0:
+                b1[j] += e
+
+
+@njit(cache=True)
+def _update_head(w2, b2, features, actions, steps) -> None:
+    """``W2[a] += step * features`` (and ``b2[a]``) for each updated row."""
+    for r in range(steps.shape[0]):
+        a = actions[r]
+        for j in range(w2.shape[1]):
+            w2[a, j] += steps[r] * features[r, j]
+        if b2.shape[0] > 0:
+            b2[a] += steps[r]
 
 
 @njit(cache=True)
@@ -323,28 +370,35 @@ def td_update_into(net, x, h, actions, steps) -> None:
     (0 for zeroed losers). All hidden errors use W2 before its change.
     """
     kind, w1, b1, w2, b2 = net[0], net[1], net[2], net[3], net[4]
-    n = steps.shape[0]
-    if kind != LINEAR_NET:
-        n_hidden = w1.shape[0]
-        hidden_err = np.empty((n, n_hidden), dtype=np.float32)
-        for r in range(n):
-            for j in range(n_hidden):
-                hidden_err[r, j] = (steps[r] * w2[actions[r], j]) * (h[r, j] * (np.float32(1.0) - h[r, j]))
-        for j in range(n_hidden):
-            for r in range(n):
-                e = hidden_err[r, j]
-                if e != 0.0:
-                    for m in range(w1.shape[1]):
-                        w1[j, m] += e * x[r, m]
-                    if b1.shape[0] > 0:
-                        b1[j] += e
-    features = x if kind == LINEAR_NET else h
-    for r in range(n):
-        a = actions[r]
-        for j in range(w2.shape[1]):
-            w2[a, j] += steps[r] * features[r, j]
-        if b2.shape[0] > 0:
-            b2[a] += steps[r]
+    if kind == LINEAR_NET:
+        _update_head(w2, b2, x, actions, steps)
+        return
+    hidden_err = _hidden_errors(w2, h, actions, steps)
+    for j in range(w1.shape[0]):
+        _update_hidden_row(w1, b1, j, hidden_err, x)
+    _update_head(w2, b2, h, actions, steps)
+
+
+@njit(cache=True)
+def td_update_then_forward(net, x, h, actions, steps, x_next, h_next, q_next) -> None:
+    """:func:`td_update_into`, then the forward pass of the codes ``x_next`` at the new weights
+    into ``h_next`` and ``q_next``, in one pass over W1: each row's net input is computed right
+    after that row's update, with the same arithmetic as :func:`q_values_into` (so the same floats).
+    """
+    kind, w1, b1, w2, b2 = net[0], net[1], net[2], net[3], net[4]
+    if kind == LINEAR_NET:
+        _update_head(w2, b2, x, actions, steps)
+        for r in range(x_next.shape[0]):
+            _affine_into(w2, b2, x_next[r], q_next[r])
+        return
+    hidden_err = _hidden_errors(w2, h, actions, steps)
+    for j in range(w1.shape[0]):
+        _update_hidden_row(w1, b1, j, hidden_err, x)
+        for r in range(x_next.shape[0]):
+            h_next[r, j] = _affine_row(w1, b1, j, x_next[r])
+    _update_head(w2, b2, h, actions, steps)
+    for r in range(x_next.shape[0]):
+        _hidden_and_head(net, h_next[r], q_next[r])
 
 
 _NO_BIAS = np.zeros(0, dtype=np.float32)
