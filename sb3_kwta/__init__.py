@@ -16,7 +16,7 @@ from sb3_kwta.encoding import GaussianEncoder
 from sb3_kwta.envs import AcrobotEnv, MountainCarEnv, PuddleWorldEnv
 from sb3_kwta.kwta import KWTA, kwta
 from sb3_kwta.policies import KWTAExtractor, KWTAPolicy, LinearExtractor, RegularExtractor
-from sb3_kwta.sarsa import SARSA, DivergenceError
+from sb3_kwta.sarsa import SARSA, DivergenceError, SpaceError
 
 __version__ = "0.1.0"
 
@@ -40,6 +40,7 @@ __all__ = [
     "SARSA",
     "AcrobotEnv",
     "DivergenceError",
+    "SpaceError",
     "GaussianEncoder",
     "KWTAExtractor",
     "KWTAPolicy",

@@ -20,6 +20,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import LinearSchedule, safe_mean, update_learning_rate
 
 from sb3_kwta.envs.vec_env import as_array_vec_env
+from sb3_kwta.model_file import check_model_file
 from sb3_kwta.policies import ClosedFormNet, HiddenCache, KWTAPolicy
 
 SelfSARSA = TypeVar("SelfSARSA", bound="SARSA")
@@ -27,8 +28,22 @@ SelfSARSA = TypeVar("SelfSARSA", bound="SARSA")
 GRADIENT_MODES = ("auto", "closed_form", "autograd")
 
 
-class DivergenceError(RuntimeError):
-    """A Q value or TD error became NaN or infinite during training."""
+class DivergenceError(RuntimeError, ValueError):
+    """A Q value or TD error became NaN or infinite during training.
+
+    A ``RuntimeError``, and also a ``ValueError`` so that the RL Zoo's Optuna objective, which
+    prunes a trial on ``ValueError``/``AssertionError`` (as SB3 raises for NaN values), prunes
+    a diverging trial and reports it instead of ending the whole study.
+    """
+
+
+class SpaceError(ValueError, AssertionError):
+    """The env's observation or action space is not one SARSA can use.
+
+    A ``ValueError`` with a message that says what is needed, and also an ``AssertionError``,
+    which is what SB3's own algorithms raise for an unsupported action space
+    (``supported_action_spaces``), so code written against SB3 catches it as it would there.
+    """
 
 
 class SARSA(BaseAlgorithm):
@@ -113,7 +128,7 @@ class SARSA(BaseAlgorithm):
             seed=seed,
         )
         if getattr(self, "action_space", None) is not None and not isinstance(self.action_space, spaces.Discrete):
-            raise ValueError(f"SARSA needs a gymnasium.spaces.Discrete action space, got {self.action_space!r}")
+            raise SpaceError(f"SARSA needs a gymnasium.spaces.Discrete action space, got {self.action_space!r}")
         self.gamma = gamma
         self.exploration_initial_eps = exploration_initial_eps
         self.exploration_final_eps = exploration_final_eps
@@ -126,6 +141,17 @@ class SARSA(BaseAlgorithm):
         self._last_actions: np.ndarray | None = None
         if _init_setup_model:
             self._setup_model()
+
+    def _get_policy_from_name(self, policy_name: str) -> type[BasePolicy]:
+        """SB3's alias lookup, with an error that says why SB3's other policy names do not exist here."""
+        if policy_name in self.policy_aliases:
+            return self.policy_aliases[policy_name]
+        raise ValueError(
+            f"SARSA has no policy {policy_name!r}; use one of {sorted(self.policy_aliases)} or a KWTAPolicy "
+            "subclass. Its networks start with the Gaussian population code of section 3.3, which needs a "
+            "1-D Box observation space (no images as for CnnPolicy, no Dict as for MultiInputPolicy), and a "
+            "Discrete action space"
+        )
 
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
@@ -198,7 +224,12 @@ class SARSA(BaseAlgorithm):
         """Train for ``total_timesteps`` environment steps (summed over envs).
 
         :param total_timesteps: environment steps to take
-        :param callback: SB3 callback(s), called after every vectorised step
+        :param callback: SB3 callback(s). ``on_step`` is called after every vectorised step (after
+            its update). SARSA updates online, so SB3's rollout (collect, then train) is read as
+            the stretch of steps up to an episode end: ``on_rollout_start`` before the first step
+            and after each episode end, ``on_rollout_end`` after the ``on_step`` of a step in which
+            an episode of any env ended (and after the last step, unless a callback stopped
+            training, where SB3 does not call it either)
         :param log_interval: write the logs every this many episodes (None: never)
         :param tb_log_name: name of the TensorBoard run
         :param reset_num_timesteps: start the step counter (and the episodes) anew
@@ -217,13 +248,22 @@ class SARSA(BaseAlgorithm):
         )
         # numpy views of the parameters: the closed-form step without torch's per-op overhead
         net = self.policy.closed_form_net() if use_closed_form else None
+        # SB3's convention (DQN's train()): training mode while learning, whatever predict() left
+        # (it matters for dropout or batch norm on the autograd path)
+        self.policy.set_training_mode(True)
         callback.on_training_start(locals(), globals())  # the paper's epsilon callbacks set epsilon here
         if need_first_actions:
             self._last_actions = self._epsilon_greedy(self._q_values(self._last_obs, net))
             self._carried = None
         env_index = np.arange(n_envs)
         not_terminated = np.zeros(n_envs, dtype=bool)
+        in_rollout, stopped = False, False
         while self.num_timesteps < total_timesteps:
+            if not in_rollout:
+                # SARSA learns at every step, so SB3's "collect, then train" has no phases here;
+                # a rollout is read as the steps up to the next episode end (of any env).
+                callback.on_rollout_start()
+                in_rollout = True
             obs, actions = self._last_obs, self._last_actions
             new_obs, rewards, dones, infos = self.env.step(actions)
             self.num_timesteps += n_envs
@@ -291,6 +331,7 @@ class SARSA(BaseAlgorithm):
                     self.ep_td_error_buffer.append(mean_abs_td)
                     self._ep_abs_td_sum[i], self._ep_steps[i] = 0.0, 0
                 self._update_info_buffer(infos, dones)
+                self._record_train_logs(lr)
             self._last_obs, self._last_actions = new_obs, next_actions
             if self.carry_forward:
                 self._carried = (q_next, next_cache)
@@ -299,6 +340,7 @@ class SARSA(BaseAlgorithm):
                 self.exploration_rate = float(self.exploration_schedule(self._current_progress_remaining))
             callback.update_locals(locals())
             if not callback.on_step():
+                stopped = True  # as in SB3, a callback's stop ends the rollout without on_rollout_end
                 break
 
             if any_done:
@@ -306,9 +348,24 @@ class SARSA(BaseAlgorithm):
                     self._episode_num += 1
                     if log_interval is not None and self._episode_num % log_interval == 0:
                         self.dump_logs()
+                callback.on_rollout_end()
+                in_rollout = False
 
+        if in_rollout and not stopped:
+            callback.on_rollout_end()
+        # the train/* values of the last update stay readable in logger.name_to_value, as after
+        # SB3's train() (dump_logs clears them)
+        self._record_train_logs(self.lr_schedule(self._current_progress_remaining))
         callback.on_training_end()
         return self
+
+    def _record_train_logs(self, learning_rate: float) -> None:
+        """Record SB3's ``train/*`` keys (and ``train/td_error``): at each episode end, where the
+        episode's TD error is produced, and at the end of ``learn()``."""
+        if len(self.ep_td_error_buffer) > 0:
+            self.logger.record("train/td_error", safe_mean(self.ep_td_error_buffer))
+        self.logger.record("train/learning_rate", learning_rate)
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
 
     def _reset_episode_stats(self, keep_td_window: bool = False) -> None:
         """Zero the per-env episode sums; start a new ``train/td_error`` window unless kept
@@ -340,10 +397,7 @@ class SARSA(BaseAlgorithm):
         if len(self.ep_success_buffer) > 0:
             self.logger.record("rollout/success_rate", safe_mean(self.ep_success_buffer))
         self.logger.record("rollout/exploration_rate", self.exploration_rate)
-        if len(self.ep_td_error_buffer) > 0:
-            self.logger.record("train/td_error", safe_mean(self.ep_td_error_buffer))
-        self.logger.record("train/learning_rate", self.lr_schedule(self._current_progress_remaining))
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self._record_train_logs(self.lr_schedule(self._current_progress_remaining))
         self.logger.record("time/fps", fps)
         self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
@@ -386,8 +440,6 @@ class SARSA(BaseAlgorithm):
         :func:`sb3_kwta.checkpoint.load_weights`.
         """
         if isinstance(path, (str, os.PathLike)):
-            from sb3_kwta.checkpoint import check_model_file  # a file-format helper; imports this module
-
             path = check_model_file(path)
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
 

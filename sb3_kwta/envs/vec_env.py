@@ -49,6 +49,9 @@ class ArrayVecEnv(DummyVecEnv):
     """
 
     env_class: type[gym.Env]
+    #: False until a subclass has made its state arrays: ``DummyVecEnv.__init__`` already asks
+    #: the envs for ``render_mode`` through :meth:`get_attr`, before those arrays exist.
+    _arrays_ready = False
 
     def __init__(self, env_fns: list[Callable[[], gym.Env]]) -> None:
         super().__init__(env_fns)
@@ -70,6 +73,13 @@ class ArrayVecEnv(DummyVecEnv):
 
     def _store(self, i: int) -> None:
         raise NotImplementedError
+
+    def _take_over_states(self) -> None:
+        """Called last in a subclass's ``__init__``: from now on the arrays hold the state, and an
+        env that was already reset (and stepped) is continued from where it is, as ``DummyVecEnv``
+        over that env would continue it (``SARSA.load(..., env=env, force_reset=False)``)."""
+        self._arrays_ready = True
+        self._load_all()
 
     # ----------------------------------------------------------------- VecEnv API
     def reset(self):
@@ -136,12 +146,16 @@ class ArrayVecEnv(DummyVecEnv):
         return super().get_images()
 
     def _store_all(self) -> None:
+        if not self._arrays_ready:
+            return
         for i, env in enumerate(self.envs):
             if self._has_state(env):
                 self._store(i)
                 env._elapsed_steps = int(self.elapsed_steps[i])
 
     def _load_all(self) -> None:
+        if not self._arrays_ready:
+            return
         for i, env in enumerate(self.envs):
             if self._has_state(env):
                 self._load(i)
@@ -180,6 +194,7 @@ class PuddleWorldVecEnv(ArrayVecEnv):
                 self.hits_wall[c, a] = next_cell == cell
         self.positions = np.array([env.position_of(cell) for cell in cells], dtype=np.float32)
         self.cell = np.zeros(self.num_envs, dtype=np.int64)
+        self._take_over_states()
 
     def _step_arrays(self, actions):
         c, a = self.cell, actions
@@ -206,6 +221,7 @@ class MountainCarVecEnv(ArrayVecEnv):
         super().__init__(env_fns)
         self.force = np.array([env.force for env in self.envs])
         self.x, self.v = np.zeros(self.num_envs), np.zeros(self.num_envs)
+        self._take_over_states()
 
     def _step_arrays(self, actions):
         E = MountainCarEnv
@@ -240,6 +256,7 @@ class AcrobotVecEnv(ArrayVecEnv):
         self.dynamics, self.integrator = env.dynamics, env.integrator
         self.state = np.zeros((self.num_envs, 4))
         self.torques = np.array(AcrobotEnv.TORQUES)
+        self._take_over_states()
 
     def accelerations(self, s: np.ndarray, torque: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`AcrobotEnv.equations_of_motion` on a batch of states."""

@@ -1,0 +1,286 @@
+"""SB3 conventions that an SB3 user relies on, checked with SARSA next to SB3's DQN.
+
+Written the way Stable-Baselines3's own tests are (``tests/test_callbacks.py``,
+``test_logger.py``, ``test_train_eval_mode.py``, ``test_save_load.py``, ``test_spaces.py``):
+one ``model_class`` parameter over the algorithms, the same assertion for each. Where a
+convention is SARSA's own reading of SB3's contract (what a "rollout" is for a one-step online
+method), the test says so.
+"""
+
+from __future__ import annotations
+
+import ast
+import copy
+import subprocess
+import sys
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from _chain import ChainEnv
+from stable_baselines3 import DQN
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
+
+import sb3_kwta
+from sb3_kwta import SARSA, KWTAPolicy, SpaceError
+
+MODEL_LIST = [SARSA, DQN]
+TASKS = ["sb3_kwta/PuddleWorld-v0", "sb3_kwta/MountainCar-v0", "sb3_kwta/Acrobot-v0"]
+PACKAGE = Path(sb3_kwta.__file__).resolve().parent
+
+
+def small_model(model_class, env, **kwargs):
+    """A fast model of either algorithm; DQN updates from the first step on."""
+    if model_class is DQN:
+        kwargs = dict(learning_starts=0, buffer_size=500, train_freq=1, policy_kwargs=dict(net_arch=[8]), **kwargs)
+    else:
+        kwargs = dict(policy_kwargs=dict(net="regular", n_hidden=8, n_bins=4), **kwargs)
+    return model_class("MlpPolicy", env, seed=0, **kwargs)
+
+
+# --- 1. the array VecEnv of a used env -----------------------------------------------------
+
+
+def used_env(env_id: str, render_mode: str | None = "rgb_array") -> gym.Env:
+    env = gym.make(env_id, render_mode=render_mode)
+    env.reset(seed=0)
+    for action in (0, 1, 2):
+        env.step(action % env.action_space.n)
+    return env
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+@pytest.mark.parametrize("how", ["constructor", "set_env", "load"])
+def test_vec_env_keeps_the_envs_render_mode(tmp_path, model_class, how):
+    env = used_env("sb3_kwta/PuddleWorld-v0")
+    with warnings.catch_warnings():
+        warnings.filterwarnings("error", message=".*render_mode.*")
+        if how == "constructor":
+            model = small_model(model_class, env)
+        elif how == "set_env":
+            model = small_model(model_class, "sb3_kwta/PuddleWorld-v0")
+            model.set_env(env)
+        else:
+            small_model(model_class, "sb3_kwta/PuddleWorld-v0").save(tmp_path / "model")
+            model = model_class.load(tmp_path / "model", env=env)
+    vec_env = model.get_env()
+    assert vec_env.render_mode == "rgb_array"
+    frame = vec_env.render()
+    assert isinstance(frame, np.ndarray) and frame.ndim == 3 and frame.shape[2] == 3
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+@pytest.mark.parametrize("env_id", TASKS)
+def test_load_without_reset_continues_the_env_from_its_state_or_refuses(tmp_path, model_class, env_id):
+    small_model(model_class, env_id).save(tmp_path / "model")
+    env = used_env(env_id, render_mode=None)
+    twin = copy.deepcopy(env)  # what the env does next, stepped on its own
+    model = model_class.load(tmp_path / "model", env=env, force_reset=False)
+    if model_class is DQN:  # SB3's stack refuses: its Monitor has seen no reset
+        with pytest.raises(RuntimeError, match="needs reset"):
+            model.get_env().step(np.array([1]))
+        return
+    for action in (1, 0, 1):
+        expected, reward, terminated, truncated, _ = twin.step(action)
+        obs, rewards, dones, _ = model.get_env().step(np.array([action]))
+        np.testing.assert_array_equal(obs[0], expected)
+        assert rewards[0] == reward and dones[0] == (terminated or truncated)
+
+
+# --- 2. rollout hooks ----------------------------------------------------------------------
+
+
+class RecordEvents(BaseCallback):
+    """Records on_rollout_start ("start"), on_step ("step" or, when an episode ended, "done")
+    and on_rollout_end ("end"); stops after ``stop_after`` steps if given."""
+
+    def __init__(self, stop_after: int | None = None) -> None:
+        super().__init__()
+        self.events: list[str] = []
+        self.stop_after = stop_after
+
+    def _on_rollout_start(self) -> None:
+        self.events.append("start")
+
+    def _on_step(self) -> bool:
+        self.events.append("done" if self.locals["dones"].any() else "step")
+        return self.stop_after is None or self.n_calls < self.stop_after
+
+    def _on_rollout_end(self) -> None:
+        self.events.append("end")
+
+
+def hooks_only(events: list[str]) -> list[str]:
+    return [e for e in events if e in ("start", "end")]
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_rollout_hooks_open_and_close_every_rollout(model_class):
+    callback = RecordEvents()
+    small_model(model_class, ChainEnv(n=4, max_steps=6)).learn(40, callback=callback)
+    events = callback.events
+    assert events[0] == "start" and events[-1] == "end"
+    hooks = hooks_only(events)
+    assert hooks == ["start", "end"] * (len(hooks) // 2) and len(hooks) >= 4
+    # every rollout holds at least one step
+    for i, event in enumerate(events[:-1]):
+        if event == "start":
+            assert events[i + 1] in ("step", "done")
+
+
+def test_sarsa_rollout_is_the_stretch_of_steps_up_to_an_episode_end():
+    callback = RecordEvents()
+    SARSA("MlpPolicy", ChainEnv(n=4, max_steps=6), seed=0).learn(40, callback=callback)
+    events = callback.events
+    for i, event in enumerate(events):
+        if event == "done" and i + 1 < len(events):
+            assert events[i + 1] == "end"
+        if event == "end" and i + 1 < len(events):
+            assert events[i - 1] == "done" and events[i + 1] == "start"
+    # the last rollout may end with learn() mid-episode: it is closed all the same
+    assert events[-1] == "end"
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_a_callback_that_stops_training_gets_no_rollout_end(model_class):
+    callback = RecordEvents(stop_after=3)
+    small_model(model_class, ChainEnv(n=6, max_steps=50)).learn(100, callback=callback)
+    events = callback.events
+    assert events.count("step") == 3 and events[-1] == "step"
+    assert events.count("start") == events.count("end") + 1
+
+
+# --- 3. logger values --------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+@pytest.mark.parametrize("log_interval", [None, 1])
+def test_train_values_stay_in_the_logger_after_learn(model_class, log_interval):
+    model = small_model(model_class, ChainEnv(n=4, max_steps=6), learning_rate=0.01)
+    model.learn(30, log_interval=log_interval)
+    values = model.logger.name_to_value
+    assert "train/n_updates" in values and "train/learning_rate" in values
+    assert values["train/n_updates"] == model._n_updates > 0
+    assert values["train/learning_rate"] == pytest.approx(0.01)
+
+
+def test_sarsa_records_its_td_error_where_an_episode_produces_it():
+    model = SARSA("MlpPolicy", ChainEnv(n=4, max_steps=6), seed=0)
+
+    class ReadTDError(BaseCallback):
+        seen: list[float] = []
+
+        def _on_step(self) -> bool:
+            if self.locals["dones"].any():
+                self.seen.append(self.model.logger.name_to_value["train/td_error"])
+            return True
+
+    model.learn(30, callback=ReadTDError(), log_interval=None)
+    assert ReadTDError.seen and ReadTDError.seen[-1] == pytest.approx(np.mean(model.ep_td_error_buffer))
+    assert model.logger.name_to_value["train/td_error"] == pytest.approx(np.mean(model.ep_td_error_buffer))
+
+
+# --- 4. training mode --------------------------------------------------------------------
+
+
+class DropoutKWTAPolicy(KWTAPolicy):
+    """KWTAPolicy with dropout on its features: training and evaluation mode differ."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.q_net.features_extractor = th.nn.Sequential(self.q_net.features_extractor, th.nn.Dropout(0.5))
+
+
+def dropout_model(model_class):
+    env = ChainEnv(n=4, max_steps=6)
+    if model_class is DQN:
+        policy_kwargs = dict(net_arch=[8], features_extractor_class=DropoutFeatures)
+        return DQN("MlpPolicy", env, learning_starts=0, buffer_size=500, train_freq=1, seed=0, policy_kwargs=policy_kwargs)
+    return SARSA(DropoutKWTAPolicy, env, gradient="autograd", seed=0, policy_kwargs=dict(net="regular", n_hidden=8))
+
+
+class DropoutFeatures(BaseFeaturesExtractor):
+    """Flatten + dropout, as SB3's FlattenBatchNormDropoutExtractor of test_train_eval_mode.py."""
+
+    def __init__(self, observation_space: gym.Space) -> None:
+        super().__init__(observation_space, int(np.prod(observation_space.shape)))
+        self.dropout = th.nn.Dropout(0.5)
+
+    def forward(self, observations: th.Tensor) -> th.Tensor:
+        return self.dropout(th.flatten(observations, start_dim=1))
+
+
+def learned_weights(model) -> list[np.ndarray]:
+    model.learn(40)
+    return [p.detach().numpy().copy() for p in model.policy.q_net.parameters()]
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_learning_does_not_depend_on_whether_predict_ran_first(model_class):
+    plain = learned_weights(dropout_model(model_class))
+    model = dropout_model(model_class)
+    model.predict(np.zeros(1, dtype=np.float32), deterministic=True)  # leaves evaluation mode
+    assert not model.policy.training
+    after_predict = learned_weights(model)
+    for a, b in zip(plain, after_predict):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_sarsa_learns_in_training_mode_and_predicts_in_evaluation_mode():
+    model = dropout_model(SARSA)
+    modes = []
+
+    class RecordMode(BaseCallback):
+        def _on_step(self) -> bool:
+            modes.append(self.model.policy.training)
+            return True
+
+    model.predict(np.zeros(1, dtype=np.float32), deterministic=True)
+    model.learn(10, callback=RecordMode())
+    assert modes and all(modes)
+    model.predict(np.zeros(1, dtype=np.float32), deterministic=True)
+    assert not model.policy.training
+
+
+# --- 5. policy names, action spaces, imports ----------------------------------------------
+
+
+@pytest.mark.parametrize("policy", ["CnnPolicy", "MultiInputPolicy"])
+def test_sb3_policy_names_sarsa_lacks_say_why(policy):
+    with pytest.raises(ValueError, match=rf"SARSA has no policy '{policy}'.*1-D Box observation space"):
+        SARSA(policy, "sb3_kwta/PuddleWorld-v0")
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_continuous_actions_raise_an_assertion_error_as_in_sb3(model_class):
+    with pytest.raises(AssertionError):
+        model_class("MlpPolicy", "Pendulum-v1")
+
+
+def test_continuous_actions_error_is_also_a_value_error_that_says_what_is_needed():
+    with pytest.raises(ValueError, match="Discrete action space") as error:
+        SARSA("MlpPolicy", "Pendulum-v1", policy_kwargs=dict(low=[-1, -1, -8], high=[1, 1, 8]))
+    assert isinstance(error.value, SpaceError)
+
+
+def imported_modules(path: Path) -> set[str]:
+    """Every module that ``path`` imports, at top level or inside a function."""
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.ImportFrom) and node.module:
+            names.add(node.module)
+        elif isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+    return names
+
+
+def test_sarsa_and_checkpoint_import_no_circle():
+    assert "sb3_kwta.checkpoint" not in imported_modules(PACKAGE / "sarsa.py")
+    assert not {m for m in imported_modules(PACKAGE / "model_file.py") if m.startswith("sb3_kwta")}
+    for first in ("sb3_kwta.checkpoint", "sb3_kwta.sarsa", "sb3_kwta.model_file"):
+        result = subprocess.run([sys.executable, "-c", f"import {first}"], capture_output=True, text=True)
+        assert result.returncode == 0, result.stderr
