@@ -43,8 +43,22 @@ from sb3_kwta.callbacks import EpisodeStatsCallback, FrozenTestCallback, StopOnC
 from sb3_kwta.policies import NETS
 from sb3_kwta.sarsa import SARSA
 
-#: Folder of the zoo-format files shipped with the repository.
-HYPERPARAMS_DIR = Path(__file__).resolve().parent.parent / "hyperparams"
+
+
+def hyperparams_dir() -> Path:
+    """The folder of the zoo-format files ``sarsa.yml`` and ``dqn.yml``.
+
+    An installed package (``pip install sb3-kwta``) carries them as package data,
+    ``sb3_kwta/hyperparams/``; a source checkout or an editable install reads the
+    repository's ``hyperparams/``, the files the package data is built from.
+    """
+    package = Path(__file__).resolve().parent
+    packaged = package / "hyperparams"
+    return packaged if (packaged / "sarsa.yml").is_file() else package.parent / "hyperparams"
+
+
+#: Folder of the zoo-format files (see :func:`hyperparams_dir`).
+HYPERPARAMS_DIR = hyperparams_dir()
 
 ALGOS: dict[str, type] = {"sarsa": SARSA, "dqn": DQN}
 
@@ -106,6 +120,8 @@ def read_hyperparams(algo: str, env: str, folder: str | Path | None = None) -> d
     """The raw zoo entry of ``env`` in ``<folder>/<algo>.yml`` (a deep copy)."""
     check_algo(algo)
     path = Path(folder or HYPERPARAMS_DIR) / f"{algo}.yml"
+    if not path.is_file():
+        raise ConfigError(f"no hyperparameter file {path} (give the folder that holds {algo}.yml)")
     with open(path) as f:
         entries = yaml.safe_load(f)
     env_id = env_id_of(env)

@@ -8,15 +8,19 @@ turns a finished trial's raw ``trial.params`` back into the same arguments (for
 :func:`sample_sarsa_params` and :func:`convert_sarsa_params` to both.
 
 The space covers what the paper fixes by hand per task: the step size alpha, gamma,
-the kWTA network's size ``n_hidden``, its sparsity ``k_ratio`` and bias placement
-``q``, the Gaussian code's ``n_bins`` (section 3.3), and the exploration schedule.
-The network is always the paper's kWTA one (the Linear and Regular networks are what
-it is compared with, not a hyperparameter).
+the Gaussian code's ``n_bins`` (section 3.3), the hidden layer's size ``n_hidden``
+(Regular and kWTA), the kWTA layer's sparsity ``k_ratio`` and bias placement ``q``
+(kWTA only), and the exploration schedule. The network is the paper's kWTA one unless
+the env's entry chooses another (``policy_kwargs`` with ``net='regular'`` or
+``'linear'``): the entry's ``policy_kwargs`` are the base that the sampled values
+complete and override, so its ``low``/``high`` (needed for an unbounded observation
+space such as CartPole's), ``net``, ``shunt`` etc. stay. :mod:`sb3_kwta.zoo` passes
+them as ``policy_kwargs=`` (rl_zoo3's sampler signature has no place for them).
 
 The exploration schedule tuned here is SARSA's own linear one (``exploration_*``,
 task-independent); the paper's per-task schedules are callbacks in
 ``hyperparams/sarsa.yml`` and would overwrite it, so :mod:`sb3_kwta.zoo` drops the
-YAML's callbacks while tuning SARSA.
+YAML's callbacks while tuning SARSA and when replaying a trial.
 """
 
 from __future__ import annotations
@@ -26,27 +30,51 @@ from typing import Any
 __all__ = ["convert_sarsa_params", "sample_sarsa_params"]
 
 
-def convert_sarsa_params(sampled_params: dict[str, Any]) -> dict[str, Any]:
+#: The tuned network arguments of each net (the Gaussian code's bins for all).
+TUNED_NET_ARGS = {"linear": ("n_bins",), "regular": ("n_hidden", "n_bins"), "kwta": ("n_hidden", "k_ratio", "q", "n_bins")}
+
+
+def _net(sampled_params: dict[str, Any], policy_kwargs: dict[str, Any] | None) -> str:
+    """The network of a trial: the entry's ``net``, else read off which arguments were tuned."""
+    net = (policy_kwargs or {}).get("net")
+    if net is None:
+        net = "kwta" if "k_ratio" in sampled_params else "regular" if "n_hidden" in sampled_params else "linear"
+        if not sampled_params.keys() & {"n_bins", "n_hidden"}:
+            net = "kwta"
+    if net not in TUNED_NET_ARGS:
+        raise ValueError(f"policy_kwargs' net must be one of {sorted(TUNED_NET_ARGS)}, got {net!r}")
+    return net
+
+
+def convert_sarsa_params(sampled_params: dict[str, Any], policy_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
     """
     Turn raw sampled values into SARSA's keyword arguments.
 
     :param sampled_params: ``trial.params`` of a SARSA trial
+    :param policy_kwargs: the env entry's ``policy_kwargs``, which the tuned network
+        arguments complete and override (None: the kWTA network's defaults)
     :return: ``learning_rate``, ``gamma``, the three ``exploration_*`` arguments and
-        ``policy_kwargs`` (a kWTA network)
+        ``policy_kwargs``
     """
     params = dict(sampled_params)
-    policy_kwargs = {"net": "kwta"}
-    for name in ("n_hidden", "k_ratio", "q", "n_bins"):
-        policy_kwargs[name] = params.pop(name)
+    net = _net(params, policy_kwargs)
+    merged = {**(policy_kwargs or {}), "net": net}
+    if "k_ratio" in params:
+        merged.pop("k", None)  # a fixed k would override the tuned k_ratio
+    for name in TUNED_NET_ARGS[net]:
+        if name in params:
+            merged[name] = params.pop(name)
     # gamma is searched as 1 - gamma on a log scale, as rl_zoo3 does for DQN/PPO:
     # 0.9 and 0.99 are as far apart as 0.99 and 0.999.
     params["gamma"] = 1.0 - params.pop("one_minus_gamma")
-    return {**params, "policy_kwargs": policy_kwargs}
+    return {**params, "policy_kwargs": merged}
 
 
-def sample_sarsa_params(trial: Any, n_actions: int, n_envs: int, additional_args: dict) -> dict[str, Any]:
+def sample_sarsa_params(
+    trial: Any, n_actions: int, n_envs: int, additional_args: dict, policy_kwargs: dict[str, Any] | None = None
+) -> dict[str, Any]:
     """
-    Sample one SARSA configuration (rl_zoo3's sampler signature).
+    Sample one SARSA configuration (rl_zoo3's sampler signature, plus the entry's ``policy_kwargs``).
 
     Ranges bracket the paper's settings of all three tasks (alpha 0.0001-0.005,
     gamma 0.99, 10 % winners, q 0.25, 20-60 bins).
@@ -55,20 +83,27 @@ def sample_sarsa_params(trial: Any, n_actions: int, n_envs: int, additional_args
     :param n_actions: unused (continuous-action noise only)
     :param n_envs: unused
     :param additional_args: unused (HER only)
+    :param policy_kwargs: the env entry's ``policy_kwargs``: its ``net`` decides which network
+        arguments are tuned, and its other keys are kept
     :return: keyword arguments of :class:`sb3_kwta.SARSA`
     """
+    net = _net({}, policy_kwargs) if (policy_kwargs or {}).get("net") else "kwta"
     sampled = {
         "learning_rate": trial.suggest_float("learning_rate", 1e-5, 0.05, log=True),
         "one_minus_gamma": trial.suggest_float("one_minus_gamma", 1e-3, 0.1, log=True),
-        "n_hidden": trial.suggest_int("n_hidden", 32, 1024, log=True),
-        "k_ratio": trial.suggest_float("k_ratio", 0.02, 0.3),
-        "q": trial.suggest_float("q", 0.05, 0.95),
-        "n_bins": trial.suggest_int("n_bins", 5, 60),
-        # initial above 0.01 and final below it, so epsilon never grows
-        "exploration_initial_eps": trial.suggest_float("exploration_initial_eps", 0.01, 0.3, log=True),
-        "exploration_final_eps": trial.suggest_float("exploration_final_eps", 1e-4, 0.01, log=True),
-        "exploration_fraction": trial.suggest_float("exploration_fraction", 0.05, 1.0),
     }
-    hyperparams = convert_sarsa_params(sampled)
+    if net != "linear":
+        sampled["n_hidden"] = trial.suggest_int("n_hidden", 32, 1024, log=True)
+    if net == "kwta":
+        sampled["k_ratio"] = trial.suggest_float("k_ratio", 0.02, 0.3)
+        sampled["q"] = trial.suggest_float("q", 0.05, 0.95)
+    sampled.update(
+        n_bins=trial.suggest_int("n_bins", 5, 60),
+        # initial above 0.01 and final below it, so epsilon never grows
+        exploration_initial_eps=trial.suggest_float("exploration_initial_eps", 0.01, 0.3, log=True),
+        exploration_final_eps=trial.suggest_float("exploration_final_eps", 1e-4, 0.01, log=True),
+        exploration_fraction=trial.suggest_float("exploration_fraction", 0.05, 1.0),
+    )
+    hyperparams = convert_sarsa_params(sampled, {**(policy_kwargs or {}), "net": net})
     trial.set_user_attr("gamma", hyperparams["gamma"])
     return hyperparams

@@ -1,56 +1,85 @@
 """RL Baselines3 Zoo with SARSA: ``python -m sb3_kwta.zoo <command> <rl_zoo3 arguments>``.
 
-``command`` is one of rl_zoo3's own scripts (``train``, ``enjoy``, ``plot_train``,
-``plot_from_file``, ``all_plots``) and every argument is rl_zoo3's, e.g.::
+``command`` is one of rl_zoo3's own scripts (``train``, ``enjoy``, ``record_video``,
+``record_training``, ``plot_train``, ``plot_from_file``, ``all_plots``) and every argument
+is rl_zoo3's, e.g.::
 
     python -m sb3_kwta.zoo train --algo sarsa --env sb3_kwta/PuddleWorld-v0 -n 100000 -f logs
     python -m sb3_kwta.zoo enjoy --algo sarsa --env sb3_kwta/PuddleWorld-v0 -f logs
     python -m sb3_kwta.zoo train --algo sarsa --env sb3_kwta/PuddleWorld-v0 -n 50000 -f logs \\
         -optimize --n-trials 20 [--storage postgresql://user@host/db --study-name puddle]
+    python -m sb3_kwta.zoo train --algo sarsa --env sb3_kwta/PuddleWorld-v0 -n 50000 -f logs --trial-id 3
 
 rl_zoo3 knows its algorithms only through module-level tables (see rl_zoo3 2.9's
 ``train.py``, ``enjoy.py`` and ``exp_manager.py``): :func:`register` puts
 :class:`~sb3_kwta.SARSA` into ``rl_zoo3.utils.ALGOS`` and its Optuna search space
 (:mod:`sb3_kwta.hyperparams_opt`) into ``HYPERPARAMS_SAMPLER``/``HYPERPARAMS_CONVERTER``,
-in place, so rl_zoo3's own ``train``/``enjoy`` see it. Importing :mod:`sb3_kwta` registers the environments, so
-no ``--gym-packages`` is needed. Beyond that this module only fills in defaults,
-each of which an explicit argument overrides:
+in place, so rl_zoo3's own scripts see it. Importing :mod:`sb3_kwta` registers the
+environments, so no ``--gym-packages`` is needed.
 
-- ``--conf-file hyperparams/<algo>.yml`` of this repository when that file exists
-  (``sarsa``, ``dqn``); the zoo's own files know nothing of these tasks;
-- with ``-optimize``: ``--storage sqlite:///<log folder>/<algo>/optuna.db`` and
-  ``--study-name <algo>_<env>``, so that every process started with the same command
-  (or the same database server URL, e.g. ``postgresql://...``, on several machines)
-  adds trials to one shared study; for SARSA also ``-params callback:None``, because
-  the paper's epsilon callbacks of the YAML would overwrite the sampled schedule;
-- for ``enjoy`` on this package's environments ``--no-render`` (they draw only
-  ``rgb_array`` frames, not ``human`` windows).
+The arguments are parsed by the script's own ``argparse`` parser (so abbreviations such as
+``--optimize`` or ``--conf``, joined short options such as ``-flogs2`` and ``=`` forms mean
+what they mean to rl_zoo3), then this module fills in defaults, each of which an explicit
+argument overrides (:func:`zoo_arguments`):
 
-rl_zoo3 and optuna are the optional extra ``pip install sb3-kwta[zoo]``.
+- ``--conf-file``: the package's ``sarsa.yml`` for SARSA; for another algorithm (``dqn``)
+  the package's file when it has an entry for the env, else the zoo's own file;
+- ``--num-threads 1`` (torch's default thread pool is 2-9x slower on a busy 2-core machine);
+- for this package's environments, Monitor's ``info_keywords=["is_success"]`` (so
+  ``plot_train -y success`` has its column), and ``--no-render`` for ``enjoy`` and
+  ``record_video`` (the envs draw ``rgb_array`` frames, not ``human`` windows);
+- with ``-optimize`` or ``--trial-id``: ``--storage sqlite:///<log folder>/<algo>/optuna.db``
+  and ``--study-name <algo>_<env>_<n_timesteps>steps`` (one study per budget), so that every
+  process started with the same command (or the same database URL on several machines) adds
+  trials to one shared study, and ``--trial-id N`` finds the study it came from;
+- SARSA, tuning or replaying a trial: ``callback: None`` in the hyperparameters (the YAML's
+  epsilon callbacks would replace the tuned exploration schedule), and the entry's
+  ``policy_kwargs`` (e.g. ``low``/``high`` of an unbounded observation, a chosen ``net``)
+  kept under the sampled ones;
+- ``--trial-id N`` (any algorithm): the trial's parameters are loaded here and passed as
+  hyperparameters, which also makes trial 0 work (rl_zoo3 2.9 skips a falsy trial id).
+
+rl_zoo3 and optuna (and seaborn, for the plots) are the optional extra
+``pip install sb3-kwta[zoo]``; ``record_training`` also needs the ``ffmpeg`` program.
 """
 
 from __future__ import annotations
 
+import argparse
+import ast
 import importlib
+import runpy
+import shutil
+import subprocess
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
+from typing import Any
+
+import yaml
 
 import sb3_kwta  # noqa: F401  (registers the environments)
+from sb3_kwta.experiment import HYPERPARAMS_DIR
 from sb3_kwta.hyperparams_opt import convert_sarsa_params, sample_sarsa_params
 from sb3_kwta.sarsa import SARSA
 
-#: The repository's zoo-format hyperparameter files (present in a source checkout).
-HYPERPARAMS_DIR = Path(__file__).resolve().parent.parent / "hyperparams"
+__all__ = ["COMMANDS", "HYPERPARAMS_DIR", "main", "register", "zoo_arguments", "zoo_parser"]
 
-#: rl_zoo3's scripts (the plots need the zoo's plotting extra, seaborn).
-COMMANDS = {
+#: rl_zoo3's scripts: (module, function), or (module, None) for a module run as ``__main__``.
+COMMANDS: dict[str, tuple[str, str | None]] = {
     "train": ("rl_zoo3.train", "train"),
     "enjoy": ("rl_zoo3.enjoy", "enjoy"),
+    "record_video": ("rl_zoo3.record_video", None),
+    "record_training": ("rl_zoo3.record_training", None),
     "plot_train": ("rl_zoo3.plots", "plot_train"),
     "plot_from_file": ("rl_zoo3.plots", "plot_from_file"),
     "all_plots": ("rl_zoo3.plots", "all_plots"),
 }
+
+#: Environments of this package: they report ``is_success`` and draw only ``rgb_array``.
+OWN_ENV_PREFIX = "sb3_kwta/"
 
 
 def register() -> None:
@@ -63,51 +92,214 @@ def register() -> None:
     HYPERPARAMS_CONVERTER.setdefault("sarsa", convert_sarsa_params)
 
 
-def _value(args: list[str], *flags: str) -> str | None:
-    for i, arg in enumerate(args):
-        for flag in flags:
-            if arg == flag and i + 1 < len(args):
-                return args[i + 1]
-            if arg.startswith(flag + "="):
-                return arg.split("=", 1)[1]
-    return None
+# --- running rl_zoo3's scripts -------------------------------------------------------------
 
 
-def _has(args: list[str], *flags: str) -> bool:
-    return any(arg == flag or arg.startswith(flag + "=") for arg in args for flag in flags)
+class _ParserReady(Exception):
+    def __init__(self, parser: argparse.ArgumentParser) -> None:
+        super().__init__("parser captured")
+        self.parser = parser
 
 
-def zoo_arguments(command: str, args: Sequence[str]) -> list[str]:
+@contextmanager
+def _parse_args_replaced(replacement: Callable[..., argparse.Namespace]) -> Iterator[None]:
+    original = argparse.ArgumentParser.parse_args
+    argparse.ArgumentParser.parse_args = replacement  # type: ignore[method-assign]
+    try:
+        yield
+    finally:
+        argparse.ArgumentParser.parse_args = original  # type: ignore[method-assign]
+
+
+def _script(command: str) -> Callable[[], Any]:
+    module_name, function_name = COMMANDS[command]
+    if function_name is None:  # rl_zoo3's record_* scripts are module-level code
+        return partial(runpy.run_module, module_name, run_name="__main__", alter_sys=True)
+    try:
+        return getattr(importlib.import_module(module_name), function_name)
+    except ImportError as error:
+        raise SystemExit(
+            f"{error}: rl_zoo3's {command} needs the zoo extra, pip install 'sb3-kwta[zoo]' "
+            "(rl_zoo3, optuna and seaborn for the plots)"
+        ) from error
+
+
+def zoo_parser(command: str) -> argparse.ArgumentParser:
+    """rl_zoo3's own argument parser of ``command``.
+
+    rl_zoo3 builds each parser inside its script, so the script is run up to its
+    ``parse_args()`` call, where the parser is taken and the script stopped.
     """
-    The rl_zoo3 arguments actually run: ``args`` plus this module's defaults.
+    register()  # the parsers' --algo choices come from ALGOS
+
+    def capture(self: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> argparse.Namespace:
+        raise _ParserReady(self)
+
+    saved_argv = sys.argv
+    sys.argv = [f"python -m sb3_kwta.zoo {command}"]  # the parser's prog
+    try:
+        with _parse_args_replaced(capture):
+            _script(command)()
+    except _ParserReady as ready:
+        return ready.parser
+    finally:
+        sys.argv = saved_argv
+    raise RuntimeError(f"rl_zoo3's {command} script ended without parsing its arguments")
+
+
+def _given(parser: argparse.ArgumentParser, args: list[str]) -> set[str]:
+    """The destinations that ``args`` set explicitly: ``args`` parsed again with every default
+    suppressed, so that only what was given lands in the namespace."""
+    saved_defaults = [(action, action.default) for action in parser._actions]
+    saved_parser_defaults = parser._defaults
+    try:
+        for action, _ in saved_defaults:
+            action.default = argparse.SUPPRESS
+        parser._defaults = {}
+        return set(vars(parser.parse_known_args(args)[0]))
+    finally:
+        for action, default in saved_defaults:
+            action.default = default
+        parser._defaults = saved_parser_defaults
+
+
+# --- the bridge's defaults -----------------------------------------------------------------
+
+
+def _entry(conf_file: str | None, env_id: str) -> dict[str, Any] | None:
+    """The zoo-format entry of ``env_id`` in a YAML ``conf_file`` (its ``default`` if it has one)."""
+    if conf_file is None or not conf_file.endswith((".yml", ".yaml")) or not Path(conf_file).is_file():
+        return None
+    entries = yaml.safe_load(Path(conf_file).read_text()) or {}
+    return entries.get(env_id, entries.get("default"))
+
+
+def _as_dict(value: Any) -> dict[str, Any]:
+    """``policy_kwargs``/``monitor_kwargs`` as rl_zoo3 reads them: a dict or a ``dict(...)`` string."""
+    if value is None:
+        return {}
+    if isinstance(value, str):  # the zoo evaluates these strings too (trusted YAML)
+        tree = ast.parse(value, mode="eval")
+        value = eval(compile(tree, "<policy_kwargs>", "eval"), {"__builtins__": {"dict": dict}})  # noqa: S307
+    return dict(value)
+
+
+def _study_defaults(ns: argparse.Namespace, entry: dict[str, Any] | None) -> None:
+    if ns.storage is None:
+        folder = Path(ns.log_folder) / ns.algo
+        folder.mkdir(parents=True, exist_ok=True)
+        ns.storage = f"sqlite:///{folder / 'optuna.db'}"
+    if ns.study_name is None:
+        budget = ns.n_timesteps if ns.n_timesteps > 0 else (entry or {}).get("n_timesteps", "default")
+        ns.study_name = f"{ns.algo}_{ns.env.replace('/', '-')}_{int(float(budget)) if budget != 'default' else budget}steps"
+
+
+def _load_trial_params(ns: argparse.Namespace) -> dict[str, Any]:
+    import optuna
+
+    storage: Any = ns.storage
+    if storage.endswith(".log"):  # as rl_zoo3 opens a journal file
+        storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(storage))
+    study = optuna.load_study(study_name=ns.study_name, storage=storage)
+    trials = {trial.number: trial for trial in study.trials}
+    if ns.trial_id not in trials:
+        raise SystemExit(
+            f"--trial-id {ns.trial_id}: study {ns.study_name!r} in {ns.storage} has trials "
+            f"{sorted(trials)} (give --storage/--study-name of the study the trial came from)"
+        )
+    return dict(trials[ns.trial_id].params)
+
+
+def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], None]:
+    """Adjust a parsed ``train`` namespace in place; return what to set up before the run."""
+    own_conf = HYPERPARAMS_DIR / f"{ns.algo}.yml"
+    if "conf_file" not in given and own_conf.is_file():
+        own_entries = yaml.safe_load(own_conf.read_text()) or {}
+        if ns.algo == "sarsa" or ns.env in own_entries:
+            ns.conf_file = str(own_conf)  # else: rl_zoo3's own file of that algorithm
+    if "num_threads" not in given:
+        ns.num_threads = 1
+    user_params = dict(ns.hyperparams or {})
+    params: dict[str, Any] = {}
+    entry = _entry(ns.conf_file, ns.env)
+    if ns.env.startswith(OWN_ENV_PREFIX) and "monitor_kwargs" not in user_params and "monitor_kwargs" not in (entry or {}):
+        params["monitor_kwargs"] = {"info_keywords": ["is_success"]}
+
+    tuning, replaying = ns.optimize_hyperparameters, ns.trial_id is not None
+    setup: Callable[[], None] = lambda: None  # noqa: E731
+    if tuning or replaying:
+        _study_defaults(ns, entry)
+    if ns.algo == "sarsa" and (tuning or replaying):
+        if "callback" not in user_params:
+            print("sb3_kwta.zoo: SARSA's own epsilon schedule is tuned, so the YAML's callbacks are dropped")
+            params["callback"] = None
+        base = _as_dict(user_params.get("policy_kwargs", (entry or {}).get("policy_kwargs")))
+
+        def setup() -> None:
+            from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
+
+            HYPERPARAMS_SAMPLER["sarsa"] = partial(sample_sarsa_params, policy_kwargs=base)
+            HYPERPARAMS_CONVERTER["sarsa"] = partial(convert_sarsa_params, policy_kwargs=base)
+
+    if replaying:
+        from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER
+
+        trial_params = _load_trial_params(ns)
+        if ns.algo == "sarsa":
+            converted = convert_sarsa_params(trial_params, policy_kwargs=base)
+        else:
+            converted = HYPERPARAMS_CONVERTER[ns.algo](trial_params)
+        print(f"sb3_kwta.zoo: trial {ns.trial_id} of study {ns.study_name!r}: {converted}")
+        params.update(converted)
+    params.update(user_params)  # the user's -params win over everything
+    ns.hyperparams = params or None
+    return setup
+
+
+def zoo_arguments(command: str, args: Sequence[str]) -> tuple[argparse.Namespace, Callable[[], None]]:
+    """
+    The arguments rl_zoo3's ``command`` runs with: ``args`` parsed by its own parser, plus
+    this module's defaults (see the module docstring).
 
     :param command: the rl_zoo3 script (``train``, ``enjoy``, ...)
     :param args: its arguments as given
-    :return: the arguments with the defaults listed in the module docstring added
+    :return: the namespace the script will see, and a function that prepares rl_zoo3's
+        tables for it (call it just before running the script)
     """
+    if command not in COMMANDS:
+        raise ValueError(f"command must be one of {sorted(COMMANDS)}, got {command!r}")
     args = list(args)
-    algo = _value(args, "--algo") or "ppo"  # rl_zoo3's default
-    env_id = _value(args, "--env") or "CartPole-v1"
-    conf = HYPERPARAMS_DIR / f"{algo}.yml"
-    if command == "train" and not _has(args, "-conf", "--conf-file") and conf.is_file():
-        args += ["--conf-file", str(conf)]
-    if command == "train" and _has(args, "-optimize", "--optimize-hyperparameters"):
-        log_folder = Path(_value(args, "-f", "--log-folder") or "logs")
-        if not _has(args, "--storage"):
-            (log_folder / algo).mkdir(parents=True, exist_ok=True)
-            args += ["--storage", f"sqlite:///{log_folder / algo / 'optuna.db'}"]
-        if not _has(args, "--study-name"):
-            args += ["--study-name", f"{algo}_{env_id.replace('/', '-')}"]
-        params = next((i for i, arg in enumerate(args) if arg in ("-params", "--hyperparams")), None)
-        if algo == "sarsa" and not any(arg.startswith("callback:") for arg in args):
-            print("sb3_kwta.zoo: tuning SARSA's own epsilon schedule, so the YAML's callbacks are dropped")
-            if params is None:
-                args += ["-params", "callback:None"]
-            else:
-                args.insert(params + 1, "callback:None")
-    if command == "enjoy" and env_id.startswith("sb3_kwta/") and not _has(args, "--no-render"):
-        args.append("--no-render")
-    return args
+    parser = zoo_parser(command)
+    ns = parser.parse_args(args)
+    given = _given(parser, args)
+    setup: Callable[[], None] = lambda: None  # noqa: E731
+    env_id = getattr(ns, "env", "")
+    env_id = getattr(env_id, "gym_id", env_id)  # enjoy/record_*: an EnvironmentName ("/" as "-")
+    if command == "train":
+        setup = _train_defaults(ns, given)
+    elif "num_threads" in vars(ns) and "num_threads" not in given:
+        ns.num_threads = 1
+    if command in ("enjoy", "record_video") and env_id.startswith(OWN_ENV_PREFIX) and "no_render" not in given:
+        ns.no_render = True
+    return ns, setup
+
+
+@contextmanager
+def _record_video_through_this_module() -> Iterator[None]:
+    """record_training starts ``python -m rl_zoo3.record_video`` per model, which knows no SARSA:
+    start ``python -m sb3_kwta.zoo record_video`` (this interpreter) instead."""
+    original = subprocess.call
+
+    def call(command: Any, *args: Any, **kwargs: Any) -> int:
+        if isinstance(command, list) and command[1:3] == ["-m", "rl_zoo3.record_video"]:
+            command = [sys.executable, "-m", "sb3_kwta.zoo", "record_video", *command[3:]]
+        return original(command, *args, **kwargs)
+
+    subprocess.call = call  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        subprocess.call = original  # type: ignore[assignment]
 
 
 def main(argv: Sequence[str] | None = None) -> None:
@@ -119,17 +311,28 @@ def main(argv: Sequence[str] | None = None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] not in COMMANDS:
         raise SystemExit(f"usage: python -m sb3_kwta.zoo {{{','.join(COMMANDS)}}} [rl_zoo3 arguments]\n{__doc__}")
-    module_name, function_name = COMMANDS[argv[0]]
-    try:
-        script = getattr(importlib.import_module(module_name), function_name)
-    except ImportError as error:
-        raise SystemExit(f"{error}: the zoo is an optional extra, pip install 'sb3-kwta[zoo]'") from error
-    register()
+    command, args = argv[0], argv[1:]
+    script = _script(command)  # a missing extra is reported before anything else
+    if command == "record_training" and shutil.which("ffmpeg") is None:
+        raise SystemExit(
+            "rl_zoo3's record_training joins the videos with the ffmpeg program, which is not on PATH: "
+            "install ffmpeg (e.g. apt-get install ffmpeg), or record single videos with record_video"
+        )
+    namespace, setup = zoo_arguments(command, args)
+    setup()
+
+    def parsed(self: argparse.ArgumentParser, *args: Any, **kwargs: Any) -> argparse.Namespace:
+        return namespace
+
     saved_argv = sys.argv
-    # rl_zoo3's scripts parse sys.argv themselves.
-    sys.argv = [f"python -m sb3_kwta.zoo {argv[0]}", *zoo_arguments(argv[0], argv[1:])]
+    sys.argv = [f"-m sb3_kwta.zoo {command}", *args]  # what rl_zoo3 writes to command.txt
     try:
-        script()
+        with _parse_args_replaced(parsed):
+            if command == "record_training":
+                with _record_video_through_this_module():
+                    script()
+            else:
+                script()
     finally:
         sys.argv = saved_argv
 

@@ -1,33 +1,47 @@
-"""RL Baselines3 Zoo runs SARSA: ``python -m sb3_kwta.zoo train|enjoy``."""
+"""RL Baselines3 Zoo runs SARSA: ``python -m sb3_kwta.zoo <rl_zoo3 script> ...``.
+
+The end-to-end tests run rl_zoo3's real scripts in subprocesses, as a zoo user would.
+"""
 
 from __future__ import annotations
 
+import os
+import shutil
 import subprocess
 import sys
+import venv
 from pathlib import Path
 
 import pytest
+import yaml
 
 pytest.importorskip("rl_zoo3")
+optuna = pytest.importorskip("optuna")
 
 from sb3_kwta import SARSA  # noqa: E402
-from sb3_kwta.zoo import HYPERPARAMS_DIR, register, zoo_arguments  # noqa: E402
+from sb3_kwta.hyperparams_opt import convert_sarsa_params  # noqa: E402
+from sb3_kwta.zoo import HYPERPARAMS_DIR, main, register, zoo_arguments  # noqa: E402
 
 ENV = "sb3_kwta/PuddleWorld-v0"
 RUN = "sb3_kwta-PuddleWorld-v0"  # the zoo's folder name for ENV ("/" -> "-")
+REPO = Path(__file__).resolve().parent.parent
 
 
-def run_zoo(*args: str, cwd: Path) -> str:
-    # One torch thread: the suite runs two workers on two cores.
+def run_zoo(*args: str, cwd: Path, python: str = sys.executable, check: bool = True) -> subprocess.CompletedProcess:
+    env = {**os.environ, "MPLBACKEND": "Agg"}
     result = subprocess.run(
-        [sys.executable, "-m", "sb3_kwta.zoo", *args, "--num-threads", "1"],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=300,
+        [python, "-m", "sb3_kwta.zoo", *args], cwd=cwd, capture_output=True, text=True, timeout=600, env=env
     )
-    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
-    return result.stdout
+    if check:
+        assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    return result
+
+
+def parsed(*args: str, command: str = "train"):
+    return zoo_arguments(command, list(args))[0]
+
+
+# --- the bridge's tables and defaults (rl_zoo3's own parsers) ----------------------------
 
 
 def test_register_adds_sarsa_to_the_zoo_tables():
@@ -40,43 +54,254 @@ def test_register_adds_sarsa_to_the_zoo_tables():
     assert ALGOS["dqn"].__name__ == "DQN"  # the zoo's own entries stay
 
 
-def test_train_reads_the_repository_sarsa_yml_by_default():
-    args = zoo_arguments("train", ["--algo", "sarsa", "--env", ENV])
-    assert args[-2:] == ["--conf-file", str(HYPERPARAMS_DIR / "sarsa.yml")]
-    own = zoo_arguments("train", ["--algo", "sarsa", "--env", ENV, "-conf", "mine.yml"])
-    assert "--conf-file" not in own
+def test_train_reads_the_package_sarsa_yml_unless_a_file_is_given():
+    assert parsed("--algo", "sarsa", "--env", ENV).conf_file == str(HYPERPARAMS_DIR / "sarsa.yml")
+    assert parsed("--algo", "sarsa", "--env", ENV, "-conf", "mine.yml").conf_file == "mine.yml"
+    # argparse's abbreviation of --conf-file is the user's file too
+    assert parsed("--algo", "sarsa", "--env", ENV, "--conf", "mine.yml").conf_file == "mine.yml"
 
 
-def test_optimize_defaults_to_a_shared_sqlite_study_without_the_epsilon_callbacks(tmp_path):
-    args = zoo_arguments("train", ["--algo", "sarsa", "--env", ENV, "-f", str(tmp_path), "-optimize"])
-    assert args[args.index("--storage") + 1] == f"sqlite:///{tmp_path / 'sarsa' / 'optuna.db'}"
-    assert args[args.index("--study-name") + 1] == "sarsa_sb3_kwta-PuddleWorld-v0"
-    assert args[args.index("-params") + 1] == "callback:None"
-    with_params = zoo_arguments("train", ["--algo", "sarsa", "-optimize", "-params", "gamma:0.9", "--storage", "x.log"])
-    assert with_params[with_params.index("-params") + 1 :][:2] == ["callback:None", "gamma:0.9"]
-    assert with_params.count("--storage") == 1
+def test_dqn_falls_back_to_the_zoos_own_file_for_envs_the_package_does_not_list():
+    assert parsed("--algo", "dqn", "--env", ENV).conf_file == str(HYPERPARAMS_DIR / "dqn.yml")
+    assert "MountainCar-v0" not in yaml.safe_load((HYPERPARAMS_DIR / "dqn.yml").read_text())
+    assert parsed("--algo", "dqn", "--env", "MountainCar-v0").conf_file is None  # rl_zoo3's dqn.yml
 
 
-def test_enjoy_on_our_envs_does_not_open_a_window():
-    assert "--no-render" in zoo_arguments("enjoy", ["--algo", "sarsa", "--env", ENV])
+@pytest.mark.parametrize("optimize", ["-optimize", "--optimize-hyperparameters", "--optimize"])
+def test_optimize_in_any_spelling_gets_a_shared_study_without_the_epsilon_callbacks(tmp_path, optimize):
+    ns = parsed("--algo", "sarsa", "--env", ENV, f"-f{tmp_path}", optimize, "-n", "5000")
+    assert ns.storage == f"sqlite:///{tmp_path / 'sarsa' / 'optuna.db'}"
+    assert ns.study_name == "sarsa_sb3_kwta-PuddleWorld-v0_5000steps"
+    assert ns.hyperparams["callback"] is None
 
 
-def test_zoo_trains_sarsa_into_its_usual_folder_and_enjoy_replays_it(tmp_path):
+def test_study_name_separates_budgets(tmp_path):
+    names = {parsed("--algo", "sarsa", "--env", ENV, "-f", str(tmp_path), "-optimize", *n).study_name
+             for n in ([], ["-n", "400"], ["-n", "800"])}  # fmt: skip
+    assert names == {f"sarsa_{RUN}_3528000steps", f"sarsa_{RUN}_400steps", f"sarsa_{RUN}_800steps"}
+
+
+@pytest.mark.parametrize("flag", ["-params", "--hyperparams", "--hyper"])
+def test_users_hyperparams_survive_next_to_the_bridges_own(tmp_path, flag):
+    ns = parsed("--algo", "sarsa", "--env", ENV, "-f", str(tmp_path), "-optimize", flag, "gamma:0.9", "n_envs:2")
+    assert ns.hyperparams["gamma"] == 0.9 and ns.hyperparams["n_envs"] == 2 and ns.hyperparams["callback"] is None
+    given = parsed("--algo", "sarsa", "--env", ENV, "-f", str(tmp_path), "-optimize", flag, "callback:[]")
+    assert given.hyperparams["callback"] == []  # a callback the user asks for stays
+    assert parsed("--algo", "sarsa", "--env", ENV, "-optimize", "--storage", "x.log").storage == "x.log"
+
+
+def test_joined_short_options_are_read_as_rl_zoo3_reads_them(tmp_path):
+    ns = parsed("--algo", "sarsa", "--env", ENV, f"-f{tmp_path / 'logs2'}", "-optimize", "-n400")
+    assert ns.log_folder == str(tmp_path / "logs2") and ns.n_timesteps == 400
+    assert ns.storage == f"sqlite:///{tmp_path / 'logs2' / 'sarsa' / 'optuna.db'}"
+
+
+def test_one_torch_thread_by_default_and_the_users_choice_otherwise():
+    assert parsed("--algo", "sarsa", "--env", ENV).num_threads == 1
+    assert parsed("--algo", "sarsa", "--env", ENV, "--num-threads", "2").num_threads == 2
+    assert parsed("--algo", "sarsa", "--env", ENV, "-f", "x", command="enjoy").num_threads == 1
+
+
+def test_our_envs_log_success_in_the_monitor_files():
+    assert parsed("--algo", "sarsa", "--env", ENV).hyperparams["monitor_kwargs"] == {"info_keywords": ["is_success"]}
+    assert parsed("--algo", "dqn", "--env", "CartPole-v1").hyperparams is None
+
+
+@pytest.mark.parametrize("command", ["enjoy", "record_video"])
+def test_replays_on_our_envs_do_not_open_a_window(command):
+    assert parsed("--algo", "sarsa", "--env", ENV, command=command).no_render
+    assert not parsed("--algo", "dqn", "--env", "CartPole-v1", command=command).no_render
+
+
+def test_plots_without_seaborn_name_the_extra_that_installs_it(monkeypatch):
+    for name in [m for m in sys.modules if m.startswith("rl_zoo3.plots")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "seaborn", None)  # import seaborn -> ImportError
+    with pytest.raises(SystemExit, match=r"seaborn.*pip install 'sb3-kwta\[zoo\]'"):
+        main(["plot_train", "-a", "sarsa", "-e", ENV, "-f", "logs"])
+
+
+def test_record_training_without_ffmpeg_says_what_is_missing(monkeypatch):
+    monkeypatch.setattr(shutil, "which", lambda name: None)
+    with pytest.raises(SystemExit, match="ffmpeg program, which is not on PATH"):
+        main(["record_training", "--algo", "sarsa", "--env", ENV, "-f", "logs"])
+
+
+# --- train, enjoy, videos, plots: rl_zoo3's real scripts -----------------------------------
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    """A zoo run folder: 1000 steps of SARSA on puddle world, evaluations and two checkpoints."""
+    cwd = tmp_path_factory.mktemp("zoo")
     out = run_zoo(
         "train", "--algo", "sarsa", "--env", ENV, "-n", "1000", "-f", "logs", "--seed", "3",
-        "--eval-freq", "500", "--eval-episodes", "1", "--verbose", "0", cwd=tmp_path,
-    )  # fmt: skip
+        "--eval-freq", "500", "--eval-episodes", "1", "--save-freq", "500", "--verbose", "0", cwd=cwd,
+    ).stdout  # fmt: skip
     assert "Loading hyperparameters from: " + str(HYPERPARAMS_DIR / "sarsa.yml") in out
-    run = tmp_path / "logs" / "sarsa" / f"{RUN}_1"
-    for name in (f"{RUN}.zip", "best_model.zip", "evaluations.npz", "0.monitor.csv"):
+    return cwd
+
+
+def test_zoo_trains_sarsa_into_its_usual_folder(trained):
+    run = trained / "logs" / "sarsa" / f"{RUN}_1"
+    for name in (f"{RUN}.zip", "best_model.zip", "evaluations.npz", "0.monitor.csv", "rl_model_500_steps.zip"):
         assert (run / name).is_file(), name
     for name in ("config.yml", "args.yml", "command.txt"):
         assert (run / RUN / name).is_file(), name
-
     model = SARSA.load(run / f"{RUN}.zip")
     assert model.num_timesteps == 1000
     assert model.policy.n_hidden == 220 and model.policy.n_bins == 20  # from hyperparams/sarsa.yml
     assert model.lr_schedule(1.0) == 0.005
 
-    replay = run_zoo("enjoy", "--algo", "sarsa", "--env", ENV, "-f", "logs", "-n", "160", cwd=tmp_path)
-    assert "Mean reward:" in replay
+
+def test_enjoy_replays_a_trained_sarsa(trained):
+    replay = run_zoo("enjoy", "--algo", "sarsa", "--env", ENV, "-f", "logs", "-n", "160", cwd=trained)
+    assert "Mean reward:" in replay.stdout
+
+
+def test_monitor_files_have_success_and_plot_train_plots_it(trained):
+    monitor = (trained / "logs" / "sarsa" / f"{RUN}_1" / "0.monitor.csv").read_text().splitlines()
+    assert monitor[1].split(",") == ["r", "l", "t", "is_success"]
+    out = run_zoo("plot_train", "-a", "sarsa", "-e", RUN, "-f", "logs", "-y", "success", "-w", "1", cwd=trained)
+    assert "No data available" not in out.stdout
+
+
+def test_record_video_of_a_trained_sarsa(trained, tmp_path):
+    run_zoo("record_video", "--algo", "sarsa", "--env", ENV, "-f", "logs", "-n", "20", "-o", str(tmp_path), cwd=trained)
+    videos = list(tmp_path.glob("*.mp4"))
+    assert videos and videos[0].stat().st_size > 0
+
+
+@pytest.mark.slow
+def test_record_training_joins_the_videos_of_every_checkpoint(trained, tmp_path):
+    ffmpeg = shutil.which("ffmpeg")
+    env_path = os.environ["PATH"]
+    if ffmpeg is None:  # the ffmpeg that moviepy ships, under the name record_training calls
+        imageio_ffmpeg = pytest.importorskip("imageio_ffmpeg")
+        (tmp_path / "bin").mkdir()
+        (tmp_path / "bin" / "ffmpeg").symlink_to(imageio_ffmpeg.get_ffmpeg_exe())
+        env_path = f"{tmp_path / 'bin'}{os.pathsep}{env_path}"
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_kwta.zoo", "record_training", "--algo", "sarsa", "--env", ENV,
+         "-f", "logs", "-n", "10", "-o", str(tmp_path / "videos")],
+        cwd=trained, capture_output=True, text=True, timeout=600, env={**os.environ, "PATH": env_path},
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-3000:]
+    assert (tmp_path / "videos" / "training.mp4").stat().st_size > 0
+
+
+def test_dqn_on_a_gymnasium_env_uses_the_zoos_tuned_entry(tmp_path):
+    out = run_zoo(
+        "train", "--algo", "dqn", "--env", "MountainCar-v0", "-n", "200", "-f", "logs",
+        "--eval-freq", "-1", "--verbose", "0", cwd=tmp_path,
+    ).stdout  # fmt: skip
+    assert "rl_zoo3/hyperparams/dqn.yml" in out.split("Loading hyperparameters from: ")[1].splitlines()[0]
+
+
+# --- tuning and replaying a trial ----------------------------------------------------------
+
+
+def optimize(cwd: Path, *extra: str, check: bool = True) -> subprocess.CompletedProcess:
+    return run_zoo(
+        "train", "--algo", "sarsa", "--env", ENV, "-n", "400", "-f", "logs", "-optimize",
+        "--n-trials", "1", "--n-evaluations", "1", "--eval-episodes", "1", "--no-optim-plots",
+        "--seed", "0", *extra, cwd=cwd, check=check,
+    )  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory) -> tuple[Path, str, str]:
+    """A one-trial SARSA study in the bridge's default storage and study name."""
+    cwd = tmp_path_factory.mktemp("study")
+    optimize(cwd)
+    return cwd, f"sqlite:///{cwd / 'logs' / 'sarsa' / 'optuna.db'}", f"sarsa_{RUN}_400steps"
+
+
+def test_replaying_trial_0_trains_with_its_parameters_and_exploration_schedule(study):
+    cwd, storage, name = study
+    trial = optuna.load_study(study_name=name, storage=storage).trials[0]
+    run_zoo("train", "--algo", "sarsa", "--env", ENV, "-n", "400", "-f", "logs", "--trial-id", "0",
+            "--eval-freq", "-1", "--verbose", "0", cwd=cwd)  # fmt: skip
+    model = SARSA.load(cwd / "logs" / "sarsa" / f"{RUN}_1" / f"{RUN}.zip")
+    assert model.policy.n_hidden == trial.params["n_hidden"] and model.policy.q == trial.params["q"]
+    assert model.exploration_initial_eps == trial.params["exploration_initial_eps"]
+    assert model.exploration_final_eps == trial.params["exploration_final_eps"]
+    # the tuned linear schedule ran, not the YAML's PuddleWorldEpsilon (which holds 0.1)
+    assert model.exploration_rate == pytest.approx(
+        model.exploration_schedule(model._current_progress_remaining)
+    ) and model.exploration_rate != 0.1
+    config = yaml.unsafe_load((cwd / "logs" / "sarsa" / f"{RUN}_1" / RUN / "config.yml").read_text())
+    assert dict(config)["callback"] is None
+
+
+def test_a_diverging_trial_is_pruned_and_the_study_goes_on(study):
+    cwd, storage, name = study
+    # weights of 3e38 overflow float32: the first TD error is not finite
+    result = optimize(cwd, "-params", "policy_kwargs:dict(init_range=3e38)", "--seed", "1")
+    assert "diverged" in result.stdout
+    trials = optuna.load_study(study_name=name, storage=storage).trials
+    assert trials[-1].state == optuna.trial.TrialState.PRUNED
+    assert trials[-1].params.keys() == trials[0].params.keys()  # the sampled values are kept and reported
+
+
+def test_tuning_keeps_the_entrys_policy_kwargs_low_high_and_net(tmp_path):
+    # CartPole's observation space is unbounded: the Gaussian code needs low/high from the entry
+    conf = tmp_path / "cartpole.yml"
+    conf.write_text(yaml.safe_dump({"CartPole-v1": {
+        "n_timesteps": 300, "policy": "KWTAPolicy",
+        "policy_kwargs": "dict(net='regular', low=[-2.4, -3.0, -0.21, -3.5], high=[2.4, 3.0, 0.21, 3.5])",
+    }}))  # fmt: skip
+    run_zoo("train", "--algo", "sarsa", "--env", "CartPole-v1", "-conf", str(conf), "-n", "300", "-f", "logs",
+            "-optimize", "--n-trials", "1", "--n-evaluations", "1", "--eval-episodes", "1", "--no-optim-plots",
+            "--seed", "0", cwd=tmp_path)  # fmt: skip
+    study = optuna.load_study(study_name="sarsa_CartPole-v1_300steps", storage=f"sqlite:///{tmp_path / 'logs/sarsa/optuna.db'}")
+    trial = study.trials[0]
+    assert trial.state == optuna.trial.TrialState.COMPLETE
+    assert "k_ratio" not in trial.params and "n_hidden" in trial.params  # the Regular network's arguments
+    rebuilt = convert_sarsa_params(trial.params, {"net": "regular", "low": [-2.4], "high": [2.4]})
+    assert rebuilt["policy_kwargs"]["low"] == [-2.4] and rebuilt["policy_kwargs"]["net"] == "regular"
+
+
+# --- a real (non-editable) install -----------------------------------------------------------
+
+
+@pytest.mark.slow
+def test_an_installed_wheel_finds_its_hyperparameter_files(tmp_path):
+    pytest.importorskip("setuptools")  # the wheel is built offline, with this environment's setuptools
+    wheels = tmp_path / "wheels"
+    build = subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", str(REPO), "--no-deps", "--no-build-isolation", "-w", str(wheels), "-q"],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert build.returncode == 0, build.stderr[-3000:]
+    # A fresh venv that sees this environment's packages (torch, SB3, rl_zoo3) through a .pth
+    # line, but not its editable install of sb3_kwta (a .pth line adds a folder without
+    # running the .pth files inside it).
+    target = tmp_path / "venv"
+    venv.create(target, with_pip=False)
+    site = next(target.glob("lib/python*/site-packages"))
+    here = next(p for p in sys.path if p.endswith("site-packages") and Path(p).is_dir())
+    (site / "outer.pth").write_text(here + "\n")
+    python = str(target / "bin" / "python")
+    install = subprocess.run(
+        [sys.executable, "-m", "pip", "--python", python, "install", "--no-deps", "--ignore-installed", "-q",
+         str(next(wheels.glob("sb3_kwta-*.whl")))],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert install.returncode == 0, install.stderr[-3000:]
+    work = tmp_path / "work"
+    work.mkdir()
+    where = subprocess.run([python, "-c", "import sb3_kwta, sys; print(sb3_kwta.__file__)"], cwd=work,
+                           capture_output=True, text=True)  # fmt: skip
+    assert where.stdout.strip().startswith(str(site)), where.stdout + where.stderr
+
+    out = run_zoo("train", "--algo", "sarsa", "--env", ENV, "-n", "200", "-f", "logs", "--eval-freq", "-1",
+                  "--verbose", "0", cwd=work, python=python).stdout  # fmt: skip
+    assert f"Loading hyperparameters from: {site / 'sb3_kwta' / 'hyperparams' / 'sarsa.yml'}" in out
+    cli = subprocess.run(
+        [str(target / "bin" / "sb3-kwta"), "train", "--algo", "sarsa", "--env", "puddle_world", "--net", "linear",
+         "--n-episodes", "2", "--out", "run"],
+        cwd=work, capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert cli.returncode == 0, cli.stdout[-3000:] + cli.stderr[-3000:]
+    assert (work / "run" / "model.zip").is_file()
