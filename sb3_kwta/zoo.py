@@ -25,7 +25,7 @@ argument overrides (:func:`zoo_arguments`):
 - ``--conf-file``: the package's ``sarsa.yml`` for SARSA; for another algorithm (``dqn``)
   the package's file when it has an entry for the env, else the zoo's own file;
 - ``--num-threads 1`` (torch's default thread pool is 2-9x slower on a busy 2-core machine);
-- for this package's environments, Monitor's ``info_keywords=["is_success"]`` (so
+- for this package's environments, Monitor's ``info_keywords=("is_success",)`` (so
   ``plot_train -y success`` has its column), and ``--no-render`` for ``enjoy`` and
   ``record_video`` (the envs draw ``rgb_array`` frames, not ``human`` windows);
 - with ``-optimize`` or ``--trial-id``: ``--storage sqlite:///<log folder>/<algo>/optuna.db``
@@ -223,7 +223,7 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
     params: dict[str, Any] = {}
     entry = _entry(ns.conf_file, ns.env)
     if ns.env.startswith(OWN_ENV_PREFIX) and "monitor_kwargs" not in user_params and "monitor_kwargs" not in (entry or {}):
-        params["monitor_kwargs"] = {"info_keywords": ["is_success"]}
+        params["monitor_kwargs"] = "dict(info_keywords=('is_success',))"  # as a zoo YAML writes it
 
     tuning, replaying = ns.optimize_hyperparameters, ns.trial_id is not None
     setup: Callable[[], None] = lambda: None  # noqa: E731

@@ -284,3 +284,26 @@ def test_sarsa_and_checkpoint_import_no_circle():
     for first in ("sb3_kwta.checkpoint", "sb3_kwta.sarsa", "sb3_kwta.model_file"):
         result = subprocess.run([sys.executable, "-c", f"import {first}"], capture_output=True, text=True)
         assert result.returncode == 0, result.stderr
+
+
+# --- TensorBoard (SB3's test_tensorboard.py) -----------------------------------------------
+
+
+@pytest.mark.parametrize("model_class", MODEL_LIST)
+def test_tensorboard_runs_are_numbered_and_hold_the_logged_scalars(tmp_path, model_class):
+    pytest.importorskip("tensorboard")  # the `tensorboard` extra (also in `dev`)
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    name = model_class.__name__
+    model = small_model(model_class, ChainEnv(n=4, max_steps=6), tensorboard_log=str(tmp_path))
+    model.learn(60, log_interval=1)
+    model.learn(60, log_interval=1, reset_num_timesteps=False)
+    assert (tmp_path / f"{name}_1").is_dir() and not (tmp_path / f"{name}_2").is_dir()
+    model.learn(60, tb_log_name="again")
+    model.learn(60, tb_log_name="again")
+    assert (tmp_path / "again_1").is_dir() and (tmp_path / "again_2").is_dir()
+
+    events = EventAccumulator(str(tmp_path / f"{name}_1"))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"rollout/ep_rew_mean", "rollout/exploration_rate", "train/learning_rate", "time/fps"} <= tags

@@ -37,6 +37,10 @@ def run_zoo(*args: str, cwd: Path, python: str = sys.executable, check: bool = T
     return result
 
 
+def latest_run(folder: Path) -> Path:
+    return max(folder.glob(f"{RUN}_*"), key=lambda p: int(p.name.rsplit("_", 1)[1]))
+
+
 def parsed(*args: str, command: str = "train"):
     return zoo_arguments(command, list(args))[0]
 
@@ -103,7 +107,7 @@ def test_one_torch_thread_by_default_and_the_users_choice_otherwise():
 
 
 def test_our_envs_log_success_in_the_monitor_files():
-    assert parsed("--algo", "sarsa", "--env", ENV).hyperparams["monitor_kwargs"] == {"info_keywords": ["is_success"]}
+    assert parsed("--algo", "sarsa", "--env", ENV).hyperparams["monitor_kwargs"] == "dict(info_keywords=('is_success',))"
     assert parsed("--algo", "dqn", "--env", "CartPole-v1").hyperparams is None
 
 
@@ -222,7 +226,8 @@ def test_replaying_trial_0_trains_with_its_parameters_and_exploration_schedule(s
     trial = optuna.load_study(study_name=name, storage=storage).trials[0]
     run_zoo("train", "--algo", "sarsa", "--env", ENV, "-n", "400", "-f", "logs", "--trial-id", "0",
             "--eval-freq", "-1", "--verbose", "0", cwd=cwd)  # fmt: skip
-    model = SARSA.load(cwd / "logs" / "sarsa" / f"{RUN}_1" / f"{RUN}.zip")
+    run = latest_run(cwd / "logs" / "sarsa")
+    model = SARSA.load(run / f"{RUN}.zip")
     assert model.policy.n_hidden == trial.params["n_hidden"] and model.policy.q == trial.params["q"]
     assert model.exploration_initial_eps == trial.params["exploration_initial_eps"]
     assert model.exploration_final_eps == trial.params["exploration_final_eps"]
@@ -230,18 +235,48 @@ def test_replaying_trial_0_trains_with_its_parameters_and_exploration_schedule(s
     assert model.exploration_rate == pytest.approx(
         model.exploration_schedule(model._current_progress_remaining)
     ) and model.exploration_rate != 0.1
-    config = yaml.unsafe_load((cwd / "logs" / "sarsa" / f"{RUN}_1" / RUN / "config.yml").read_text())
+    config = yaml.unsafe_load((run / RUN / "config.yml").read_text())
     assert dict(config)["callback"] is None
 
 
-def test_a_diverging_trial_is_pruned_and_the_study_goes_on(study):
-    cwd, storage, name = study
-    # weights of 3e38 overflow float32: the first TD error is not finite
-    result = optimize(cwd, "-params", "policy_kwargs:dict(init_range=3e38)", "--seed", "1")
-    assert "diverged" in result.stdout
-    trials = optuna.load_study(study_name=name, storage=storage).trials
-    assert trials[-1].state == optuna.trial.TrialState.PRUNED
-    assert trials[-1].params.keys() == trials[0].params.keys()  # the sampled values are kept and reported
+NAN_ENV = """
+import gymnasium as gym
+import numpy as np
+
+
+class NanRewardEnv(gym.Env):
+    observation_space = gym.spaces.Box(0.0, 1.0, (1,), np.float32)
+    action_space = gym.spaces.Discrete(2)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        return np.zeros(1, np.float32), float("nan"), False, False, {}
+
+
+gym.register("NanReward-v0", entry_point=NanRewardEnv, max_episode_steps=20)
+"""
+
+
+def test_a_diverging_trial_is_pruned_and_reported_and_the_study_goes_on(tmp_path):
+    # a NaN reward makes the first TD error NaN: SARSA raises DivergenceError at once
+    (tmp_path / "nan_env.py").write_text(NAN_ENV)
+    conf = tmp_path / "nan.yml"
+    conf.write_text(yaml.safe_dump({"NanReward-v0": {"n_timesteps": 100, "policy": "KWTAPolicy"}}))
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    study = optuna.create_study(study_name="nan", storage=storage, direction="maximize")
+    study.tell(study.ask(), 0.0)  # a finished trial, so the zoo's final report has a best trial
+    result = run_zoo(
+        "train", "--algo", "sarsa", "--env", "NanReward-v0", "--gym-packages", "nan_env", "-conf", str(conf),
+        "-n", "100", "-f", "logs", "-optimize", "--n-trials", "1", "--n-evaluations", "1", "--eval-episodes", "1",
+        "--no-optim-plots", "--storage", storage, "--study-name", "nan", "--seed", "0", cwd=tmp_path,
+    )  # fmt: skip
+    assert "SARSA diverged at timestep 1" in result.stdout  # rl_zoo3 prints the error and the sampled values
+    assert "Sampled hyperparams:" in result.stdout
+    trials = optuna.load_study(study_name="nan", storage=storage).trials
+    assert [t.state for t in trials] == [optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED]
 
 
 def test_tuning_keeps_the_entrys_policy_kwargs_low_high_and_net(tmp_path):
