@@ -144,7 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--n-test-episodes", type=int, default=None, help="episodes per test phase")
     train.add_argument("--out", default=None, help="run folder (default: <log-folder>/<algo>/<task>_<net>_seed<seed>)")
     train.add_argument("--log-folder", "-f", default="runs", help="parent of the default run folder (default: runs)")
-    train.add_argument("--hyperparams-dir", default=None, help="folder of sarsa.yml and dqn.yml (default: the repo's)")
+    train.add_argument("--hyperparams-dir", default=None, help="folder of sarsa.yml and dqn.yml (default: the ones installed with the package)")
     train.add_argument("--no-eval", action="store_true", help="skip the evaluation after training")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.add_argument("--checkpoint-every", type=int, default=10_000, metavar="STEPS",

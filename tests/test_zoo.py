@@ -27,8 +27,10 @@ RUN = "sb3_kwta-PuddleWorld-v0"  # the zoo's folder name for ENV ("/" -> "-")
 REPO = Path(__file__).resolve().parent.parent
 
 
-def run_zoo(*args: str, cwd: Path, python: str = sys.executable, check: bool = True) -> subprocess.CompletedProcess:
-    env = {**os.environ, "MPLBACKEND": "Agg"}
+def run_zoo(
+    *args: str, cwd: Path, python: str = sys.executable, check: bool = True, environ: dict | None = None
+) -> subprocess.CompletedProcess:
+    env = {**(os.environ if environ is None else environ), "MPLBACKEND": "Agg"}
     result = subprocess.run(
         [python, "-m", "sb3_kwta.zoo", *args], cwd=cwd, capture_output=True, text=True, timeout=600, env=env
     )
@@ -156,6 +158,15 @@ def test_zoo_trains_sarsa_into_its_usual_folder(trained):
     assert model.num_timesteps == 1000
     assert model.policy.n_hidden == 220 and model.policy.n_bins == 20  # from hyperparams/sarsa.yml
     assert model.lr_schedule(1.0) == 0.005
+
+
+def test_training_continues_from_a_trained_agent(trained, tmp_path):
+    start = trained / "logs" / "sarsa" / f"{RUN}_1" / f"{RUN}.zip"
+    out = run_zoo("train", "--algo", "sarsa", "--env", ENV, "-n", "80", "-f", str(tmp_path), "-i", str(start),
+                  "--eval-freq", "-1", "--verbose", "0", cwd=trained).stdout  # fmt: skip
+    assert "Loading pretrained agent" in out
+    before, after = SARSA.load(start), SARSA.load(latest_run(tmp_path / "sarsa") / f"{RUN}.zip")
+    assert after.num_timesteps == 80 and after._n_updates == before._n_updates + 80
 
 
 def test_enjoy_replays_a_trained_sarsa(trained):
@@ -326,17 +337,18 @@ def test_an_installed_wheel_finds_its_hyperparameter_files(tmp_path):
     assert install.returncode == 0, install.stderr[-3000:]
     work = tmp_path / "work"
     work.mkdir()
+    clean = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}  # nothing but the installed copy
     where = subprocess.run([python, "-c", "import sb3_kwta, sys; print(sb3_kwta.__file__)"], cwd=work,
-                           capture_output=True, text=True)  # fmt: skip
+                           capture_output=True, text=True, env=clean)  # fmt: skip
     assert where.stdout.strip().startswith(str(site)), where.stdout + where.stderr
 
     out = run_zoo("train", "--algo", "sarsa", "--env", ENV, "-n", "200", "-f", "logs", "--eval-freq", "-1",
-                  "--verbose", "0", cwd=work, python=python).stdout  # fmt: skip
+                  "--verbose", "0", cwd=work, python=python, environ=clean).stdout  # fmt: skip
     assert f"Loading hyperparameters from: {site / 'sb3_kwta' / 'hyperparams' / 'sarsa.yml'}" in out
     cli = subprocess.run(
         [str(target / "bin" / "sb3-kwta"), "train", "--algo", "sarsa", "--env", "puddle_world", "--net", "linear",
          "--n-episodes", "2", "--out", "run"],
-        cwd=work, capture_output=True, text=True, timeout=600,
+        cwd=work, capture_output=True, text=True, timeout=600, env=clean,
     )  # fmt: skip
     assert cli.returncode == 0, cli.stdout[-3000:] + cli.stderr[-3000:]
     assert (work / "run" / "model.zip").is_file()
