@@ -190,8 +190,9 @@ def _study_defaults(ns: argparse.Namespace, entry: dict[str, Any] | None) -> Non
         folder.mkdir(parents=True, exist_ok=True)
         ns.storage = f"sqlite:///{folder / 'optuna.db'}"
     if ns.study_name is None:
-        budget = ns.n_timesteps if ns.n_timesteps > 0 else (entry or {}).get("n_timesteps", "default")
-        ns.study_name = f"{ns.algo}_{ns.env.replace('/', '-')}_{int(float(budget)) if budget != 'default' else budget}steps"
+        budget = ns.n_timesteps if ns.n_timesteps > 0 else (entry or {}).get("n_timesteps")
+        label = "default-budget" if budget is None else f"{int(float(budget))}steps"
+        ns.study_name = f"{ns.algo}_{ns.env.replace('/', '-')}_{label}"
 
 
 def _load_trial_params(ns: argparse.Namespace) -> dict[str, Any]:
@@ -200,7 +201,14 @@ def _load_trial_params(ns: argparse.Namespace) -> dict[str, Any]:
     storage: Any = ns.storage
     if storage.endswith(".log"):  # as rl_zoo3 opens a journal file
         storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(storage))
-    study = optuna.load_study(study_name=ns.study_name, storage=storage)
+    try:
+        study = optuna.load_study(study_name=ns.study_name, storage=storage)
+    except KeyError as error:  # optuna's "Record does not exist"
+        names = optuna.get_all_study_names(storage)
+        raise SystemExit(
+            f"--trial-id {ns.trial_id}: no study {ns.study_name!r} in {ns.storage} (studies there: {names}); "
+            "give --storage and --study-name of the study the trial came from"
+        ) from error
     trials = {trial.number: trial for trial in study.trials}
     if ns.trial_id not in trials:
         raise SystemExit(

@@ -291,7 +291,7 @@ def test_sarsa_and_checkpoint_import_no_circle():
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)
 def test_tensorboard_runs_are_numbered_and_hold_the_logged_scalars(tmp_path, model_class):
-    pytest.importorskip("tensorboard")  # the `tensorboard` extra (also in `dev`)
+    pytest.importorskip("tensorboard")  # as SB3's test_tensorboard.py: only with the `tensorboard` extra
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     name = model_class.__name__
@@ -307,3 +307,10 @@ def test_tensorboard_runs_are_numbered_and_hold_the_logged_scalars(tmp_path, mod
     events.Reload()
     tags = set(events.Tags()["scalars"])
     assert {"rollout/ep_rew_mean", "rollout/exploration_rate", "train/learning_rate", "time/fps"} <= tags
+
+
+def test_tensorboard_comes_with_an_extra_of_sb3s_requirement():
+    tomllib = pytest.importorskip("tomllib")  # Python >= 3.11
+
+    extras = tomllib.loads((PACKAGE.parent / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    assert extras["tensorboard"] == ["tensorboard>=2.9.1"]  # the requirement of stable-baselines3[extra]

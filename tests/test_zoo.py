@@ -96,6 +96,11 @@ def test_users_hyperparams_survive_next_to_the_bridges_own(tmp_path, flag):
     assert parsed("--algo", "sarsa", "--env", ENV, "-optimize", "--storage", "x.log").storage == "x.log"
 
 
+def test_replaying_a_trial_of_a_study_that_is_not_there_says_which_studies_are(tmp_path):
+    with pytest.raises(SystemExit, match=rf"no study 'sarsa_{RUN}_400steps' in sqlite:///.*studies there: \[\]"):
+        parsed("--algo", "sarsa", "--env", ENV, "-f", str(tmp_path), "-n", "400", "--trial-id", "0")
+
+
 def test_joined_short_options_are_read_as_rl_zoo3_reads_them(tmp_path):
     ns = parsed("--algo", "sarsa", "--env", ENV, f"-f{tmp_path / 'logs2'}", "-optimize", "-n400")
     assert ns.log_folder == str(tmp_path / "logs2") and ns.n_timesteps == 400
@@ -352,3 +357,19 @@ def test_an_installed_wheel_finds_its_hyperparameter_files(tmp_path):
     )  # fmt: skip
     assert cli.returncode == 0, cli.stdout[-3000:] + cli.stderr[-3000:]
     assert (work / "run" / "model.zip").is_file()
+
+
+@pytest.mark.parametrize(("net", "tuned"), [("linear", {"n_bins"}), ("regular", {"n_hidden", "n_bins"}),
+                                            ("kwta", {"n_hidden", "k_ratio", "q", "n_bins"})])  # fmt: skip
+def test_sampler_tunes_the_entrys_network_and_keeps_its_other_policy_kwargs(net, tuned):
+    from sb3_kwta.hyperparams_opt import sample_sarsa_params
+
+    base = {"net": net, "low": [0.0, 0.0], "high": [1.0, 1.0], "shunt": 2.0, "k": 5}
+    trial = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0)).ask()
+    kwargs = sample_sarsa_params(trial, 0, 1, {}, policy_kwargs=base)
+    network_args = set(trial.params) & {"n_hidden", "k_ratio", "q", "n_bins"}
+    assert network_args == tuned
+    policy_kwargs = kwargs["policy_kwargs"]
+    assert policy_kwargs["net"] == net and policy_kwargs["low"] == [0.0, 0.0] and policy_kwargs["shunt"] == 2.0
+    assert ("k" in policy_kwargs) == (net != "kwta")  # a fixed k would override the tuned k_ratio
+    assert convert_sarsa_params(trial.params, base) == kwargs
