@@ -256,6 +256,7 @@ def _resume_state(model: SARSA, callbacks: list[BaseCallback], pending_episodes:
         "exploration_rate": model.exploration_rate,
         "exploration_schedule": model.exploration_schedule,
         "ep_abs_td_sum": getattr(model, "_ep_abs_td_sum", None),
+        "ep_td_sum": getattr(model, "_ep_td_sum", None),
         "ep_steps": getattr(model, "_ep_steps", None),
         "ep_td_error_buffer": getattr(model, "ep_td_error_buffer", None),
         "ep_info_buffer": model.ep_info_buffer,
@@ -383,6 +384,7 @@ def load_checkpoint(
     model.exploration_schedule = state["exploration_schedule"]
     if state["ep_abs_td_sum"] is not None:
         model._ep_abs_td_sum, model._ep_steps = state["ep_abs_td_sum"], state["ep_steps"]
+        model._ep_td_sum = state.get("ep_td_sum", np.zeros_like(state["ep_abs_td_sum"]))
         model.ep_td_error_buffer = state["ep_td_error_buffer"]
     model.ep_info_buffer, model.ep_success_buffer = state["ep_info_buffer"], state["ep_success_buffer"]
     model._episode_num = state["episode_num"]
@@ -526,6 +528,14 @@ class ResumableCheckpointCallback(CallbackList):
         self.path = Path(path)
         self.save_on_training_end = save_on_training_end
         self.n_saves = 0
+
+    #: With episode-level wrapped callbacks, SARSA's compiled engine calls this one at episode
+    #: ends and at every ``save_freq``-th call (:meth:`steps_to_next_call`).
+    episode_level = True
+
+    def steps_to_next_call(self) -> int:
+        """``on_step`` calls until the next checkpoint is due."""
+        return self.save_freq - self.n_calls % self.save_freq
 
     def state_dict(self) -> dict[str, Any]:
         return {"n_calls": self.n_calls, "num_timesteps": self.num_timesteps, "n_saves": self.n_saves}

@@ -8,14 +8,16 @@ above and all others below a common threshold by subtracting one bias per sample
 
 so winners end above ``sigmoid(-shunt)`` (0.269 for shunt = 1) and losers below.
 
-:func:`kwta` works on torch tensors (autograd, SB3's DQN); :func:`kwta_numpy` is the
-same arithmetic on float32 numpy arrays for SARSA's closed-form fast path.
+:func:`kwta` works on torch tensors (autograd, SB3's DQN); :func:`kwta_into` is the
+same arithmetic compiled (numba) on one float32 row, in place, for SARSA's closed-form
+update and its compiled engine; :func:`kwta_numpy` applies it to a batch.
 """
 
 from __future__ import annotations
 
 import numpy as np
 import torch as th
+from numba import njit
 from torch import nn
 
 
@@ -63,32 +65,128 @@ def kwta(
     return h
 
 
-def sigmoid_numpy(z: np.ndarray) -> np.ndarray:
-    """Logistic sigmoid in place, as ``(tanh(z / 2) + 1) / 2`` (no overflow for large |z|)."""
-    z *= 0.5
-    np.tanh(z, out=z)
-    z += 1.0
-    z *= 0.5
-    return z
+# Cephes' single-precision exp: exp(x) = 2^n exp(r), |r| <= ln(2)/2, a degree-6 polynomial
+# for exp(r), 2^n built from its bits. Within 2 ulp of exp, and unlike libm's expf it is
+# plain arithmetic, so the compiler vectorises the sigmoid of a whole layer.
+_LOG2E = np.float32(1.4426950408889634)
+_LN2_HI, _LN2_LO = np.float32(0.693359375), np.float32(-2.12194440e-4)
+_EXP_MAX = np.float32(87.0)  # exp(87) is a normal float32 far from overflow
+_P0, _P1, _P2 = np.float32(1.9875691500e-4), np.float32(1.3981999507e-3), np.float32(8.3334519073e-3)
+_P3, _P4, _P5 = np.float32(4.1665795894e-2), np.float32(1.6666665459e-1), np.float32(5.0000001201e-1)
+
+
+@njit(cache=True)
+def sigmoid_into(z: np.ndarray) -> None:
+    """Logistic sigmoid ``1 / (1 + exp(-z))`` of a float32 row, in place (compiled).
+
+    The exponent is clamped to [-87, 87], so no overflow and no subnormal results.
+    """
+    one = np.float32(1.0)
+    powers = np.empty(z.shape[0], dtype=np.int32)
+    for j in range(z.shape[0]):
+        x = min(max(-z[j], -_EXP_MAX), _EXP_MAX)
+        n = np.floor(x * _LOG2E + np.float32(0.5))
+        r = x - n * _LN2_HI - n * _LN2_LO
+        p = ((((_P0 * r + _P1) * r + _P2) * r + _P3) * r + _P4) * r + _P5
+        z[j] = p * r * r + r + one  # exp(r)
+        powers[j] = (np.int32(n) + np.int32(127)) << 23  # the bits of 2^n
+    scale = powers.view(np.float32)
+    for j in range(z.shape[0]):
+        z[j] = one / (one + z[j] * scale[j])
+
+
+@njit(cache=True)
+def _select(a: np.ndarray, p: int) -> np.float32:
+    """``a[p]`` of ``a`` in ascending order, reordering ``a`` so that ``a[p + 1:] >= a[p]`` (quickselect)."""
+    lo, hi = 0, a.shape[0] - 1
+    while lo < hi:
+        mid = (lo + hi) >> 1  # median of three as the pivot
+        if a[mid] < a[lo]:
+            a[mid], a[lo] = a[lo], a[mid]
+        if a[hi] < a[lo]:
+            a[hi], a[lo] = a[lo], a[hi]
+        if a[hi] < a[mid]:
+            a[hi], a[mid] = a[mid], a[hi]
+        pivot = a[mid]
+        i, j = lo, hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while pivot < a[j]:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if p <= j:
+            hi = j
+        elif p >= i:
+            lo = i
+        else:
+            break
+    return a[p]
+
+
+@njit(cache=True)
+def top_k_pair(eta: np.ndarray, k: int) -> tuple[np.float32, np.float32]:
+    """``(eta'_{k+1}, eta'_k)``: the (k+1)-th and k-th largest values of a row (exact).
+
+    A threshold from every 8th value keeps only the values likely to be among the top
+    ~1.5 (k + 1); quickselect then runs on those few. If fewer than k + 1 values pass the
+    threshold, it runs on all of them instead, so the result never depends on the sample.
+    """
+    n = eta.shape[0]
+    work = np.empty(n, dtype=eta.dtype)
+    m = n // 8
+    count = n
+    if m >= 64:
+        for j in range(m):
+            work[j] = eta[8 * j]
+        rank = min(int(1.5 * (k + 1) * m / n) + 8, m - 1)  # from the top of the sample
+        threshold = _select(work[:m], m - 1 - rank)
+        count = 0
+        for j in range(n):
+            work[count] = eta[j]
+            count += eta[j] >= threshold
+        if count < k + 1:
+            count = n
+    if count == n:
+        work[:] = eta
+    candidates = work[:count]
+    p = count - k - 1
+    eta_k1 = _select(candidates, p)
+    eta_k = candidates[p + 1]
+    for j in range(p + 2, count):
+        eta_k = min(eta_k, candidates[j])
+    return eta_k1, eta_k
+
+
+@njit(cache=True)
+def kwta_into(eta: np.ndarray, k: int, q: np.float32, shunt: np.float32, zero_losers: bool) -> None:
+    """:func:`kwta` of one float32 row of net inputs, in place (``eta`` becomes ``h``).
+
+    Algorithm 2 needs only the k-th and (k+1)-th largest net inputs (:func:`top_k_pair`,
+    a partial selection, not a sort). ``q`` and ``shunt`` are float32.
+    """
+    eta_k1, eta_k = top_k_pair(eta, k)
+    b = eta_k - q * (eta_k - eta_k1)
+    winners = eta > b
+    for j in range(eta.shape[0]):
+        eta[j] = eta[j] - b - shunt
+    sigmoid_into(eta)
+    if zero_losers:
+        for j in range(eta.shape[0]):
+            if not winners[j]:
+                eta[j] = 0.0
 
 
 def kwta_numpy(
     eta: np.ndarray, k: int, q: float = 0.25, shunt: float = 1.0, zero_losers: bool = False
 ) -> np.ndarray:
-    """:func:`kwta` for a numpy array of shape ``(batch, n_hidden)``.
-
-    Algorithm 2 needs only the k-th and (k+1)-th largest net inputs: one partial sort
-    (``np.partition``, O(n)) puts the (k+1)-th at index ``n - k - 1`` and the k larger
-    ones after it, so ``eta'_k`` is the smallest of those.
-    """
-    n = eta.shape[1]
-    top = np.partition(eta, n - k - 1, axis=1)
-    eta_k1, eta_k = top[:, n - k - 1 : n - k], top[:, n - k :].min(axis=1, keepdims=True)
-    b = eta_k - q * (eta_k - eta_k1)
-    h = sigmoid_numpy(eta - b - shunt)
-    if zero_losers:
-        h *= eta > b
-    return h
+    """:func:`kwta` for a float32 numpy array of shape ``(batch, n_hidden)``, in place (:func:`kwta_into`)."""
+    for row in eta:
+        kwta_into(row, k, np.float32(q), np.float32(shunt), zero_losers)
+    return eta
 
 
 def check_kwta_args(n_hidden: int, k: int, q: float) -> None:

@@ -27,6 +27,12 @@ def _ends_with_end_of_archive(path: Path) -> bool:
         return f.read(4) == b"PK\x05\x06"
 
 
+def _starts_like_a_zip(path: Path) -> bool:
+    """Whether the file begins with a zip local-file header (the cut-off start of an archive)."""
+    with open(path, "rb") as f:
+        return f.read(4) == b"PK\x03\x04"
+
+
 def check_model_file(path: str | os.PathLike) -> Path:
     """Raise a clear error unless ``path`` is a readable SB3 model zip; return it as a ``Path``.
 
@@ -42,21 +48,24 @@ def check_model_file(path: str | os.PathLike) -> Path:
         raise FileNotFoundError(f"no model file at {str(path)!r}")
     if not path.is_file():
         raise ValueError(f"{str(path)!r} is not a file (a model is one .zip file)")
+    truncated = ValueError(
+        f"{str(path)!r} is not a model file: truncated or damaged (the file does not end with a zip "
+        "end-of-archive record)"
+    )
     try:
         with zipfile.ZipFile(path) as archive:
             names = set(archive.namelist())
             bad = archive.testzip()
     except (zipfile.BadZipFile, EOFError, OSError) as e:
+        if _starts_like_a_zip(path) and not _ends_with_end_of_archive(path):
+            raise truncated from e
         raise ValueError(f"{str(path)!r} is not a model file: not a valid zip archive (truncated or damaged?): {e}") from e
     if bad is not None:
         raise ValueError(f"{str(path)!r} is damaged: the entry {bad!r} fails its CRC check")
     missing = {"data", POLICY_ENTRY} - names
     if missing and not _ends_with_end_of_archive(path):
         # zipfile found the end record of a zip inside the file (torch's .pth files are zips)
-        raise ValueError(
-            f"{str(path)!r} is not a model file: truncated or damaged (the file does not end with a zip "
-            "end-of-archive record)"
-        )
+        raise truncated
     if missing:
         raise ValueError(
             f"{str(path)!r} is a zip archive but not a saved model: it lacks {sorted(missing)} "
