@@ -154,6 +154,42 @@ def test_a_callback_that_stops_training_gets_no_rollout_end(model_class):
     assert events.count("start") == events.count("end") + 1
 
 
+class EpisodeEvents(BaseCallback):
+    """Records the rollout hooks and episode ends with the step count; episode-level, so the
+    compiled engine may run with it (``SARSA(engine=...)``)."""
+
+    episode_level = True
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.events: list[tuple[str, int]] = []
+
+    def _on_rollout_start(self) -> None:
+        self.events.append(("start", self.model.num_timesteps))
+
+    def _on_step(self) -> bool:
+        if self.locals["dones"].any():
+            self.events.append(("done", self.model.num_timesteps))
+        return True
+
+    def _on_rollout_end(self) -> None:
+        self.events.append(("end", self.model.num_timesteps))
+
+
+def test_both_engines_call_the_rollout_hooks_at_the_same_steps_and_leave_the_train_values():
+    events = {}
+    for engine in ("python", "compiled"):
+        model = SARSA("MlpPolicy", "sb3_kwta/PuddleWorld-v0", engine=engine, seed=0,
+                      policy_kwargs=dict(n_hidden=20, n_bins=5))  # fmt: skip
+        callback = EpisodeEvents()
+        model.learn(500, callback=callback)
+        assert model.engine_used == engine
+        assert model.logger.name_to_value["train/n_updates"] == model._n_updates == 500
+        events[engine] = callback.events
+    assert events["python"] == events["compiled"]
+    assert [e for e, _ in events["python"]].count("end") >= 3
+
+
 # --- 3. logger values --------------------------------------------------------------------
 
 
