@@ -9,14 +9,18 @@ Importing the package registers the environments ``sb3_kwta/PuddleWorld-v0``,
 policy name ``"KWTAPolicy"`` with SB3's ``DQN`` (so ``DQN("KWTAPolicy", env)`` works).
 """
 
-from gymnasium.envs.registration import register, registry
-from stable_baselines3 import DQN
+from sb3_kwta._numba_cache import drop_stale_caches
 
-from sb3_kwta.encoding import GaussianEncoder
-from sb3_kwta.envs import AcrobotEnv, MountainCarEnv, PuddleWorldEnv
-from sb3_kwta.kwta import KWTA, kwta
-from sb3_kwta.policies import KWTAExtractor, KWTAPolicy, LinearExtractor, RegularExtractor
-from sb3_kwta.sarsa import SARSA, DivergenceError, SpaceError
+drop_stale_caches()  # before any compiled function loads its cache
+
+from gymnasium.envs.registration import register, registry  # noqa: E402
+from stable_baselines3 import DQN  # noqa: E402
+
+from sb3_kwta.encoding import GaussianEncoder  # noqa: E402
+from sb3_kwta.envs import AcrobotEnv, MountainCarEnv, PuddleWorldEnv  # noqa: E402
+from sb3_kwta.kwta import KWTA, kwta  # noqa: E402
+from sb3_kwta.policies import KWTAExtractor, KWTAPolicy, LinearExtractor, RegularExtractor  # noqa: E402
+from sb3_kwta.sarsa import SARSA, DivergenceError, SpaceError  # noqa: E402
 
 __version__ = "0.1.0"
 

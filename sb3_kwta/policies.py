@@ -281,7 +281,7 @@ LINEAR_NET, REGULAR_NET, KWTA_NET = 0, 1, 2
 _NET_CODES = {"linear": LINEAR_NET, "regular": REGULAR_NET, "kwta": KWTA_NET}
 
 
-@njit(cache=True, fastmath={"reassoc", "nsz", "contract"}, inline="always")
+@njit(cache=True, fastmath={"reassoc", "nsz", "contract"})
 def _affine_row(w: np.ndarray, b: np.ndarray, i: int, x: np.ndarray) -> np.float32:
     """``(w x + b)[i]`` in float32 (``b`` of length 0: no bias). fastmath lets the dot product
     vectorise; every forward pass computes its net inputs with this one function."""
@@ -337,7 +337,7 @@ def _hidden_errors(w2, h, actions, steps):
     return hidden_err
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _update_hidden_row(w1, b1, j, hidden_err, x) -> None:
     """Row ``j`` of ``W1 += sum_r hidden_err[r] x[r]^T`` (and ``b1``)."""
     for r in range(hidden_err.shape[0]):

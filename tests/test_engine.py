@@ -248,3 +248,20 @@ def test_schedule_params_reads_sb3_schedules_and_nothing_else():
         0, 0.003, 0.003, 1.0)
     assert schedule_params(lambda progress: 0.1) is None
     json.dumps(schedule_params(LinearSchedule(0.1, 0.01, 0.5)))
+
+
+def test_stale_numba_caches_are_dropped_when_any_source_changes(tmp_path):
+    """numba checks a cache against its own file only; the engine inlines other modules' code."""
+    from sb3_kwta._numba_cache import drop_stale_caches
+
+    (tmp_path / "envs" / "__pycache__").mkdir(parents=True)
+    (tmp_path / "engine.py").write_text("x = 1\n")
+    (tmp_path / "envs" / "step.py").write_text("y = 1\n")
+    stamp = tmp_path / "__pycache__" / "stamp"
+    cached = tmp_path / "envs" / "__pycache__" / "step.run-3.py311.nbi"
+    cached.write_text("compiled")
+    assert drop_stale_caches(tmp_path, stamp) and not cached.exists()  # no stamp yet
+    cached.write_text("compiled")
+    assert not drop_stale_caches(tmp_path, stamp) and cached.exists()  # nothing changed
+    (tmp_path / "envs" / "step.py").write_text("y = 2\n")  # another module than the cached function's
+    assert drop_stale_caches(tmp_path, stamp) and not cached.exists()
