@@ -102,6 +102,9 @@ class ArrayVecEnv(DummyVecEnv):
     """
 
     env_class: type[gym.Env]
+    #: False until the state arrays exist: ``DummyVecEnv.__init__`` already asks the envs for
+    #: ``render_mode`` through :meth:`get_attr`, before them.
+    _arrays_ready = False
     task: int  #: task code of :func:`step_env`
     state_dim: int = 1  #: columns of :attr:`state`
     extra_info: tuple[str, ...] = ()  #: per-step info keys the single env adds (from ``hit_wall``)
@@ -120,6 +123,11 @@ class ArrayVecEnv(DummyVecEnv):
         self.cell = np.zeros(n, dtype=np.int64)
         self.params = np.zeros((n, 3))
         self.table = _NO_TABLE
+        # From here the arrays hold the state, and an env that was already reset (and stepped)
+        # is continued from where it is, as DummyVecEnv over that env would continue it
+        # (SARSA.load(..., env=env, force_reset=False)). _load reads only the env and the arrays.
+        self._arrays_ready = True
+        self._load_all()
 
     def engine_arrays(self) -> tuple:
         """``(task, state, cell, params, table)``: what :func:`step_env` steps, shared in place."""
@@ -220,12 +228,16 @@ class ArrayVecEnv(DummyVecEnv):
         return super().get_images()
 
     def _store_all(self) -> None:
+        if not self._arrays_ready:
+            return
         for i, env in enumerate(self.envs):
             if self._has_state(env):
                 self._store(i)
                 env._elapsed_steps = int(self.elapsed_steps[i])
 
     def _load_all(self) -> None:
+        if not self._arrays_ready:
+            return
         for i, env in enumerate(self.envs):
             if self._has_state(env):
                 self._load(i)
