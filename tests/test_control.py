@@ -160,3 +160,21 @@ def test_a_paused_and_resumed_run_ends_where_the_uninterrupted_run_ends(tmp_path
 
     np.testing.assert_array_equal(load_model(tmp_path / "whole").policy.head.weight.detach().numpy(),
                                   load_model(tmp_path / "staged").policy.head.weight.detach().numpy())
+
+
+def test_both_engines_step_the_authors_range_alike():
+    """The compiled engine reads the range from the VecEnv's params (the one definition of the
+    dynamics), so it gives the Python loop's run on [-1.5, 0.6] with grid starts too."""
+    def run(engine):
+        env = make_vec_env(MC, n_envs=2, seed=4, env_kwargs=dict(max_steps=200, min_position=-1.5, max_position=0.6,
+                                                                 start="grid"))
+        model = SARSA("KWTAPolicy", env, learning_rate=1e-3, seed=4, engine=engine, carry_forward=True,
+                      policy_kwargs=dict(net="kwta", n_hidden=30, n_bins=8, bias=False))
+        model.learn(3000, callback=[AuthorsAdaptiveRates(warmup=1)])
+        assert model.engine_used == engine
+        return model.policy.head.weight.detach().numpy().copy(), env.state.copy()
+
+    (w_python, s_python), (w_compiled, s_compiled) = run("python"), run("compiled")
+    np.testing.assert_array_equal(w_python, w_compiled)
+    np.testing.assert_array_equal(s_python, s_compiled)
+    assert (s_compiled[:, 0] >= -1.5).all()

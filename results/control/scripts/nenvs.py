@@ -40,7 +40,10 @@ for seed in a.seeds:
                                         mountain_car_test_starts(a.n_starts - 1), eval_every_episodes=100, grid_size=41)
         t0, c0 = time.perf_counter(), time.process_time()
         model.learn(a.steps, callback=[MountainCarEpsilon(), test])
+        if not test.results:  # fewer than 100 episodes in the budget: test once at the end
+            test.run_test_phase()
         df = pd.DataFrame(test.results)
+        df["total_episodes"] = test.n_episodes
         df["n_envs"], df["alpha"], df["seed"], df["net"] = n_envs, alpha, seed, a.net
         df["run_wall_s"], df["run_cpu_s"], df["engine"] = time.perf_counter() - t0, time.process_time() - c0, model.engine_used
         df.to_csv(path, index=False)
