@@ -36,14 +36,18 @@ __all__ = [
     "PAPER_EPSILON",
     "PAPER_STOPPING",
     "AcrobotEpsilon",
+    "AuthorsAdaptiveRates",
     "EpisodeStatsCallback",
     "EpsilonScheduleCallback",
     "FrozenTestCallback",
+    "GreedyStartsTestCallback",
     "MountainCarEpsilon",
     "PuddleWorldEpsilon",
     "StopOnConvergence",
+    "mountain_car_test_starts",
     "one_step_td_error",
     "set_exploration_rate",
+    "set_learning_rate",
 ]
 
 
@@ -60,6 +64,20 @@ def set_exploration_rate(model: Any, epsilon: float) -> None:
     """
     model.exploration_rate = float(epsilon)
     model.exploration_schedule = ConstantSchedule(float(epsilon))
+
+
+def set_learning_rate(model: Any, alpha: float) -> None:
+    """
+    Set the model's learning rate alpha from now on (at an episode's end).
+
+    SARSA reads ``model.lr_schedule`` at every step (its compiled engine at every stretch),
+    so a constant schedule makes ``alpha`` the step size of the next update.
+
+    :param model: an SB3 algorithm with ``lr_schedule``
+    :param alpha: the new learning rate
+    """
+    model.learning_rate = float(alpha)
+    model.lr_schedule = ConstantSchedule(float(alpha))
 
 
 def one_step_td_error(
@@ -653,20 +671,6 @@ class FrozenTestCallback(EpisodeStatsCallback):
 
 
 # ------------------------------------------------------------ mountain car and acrobot
-def set_learning_rate(model: Any, alpha: float) -> None:
-    """
-    Set the model's learning rate alpha from now on (at an episode's end).
-
-    SARSA reads ``model.lr_schedule`` at every step (its compiled engine at every stretch),
-    so a constant schedule makes ``alpha`` the step size of the next update.
-
-    :param model: an SB3 algorithm with ``lr_schedule``
-    :param alpha: the new learning rate
-    """
-    model.learning_rate = float(alpha)
-    model.lr_schedule = ConstantSchedule(float(alpha))
-
-
 class AuthorsAdaptiveRates(EpisodeStatsCallback):
     """
     The authors' code's rule for epsilon and alpha (repository ``root-master/td-sparse``,
