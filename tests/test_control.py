@@ -178,3 +178,15 @@ def test_both_engines_step_the_authors_range_alike():
     np.testing.assert_array_equal(w_python, w_compiled)
     np.testing.assert_array_equal(s_python, s_compiled)
     assert (s_compiled[:, 0] >= -1.5).all()
+
+
+def test_dqn_runs_are_tested_every_n_steps(tmp_path):
+    c = resolve_config("dqn", "mountain_car", "mlp", seed=0, n_timesteps=1200, eval_every=100,
+                       hyperparams={"env_kwargs": "dict(max_steps=200)", "learning_starts": 100,
+                                    "policy_kwargs": "dict(net_arch=[16])"})
+    c["test"] = {"starts": mountain_car_test_starts(3).tolist(), "grid_size": 4, "every_steps": 500}
+    summary = train_run(c, tmp_path / "dqn")
+    assert summary["status"] == "ok"
+    test = pd.read_csv(tmp_path / "dqn" / "test.csv")
+    assert test["timesteps"].tolist() == [500, 1000]
+    assert {"test_steps", "value_rmse", "policy_change"} <= set(test.columns)

@@ -136,7 +136,7 @@ def main():
     print("engine", model.engine_used)
     df = pd.DataFrame(probe.rows)
     for k, v in vars(a).items():
-        df[k] = v
+        df[f"arg_{k}"] = v  # "alpha" above is the probe's current alpha; the argument is its start
     df["engine"] = model.engine_used
     df.to_csv(a.out, index=False)
     if a.save:

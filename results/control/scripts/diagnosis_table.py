@@ -16,7 +16,9 @@ frames = [pd.read_csv(p).assign(run=p.stem) for p in sorted(folder.glob("*.csv")
 df = pd.concat(frames)
 cols = ["run", "episode", "timesteps", "epsilon", "alpha", "max_Q", "mean_maxQ", "frac_Q_above_0", "frac_forward",
         "eff_step_mean", "reach_mean", "train_steps_mean100", "train_success100"]
-rows = df[df["episode"].isin([200, 700, 1500])][cols]
+if "arg_alpha_overwritten" in df:  # a run made before diagnose_mountain_car.py kept the probe's alpha
+    df["alpha"] = df["alpha"].fillna(float("nan"))
+rows = df[df["episode"].isin([200, 700, 1000, 1500])][cols]
 fmt = {c: "{:.3g}" for c in cols[3:]}
 lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
 for r in rows.itertuples(index=False):
