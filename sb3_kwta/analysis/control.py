@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_kwta.analysis.study import SARSA_AGENTS, Budget, RunSpec, TaskBudget, plan, run_one
+from sb3_kwta.analysis.study import BUDGETS, SARSA_AGENTS, Budget, RunSpec, TaskBudget, plan, run_one
 from sb3_kwta.callbacks import mountain_car_test_starts
 
 AUTHORS_AGENTS = ("sarsa-regular-authors", "sarsa-kwta-authors")
@@ -106,6 +106,9 @@ CONTROL_BUDGET = Budget(
         ("acrobot", DQN_LONG, None),
     ],
 )
+
+
+BUDGETS[CONTROL_BUDGET.name] = CONTROL_BUDGET  # also when this module is imported first
 
 
 def run_state(spec: RunSpec, out: Path) -> tuple[bool, int]:

@@ -491,6 +491,11 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
 
 
 def _register_control_budget() -> None:
+    import sys
+
+    control = sys.modules.get("sb3_kwta.analysis.control")
+    if control is not None and not hasattr(control, "CONTROL_BUDGET"):
+        return  # the control module is importing this one; it registers its budget itself
     from sb3_kwta.analysis.control import CONTROL_BUDGET
 
     BUDGETS[CONTROL_BUDGET.name] = CONTROL_BUDGET
