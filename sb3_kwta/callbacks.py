@@ -5,7 +5,8 @@ training on a convergence rule, and test the frozen greedy policy every 1000
 training episodes. Each of these is one callback here:
 
 - :class:`PuddleWorldEpsilon`, :class:`MountainCarEpsilon`, :class:`AcrobotEpsilon`:
-  the three epsilon schedules;
+  the three epsilon schedules; :class:`AuthorsPuddleWorldEpsilon`: the rule of the
+  authors' 2015 Matlab code for puddle world, which differs from the paper's text;
 - :class:`StopOnConvergence`: "until the average absolute value of delta was below
   ... and the goal location was consistently reached, or a maximum of ... episodes";
 - :class:`FrozenTestCallback`: "no changes to the weights and no exploration during
@@ -36,6 +37,7 @@ __all__ = [
     "PAPER_EPSILON",
     "PAPER_STOPPING",
     "AcrobotEpsilon",
+    "AuthorsPuddleWorldEpsilon",
     "EpisodeStatsCallback",
     "EpsilonScheduleCallback",
     "FrozenTestCallback",
@@ -307,9 +309,11 @@ class PuddleWorldEpsilon(EpsilonScheduleCallback):
     - the episode whose mean ``|delta|`` first falls below ``td_threshold`` already
       decays epsilon if it reached the goal (``decay_on_crossing_episode=True``).
 
-    The authors' Matlab code differs: it multiplies by 0.999 only in episodes that
-    themselves have ``|mean delta| < 0.2`` and reach the goal (and only after episode
-    500), multiplies by 1.01 otherwise, and bounds epsilon to ``[0.001, 0.1]``.
+    The authors' Matlab code differs (:class:`AuthorsPuddleWorldEpsilon`): after episode
+    500 it multiplies by 0.999 when the running mean of the *signed* delta over all
+    training steps so far is below 0.2 in magnitude and the episode reached the goal,
+    by 1.01 otherwise, and bounds epsilon to ``[0.001, 0.1]``. ``floor=0.001`` gives the
+    paper's rule with the code's lower bound (the ablation's ``epsilon_floor``).
 
     :param initial_epsilon: epsilon before the decay phase (paper: 0.1)
     :param td_threshold: mean ``|delta|`` of an episode that starts the decay phase (paper: 0.2)
@@ -342,6 +346,113 @@ class PuddleWorldEpsilon(EpsilonScheduleCallback):
                 print(f"PuddleWorldEpsilon: decay phase starts at episode {self.n_episodes}")
         if self.decay_started and reached_goal and (self.decay_on_crossing_episode or not crossing):
             self._decay_epsilon()
+
+
+class AuthorsPuddleWorldEpsilon(EpsilonScheduleCallback):
+    """
+    Puddle world, the epsilon rule of the authors' 2015 Matlab code
+    (``sarsa_gridworld_kwta.m`` at commit ``a70aebe`` of ``root-master/td-sparse``), not
+    the paper's text (:class:`PuddleWorldEpsilon` is the paper's and the default).
+
+    At the end of every episode (``n`` = episodes so far, this one included)::
+
+        m = (sum of delta over all training steps so far) / (number of those steps)
+        if n > start_after and |m| < td_threshold and the episode reached the goal:
+            epsilon = clip(epsilon * decay,  floor, ceiling)
+        else:
+            epsilon = clip(epsilon * growth, floor, ceiling)
+
+    ``m`` is *signed* and never reset: the code appends every step's delta to one list
+    that is created once before the first episode, and its "mean delta of the episode" is
+    the mean of that list. Unlike the paper's rule the decay is not permanent: a failed
+    episode, or one after the running mean drifted out of the band, raises epsilon by 1 %
+    (up to the ceiling), so epsilon stays 0.1 until episode ``start_after``.
+
+    Differences from the code that remain: the code leaves out of its list the delta of
+    the step that reaches the goal (``r - q(s, a)``); here every step counts, because the
+    learn loop reports one mean per episode (one step of each successful episode).
+
+    The per-episode signed mean is read from ``infos[i]["td_error_signed"]`` when the
+    learn loop provides it, otherwise it is summed from ``locals["td_errors"]`` per step
+    (:meth:`_step_td_errors`).
+
+    :param initial_epsilon: epsilon at the start (code: 0.1)
+    :param td_threshold: bound on ``|m|`` for a decay (code: 0.2)
+    :param decay: factor of a decay episode (code: 0.999)
+    :param growth: factor of every other episode (code: 1.01)
+    :param floor: lower bound of epsilon (code: 0.001)
+    :param ceiling: upper bound of epsilon (code: 0.1)
+    :param start_after: episodes before any decay (code: 500; "ei > 500")
+    :param verbose: verbosity level
+    """
+
+    def __init__(
+        self,
+        initial_epsilon: float = 0.1,
+        td_threshold: float = 0.2,
+        decay: float = 0.999,
+        growth: float = 1.01,
+        floor: float = 0.001,
+        ceiling: float = 0.1,
+        start_after: int = 500,
+        verbose: int = 0,
+    ):
+        for name, value in (("initial_epsilon", initial_epsilon), ("floor", floor), ("ceiling", ceiling)):
+            if not 0.0 <= value <= 1.0:
+                raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
+        if floor > ceiling:
+            raise ValueError(f"floor must be <= ceiling, got floor={floor!r}, ceiling={ceiling!r}")
+        if not 0.0 < decay <= 1.0:
+            raise ValueError(f"decay must lie in (0, 1], got {decay!r}")
+        if not growth >= 1.0:
+            raise ValueError(f"growth must be >= 1, got {growth!r}")
+        if not td_threshold > 0.0:
+            raise ValueError(f"td_threshold must be > 0, got {td_threshold!r}")
+        if isinstance(start_after, bool) or not isinstance(start_after, (int, np.integer)) or start_after < 0:
+            raise ValueError(f"start_after must be an integer >= 0, got {start_after!r}")
+        super().__init__(initial_epsilon=initial_epsilon, decay=decay, floor=floor, verbose=verbose)
+        self.epsilon = min(max(initial_epsilon, floor), ceiling)
+        self.td_threshold = td_threshold
+        self.growth = growth
+        self.ceiling = ceiling
+        self.start_after = int(start_after)
+        self.signed_td_sum = 0.0  #: sum of delta over all training steps so far
+        self.n_td_steps = 0  #: number of those steps
+        self.n_decays = 0
+        self._episode_signed_sum: np.ndarray | None = None
+
+    @property
+    def running_mean_td(self) -> float:
+        """The code's "mean delta": signed mean over all training steps so far (NaN before any)."""
+        return self.signed_td_sum / self.n_td_steps if self.n_td_steps else float("nan")
+
+    def _step_td_errors(self) -> np.ndarray:
+        # Fallback while the learn loop does not report infos["td_error_signed"]: sum the
+        # signed per-step errors here (the base class takes their absolute values).
+        td_errors = super()._step_td_errors()
+        if not getattr(self, "episode_level", False):
+            if self._episode_signed_sum is None or len(self._episode_signed_sum) != len(td_errors):
+                self._episode_signed_sum = np.zeros(len(td_errors))
+            self._episode_signed_sum += td_errors
+        return td_errors
+
+    def _episode_signed_mean(self, env_index: int, length: int) -> float:
+        info = self.locals["infos"][env_index]
+        if "td_error_signed" in info:
+            return float(info["td_error_signed"])
+        assert self._episode_signed_sum is not None, "no td_error_signed in infos and no per-step td_errors"
+        total = float(self._episode_signed_sum[env_index])
+        self._episode_signed_sum[env_index] = 0.0
+        return total / length
+
+    def _on_episode_end(self, env_index: int, mean_abs_td: float, reached_goal: bool, length: int) -> None:
+        self.signed_td_sum += self._episode_signed_mean(env_index, length) * length
+        self.n_td_steps += int(length)
+        decays = self.n_episodes > self.start_after and abs(self.running_mean_td) < self.td_threshold and reached_goal
+        factor = self.decay if decays else self.growth
+        self.n_decays += int(decays)
+        self.epsilon = min(max(self.epsilon * factor, self.floor), self.ceiling)
+        set_exploration_rate(self.model, self.epsilon)
 
 
 class MountainCarEpsilon(EpsilonScheduleCallback):

@@ -21,6 +21,7 @@ from sb3_kwta.callbacks import (
     PAPER_EPSILON,
     PAPER_STOPPING,
     AcrobotEpsilon,
+    AuthorsPuddleWorldEpsilon,
     EpisodeStatsCallback,
     FrozenTestCallback,
     MountainCarEpsilon,
@@ -414,3 +415,98 @@ def test_paper_callbacks_run_together_with_sarsa_on_two_puddle_world_envs():
     assert model.exploration_rate == schedule.epsilon
     assert schedule.epsilon == pytest.approx(0.1 * 0.999 ** sum(model.ep_success_buffer))
     assert len(tester.results) == 2 * (tester.n_episodes // 4)
+
+
+# --- AuthorsPuddleWorldEpsilon (the authors' Matlab rule) -----------------------------
+
+
+def scripted_episode(callback, model, deltas, success: bool, info_extra: dict | None = None) -> bool:
+    """One single-env episode whose per-step TD errors are ``deltas`` (signed)."""
+    for t, delta in enumerate(deltas):
+        done = t == len(deltas) - 1
+        info = {"is_success": success, **(info_extra or {})} if done else {}
+        keep_going = step(callback, model, [done], [info], [delta])
+    return keep_going
+
+
+def test_authors_epsilon_uses_the_signed_running_mean_over_all_steps_so_far():
+    schedule = AuthorsPuddleWorldEpsilon(start_after=1)
+    model = start(schedule)
+    # n=1: not after episode 1 -> x1.01, clipped to the ceiling 0.1
+    scripted_episode(schedule, model, [-1.0, -0.5], success=True)
+    assert model.exploration_rate == 0.1
+    # n=2: m = (-1.5 + 0.6) / 4 = -0.225, |m| >= 0.2 -> x1.01 -> 0.1
+    scripted_episode(schedule, model, [0.3, 0.3], success=True)
+    assert schedule.running_mean_td == pytest.approx(-0.225)
+    assert model.exploration_rate == 0.1
+    # n=3: m = (-0.9 + 0.8) / 5 = -0.02 -> x0.999, although this episode's mean |delta| is 0.8
+    scripted_episode(schedule, model, [0.8], success=True)
+    assert schedule.running_mean_td == pytest.approx(-0.02)
+    assert model.exploration_rate == pytest.approx(0.0999)
+    # n=4: goal missed -> x1.01: 0.0999 * 1.01 = 0.100899, clipped to 0.1
+    scripted_episode(schedule, model, [0.0], success=False)
+    assert model.exploration_rate == 0.1
+    # n=5: m = -0.1 / 7 -> x0.999
+    scripted_episode(schedule, model, [0.0], success=True)
+    assert schedule.running_mean_td == pytest.approx(-0.1 / 7)
+    assert model.exploration_rate == pytest.approx(0.0999)
+    assert schedule.n_decays == 2
+
+
+def test_authors_epsilon_never_decays_until_after_episode_500():
+    schedule = AuthorsPuddleWorldEpsilon()
+    model = start(schedule)
+    for _ in range(500):
+        scripted_episode(schedule, model, [0.0], success=True)
+    assert model.exploration_rate == 0.1 and schedule.n_decays == 0
+    scripted_episode(schedule, model, [0.0], success=True)  # episode 501
+    assert model.exploration_rate == pytest.approx(0.0999)
+
+
+def test_authors_epsilon_rises_by_1_percent_per_failure_up_to_0_1():
+    schedule = AuthorsPuddleWorldEpsilon(start_after=0)
+    model = start(schedule)
+    for _ in range(20):
+        scripted_episode(schedule, model, [0.0], success=True)
+    assert model.exploration_rate == pytest.approx(0.1 * 0.999**20)  # 0.09802
+    scripted_episode(schedule, model, [0.0], success=False)
+    assert model.exploration_rate == pytest.approx(0.1 * 0.999**20 * 1.01)  # 0.09900
+    scripted_episode(schedule, model, [0.0], success=False)
+    assert model.exploration_rate == 0.1  # 0.09999 * 1.01 > 0.1: clipped
+
+
+def test_authors_epsilon_is_bounded_below_by_0_001():
+    schedule = AuthorsPuddleWorldEpsilon(start_after=0)
+    model = start(schedule)
+    # 0.1 * 0.999**5000 = 6.7e-4 < 0.001
+    for _ in range(5000):
+        scripted_episode(schedule, model, [0.0], success=True)
+    assert model.exploration_rate == 0.001
+
+
+def test_authors_epsilon_reads_the_signed_episode_mean_from_infos_when_given():
+    schedule = AuthorsPuddleWorldEpsilon(start_after=0)
+    model = start(schedule)
+    # per-step errors say mean +0.5 (no decay); infos say -0.1 over 2 steps (decay)
+    scripted_episode(schedule, model, [0.5, 0.5], success=True, info_extra={"td_error_signed": -0.1})
+    assert schedule.signed_td_sum == pytest.approx(-0.2) and schedule.n_td_steps == 2
+    assert model.exploration_rate == pytest.approx(0.0999)
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [({"floor": 0.2, "ceiling": 0.1}, "floor"), ({"decay": 1.5}, "decay"), ({"growth": 0.9}, "growth"),
+     ({"start_after": -1}, "start_after"), ({"ceiling": 2.0}, "ceiling"), ({"td_threshold": 0.0}, "td_threshold")],
+)
+def test_authors_epsilon_rejects_bad_arguments_naming_them(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        AuthorsPuddleWorldEpsilon(**kwargs)
+
+
+def test_paper_puddle_world_epsilon_with_a_floor_stops_at_it():
+    schedule = PuddleWorldEpsilon(floor=0.001)
+    model = start(schedule)
+    # decay starts at the first episode (|delta| 0.1 < 0.2); 0.1 * 0.999**4700 = 9.1e-4 < 0.001
+    for _ in range(4700):
+        episode(schedule, model, mean_abs_td=0.1, success=True, length=1)
+    assert model.exploration_rate == 0.001
