@@ -472,7 +472,9 @@ def test_authors_epsilon_rises_by_1_percent_per_failure_up_to_0_1():
     scripted_episode(schedule, model, [0.0], success=False)
     assert model.exploration_rate == pytest.approx(0.1 * 0.999**20 * 1.01)  # 0.09900
     scripted_episode(schedule, model, [0.0], success=False)
-    assert model.exploration_rate == 0.1  # 0.09999 * 1.01 > 0.1: clipped
+    assert model.exploration_rate == pytest.approx(0.1 * 0.999**20 * 1.01**2)  # 0.099989
+    scripted_episode(schedule, model, [0.0], success=False)
+    assert model.exploration_rate == 0.1  # 0.099989 * 1.01 > 0.1: clipped
 
 
 def test_authors_epsilon_is_bounded_below_by_0_001():
