@@ -11,8 +11,13 @@ from sb3_kwta.analysis.evaluation import (
     compare_mountain_car_values,
     evaluate_frozen,
     evaluate_puddle_world,
+    TabularReference,
+    authors_puddle_cells,
+    authors_rollouts,
+    authors_scoring,
     optimal_puddle_agent,
     puddle_world_starts,
+    tabular_sarsa_reference,
 )
 from sb3_kwta.analysis.mountain_car_optimum import mountain_car_optimum, mountain_car_step
 from sb3_kwta.analysis.optimum import puddle_world_optimum
@@ -117,3 +122,74 @@ def test_value_comparison_reports_errors_on_the_grid():
     result = compare_mountain_car_values(model, opt)
     assert result["learned"].shape == opt.V.shape
     assert result["value_rmse"] > 10.0  # an untrained net is far from V* (values near 0)
+
+
+# --- the authors' scoring (plotPath2Goal.m / Results_4_26_2015.m) ---------------------
+
+
+def always(action: int):
+    return lambda obs: np.full(len(obs), action)
+
+
+def test_authors_puddle_cells_count_edges_as_puddle_73_cells():
+    cells = authors_puddle_cells()
+    assert cells.sum() == 73
+    env = PuddleWorldEnv()
+    # (0.3, 0.6) lies exactly on the horizontal capsule's edge: puddle to the code, not to the env
+    assert cells[6, 12] and not env.is_in_puddle(0.3, 0.6)
+    assert not cells[20, 20]
+
+
+def test_authors_goal_test_misses_an_arrival_from_below_and_counts_the_next_move():
+    out = authors_rollouts(always(0))  # North
+    # from (1, 0.9): (1, 0.95) -1; (1, 1) from below: missed, -1; North at (1, 1): x stays 1, "reached", 0
+    assert out["reached"][20, 18] and out["moves"][20, 18] == 3
+    assert out["discounted_return"][20, 18] == pytest.approx(-1 - 0.99)
+    correct = authors_rollouts(always(0), goal_test="correct")
+    assert correct["moves"][20, 18] == 2
+    assert correct["discounted_return"][20, 18] == pytest.approx(-1.0)
+
+
+def test_authors_goal_test_sees_an_arrival_from_the_left():
+    out = authors_rollouts(always(2))  # East, from (0.9, 1): (0.95, 1) -1, then (1, 1) with old y = 1
+    assert out["reached"][18, 20] and out["moves"][18, 20] == 2
+    assert out["discounted_return"][18, 20] == pytest.approx(-1.0)
+
+
+def test_authors_episode_is_capped_at_83_moves_with_discounted_returns():
+    out = authors_rollouts(always(0))  # North from (0, 0): 20 moves of -1, then 63 wall bumps of -2
+    assert not out["reached"][0, 0] and out["moves"][0, 0] == 83
+    g = 0.99
+    expected = -(1 - g**20) / (1 - g) - 2 * g**20 * (1 - g**63) / (1 - g)
+    assert out["discounted_return"][0, 0] == pytest.approx(expected)
+
+
+def test_authors_mse_averages_over_all_441_cells_with_0_for_failed_and_puddle_starts():
+    reference = TabularReference(Q=np.tile([0.0, 0.0, 1.0, 0.0], (441, 1)), episodes=0, converged=False, seed=0,
+                                 epsilon=0.1)  # always East
+    result = authors_scoring(always(0), reference=reference)  # agent: always North
+    cells = result["authors_cells"]
+    assert result["authors_n_starts"] == 368 and len(cells) == 441
+    # always North reaches only from the column x = 1 (21 starts, the goal cell included)
+    assert cells["reached"].sum() == 21 and result["authors_success_rate"] == pytest.approx(21 / 368)
+    err = np.where(cells["reached"], cells["discounted_return"] - cells["reference_discounted_return"], 0.0)
+    assert result["authors_mse"] == pytest.approx(np.sum(err**2) / 441)
+    # at (1, 0.9): the agent scores -1.99 (test above); East bumps into the wall at x = 1 for 83 moves
+    row = cells.set_index(["i", "j"]).loc[(20, 18)]
+    assert row["discounted_return"] == pytest.approx(-1.99)
+    assert row["reference_discounted_return"] == pytest.approx(-2 * (1 - 0.99**83) / (1 - 0.99))
+    assert result["authors_mse"] > 0
+
+
+def test_tabular_sarsa_reference_learns_a_policy_that_reaches_the_goal_from_every_start():
+    reference = tabular_sarsa_reference(seed=0)
+    out = authors_rollouts(reference.policy(PuddleWorldEnv()))
+    assert out["reached"][out["start"]].all()
+    assert reference.episodes == 44_099  # the code's `while ei < 100 * 441` cap (no convergence)
+
+
+def test_authors_scoring_rejects_other_tasks_and_goal_tests():
+    with pytest.raises(ValueError, match="layout"):
+        authors_puddle_cells(PuddleWorldEnv(layout="sutton1996"))
+    with pytest.raises(ValueError, match="goal_test"):
+        authors_rollouts(always(0), goal_test="exact")
