@@ -1,0 +1,151 @@
+"""The mechanism the paper argues for, measured on trained puddle-world networks.
+
+Rafati & Noelle argue that kWTA helps because its sparse, local code lets one SARSA
+update at a state change the values of *distant* states little ("less interference").
+Two measures of a trained network, over the 441 grid states:
+
+- :func:`interference`: apply one SARSA update at state ``s`` (the greedy action, a TD
+  error ``delta``, the network's own update rule with the model's learning rate), and
+  measure the change of the greedy value ``V(s') = max_a Q(s', a)`` at every other grid
+  state: ``|dV(s')| / |dV(s)|``, against the distance ``|s - s'|``. The weights are restored
+  after each update, so every state is probed on the same trained network.
+- :func:`locality`: which hidden units are among the ``k`` most active (the kWTA winners
+  for kWTA; the same count for Regular and Linear) at each state: the fraction of those
+  units two states share against their distance, and how many units are among them in
+  more than half of all states (a local code has none; a code dominated by a fixed set of
+  units has about ``k``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import pandas as pd
+import torch as th
+
+from sb3_kwta.envs.puddle_world import PuddleWorldEnv
+
+#: Distance bins of the interference and locality curves (grid steps are 0.05; the
+#: largest distance on the unit square is sqrt(2)).
+DISTANCE_EDGES = np.array([0.0, 0.051, 0.101, 0.151, 0.251, 0.401, 0.601, 0.801, 1.001, 1.5])
+#: Pairs at most this far apart are "neighbours" in the scalar summaries, at least
+#: :data:`FAR` apart "far".
+NEAR, FAR = 0.051, 0.6
+
+
+def _grid(env_kwargs: dict[str, Any] | None) -> tuple[PuddleWorldEnv, np.ndarray, np.ndarray]:
+    env = PuddleWorldEnv(**dict(env_kwargs or {}))
+    positions = env.grid_positions()
+    dist = np.linalg.norm(positions[:, None, :] - positions[None, :, :], axis=-1)
+    return env, positions, dist
+
+
+def _binned(values: np.ndarray, dist: np.ndarray, name: str) -> pd.DataFrame:
+    which = np.digitize(dist, DISTANCE_EDGES) - 1
+    rows = []
+    for b in range(len(DISTANCE_EDGES) - 1):
+        mask = which == b
+        if mask.any():
+            rows.append({"distance": float(dist[mask].mean()), "bin_low": float(DISTANCE_EDGES[b]),
+                         "bin_high": float(DISTANCE_EDGES[b + 1]), name: float(values[mask].mean()),
+                         "pairs": int(mask.sum())})
+    return pd.DataFrame(rows)
+
+
+def interference_matrix(model: Any, obs: np.ndarray, delta: float = 1.0, learning_rate: float | None = None) -> np.ndarray:
+    """``R[s, s'] = |dV(s')| / |dV(s)|`` after one SARSA update at ``obs[s]`` (see :func:`interference`).
+
+    :return: ``(n, n)`` array; a row is NaN when the update leaves ``V(s)`` unchanged
+    """
+    policy = model.policy
+    lr = float(model.lr_schedule(1.0) if learning_rate is None else learning_rate)
+    net = policy.closed_form_net()
+    obs = np.asarray(obs, dtype=np.float32)
+    saved = {k: v.detach().clone() for k, v in policy.state_dict().items()}
+    v0 = net.q_values_with_cache(obs)[0].max(axis=1).astype(np.float64)
+    n = len(obs)
+    ratios = np.full((n, n), np.nan)
+    try:
+        for s in range(n):
+            q_s, cache = net.q_values_with_cache(obs[s : s + 1])
+            action = np.array([int(q_s[0].argmax())])
+            net.td_update(cache, action, np.array([lr * delta], dtype=np.float32))
+            dv = np.abs(net.q_values_with_cache(obs)[0].max(axis=1) - v0)
+            with th.no_grad():
+                policy.load_state_dict(saved)  # copies in place: the numpy views stay valid
+            if dv[s] > 0:
+                ratios[s] = dv / dv[s]
+    finally:
+        with th.no_grad():
+            policy.load_state_dict(saved)
+    return ratios
+
+
+def interference(
+    model: Any, env_kwargs: dict[str, Any] | None = None, delta: float = 1.0, learning_rate: float | None = None
+) -> tuple[pd.DataFrame, dict[str, float]]:
+    """How much one SARSA update at ``s`` changes ``V(s') = max_a Q(s', a)`` elsewhere.
+
+    For every grid state ``s``: ``a`` = the greedy action at ``s``; one update
+    ``w += alpha * delta * grad q(s, a)`` with the policy's closed-form rule (the one
+    training uses: kWTA bias constant, losers' gradient per ``zero_losers``); ``dV`` at all
+    441 states; the weights restored. States whose ``V(s)`` does not move are skipped.
+
+    :param model: a trained ``SARSA`` model with a :class:`~sb3_kwta.policies.KWTAPolicy`
+    :param env_kwargs: the task's arguments (the grid)
+    :param delta: the TD error of the probe update (its sign and size cancel to first order)
+    :param learning_rate: alpha (default: the model's, 0.005 in the paper)
+    :return: per distance bin the mean ratio ``|dV(s')| / |dV(s)|`` (column ``ratio``), and a
+        summary: ``interference_near`` (neighbours, |s - s'| = 0.05), ``interference_far``
+        (|s - s'| >= 0.6), ``interference_mean`` (all pairs s' != s)
+    """
+    env, positions, dist = _grid(env_kwargs)
+    ratios = interference_matrix(model, positions, delta, learning_rate)
+    n = len(positions)
+    off = ~np.eye(n, dtype=bool) & np.isfinite(ratios)
+    table = _binned(ratios[off], dist[off], "ratio")
+    summary = {
+        "interference_near": float(ratios[off & (dist <= NEAR)].mean()),
+        "interference_far": float(ratios[off & (dist >= FAR)].mean()),
+        "interference_mean": float(ratios[off].mean()),
+    }
+    return table, summary
+
+
+def hidden_activity(model: Any, obs: np.ndarray) -> np.ndarray:
+    """What the Q head sees at each observation: the hidden layer (the input code for Linear)."""
+    with th.no_grad():
+        return model.policy.q_net.features_extractor(th.as_tensor(np.asarray(obs, dtype=np.float32))).cpu().numpy()
+
+
+def locality(model: Any, env_kwargs: dict[str, Any] | None = None, k: int | None = None) -> tuple[pd.DataFrame, dict[str, float]]:
+    """Which units are among the ``k`` most active at each grid state, and how local that is.
+
+    :param model: a trained model with a :class:`~sb3_kwta.policies.KWTAPolicy`
+    :param env_kwargs: the task's arguments (the grid)
+    :param k: units per state (default: the policy's ``k`` for Regular and kWTA, 10 % of the
+        input code for Linear)
+    :return: per distance bin the mean fraction of shared top-``k`` units (``shared_top_k``),
+        and a summary: ``shared_near``, ``shared_far``, ``majority_units`` (units in the top
+        ``k`` at more than half of the states), ``k``, ``n_units``
+    """
+    env, positions, dist = _grid(env_kwargs)
+    codes = hidden_activity(model, positions)
+    n, units = codes.shape
+    policy = model.policy
+    if k is None:
+        k = int(policy.k) if getattr(policy, "net", "kwta") != "linear" else max(1, round(0.1 * units))
+    top = np.zeros((n, units))
+    top[np.arange(n)[:, None], np.argsort(-codes, axis=1, kind="stable")[:, :k]] = 1.0
+    shared = (top @ top.T) / k
+    off = ~np.eye(n, dtype=bool)
+    table = _binned(shared[off], dist[off], "shared_top_k")
+    summary = {
+        "shared_near": float(shared[off & (dist <= NEAR)].mean()),
+        "shared_far": float(shared[off & (dist >= FAR)].mean()),
+        "majority_units": int((top.mean(axis=0) > 0.5).sum()),
+        "k": int(k),
+        "n_units": int(units),
+    }
+    return table, summary
