@@ -34,7 +34,7 @@ def _train(args: argparse.Namespace) -> None:
         args.algo, args.env, args.net, seed=args.seed, hyperparams=parse_overrides(args.hyperparams),
         n_episodes=args.n_episodes, n_timesteps=args.n_timesteps,
         eval_every=args.eval_every, n_test_episodes=args.n_test_episodes,
-        hyperparams_dir=args.hyperparams_dir,
+        hyperparams_dir=args.hyperparams_dir, preset=args.preset, differences=args.differences,
     )
     out = Path(args.out) if args.out else Path(args.log_folder) / args.algo / f"{config['task']}_{config['net']}_seed{args.seed}"
     print(f"training {args.algo} ({config['net']}) on {config['env_id']}, seed {args.seed} -> {out}")
@@ -45,10 +45,10 @@ def _train(args: argparse.Namespace) -> None:
         _print_evaluation(out, config)
 
 
-def _print_evaluation(run_dir: Path, config: dict) -> None:
+def _print_evaluation(run_dir: Path, config: dict, scoring: str = "paper") -> None:
     from sb3_kwta.analysis.study import evaluate_run
 
-    result = evaluate_run(run_dir, config)
+    result = evaluate_run(run_dir, config, scoring=scoring)
     with open(run_dir / "evaluation.json", "w") as f:
         json.dump(result, f, indent=2)
     print("evaluation (frozen weights, no exploration):")
@@ -64,7 +64,25 @@ def _evaluate(args: argparse.Namespace) -> None:
     config = load_config(run)
     if args.n_test_episodes:
         config["n_test_episodes"] = args.n_test_episodes
-    _print_evaluation(run, config)
+    _print_evaluation(run, config, scoring=args.scoring)
+
+
+def _ablation(args: argparse.Namespace) -> None:
+    from sb3_kwta.analysis import ablation
+
+    out = Path(args.out)
+    if args.plan:
+        counts = ablation.stage_counts(out, args.seeds)
+        print(f"runs per stage (seeds={args.seeds}): {counts}; total {sum(counts.values())}")
+        return
+    if not args.report_only:
+        for stage in sorted(set(args.stages)):
+            ablation.run_stage(stage, out, workers=args.workers, seeds=args.seeds,
+                               n_episodes=args.n_episodes if stage == 1 else args.paper_episodes,
+                               best_single=args.best_single, progress=not args.no_progress)
+    command = "python -m sb3_kwta " + " ".join(shlex.quote(a) for a in (args.argv or []) if a != "--report-only")
+    report = ablation.summarize(out, command=command)
+    print(f"report: {report}")
 
 
 def _plot(args: argparse.Namespace) -> None:
@@ -113,8 +131,8 @@ def _reproduce(args: argparse.Namespace) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from sb3_kwta.analysis.study import AGENTS, BUDGETS
-    from sb3_kwta.experiment import ALGO_NETS, ALGOS, ENV_TASK, TASKS
+    from sb3_kwta.analysis.study import AGENTS, BUDGETS, SCORINGS
+    from sb3_kwta.experiment import ALGO_NETS, ALGOS, DIFFERENCES, ENV_TASK, PRESETS, TASKS
 
     envs = [*TASKS, *ENV_TASK]
     parser = argparse.ArgumentParser(prog="sb3-kwta", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -136,6 +154,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--hyperparams", "-params", nargs="+", metavar="KEY:VALUE", default=None,
                        help='overrides as in the zoo, e.g. learning_rate:0.01 policy_kwargs:"dict(n_hidden=100)" '
                             "(policy_kwargs and env_kwargs are merged into the entry's)")
+    train.add_argument("--preset", choices=list(PRESETS), default=None,
+                       help="the authors' 2015 Matlab code's choices at once (SARSA, puddle world; see README)")
+    train.add_argument("--differences", nargs="+", choices=list(DIFFERENCES), default=None, metavar="NAME",
+                       help=f"switch on single differences of the authors' code: {', '.join(DIFFERENCES)}")
     train.add_argument("--n-episodes", type=int, default=None, help="cap on training episodes")
     train.add_argument("--n-timesteps", "-n", type=int, default=None, help="environment steps (overrides the file)")
     train.add_argument("--eval-every", type=int, default=-1,
@@ -157,7 +179,29 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("run", help="a run folder written by `train`")
     evaluate.add_argument("--n-test-episodes", type=int, default=None,
                           help="test episodes (mountain car, acrobot; default: the run's)")
+    evaluate.add_argument("--scoring", choices=list(SCORINGS), default="paper",
+                          help="puddle world: the paper's text (default), the authors' Matlab code "
+                               "(discounted returns, tabular-SARSA reference, 441 cells, 83 moves, their goal test), "
+                               "or both")
     evaluate.set_defaults(func=_evaluate)
+
+    abl = commands.add_parser("ablation", help="issue 11: the authors' code's choices, one by one, on puddle world "
+                                               "(resumable; results/ablation)")
+    abl.add_argument("--stages", nargs="+", type=int, choices=[1, 2, 3], default=[1, 2, 3],
+                     help="1: all settings at --n-episodes; 2: default, preset and best single change at "
+                          "--paper-episodes; 3: 10 more kWTA seeds of the preset there (default: 1 2 3)")
+    abl.add_argument("--seeds", type=int, default=20, help="seeds per network and setting (default 20)")
+    abl.add_argument("--n-episodes", type=int, default=6000, help="stage 1's training episodes (default 6000)")
+    abl.add_argument("--paper-episodes", type=int, default=44_100,
+                     help="stages 2 and 3's training episodes (default: the paper's 44,100)")
+    abl.add_argument("--best-single", choices=list(DIFFERENCES), default=None,
+                     help="stage 2's single change (default: the one of stage 1 with the lowest kWTA - Regular MSE)")
+    abl.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    abl.add_argument("--out", default="results/ablation", help="study folder (default results/ablation)")
+    abl.add_argument("--report-only", action="store_true", help="only rebuild the tables, figures and REPORT.md")
+    abl.add_argument("--plan", action="store_true", help="only print the number of runs per stage")
+    abl.add_argument("--no-progress", action="store_true", help="no progress bar")
+    abl.set_defaults(func=_ablation)
 
     plot = commands.add_parser("plot", help="the paper's figures from saved runs of one task (one run per network)")
     plot.add_argument("runs", nargs="+", help="run folders written by `train`")

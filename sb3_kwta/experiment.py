@@ -27,6 +27,7 @@ import importlib.util
 import inspect
 import json
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -73,6 +74,120 @@ DEFAULT_EVAL_EVERY = {"puddle_world": None, "mountain_car": 1000, "acrobot": 100
 
 class ConfigError(ValueError):
     """A user mistake in the run's configuration (unknown env, algo, net or key)."""
+
+
+# ------------------------------------------------- the authors' code, difference by difference
+#: The paper's puddle-world epsilon callback and stopping rule as entry items (the defaults).
+_PAPER_STOP = {"sb3_kwta.callbacks.StopOnConvergence": {"td_threshold": 0.01, "max_episodes": 44100}}
+
+
+@dataclass(frozen=True)
+class Difference:
+    """One way the authors' 2015 Matlab code (root-master/td-sparse at a70aebe) differs from
+    the paper's text, as hyperparameter overrides of the puddle-world SARSA entry.
+
+    :param description: what the code does, in a few words
+    :param nets: the networks it changes (on the others it is the default: no run differs)
+    :param hyperparams: overrides as :func:`resolve_config` takes them; ``policy_kwargs``
+        is a dict merged with the other differences'
+    :param needs: a ``KWTAPolicy`` argument the option needs (``None``: none)
+    """
+
+    description: str
+    nets: tuple[str, ...]
+    hyperparams: dict[str, Any]
+    needs: str | None = None
+
+
+#: Every difference of the code the ablation study measures, each alone an option whose
+#: default is the paper's value. ``epsilon_authors`` and ``epsilon_floor`` replace the same
+#: callback and are never combined.
+DIFFERENCES: dict[str, Difference] = {
+    "epsilon_authors": Difference(
+        "epsilon by the code's rule: after episode 500, x0.999 on success while the signed running mean of "
+        "delta over all steps is within 0.2, else x1.01, in [0.001, 0.1] (AuthorsPuddleWorldEpsilon)",
+        ("linear", "regular", "kwta"),
+        {"callback": [{"sb3_kwta.callbacks.AuthorsPuddleWorldEpsilon": {}}, _PAPER_STOP]},
+    ),
+    "epsilon_floor": Difference(
+        "the paper's epsilon rule with the code's floor 0.001 (PuddleWorldEpsilon(floor=0.001))",
+        ("linear", "regular", "kwta"),
+        {"callback": [{"sb3_kwta.callbacks.PuddleWorldEpsilon": {"initial_epsilon": 0.1, "td_threshold": 0.2,
+                                                                  "decay": 0.999, "floor": 0.001}}, _PAPER_STOP]},
+    ),
+    "no_bias": Difference(
+        "no hidden and no output biases (the code zeroes them after every update of kWTA and Regular)",
+        ("regular", "kwta"), {"policy_kwargs": {"bias": False}}, needs="bias",
+    ),
+    "q_code": Difference(
+        "kWTA inhibition b = eta_(k+1) + 0.25 (eta_k - eta_(k+1)), i.e. q = 0.75 in the paper's formula",
+        ("kwta",), {"policy_kwargs": {"q": 0.75}},
+    ),
+    "zero_losers": Difference(
+        "winners-only kWTA (losers' activity and gradient zero; the code's 'kwtaNN' scoring pass, not the "
+        "variant its 2015 results script scores)",
+        ("kwta",), {"policy_kwargs": {"zero_losers": True}},
+    ),
+    "carry_forward": Difference(
+        "the code's loop: q(s', .) and the activity of s' carried from the pass before the update",
+        ("linear", "regular", "kwta"), {"carry_forward": True},
+    ),
+}
+
+#: Named sets of differences. ``authors2015``: the variant the code's 2015 results script
+#: (``Results_4_26_2015.m``) scores, "allHiddenUnitsForwardAndAllGetErrorsShunt1": graded losers
+#: that all get errors (so no ``zero_losers``), shunt 1, q = 0.75, no biases, the code's epsilon
+#: rule and loop. Not reproduced: 221 hidden units (k = 22 either way) and 79 moves per training
+#: episode (``ts < 80``) instead of 220 and T = 80.
+PRESETS: dict[str, tuple[str, ...]] = {
+    "authors2015": ("epsilon_authors", "no_bias", "q_code", "carry_forward"),
+}
+
+
+def check_differences(names: tuple[str, ...] | list[str]) -> tuple[str, ...]:
+    """The names, checked: known, no repeats, at most one epsilon rule; in :data:`DIFFERENCES` order."""
+    unknown = sorted(set(names) - set(DIFFERENCES))
+    if unknown:
+        raise ConfigError(f"unknown difference(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(DIFFERENCES)}")
+    if {"epsilon_authors", "epsilon_floor"} <= set(names):
+        raise ConfigError("differences 'epsilon_authors' and 'epsilon_floor' both set the epsilon rule; choose one")
+    return tuple(n for n in DIFFERENCES if n in names)
+
+
+def effective_differences(names: tuple[str, ...] | list[str], net: str) -> tuple[str, ...]:
+    """The differences among ``names`` that change network ``net`` (the others are its defaults)."""
+    return tuple(n for n in check_differences(names) if net in DIFFERENCES[n].nets)
+
+
+def difference_hyperparams(names: tuple[str, ...] | list[str], net: str) -> dict[str, Any]:
+    """Overrides for :func:`resolve_config` that switch on ``names`` for ``net``.
+
+    :raises ConfigError: if an option needs a ``KWTAPolicy`` argument this version lacks
+    """
+    from sb3_kwta.policies import KWTAPolicy
+
+    params = inspect.signature(KWTAPolicy.__init__).parameters
+    out: dict[str, Any] = {}
+    policy_kwargs: dict[str, Any] = {}
+    for name in effective_differences(names, net):
+        diff = DIFFERENCES[name]
+        if diff.needs and diff.needs not in params:
+            raise ConfigError(f"difference {name!r} needs KWTAPolicy({diff.needs}=...), which this version lacks")
+        for key, value in copy.deepcopy(diff.hyperparams).items():
+            if key == "policy_kwargs":
+                policy_kwargs.update(value)
+            else:
+                out[key] = value
+    if policy_kwargs:
+        out["policy_kwargs"] = kwargs_to_str(policy_kwargs)
+    return out
+
+
+def preset_hyperparams(preset: str, net: str) -> dict[str, Any]:
+    """Overrides of a named preset (:data:`PRESETS`) for ``net``."""
+    if preset not in PRESETS:
+        raise ConfigError(f"unknown preset {preset!r}; allowed: {', '.join(PRESETS)}")
+    return difference_hyperparams(PRESETS[preset], net)
 
 
 # --------------------------------------------------------------------- the YAML files
@@ -215,6 +330,8 @@ def resolve_config(
     eval_every: int | None = -1,
     n_test_episodes: int | None = None,
     hyperparams_dir: str | Path | None = None,
+    preset: str | None = None,
+    differences: tuple[str, ...] | list[str] | None = None,
 ) -> dict[str, Any]:
     """The run's config: the zoo entry with the network choice and overrides applied.
 
@@ -233,6 +350,9 @@ def resolve_config(
     :param n_test_episodes: episodes per test phase (default 10; 1 for acrobot, whose
         start is fixed and dynamics deterministic)
     :param hyperparams_dir: folder of ``sarsa.yml``/``dqn.yml``
+    :param preset: a named set of the authors' code's differences (:data:`PRESETS`, e.g.
+        ``"authors2015"``; SARSA on puddle world), applied before ``hyperparams``
+    :param differences: names of :data:`DIFFERENCES` to switch on (with ``preset``: added to it)
     """
     check_algo(algo)
     task, env_id = task_of(env), env_id_of(env)
@@ -257,6 +377,17 @@ def resolve_config(
         entry["policy"] = "KWTAPolicy"
 
     overrides = dict(hyperparams or {})
+    if preset is not None or differences:
+        if algo != "sarsa" or task != "puddle_world":
+            raise ConfigError(f"presets and differences are defined for SARSA on puddle_world, got {algo} on {task}")
+        if preset is not None and preset not in PRESETS:
+            raise ConfigError(f"unknown preset {preset!r}; allowed: {', '.join(PRESETS)}")
+        names = (*(PRESETS[preset] if preset else ()), *(differences or ()))
+        chosen = difference_hyperparams(names, net)
+        if "policy_kwargs" in chosen and "policy_kwargs" in overrides:
+            chosen["policy_kwargs"] = kwargs_to_str({**eval_kwargs(chosen["policy_kwargs"]),
+                                                    **eval_kwargs(overrides.pop("policy_kwargs"))})
+        overrides = {**chosen, **overrides}
     allowed = allowed_keys(algo, entry)
     unknown = sorted(set(overrides) - set(allowed))
     if unknown:

@@ -174,18 +174,44 @@ def _write_json(path: Path, data: dict[str, Any]) -> None:
     os.replace(tmp, path)
 
 
-def evaluate_run(run_dir: Path, config: dict[str, Any]) -> dict[str, Any]:
-    """The paper's evaluation of a finished run folder (writes ``evaluation_episodes.csv``)."""
+#: Puddle-world scorings of :func:`evaluate_run`: the paper's text, the authors' code, both.
+SCORINGS = ("paper", "authors", "both")
+
+
+def evaluate_run(run_dir: Path, config: dict[str, Any], scoring: str = "paper") -> dict[str, Any]:
+    """The paper's evaluation of a finished run folder (writes ``evaluation_episodes.csv``).
+
+    :param scoring: puddle world only: ``"paper"`` (default; the paper's text,
+        :func:`~sb3_kwta.analysis.evaluation.evaluate_puddle_world`), ``"authors"`` (the authors'
+        code, :func:`~sb3_kwta.analysis.evaluation.authors_scoring`, with a tabular-SARSA
+        reference trained here, seed 0; writes ``authors_cells.csv``) or ``"both"``
+    """
     import gymnasium as gym
 
-    from sb3_kwta.analysis.evaluation import compare_mountain_car_values, evaluate_frozen, evaluate_puddle_world
+    from sb3_kwta.analysis.evaluation import (
+        authors_scoring,
+        compare_mountain_car_values,
+        evaluate_frozen,
+        evaluate_puddle_world,
+    )
     from sb3_kwta.experiment import load_model
 
+    if scoring not in SCORINGS:
+        raise ValueError(f"scoring must be one of {SCORINGS}, got {scoring!r}")
     model = load_model(run_dir)
     env_kwargs = dict(config["hyperparams"].get("env_kwargs") or {})
     task = config["task"]
     if task == "puddle_world":
-        result = evaluate_puddle_world(model, env_kwargs)
+        result = evaluate_puddle_world(model, env_kwargs) if scoring != "authors" else {"episodes": None}
+        if scoring != "paper":
+            authors = authors_scoring(model, env_kwargs)
+            authors.pop("authors_cells").to_csv(run_dir / "authors_cells.csv", index=False)
+            result.update(authors)
+        if result["episodes"] is None:
+            result.pop("episodes")
+            return result
+    elif scoring != "paper":
+        raise ValueError(f"scoring {scoring!r} is defined for puddle_world only, not {task}")
     else:
         result = evaluate_frozen(model, lambda: gym.make(config["env_id"], **env_kwargs),
                                  n_episodes=int(config["n_test_episodes"]), seed=config["seed"] + 20_000)

@@ -1,0 +1,639 @@
+"""The ablation study of issue 11: which of the authors' code's choices explain the gap.
+
+Puddle world, SARSA with the Regular and kWTA networks. Every difference between the
+paper's text and the authors' 2015 Matlab code (:data:`sb3_kwta.experiment.DIFFERENCES`)
+is switched on alone, all together (the ``authors2015`` preset) and all but one
+(leave-one-out), each for 20 seeds, and every run is scored twice: by the paper's text
+(:func:`~sb3_kwta.analysis.evaluation.evaluate_puddle_world`) and by the authors' code
+(:func:`~sb3_kwta.analysis.evaluation.authors_scoring`). Three stages, one command
+(``sb3-kwta ablation``), resumable (a run with a ``result.json`` is never rerun):
+
+1. all :data:`SETTINGS` at 6,000 episodes, 20 seeds per network;
+2. the default, the preset and the best single change of stage 1 at the paper's 44,100
+   episodes, 20 seeds per network;
+3. 10 more kWTA seeds of the preset at 44,100 episodes (30 in all), for the run-selection
+   analysis (:func:`run_selection`): the authors' results script trains 30 kWTA runs and
+   drops 10 by a fixed list before reporting 20.
+
+A difference that does not change a network (``q_code`` and ``zero_losers`` for Regular)
+is not run twice: runs live under the set of differences that is *effective* for their
+network, ``runs/e<episodes>/<differences or default>/<net>/seed<k>/``, so Regular's
+``q_code`` cell is its default runs.
+
+Every run folder keeps ``model.zip`` (any run can be re-scored later), ``episodes.csv``,
+``authors_cells.csv`` and ``result.json``: both scorings, the epsilon trace's summary
+(first episode with epsilon <= 1e-3), interference and locality.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import time
+import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from sb3_kwta.experiment import DIFFERENCES, PRESETS, ConfigError, effective_differences
+
+NETS = ("regular", "kwta")
+SEEDS = 20
+SHORT_EPISODES = 6000
+PAPER_EPISODES = 44_100
+#: The authors' results script drops these run numbers (1-based) of its 30 kWTA runs
+#: (``Results_4_26_2015.m``: ``id = [2,5,8,9,10,11,13,22,24,29]``); run n is our seed n - 1.
+AUTHORS_EXCLUDED_RUNS = (2, 5, 8, 9, 10, 11, 13, 22, 24, 29)
+#: A run is "frozen" when its epsilon has reached this value (the code's floor) ...
+FROZEN_EPSILON = 1e-3
+#: ... within this many episodes. The issue asks for "before episode 2000", which the paper's
+#: rule cannot meet (at most one x0.999 per episode: 0.1 * 0.999**2000 = 0.0135 > 1e-3); the
+#: tables give the fraction within the 6,000 episodes of stage 1.
+FROZEN_BY_EPISODE = SHORT_EPISODES
+
+_PRESET = PRESETS["authors2015"]
+
+
+def _settings() -> dict[str, tuple[str, ...]]:
+    out: dict[str, tuple[str, ...]] = {"default": ()}
+    for name in DIFFERENCES:
+        out[name] = (name,)
+    out["authors2015"] = _PRESET
+    out["authors2015+zero_losers"] = (*_PRESET, "zero_losers")
+    for name in _PRESET:
+        out[f"authors2015-{name}"] = tuple(n for n in _PRESET if n != name)
+    return out
+
+
+#: setting name -> the differences it switches on (stage 1, in the tables' order)
+SETTINGS: dict[str, tuple[str, ...]] = _settings()
+SINGLE_SETTINGS = tuple(DIFFERENCES)
+
+
+def combo_name(differences: tuple[str, ...]) -> str:
+    return "+".join(differences) if differences else "default"
+
+
+@dataclass(frozen=True)
+class AblationRun:
+    differences: tuple[str, ...]  #: effective for ``net`` (sorted as in DIFFERENCES)
+    net: str
+    seed: int
+    n_episodes: int
+
+    def folder(self, out: Path) -> Path:
+        return Path(out) / "runs" / f"e{self.n_episodes}" / combo_name(self.differences) / self.net / f"seed{self.seed}"
+
+
+def run_of(setting: str, net: str, seed: int, n_episodes: int) -> AblationRun:
+    if setting not in SETTINGS:
+        raise ConfigError(f"unknown setting {setting!r}; allowed: {', '.join(SETTINGS)}")
+    return AblationRun(effective_differences(SETTINGS[setting], net), net, int(seed), int(n_episodes))
+
+
+def plan_stage(stage: int, out: Path, seeds: int = SEEDS, n_episodes: int | None = None,
+               best_single: str | None = None) -> list[AblationRun]:
+    """The runs of one stage (duplicates removed), see the module doc.
+
+    :param stage: 1, 2 or 3
+    :param out: the study folder (stage 2 reads stage 1's results there to find the best single change)
+    :param seeds: seeds per network and setting (stage 3: the extra kWTA seeds start at ``seeds``)
+    :param n_episodes: training episodes (default: 6,000 in stage 1, 44,100 in stages 2 and 3)
+    :param best_single: stage 2's single change (default: :func:`best_single_change` of stage 1)
+    """
+    runs: list[AblationRun] = []
+    if stage == 1:
+        n = n_episodes or SHORT_EPISODES
+        runs = [run_of(s, net, seed, n) for s in SETTINGS for net in NETS for seed in range(seeds)]
+    elif stage == 2:
+        n = n_episodes or PAPER_EPISODES
+        best = best_single or best_single_change(out)
+        runs = [run_of(s, net, seed, n) for s in ("default", "authors2015", best) for net in NETS
+                for seed in range(seeds)]
+    elif stage == 3:
+        n = n_episodes or PAPER_EPISODES
+        runs = [run_of("authors2015", "kwta", seed, n) for seed in range(seeds, seeds + len(AUTHORS_EXCLUDED_RUNS))]
+    else:
+        raise ValueError(f"stage must be 1, 2 or 3, got {stage!r}")
+    return list(dict.fromkeys(runs))
+
+
+def runnable(run: AblationRun) -> bool:
+    """False when this version lacks a policy argument one of the run's differences needs."""
+    from sb3_kwta.experiment import difference_hyperparams
+
+    try:
+        difference_hyperparams(run.differences, run.net)
+    except ConfigError:
+        return False
+    return True
+
+
+# ------------------------------------------------------------------------- one run
+def reference_path(out: Path) -> Path:
+    return Path(out) / "reference_tabular_sarsa.npz"
+
+
+def ensure_reference(out: Path, seed: int = 0):
+    """The study's tabular-SARSA reference (trained once, saved in the study folder)."""
+    from sb3_kwta.analysis.evaluation import TabularReference, tabular_sarsa_reference
+
+    path = reference_path(out)
+    if path.exists():
+        return TabularReference.load(path)
+    reference = tabular_sarsa_reference(seed=seed)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    reference.save(path)
+    return reference
+
+
+def epsilon_summary(episodes: pd.DataFrame, frozen_epsilon: float = FROZEN_EPSILON) -> dict[str, Any]:
+    """From a run's ``episodes.csv``: the first episode whose epsilon is <= ``frozen_epsilon``
+    (NaN if none), the first with epsilon below its start (the decay onset), the last epsilon."""
+    eps = episodes["epsilon"].to_numpy(dtype=float)
+    ep = episodes["episode"].to_numpy()
+    below = np.flatnonzero(eps <= frozen_epsilon * (1 + 1e-9))
+    decayed = np.flatnonzero(eps < eps[0] * (1 - 1e-12)) if len(eps) else np.array([])
+    return {
+        "first_episode_eps_floor": float(ep[below[0]]) if below.size else float("nan"),
+        "decay_onset_episode": float(ep[decayed[0]]) if decayed.size else float("nan"),
+        "final_epsilon": float(eps[-1]) if len(eps) else float("nan"),
+    }
+
+
+def score_run(folder: Path, config: dict[str, Any], reference) -> dict[str, Any]:
+    """Both scorings, the epsilon summary, interference and locality of a finished run folder."""
+    from sb3_kwta.analysis.evaluation import authors_scoring, evaluate_puddle_world
+    from sb3_kwta.analysis.representation import interference, locality
+    from sb3_kwta.experiment import load_model
+
+    model = load_model(folder)
+    env_kwargs = dict(config["hyperparams"].get("env_kwargs") or {})
+    result: dict[str, Any] = {}
+    ours = evaluate_puddle_world(model, env_kwargs)
+    ours.pop("episodes").to_csv(folder / "evaluation_episodes.csv", index=False)
+    result.update(ours)
+    authors = authors_scoring(model, env_kwargs, reference=reference)
+    authors.pop("authors_cells").to_csv(folder / "authors_cells.csv", index=False)
+    result.update(authors)
+    result.update(epsilon_summary(pd.read_csv(folder / "episodes.csv")))
+    table, summary = interference(model, env_kwargs)
+    result.update(summary)
+    result["interference_curve"] = table[["distance", "ratio"]].to_dict(orient="list")
+    table, summary = locality(model, env_kwargs)
+    result.update(summary)
+    result["locality_curve"] = table[["distance", "shared_top_k"]].to_dict(orient="list")
+    return result
+
+
+def run_one(run: AblationRun, out: str | Path) -> dict[str, Any]:
+    """Train, score and write ``result.json`` for one run (in a worker process)."""
+    import torch
+
+    from sb3_kwta.analysis.evaluation import TabularReference
+    from sb3_kwta.analysis.study import _write_json
+    from sb3_kwta.experiment import resolve_config, train_run
+
+    torch.set_num_threads(1)
+    out = Path(out)
+    folder = run.folder(out)
+    config = resolve_config("sarsa", "puddle_world", run.net, seed=run.seed, differences=run.differences,
+                            n_episodes=run.n_episodes, eval_every=None)
+    summary = train_run(config, folder, save_model=True)
+    result: dict[str, Any] = {"differences": list(run.differences), "combo": combo_name(run.differences),
+                              "net": run.net, "seed": run.seed, "n_episodes": run.n_episodes, **summary}
+    if summary["status"] == "ok":
+        result.update(score_run(folder, config, TabularReference.load(reference_path(out))))
+    else:
+        result.update({"success_rate": 0.0, "authors_success_rate": 0.0})
+    _write_json(folder / "result.json", result)
+    return result
+
+
+def run_stage(stage: int, out: str | Path, workers: int = 1, seeds: int = SEEDS, n_episodes: int | None = None,
+              best_single: str | None = None, progress: bool = True) -> list[dict[str, Any]]:
+    """Run every unfinished run of a stage on ``workers`` processes; skip (and list) runs this
+    version cannot make (an option the policy lacks)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    ensure_reference(out)
+    runs = plan_stage(stage, out, seeds, n_episodes, best_single)
+    blocked = [r for r in runs if not runnable(r)]
+    todo = [r for r in runs if r not in blocked and not (r.folder(out) / "result.json").exists()]
+    print(f"stage {stage}: {len(runs)} runs, {len(runs) - len(todo) - len(blocked)} finished, {len(todo)} to run, "
+          f"{len(blocked)} blocked (this version lacks an option they need: "
+          f"{sorted({combo_name(r.differences) for r in blocked})})")
+    results: list[dict[str, Any]] = []
+    if not todo:
+        return results
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(todo), unit="run", desc=f"stage {stage}", dynamic_ncols=True)
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo))), mp_context=ctx) as pool:
+        futures = {pool.submit(run_one, r, str(out)): r for r in todo}
+        for future in as_completed(futures):
+            run = futures[future]
+            try:
+                results.append(future.result())
+            except Exception as exc:  # one crashed run: recorded, retried on the next call
+                folder = run.folder(out)
+                folder.mkdir(parents=True, exist_ok=True)
+                (folder / "failed.txt").write_text("".join(traceback.format_exception(exc)))
+                print(f"run {folder} failed: {exc!r}")
+            if bar is not None:
+                bar.update(1)
+    if bar is not None:
+        bar.close()
+    return results
+
+
+# ------------------------------------------------------------------------ analysis
+def collect(out: str | Path) -> pd.DataFrame:
+    """Every finished run's ``result.json`` (curves left out) as one DataFrame."""
+    rows = []
+    for path in sorted(Path(out).glob("runs/e*/*/*/seed*/result.json")):
+        data = json.loads(path.read_text())
+        data.pop("interference_curve", None)
+        data.pop("locality_curve", None)
+        data["differences"] = tuple(data.get("differences", ()))
+        rows.append(data)
+    return pd.DataFrame(rows)
+
+
+def cell_runs(results: pd.DataFrame, setting: str, net: str, n_episodes: int) -> pd.DataFrame:
+    """The runs of one (setting, network, budget) cell."""
+    if results.empty:
+        return results
+    combo = combo_name(effective_differences(SETTINGS[setting], net))
+    mask = (results["combo"] == combo) & (results["net"] == net) & (results["n_episodes"] == n_episodes)
+    return results[mask].sort_values("seed")
+
+
+def bootstrap_ci(a, b, n_resamples: int = 10_000, confidence: float = 0.95, seed: int = 0) -> tuple[float, float]:
+    """95 % percentile bootstrap interval of ``mean(a) - mean(b)`` (``scipy.stats.bootstrap``,
+    the two samples resampled independently); NaNs if either sample has fewer than 2 values."""
+    from scipy import stats
+
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if a.size < 2 or b.size < 2:
+        return float("nan"), float("nan")
+    res = stats.bootstrap((a, b), lambda x, y, axis=-1: np.mean(x, axis=axis) - np.mean(y, axis=axis),
+                          n_resamples=n_resamples, confidence_level=confidence, method="percentile",
+                          random_state=np.random.default_rng(seed), vectorized=True)
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def compare(kwta: pd.Series, regular: pd.Series) -> dict[str, float]:
+    """kWTA minus Regular: difference of means, Welch's t, df and p, the 95 % bootstrap CI."""
+    from sb3_kwta.analysis.stats import welch_ttest
+
+    t = welch_ttest(kwta, regular)
+    low, high = bootstrap_ci(kwta, regular)
+    return {"diff": t.mean_a - t.mean_b, "t": t.t, "df": t.df, "p": t.p, "ci_low": low, "ci_high": high,
+            "n_kwta": t.n_a, "n_regular": t.n_b}
+
+
+#: (column of result.json, label) of the per-cell metrics in the tables
+METRICS = (
+    ("success_rate", "success (paper's scoring)"),
+    ("authors_success_rate", "success (authors' scoring)"),
+    ("mse", "MSE (paper's text: undiscounted, exact optimum, successful starts)"),
+    ("authors_mse", "MSE (authors' code: discounted, tabular-SARSA reference, 441 cells)"),
+    ("authors_mse_optimum", "MSE (authors' code, exact optimum as reference)"),
+)
+DIFF_METRICS = ("mse", "authors_mse", "authors_mse_optimum")
+REPRESENTATION = ("interference_near", "interference_far", "shared_near", "shared_far", "majority_units")
+
+
+def cell_table(results: pd.DataFrame, settings: list[str] | tuple[str, ...], n_episodes: int,
+               frozen_by: int = FROZEN_BY_EPISODE) -> pd.DataFrame:
+    """One row per setting: per network the mean of each metric, the frozen fraction and the
+    representation measures; the kWTA-minus-Regular comparison of each MSE."""
+    rows = []
+    for setting in settings:
+        row: dict[str, Any] = {"setting": setting, "episodes": n_episodes}
+        cells = {net: cell_runs(results, setting, net, n_episodes) for net in NETS}
+        for net, df in cells.items():
+            row[f"n_{net}"] = len(df)
+            for metric, _ in METRICS:
+                row[f"{metric}_{net}"] = float(df[metric].mean()) if len(df) and metric in df else float("nan")
+            if len(df) and "first_episode_eps_floor" in df:
+                first = df["first_episode_eps_floor"].astype(float)
+                row[f"frozen_{net}"] = float((first <= frozen_by).mean())
+            else:
+                row[f"frozen_{net}"] = float("nan")
+            for metric in REPRESENTATION:
+                row[f"{metric}_{net}"] = float(df[metric].mean()) if len(df) and metric in df else float("nan")
+        for metric in DIFF_METRICS:
+            if all(len(cells[n]) and metric in cells[n] for n in NETS):
+                for key, value in compare(cells["kwta"][metric], cells["regular"][metric]).items():
+                    row[f"{metric}_{key}"] = value
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def best_single_change(out: str | Path, n_episodes: int = SHORT_EPISODES) -> str:
+    """The single difference of stage 1 with the most negative kWTA-minus-Regular MSE
+    (paper's scoring), i.e. the one that moves the result furthest toward the paper's."""
+    table = cell_table(collect(out), SINGLE_SETTINGS, n_episodes)
+    if "mse_diff" not in table or table["mse_diff"].isna().all():
+        raise ConfigError(f"stage 2 needs stage 1's results in {out} (or give --best-single)")
+    return str(table.loc[table["mse_diff"].idxmin(), "setting"])
+
+
+def run_selection(kwta: pd.DataFrame, regular: pd.DataFrame, metric: str = "mse", n_random: int = 10_000,
+                  seed: int = 0) -> dict[str, Any]:
+    """What choosing 20 of 30 kWTA runs does to the kWTA-vs-Regular t-test (an analysis of the
+    published method, not a result of ours).
+
+    :param kwta: the kWTA runs (``seed``, ``metric``), seeds 0-29 = the authors' runs 1-30
+    :param regular: the Regular runs it is compared with
+    :return: Student's t (the paper's form) and Welch's t, p for: all kWTA runs; the first 20
+        (the honest 20-seed test); the 20 the authors' fixed list keeps; the 20 with the lowest
+        ``metric`` (the most favourable choice); and the distribution of Student's t over
+        ``n_random`` random choices of 20 (its 2.5, 50, 97.5 percentiles)
+    """
+    from sb3_kwta.analysis.stats import welch_ttest
+
+    kwta = kwta.sort_values("seed")
+    values = kwta[metric].to_numpy(dtype=float)
+    seeds = kwta["seed"].to_numpy()
+    reg = regular[metric].to_numpy(dtype=float)
+    kept = ~np.isin(seeds + 1, AUTHORS_EXCLUDED_RUNS)
+    choices = {
+        "all": np.ones(len(values), dtype=bool),
+        "first 20": seeds < 20,
+        "authors' list": kept,
+        "best 20": np.isin(np.arange(len(values)), np.argsort(values, kind="stable")[:20]),
+    }
+    rows = []
+    for name, mask in choices.items():
+        t = welch_ttest(values[mask], reg)
+        rows.append({"selection": name, "n_kwta": int(mask.sum()), "n_regular": len(reg), "mean_kwta": t.mean_a,
+                     "mean_regular": t.mean_b, "t_student": t.t_student, "df_student": t.df_student,
+                     "p_student": t.p_student, "t_welch": t.t, "p_welch": t.p})
+    rng = np.random.default_rng(seed)
+    ts = []
+    if len(values) > 20:
+        for _ in range(n_random):
+            pick = rng.choice(len(values), size=20, replace=False)
+            ts.append(welch_ttest(values[pick], reg).t_student)
+    ts = np.asarray(ts)
+    return {"table": pd.DataFrame(rows), "random_t": ts,
+            "random_t_percentiles": [float(v) for v in np.percentile(ts, [2.5, 50, 97.5])] if ts.size else []}
+
+
+# ------------------------------------------------------------------------- figures
+def ablation_figure(table: pd.DataFrame, path: Path, metrics=("mse", "authors_mse")) -> Path:
+    """The kWTA-minus-Regular MSE difference with its 95 % bootstrap CI, one row per setting."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(metrics), figsize=(6 * len(metrics), 0.45 * len(table) + 1.5),
+                             constrained_layout=True, squeeze=False)
+    y = np.arange(len(table))[::-1]
+    for ax, metric in zip(axes[0], metrics):
+        if f"{metric}_diff" not in table:
+            continue
+        d, lo, hi = table[f"{metric}_diff"], table[f"{metric}_ci_low"], table[f"{metric}_ci_high"]
+        ax.errorbar(d, y, xerr=[d - lo, hi - d], fmt="o", capsize=3)
+        ax.axvline(0.0, color="k", lw=0.8)
+        ax.set_yticks(y, table["setting"])
+        ax.set_xlabel(f"kWTA - Regular, {metric} (95 % bootstrap CI)")
+        ax.set_title({"mse": "paper's scoring", "authors_mse": "authors' scoring"}.get(metric, metric))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def curves_figure(out: Path, settings: list[str], n_episodes: int, path: Path) -> Path:
+    """Interference (|dV(s')|/|dV(s)|) and shared top-k units against |s - s'|, mean over seeds,
+    per network and setting."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax_i, ax_l) = plt.subplots(1, 2, figsize=(12, 4.5), constrained_layout=True)
+    for setting in settings:
+        for net, style in (("regular", "--"), ("kwta", "-")):
+            run0 = run_of(setting, net, 0, n_episodes)
+            curves_i, curves_l = [], []
+            for path_json in sorted(run0.folder(out).parent.glob("seed*/result.json")):
+                data = json.loads(path_json.read_text())
+                if "interference_curve" in data:
+                    curves_i.append(data["interference_curve"])
+                    curves_l.append(data["locality_curve"])
+            if not curves_i:
+                continue
+            dist = np.mean([c["distance"] for c in curves_i], axis=0)
+            ax_i.plot(dist, np.mean([c["ratio"] for c in curves_i], axis=0), style, marker="o", ms=3,
+                      label=f"{net}, {setting} ({len(curves_i)})")
+            dist = np.mean([c["distance"] for c in curves_l], axis=0)
+            ax_l.plot(dist, np.mean([c["shared_top_k"] for c in curves_l], axis=0), style, marker="o", ms=3,
+                      label=f"{net}, {setting}")
+    ax_i.set_xlabel("|s - s'|")
+    ax_i.set_ylabel("mean |dV(s')| / |dV(s)| after one update at s")
+    ax_i.set_yscale("log")
+    ax_i.set_title(f"interference, {n_episodes} episodes")
+    ax_l.set_xlabel("|s - s'|")
+    ax_l.set_ylabel("fraction of shared top-k units")
+    ax_l.set_ylim(-0.05, 1.05)
+    ax_l.set_title("locality of the hidden code")
+    for ax in (ax_i, ax_l):
+        ax.legend(fontsize=7)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def selection_figure(selection: dict[str, Any], path: Path, paper_t: float = 6.663) -> Path:
+    """Distribution of Student's t over random choices of 20 of 30 kWTA runs, with the
+    authors' list, the first 20, all 30 and the paper's |t(38)| marked."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
+    if len(selection["random_t"]):
+        ax.hist(selection["random_t"], bins=60, color="0.75", label="random 20 of 30")
+    for (_, row), color in zip(selection["table"].iterrows(), ("C0", "C1", "C3", "C2")):
+        ax.axvline(row["t_student"], color=color, label=f"{row['selection']}: t = {row['t_student']:.2f}")
+    ax.axvline(-paper_t, color="k", ls=":", label=f"paper: kWTA lower, |t(38)| = {paper_t}")
+    ax.set_xlabel("Student's t, MSE kWTA - Regular")
+    ax.legend(fontsize=8)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+# -------------------------------------------------------------------------- report
+def _fmt(v: Any, fmt: str = ".3g") -> str:
+    if isinstance(v, (float, np.floating)):
+        return "n/a" if not np.isfinite(v) else format(v, fmt)
+    return str(v)
+
+
+def _p(p: float) -> str:
+    return "n/a" if not np.isfinite(p) else ("< 0.001" if p < 0.001 else f"{p:.3f}")
+
+
+def markdown_cells(table: pd.DataFrame) -> list[str]:
+    from sb3_kwta.analysis.study import markdown_table
+
+    if table.empty:
+        return ["(no finished runs)", ""]
+    main = pd.DataFrame({
+        "setting": table["setting"],
+        "seeds R/K": [f"{a}/{b}" for a, b in zip(table["n_regular"], table["n_kwta"])],
+        "success % R/K (paper's)": [f"{_fmt(100 * a, '.1f')} / {_fmt(100 * b, '.1f')}"
+                                    for a, b in zip(table["success_rate_regular"], table["success_rate_kwta"])],
+        "success % R/K (authors')": [f"{_fmt(100 * a, '.1f')} / {_fmt(100 * b, '.1f')}"
+                                     for a, b in zip(table["authors_success_rate_regular"],
+                                                     table["authors_success_rate_kwta"])],
+        "MSE R/K (paper's)": [f"{_fmt(a)} / {_fmt(b)}" for a, b in zip(table["mse_regular"], table["mse_kwta"])],
+        "MSE R/K (authors')": [f"{_fmt(a)} / {_fmt(b)}"
+                               for a, b in zip(table["authors_mse_regular"], table["authors_mse_kwta"])],
+        "frozen R/K": [f"{_fmt(a, '.2f')} / {_fmt(b, '.2f')}" for a, b in zip(table["frozen_regular"],
+                                                                            table["frozen_kwta"])],
+    })
+    diffs = pd.DataFrame({"setting": table["setting"]})
+    for metric, label in (("mse", "paper's"), ("authors_mse", "authors'")):
+        if f"{metric}_diff" in table:
+            diffs[f"K-R MSE ({label}) [95 % CI]"] = [
+                f"{_fmt(d)} [{_fmt(lo)}, {_fmt(hi)}]" for d, lo, hi in
+                zip(table[f"{metric}_diff"], table[f"{metric}_ci_low"], table[f"{metric}_ci_high"])]
+            diffs[f"Welch t (df), p ({label})"] = [
+                f"{_fmt(t, '.2f')} ({_fmt(df, '.1f')}), {_p(p)}" for t, df, p in
+                zip(table[f"{metric}_t"], table[f"{metric}_df"], table[f"{metric}_p"])]
+    rep = pd.DataFrame({
+        "setting": table["setting"],
+        "interference near R/K": [f"{_fmt(a)} / {_fmt(b)}" for a, b in zip(table["interference_near_regular"],
+                                                                         table["interference_near_kwta"])],
+        "interference far R/K": [f"{_fmt(a)} / {_fmt(b)}" for a, b in zip(table["interference_far_regular"],
+                                                                        table["interference_far_kwta"])],
+        "shared top-k near R/K": [f"{_fmt(a, '.2f')} / {_fmt(b, '.2f')}" for a, b in
+                                  zip(table["shared_near_regular"], table["shared_near_kwta"])],
+        "shared top-k far R/K": [f"{_fmt(a, '.2f')} / {_fmt(b, '.2f')}" for a, b in
+                                 zip(table["shared_far_regular"], table["shared_far_kwta"])],
+        "units in top-k at > half the states R/K": [f"{_fmt(a, '.1f')} / {_fmt(b, '.1f')}" for a, b in
+                                                    zip(table["majority_units_regular"],
+                                                        table["majority_units_kwta"])],
+    })
+    return [markdown_table(main), "", markdown_table(diffs), "", markdown_table(rep), ""]
+
+
+def claims_table(results: pd.DataFrame, n_episodes: int) -> pd.DataFrame:
+    """The paper's puddle-world claims, the paper's number, ours under the paper's text (default),
+    ours under the authors' code (preset, authors' scoring), at one budget."""
+    t = cell_table(results, ["default", "authors2015"], n_episodes)
+    if t.empty:
+        return pd.DataFrame()
+    d, a = t.iloc[0], t.iloc[1]
+
+    def pct(v: float) -> str:
+        return _fmt(100 * v, ".1f")
+
+    rows = [
+        ("success rate Regular / kWTA", "99.0 / 99.9 %", f"{pct(d['success_rate_regular'])} / {pct(d['success_rate_kwta'])} %",
+         f"{pct(a['authors_success_rate_regular'])} / {pct(a['authors_success_rate_kwta'])} %"),
+        ("MSE kWTA vs Regular", "kWTA lower, t(38) = 6.663",
+         f"K - R = {_fmt(d.get('mse_diff', np.nan))}, Welch t = {_fmt(d.get('mse_t', np.nan), '.2f')}, p {_p(d.get('mse_p', np.nan))}",
+         f"K - R = {_fmt(a.get('authors_mse_diff', np.nan))}, Welch t = {_fmt(a.get('authors_mse_t', np.nan), '.2f')}, "
+         f"p {_p(a.get('authors_mse_p', np.nan))}"),
+        ("kWTA less than one reward point from optimal", "yes (bar chart)",
+         f"RMSE {_fmt(np.sqrt(d['mse_kwta']))}", f"RMSE {_fmt(np.sqrt(a['authors_mse_kwta']))} (vs the tabular run)"),
+        ("sparse local codes (kWTA)", "shown as code maps",
+         f"shared top-k near/far {_fmt(d['shared_near_kwta'], '.2f')}/{_fmt(d['shared_far_kwta'], '.2f')}, "
+         f"{_fmt(d['majority_units_kwta'], '.1f')} units win at > half the states",
+         f"{_fmt(a['shared_near_kwta'], '.2f')}/{_fmt(a['shared_far_kwta'], '.2f')}, "
+         f"{_fmt(a['majority_units_kwta'], '.1f')} units"),
+        ("less interference (kWTA vs Regular)", "argued, not measured",
+         f"far-state ratio K/R {_fmt(d['interference_far_kwta'])}/{_fmt(d['interference_far_regular'])}",
+         f"{_fmt(a['interference_far_kwta'])}/{_fmt(a['interference_far_regular'])}"),
+    ]
+    return pd.DataFrame(rows, columns=["claim", "paper", f"ours, paper's text ({n_episodes} ep.)",
+                                       f"ours, authors' code + scoring ({n_episodes} ep.)"])
+
+
+def summarize(out: str | Path, command: str | None = None) -> Path:
+    """Write ``cells_<episodes>.csv``, ``run_selection.csv``, the figures and ``REPORT.md``."""
+    from sb3_kwta.analysis.study import markdown_table
+
+    out = Path(out)
+    results = collect(out)
+    if results.empty:
+        raise ValueError(f"no finished runs under {out}/runs")
+    results.drop(columns=["differences"]).to_csv(out / "results.csv", index=False)
+    lines = ["# Ablation study: the authors' code's choices, puddle world (issue 11)", ""]
+    if command:
+        lines += ["Command:", "", "```", command, "```", ""]
+    wall = results["wall_time_s"].sum() / 3600 if "wall_time_s" in results else float("nan")
+    lines += [f"Generated {time.strftime('%Y-%m-%d %H:%M')}; {len(results)} finished runs, "
+              f"{_fmt(wall, '.2f')} h of training in all (sum over runs). R = Regular, K = kWTA; means over seeds. "
+              f"Frozen: epsilon reached {FROZEN_EPSILON:g} within {FROZEN_BY_EPISODE} episodes.", ""]
+    lines += ["Settings:", ""]
+    for name, diffs in SETTINGS.items():
+        lines.append(f"- `{name}`: " + (", ".join(f"`{d}`" for d in diffs) if diffs else "the paper's text"))
+    lines += ["", "Differences:", ""] + [f"- `{n}`: {d.description}" for n, d in DIFFERENCES.items()] + [""]
+    budgets = sorted(set(results["n_episodes"]))
+    for n_episodes in budgets:
+        settings = [s for s in SETTINGS if any(len(cell_runs(results, s, net, n_episodes)) for net in NETS)]
+        table = cell_table(results, settings, n_episodes)
+        table.to_csv(out / f"cells_e{n_episodes}.csv", index=False)
+        claims = claims_table(results, n_episodes)
+        if not claims.empty:
+            lines += [f"## Claims at {n_episodes} episodes", "", markdown_table(claims), ""]
+        lines += [f"## Cells at {n_episodes} episodes", ""] + markdown_cells(table)
+        fig = ablation_figure(table, out / "figures" / f"ablation_e{n_episodes}.png")
+        lines += [f"![ablation](figures/{fig.name})", ""]
+        fig = curves_figure(out, [s for s in ("default", "authors2015") if s in settings], n_episodes,
+                            out / "figures" / f"interference_e{n_episodes}.png")
+        lines += [f"![interference](figures/{fig.name})", ""]
+    if PAPER_EPISODES in budgets:
+        kwta = cell_runs(results, "authors2015", "kwta", PAPER_EPISODES)
+        regular = cell_runs(results, "authors2015", "regular", PAPER_EPISODES)
+        if len(kwta) > 20 and len(regular) >= 2:
+            lines += ["## Run selection (an analysis of the published method, not our result)", "",
+                      f"`authors2015` at {PAPER_EPISODES} episodes: {len(kwta)} kWTA runs against {len(regular)} "
+                      "Regular runs. The authors' results script keeps 20 of 30 kWTA runs by a fixed list "
+                      f"(drops runs {', '.join(map(str, AUTHORS_EXCLUDED_RUNS))}, i.e. our seeds n - 1).", ""]
+            frames = []
+            for metric in ("mse", "authors_mse"):
+                sel = run_selection(kwta, regular, metric)
+                sel["table"].insert(0, "metric", metric)
+                frames.append(sel["table"])
+                pct = sel["random_t_percentiles"]
+                lines += [markdown_table(sel["table"]), "",
+                          f"Random 20 of {len(kwta)} ({metric}): Student's t 2.5 / 50 / 97.5 percentiles "
+                          + " / ".join(_fmt(v, ".2f") for v in pct), ""]
+                fig = selection_figure(sel, out / "figures" / f"run_selection_{metric}.png")
+                lines += [f"![selection](figures/{fig.name})", ""]
+            pd.concat(frames).to_csv(out / "run_selection.csv", index=False)
+    report = out / "REPORT.md"
+    report.write_text("\n".join(lines))
+    return report
+
+
+def stage_counts(out: str | Path = Path("results/ablation"), seeds: int = SEEDS) -> dict[int, int]:
+    """Runs per stage; stage 2 counted as if its best single change were one that changes both
+    networks (``carry_forward``): a kWTA-only best change reuses Regular's default runs (20 fewer)."""
+    out = Path(out)
+    return {1: len(plan_stage(1, out, seeds)), 2: len(plan_stage(2, out, seeds, best_single="carry_forward")),
+            3: len(plan_stage(3, out, seeds))}
+
