@@ -453,7 +453,8 @@ def curves_figure(out: Path, settings: list[str], n_episodes: int, path: Path) -
     ax_l.set_ylim(-0.05, 1.05)
     ax_l.set_title("locality of the hidden code")
     for ax in (ax_i, ax_l):
-        ax.legend(fontsize=7)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=7)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
