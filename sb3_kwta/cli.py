@@ -79,7 +79,8 @@ def _ablation(args: argparse.Namespace) -> None:
         for stage in sorted(set(args.stages)):
             ablation.run_stage(stage, out, workers=args.workers, seeds=args.seeds,
                                n_episodes=args.n_episodes if stage == 1 else args.paper_episodes,
-                               best_single=args.best_single, progress=not args.no_progress)
+                               best_single=args.best_single, progress=not args.no_progress,
+                               settings=args.settings)
     command = "python -m sb3_kwta " + " ".join(shlex.quote(a) for a in (args.argv or []) if a != "--report-only")
     report = ablation.summarize(out, command=command)
     print(f"report: {report}")
@@ -131,6 +132,7 @@ def _reproduce(args: argparse.Namespace) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from sb3_kwta.analysis.ablation import SETTINGS
     from sb3_kwta.analysis.study import AGENTS, BUDGETS, SCORINGS
     from sb3_kwta.experiment import ALGO_NETS, ALGOS, DIFFERENCES, ENV_TASK, PRESETS, TASKS
 
@@ -196,6 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
                      help="stages 2 and 3's training episodes (default: the paper's 44,100)")
     abl.add_argument("--best-single", choices=list(DIFFERENCES), default=None,
                      help="stage 2's single change (default: the one of stage 1 with the lowest kWTA - Regular MSE)")
+    abl.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=None, metavar="SETTING",
+                     help=f"stage 1 only these settings (default: all): {', '.join(SETTINGS)}")
     abl.add_argument("--workers", type=int, default=1, help="processes (default 1)")
     abl.add_argument("--out", default="results/ablation", help="study folder (default results/ablation)")
     abl.add_argument("--report-only", action="store_true", help="only rebuild the tables, figures and REPORT.md")
