@@ -436,18 +436,22 @@ class AuthorsPuddleWorldEpsilon(EpsilonScheduleCallback):
             self._episode_signed_sum += td_errors
         return td_errors
 
-    def _episode_signed_mean(self, env_index: int, length: int) -> float:
+    def _episode_signed_total(self, env_index: int, length: int) -> tuple[float, int]:
+        """Sum of the episode's signed TD errors and their number."""
         info = self.locals["infos"][env_index]
+        if self._episode_signed_sum is not None:
+            total = float(self._episode_signed_sum[env_index])
+            self._episode_signed_sum[env_index] = 0.0
         if "td_error_signed" in info:
-            return float(info["td_error_signed"])
+            n = int(info.get("td_error_steps", length))
+            return float(info["td_error_signed"]) * n, n
         assert self._episode_signed_sum is not None, "no td_error_signed in infos and no per-step td_errors"
-        total = float(self._episode_signed_sum[env_index])
-        self._episode_signed_sum[env_index] = 0.0
-        return total / length
+        return total, int(length)
 
     def _on_episode_end(self, env_index: int, mean_abs_td: float, reached_goal: bool, length: int) -> None:
-        self.signed_td_sum += self._episode_signed_mean(env_index, length) * length
-        self.n_td_steps += int(length)
+        total, n = self._episode_signed_total(env_index, length)
+        self.signed_td_sum += total
+        self.n_td_steps += n
         decays = self.n_episodes > self.start_after and abs(self.running_mean_td) < self.td_threshold and reached_goal
         factor = self.decay if decays else self.growth
         self.n_decays += int(decays)

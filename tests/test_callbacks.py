@@ -512,3 +512,28 @@ def test_paper_puddle_world_epsilon_with_a_floor_stops_at_it():
     for _ in range(4700):
         episode(schedule, model, mean_abs_td=0.1, success=True, length=1)
     assert model.exploration_rate == 0.001
+
+
+def test_authors_epsilon_running_mean_is_the_mean_of_every_training_steps_delta_with_sarsa():
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    from sb3_kwta import SARSA
+
+    class Capture(BaseCallback):
+        def __init__(self):
+            super().__init__()
+            self.episode, self.finished = [], []
+
+        def _on_step(self) -> bool:
+            self.episode.extend(np.asarray(self.locals["td_errors"]).tolist())
+            if self.locals["dones"][0]:
+                self.finished.extend(self.episode)
+                self.episode = []
+            return True
+
+    capture, schedule = Capture(), AuthorsPuddleWorldEpsilon()
+    model = SARSA("KWTAPolicy", gym.make("sb3_kwta/PuddleWorld-v0"), policy_kwargs=dict(net="kwta", n_hidden=20),
+                  seed=0)
+    model.learn(1500, callback=[capture, schedule])
+    assert schedule.n_td_steps == len(capture.finished) > 0
+    assert schedule.signed_td_sum == pytest.approx(sum(capture.finished), rel=1e-6)
