@@ -331,8 +331,10 @@ def cell_table(results: pd.DataFrame, settings: list[str] | tuple[str, ...], n_e
             if len(df) and "first_episode_eps_floor" in df:
                 first = df["first_episode_eps_floor"].astype(float)
                 row[f"frozen_{net}"] = float((first <= frozen_by).mean())
+                row[f"decay_onset_{net}"] = float(np.nanmedian(df["decay_onset_episode"].astype(float))) \
+                    if df["decay_onset_episode"].notna().any() else float("nan")
             else:
-                row[f"frozen_{net}"] = float("nan")
+                row[f"frozen_{net}"] = row[f"decay_onset_{net}"] = float("nan")
             for metric in REPRESENTATION:
                 row[f"{metric}_{net}"] = float(df[metric].mean()) if len(df) and metric in df else float("nan")
         for metric in DIFF_METRICS:
@@ -514,6 +516,8 @@ def markdown_cells(table: pd.DataFrame) -> list[str]:
                                for a, b in zip(table["authors_mse_regular"], table["authors_mse_kwta"])],
         "frozen R/K": [f"{_fmt(a, '.2f')} / {_fmt(b, '.2f')}" for a, b in zip(table["frozen_regular"],
                                                                             table["frozen_kwta"])],
+        "median decay onset (episode) R/K": [f"{_fmt(a, '.0f')} / {_fmt(b, '.0f')}" for a, b in
+                                             zip(table["decay_onset_regular"], table["decay_onset_kwta"])],
     })
     diffs = pd.DataFrame({"setting": table["setting"]})
     for metric, label in (("mse", "paper's"), ("authors_mse", "authors'")):
