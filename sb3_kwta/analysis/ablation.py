@@ -600,7 +600,8 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
     lines += ["", "Differences:", ""] + [f"- `{n}`: {d.description}" for n, d in DIFFERENCES.items()] + [""]
     budgets = sorted(set(results["n_episodes"]))
     for n_episodes in budgets:
-        settings = [s for s in SETTINGS if any(len(cell_runs(results, s, net, n_episodes)) for net in NETS)]
+        # every setting changes kWTA; a setting without kWTA runs is not part of this budget
+        settings = [s for s in SETTINGS if len(cell_runs(results, s, "kwta", n_episodes))]
         table = cell_table(results, settings, n_episodes)
         table.to_csv(out / f"cells_e{n_episodes}.csv", index=False)
         claims = claims_table(results, n_episodes)
