@@ -166,3 +166,23 @@ def test_evaluate_and_plot_commands_on_a_saved_run(tmp_path: Path, capsys):
 def test_evaluate_rejects_a_folder_that_is_not_a_run(tmp_path: Path):
     with pytest.raises(SystemExit, match="not a run folder"):
         main(["evaluate", str(tmp_path)])
+
+
+def test_train_with_the_authors2015_preset_and_evaluate_with_both_scorings(tmp_path: Path, capsys):
+    out = tmp_path / "run"
+    main(["train", "--net", "kwta", "--preset", "authors2015", "--n-episodes", "3", "--out", str(out),
+          "--no-progress", "--no-eval", "--hyperparams", "policy_kwargs:dict(n_hidden=30)"])
+    entry = load_config(out)["hyperparams"]
+    assert "bias=False" in entry["policy_kwargs"] and "q=0.75" in entry["policy_kwargs"]
+    assert "n_hidden=30" in entry["policy_kwargs"] and entry["carry_forward"] is True
+    model = load_model(out)
+    assert model.policy.bias is False and model.policy.q == 0.75
+    main(["evaluate", str(out), "--scoring", "both"])
+    printed = capsys.readouterr().out
+    assert "authors_mse" in printed and '"mse"' in printed
+    assert (out / "authors_cells.csv").exists()
+
+
+def test_ablation_plan_counts_the_runs_per_stage(capsys):
+    main(["ablation", "--plan"])
+    assert "{1: 440, 2: 120, 3: 10}; total 570" in capsys.readouterr().out

@@ -15,6 +15,12 @@ outside the puddles and the goal, for at most T steps. Reported:
   iteration, :mod:`sb3_kwta.analysis.optimum`, with the agent's gamma);
 - ``mse_discounted``: the same with discounted returns, for reference.
 
+The authors' Matlab code scores differently (discounted returns, a tabular-SARSA reference,
+the MSE over all 441 cells, 83 moves, a goal test that misses arrivals from below):
+:func:`authors_scoring` reproduces it beside the paper's text, with
+:func:`tabular_sarsa_reference` for its reference agent (see the comment above
+:data:`AUTHORS_EVAL_MOVES`).
+
 Mountain car and acrobot (:func:`evaluate_frozen`): test episodes with frozen
 weights and no exploration; mean ``|delta|`` (SARSA's error with the greedy next
 action) and steps to the goal, the paper's test rows. :func:`compare_mountain_car_values`
