@@ -54,6 +54,8 @@ FROZEN_EPSILON = 1e-3
 #: rule cannot meet (at most one x0.999 per episode: 0.1 * 0.999**2000 = 0.0135 > 1e-3); the
 #: tables give the fraction within the 6,000 episodes of stage 1.
 FROZEN_BY_EPISODE = SHORT_EPISODES
+#: The tables also give the fraction of runs whose epsilon started to decay before this episode.
+EARLY_DECAY_EPISODE = 2000
 
 _PRESET = PRESETS["authors2015"]
 
@@ -331,10 +333,11 @@ def cell_table(results: pd.DataFrame, settings: list[str] | tuple[str, ...], n_e
             if len(df) and "first_episode_eps_floor" in df:
                 first = df["first_episode_eps_floor"].astype(float)
                 row[f"frozen_{net}"] = float((first <= frozen_by).mean())
-                row[f"decay_onset_{net}"] = float(np.nanmedian(df["decay_onset_episode"].astype(float))) \
-                    if df["decay_onset_episode"].notna().any() else float("nan")
+                onset = df["decay_onset_episode"].astype(float)
+                row[f"decay_onset_{net}"] = float(np.nanmedian(onset)) if onset.notna().any() else float("nan")
+                row[f"early_decay_{net}"] = float((onset < EARLY_DECAY_EPISODE).mean())
             else:
-                row[f"frozen_{net}"] = row[f"decay_onset_{net}"] = float("nan")
+                row[f"frozen_{net}"] = row[f"decay_onset_{net}"] = row[f"early_decay_{net}"] = float("nan")
             for metric in REPRESENTATION:
                 row[f"{metric}_{net}"] = float(df[metric].mean()) if len(df) and metric in df else float("nan")
         for metric in DIFF_METRICS:
@@ -518,6 +521,8 @@ def markdown_cells(table: pd.DataFrame) -> list[str]:
                                                                             table["frozen_kwta"])],
         "median decay onset (episode) R/K": [f"{_fmt(a, '.0f')} / {_fmt(b, '.0f')}" for a, b in
                                              zip(table["decay_onset_regular"], table["decay_onset_kwta"])],
+        f"decay before ep. {EARLY_DECAY_EPISODE} R/K": [f"{_fmt(a, '.2f')} / {_fmt(b, '.2f')}" for a, b in
+                                                        zip(table["early_decay_regular"], table["early_decay_kwta"])],
     })
     diffs = pd.DataFrame({"setting": table["setting"]})
     for metric, label in (("mse", "paper's"), ("authors_mse", "authors'")):
@@ -593,7 +598,9 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
     wall = results["wall_time_s"].sum() / 3600 if "wall_time_s" in results else float("nan")
     lines += [f"Generated {time.strftime('%Y-%m-%d %H:%M')}; {len(results)} finished runs, "
               f"{_fmt(wall, '.2f')} h of training in all (sum over runs). R = Regular, K = kWTA; means over seeds. "
-              f"Frozen: epsilon reached {FROZEN_EPSILON:g} within {FROZEN_BY_EPISODE} episodes.", ""]
+              f"Frozen: epsilon reached {FROZEN_EPSILON:g} within {FROZEN_BY_EPISODE} episodes (reaching it before "
+              f"episode 2000 is impossible: at most one x0.999 per episode gives 0.1 x 0.999^2000 = 0.0135). "
+              f"Decay onset: the first episode with epsilon below its start.", ""]
     lines += ["Settings:", ""]
     for name, diffs in SETTINGS.items():
         lines.append(f"- `{name}`: " + (", ".join(f"`{d}`" for d in diffs) if diffs else "the paper's text"))
