@@ -384,9 +384,9 @@ class AuthorsPuddleWorldEpsilon(EpsilonScheduleCallback):
     the step that reaches the goal (``r - q(s, a)``); here every step counts, because the
     learn loop reports one mean per episode (one step of each successful episode).
 
-    The per-episode signed mean is read from ``infos[i]["td_error_signed"]`` when the
-    learn loop provides it, otherwise it is summed from ``locals["td_errors"]`` per step
-    (:meth:`_step_td_errors`).
+    The per-episode signed mean is read from ``infos[i]["td_error_signed"]`` (over
+    ``infos[i]["td_error_steps"]`` steps), where ``SARSA`` puts it; with SB3's ``DQN`` it is
+    summed per step from the recomputed TD errors (:meth:`_step_td_errors`).
 
     :param initial_epsilon: epsilon at the start (code: 0.1)
     :param td_threshold: bound on ``|m|`` for a decay (code: 0.2)
@@ -439,13 +439,12 @@ class AuthorsPuddleWorldEpsilon(EpsilonScheduleCallback):
         return self.signed_td_sum / self.n_td_steps if self.n_td_steps else float("nan")
 
     def _step_td_errors(self) -> np.ndarray:
-        # Fallback while the learn loop does not report infos["td_error_signed"]: sum the
-        # signed per-step errors here (the base class takes their absolute values).
+        # Called per step only when the learn loop reports no episode statistics (SB3's DQN):
+        # sum the signed errors here (the base class takes their absolute values).
         td_errors = super()._step_td_errors()
-        if not getattr(self, "episode_level", False):
-            if self._episode_signed_sum is None or len(self._episode_signed_sum) != len(td_errors):
-                self._episode_signed_sum = np.zeros(len(td_errors))
-            self._episode_signed_sum += td_errors
+        if self._episode_signed_sum is None or len(self._episode_signed_sum) != len(td_errors):
+            self._episode_signed_sum = np.zeros(len(td_errors))
+        self._episode_signed_sum += td_errors
         return td_errors
 
     def _episode_signed_total(self, env_index: int, length: int) -> tuple[float, int]:

@@ -506,13 +506,13 @@ def test_authors_epsilon_is_bounded_below_by_0_001():
     assert model.exploration_rate == 0.001
 
 
-def test_authors_epsilon_reads_the_signed_episode_mean_from_infos_when_given():
-    schedule = AuthorsPuddleWorldEpsilon(start_after=0)
-    model = start(schedule)
-    # per-step errors say mean +0.5 (no decay); infos say -0.1 over 2 steps (decay)
-    scripted_episode(schedule, model, [0.5, 0.5], success=True, info_extra={"td_error_signed": -0.1})
-    assert schedule.signed_td_sum == pytest.approx(-0.2) and schedule.n_td_steps == 2
-    assert model.exploration_rate == pytest.approx(0.0999)
+def test_authors_epsilon_sums_the_signed_errors_itself_with_dqn():
+    recorder, schedule = Recorder(), AuthorsPuddleWorldEpsilon(start_after=0)
+    model = small_dqn()
+    model.learn(300, callback=[recorder, schedule])
+    assert recorder.ended and schedule.n_td_steps == sum(length for *_, length in recorder.ended)
+    assert np.isfinite(schedule.running_mean_td)
+    assert schedule.n_episodes == len(recorder.ended)
 
 
 @pytest.mark.parametrize(
