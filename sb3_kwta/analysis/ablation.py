@@ -27,6 +27,7 @@ Every run folder keeps ``model.zip`` (any run can be re-scored later), ``episode
 
 from __future__ import annotations
 
+import functools
 import json
 import multiprocessing
 import time
@@ -168,6 +169,14 @@ def epsilon_summary(episodes: pd.DataFrame, frozen_epsilon: float = FROZEN_EPSIL
     }
 
 
+@functools.lru_cache(maxsize=4)
+def _optimum(env_items: tuple[tuple[str, Any], ...], gamma: float):
+    """The exact optimum of the task, computed once per worker process."""
+    from sb3_kwta.analysis.optimum import puddle_world_optimum
+
+    return puddle_world_optimum(dict(env_items), gamma=gamma)
+
+
 def score_run(folder: Path, config: dict[str, Any], reference) -> dict[str, Any]:
     """Both scorings, the epsilon summary, interference and locality of a finished run folder."""
     from sb3_kwta.analysis.evaluation import authors_scoring, evaluate_puddle_world
@@ -177,10 +186,11 @@ def score_run(folder: Path, config: dict[str, Any], reference) -> dict[str, Any]
     model = load_model(folder)
     env_kwargs = dict(config["hyperparams"].get("env_kwargs") or {})
     result: dict[str, Any] = {}
-    ours = evaluate_puddle_world(model, env_kwargs)
+    optimum = _optimum(tuple(sorted(env_kwargs.items())), float(model.gamma))
+    ours = evaluate_puddle_world(model, env_kwargs, optimum=optimum)
     ours.pop("episodes").to_csv(folder / "evaluation_episodes.csv", index=False)
     result.update(ours)
-    authors = authors_scoring(model, env_kwargs, reference=reference)
+    authors = authors_scoring(model, env_kwargs, reference=reference, optimum=optimum)
     authors.pop("authors_cells").to_csv(folder / "authors_cells.csv", index=False)
     result.update(authors)
     result.update(epsilon_summary(pd.read_csv(folder / "episodes.csv")))
