@@ -80,7 +80,7 @@ def _ablation(args: argparse.Namespace) -> None:
             ablation.run_stage(stage, out, workers=args.workers, seeds=args.seeds,
                                n_episodes=args.n_episodes if stage == 1 else args.paper_episodes,
                                best_single=args.best_single, progress=not args.no_progress,
-                               settings=args.settings)
+                               settings=args.settings, stage1_episodes=args.n_episodes)
     command = "python -m sb3_kwta " + " ".join(shlex.quote(a) for a in (args.argv or []) if a != "--report-only")
     report = ablation.summarize(out, command=command)
     print(f"report: {report}")

@@ -99,7 +99,8 @@ def run_of(setting: str, net: str, seed: int, n_episodes: int) -> AblationRun:
 
 
 def plan_stage(stage: int, out: Path, seeds: int = SEEDS, n_episodes: int | None = None,
-               best_single: str | None = None, settings: list[str] | tuple[str, ...] | None = None) -> list[AblationRun]:
+               best_single: str | None = None, settings: list[str] | tuple[str, ...] | None = None,
+               stage1_episodes: int = SHORT_EPISODES) -> list[AblationRun]:
     """The runs of one stage (duplicates removed), see the module doc.
 
     :param stage: 1, 2 or 3
@@ -108,6 +109,7 @@ def plan_stage(stage: int, out: Path, seeds: int = SEEDS, n_episodes: int | None
     :param n_episodes: training episodes (default: 6,000 in stage 1, 44,100 in stages 2 and 3)
     :param best_single: stage 2's single change (default: :func:`best_single_change` of stage 1)
     :param settings: stage 1 only: a subset of :data:`SETTINGS` (default: all)
+    :param stage1_episodes: the budget of stage 1 whose results choose stage 2's best single change
     """
     runs: list[AblationRun] = []
     if stage == 1:
@@ -115,7 +117,7 @@ def plan_stage(stage: int, out: Path, seeds: int = SEEDS, n_episodes: int | None
         runs = [run_of(s, net, seed, n) for s in (settings or SETTINGS) for net in NETS for seed in range(seeds)]
     elif stage == 2:
         n = n_episodes or PAPER_EPISODES
-        best = best_single or best_single_change(out)
+        best = best_single or best_single_change(out, stage1_episodes)
         runs = [run_of(s, net, seed, n) for s in ("default", "authors2015", best) for net in NETS
                 for seed in range(seeds)]
     elif stage == 3:
@@ -229,13 +231,14 @@ def run_one(run: AblationRun, out: str | Path) -> dict[str, Any]:
 
 def run_stage(stage: int, out: str | Path, workers: int = 1, seeds: int = SEEDS, n_episodes: int | None = None,
               best_single: str | None = None, progress: bool = True,
-              settings: list[str] | tuple[str, ...] | None = None) -> list[dict[str, Any]]:
+              settings: list[str] | tuple[str, ...] | None = None,
+              stage1_episodes: int = SHORT_EPISODES) -> list[dict[str, Any]]:
     """Run every unfinished run of a stage on ``workers`` processes; skip (and list) runs this
     version cannot make (an option the policy lacks)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ensure_reference(out)
-    runs = plan_stage(stage, out, seeds, n_episodes, best_single, settings)
+    runs = plan_stage(stage, out, seeds, n_episodes, best_single, settings, stage1_episodes)
     blocked = [r for r in runs if not runnable(r)]
     todo = [r for r in runs if r not in blocked and not (r.folder(out) / "result.json").exists()]
     print(f"stage {stage}: {len(runs)} runs, {len(runs) - len(todo) - len(blocked)} finished, {len(todo)} to run, "
