@@ -74,6 +74,13 @@ def test_bootstrap_interval_covers_the_difference_of_means_and_shrinks_with_spre
     assert np.isnan(ablation.bootstrap_ci([1.0], b)[0])
 
 
+def test_vectorised_student_t_is_scipys():
+    rng = np.random.default_rng(2)
+    samples, b = rng.normal(0, 1, (3, 20)), rng.normal(0.5, 2, 17)
+    expected = [stats.ttest_ind(row, b).statistic for row in samples]
+    assert ablation.student_t(samples, b) == pytest.approx(expected)
+
+
 def test_run_selection_drops_the_authors_ten_runs_by_their_1_based_numbers():
     kwta = pd.DataFrame({"seed": np.arange(30), "mse": np.arange(30, dtype=float)})
     regular = pd.DataFrame({"seed": np.arange(20), "mse": np.linspace(10.0, 20.0, 20)})
@@ -116,3 +123,35 @@ def test_evaluate_run_rejects_an_unknown_scoring(tmp_path):
 
     with pytest.raises(ValueError, match="scoring"):
         evaluate_run(tmp_path, {}, scoring="matlab")
+
+
+def test_the_report_has_the_claims_and_the_run_selection_of_a_finished_study(tmp_path):
+    import json
+
+    rng = np.random.default_rng(0)
+
+    def write(setting, net, seed, n_episodes, mse):
+        run = ablation.run_of(setting, net, seed, n_episodes)
+        folder = run.folder(tmp_path)
+        folder.mkdir(parents=True)
+        result = {"differences": list(run.differences), "combo": ablation.combo_name(run.differences), "net": net,
+                  "seed": seed, "n_episodes": n_episodes, "status": "ok", "wall_time_s": 1.0,
+                  "success_rate": 1.0, "authors_success_rate": 1.0, "mse": mse, "authors_mse": mse / 2,
+                  "authors_mse_optimum": mse / 3, "first_episode_eps_floor": 3000.0 if net == "kwta" else float("nan"),
+                  "decay_onset_episode": 700.0 if net == "kwta" else 3800.0, "interference_near": 0.8,
+                  "interference_far": 0.2, "shared_near": 0.9, "shared_far": 0.5, "majority_units": 18}
+        (folder / "result.json").write_text(json.dumps(result))
+
+    for setting in ("default", "authors2015"):
+        for seed in range(20):
+            write(setting, "regular", seed, 44_100, 1.0 + rng.normal(0, 0.1))
+        for seed in range(30 if setting == "authors2015" else 20):
+            write(setting, "kwta", seed, 44_100, 1.0 + seed / 30 + rng.normal(0, 0.1))
+    text = ablation.summarize(tmp_path).read_text()
+    assert "## Claims at 44100 episodes" in text and "## Run selection" in text
+    selection = pd.read_csv(tmp_path / "run_selection.csv")
+    assert set(selection["selection"]) == {"all", "first 20", "authors' list", "best 20"}
+    cells = pd.read_csv(tmp_path / "cells_e44100.csv").set_index("setting")
+    assert cells.loc["default", "frozen_kwta"] == 1.0 and cells.loc["default", "early_decay_regular"] == 0.0
+    assert cells.loc["authors2015", "n_kwta"] == 30
+    assert (tmp_path / "figures" / "run_selection_mse.png").exists()

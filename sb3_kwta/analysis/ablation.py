@@ -370,6 +370,16 @@ def best_single_change(out: str | Path, n_episodes: int = SHORT_EPISODES) -> str
     return str(table.loc[table["mse_diff"].idxmin(), "setting"])
 
 
+def student_t(samples: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Student's two-sample t of each row of ``samples`` against ``b`` (pooled variance, the
+    paper's form), vectorised over rows."""
+    samples = np.atleast_2d(np.asarray(samples, dtype=float))
+    b = np.asarray(b, dtype=float)
+    n1, n2 = samples.shape[1], b.size
+    pooled = ((n1 - 1) * samples.var(axis=1, ddof=1) + (n2 - 1) * b.var(ddof=1)) / (n1 + n2 - 2)
+    return (samples.mean(axis=1) - b.mean()) / np.sqrt(pooled * (1 / n1 + 1 / n2))
+
+
 def run_selection(kwta: pd.DataFrame, regular: pd.DataFrame, metric: str = "mse", n_random: int = 10_000,
                   seed: int = 0) -> dict[str, Any]:
     """What choosing 20 of 30 kWTA runs does to the kWTA-vs-Regular t-test (an analysis of the
@@ -402,12 +412,10 @@ def run_selection(kwta: pd.DataFrame, regular: pd.DataFrame, metric: str = "mse"
                      "mean_regular": t.mean_b, "t_student": t.t_student, "df_student": t.df_student,
                      "p_student": t.p_student, "t_welch": t.t, "p_welch": t.p})
     rng = np.random.default_rng(seed)
-    ts = []
+    ts = np.array([])
     if len(values) > 20:
-        for _ in range(n_random):
-            pick = rng.choice(len(values), size=20, replace=False)
-            ts.append(welch_ttest(values[pick], reg).t_student)
-    ts = np.asarray(ts)
+        picks = np.argsort(rng.random((n_random, len(values))), axis=1)[:, :20]
+        ts = student_t(values[picks], reg)
     return {"table": pd.DataFrame(rows), "random_t": ts,
             "random_t_percentiles": [float(v) for v in np.percentile(ts, [2.5, 50, 97.5])] if ts.size else []}
 
