@@ -247,6 +247,7 @@ def run_stage(stage: int, out: str | Path, workers: int = 1, seeds: int = SEEDS,
     results: list[dict[str, Any]] = []
     if not todo:
         return results
+    started = time.time()
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -268,7 +269,17 @@ def run_stage(stage: int, out: str | Path, workers: int = 1, seeds: int = SEEDS,
                 bar.update(1)
     if bar is not None:
         bar.close()
+    _log_stage(out, stage, len(todo), time.time() - started, workers)
     return results
+
+
+def _log_stage(out: Path, stage: int, n_runs: int, seconds: float, workers: int) -> None:
+    """Append one call's elapsed wall time to ``stages.json`` (the report sums them)."""
+    path = out / "stages.json"
+    log = json.loads(path.read_text()) if path.exists() else []
+    log.append({"stage": stage, "runs": n_runs, "wall_time_s": seconds, "workers": workers,
+                "finished": time.strftime("%Y-%m-%d %H:%M")})
+    path.write_text(json.dumps(log, indent=2))
 
 
 # ------------------------------------------------------------------------ analysis
@@ -617,6 +628,15 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
     if command:
         lines += ["Command:", "", "```", command, "```", ""]
     wall = results["wall_time_s"].sum() / 3600 if "wall_time_s" in results else float("nan")
+    stages_path = out / "stages.json"
+    if stages_path.exists():
+        log = json.loads(stages_path.read_text())
+        per_stage = {}
+        for item in log:
+            per_stage[item["stage"]] = per_stage.get(item["stage"], 0.0) + item["wall_time_s"]
+        lines += ["Wall time of the study (elapsed, as run): " + ", ".join(
+            f"stage {k} {v / 3600:.2f} h" for k, v in sorted(per_stage.items()))
+            + f"; {sum(per_stage.values()) / 3600:.2f} h in all.", ""]
     lines += [f"Generated {time.strftime('%Y-%m-%d %H:%M')}; {len(results)} finished runs, "
               f"{_fmt(wall, '.2f')} h of training in all (sum over runs). R = Regular, K = kWTA; means over seeds. "
               f"Frozen: epsilon reached {FROZEN_EPSILON:g} within {FROZEN_BY_EPISODE} episodes (reaching it before "
