@@ -27,6 +27,7 @@ from stable_baselines3.common.utils import LinearSchedule, safe_mean, update_lea
 
 from sb3_kwta.engine import CompiledRun, Step, schedule_params
 from sb3_kwta.envs.vec_env import VEC_ENVS, as_array_vec_env
+from sb3_kwta.model_file import check_model_file
 from sb3_kwta.policies import ClosedFormNet, HiddenCache, KWTAPolicy
 
 SelfSARSA = TypeVar("SelfSARSA", bound="SARSA")
@@ -35,8 +36,22 @@ GRADIENT_MODES = ("auto", "closed_form", "autograd")
 ENGINES = ("auto", "python", "compiled")
 
 
-class DivergenceError(RuntimeError):
-    """A Q value or TD error became NaN or infinite during training."""
+class DivergenceError(RuntimeError, ValueError):
+    """A Q value or TD error became NaN or infinite during training.
+
+    A ``RuntimeError``, and also a ``ValueError`` so that the RL Zoo's Optuna objective, which
+    prunes a trial on ``ValueError``/``AssertionError`` (as SB3 raises for NaN values), prunes
+    a diverging trial and reports it instead of ending the whole study.
+    """
+
+
+class SpaceError(ValueError, AssertionError):
+    """The env's observation or action space is not one SARSA can use.
+
+    A ``ValueError`` with a message that says what is needed, and also an ``AssertionError``,
+    which is what SB3's own algorithms raise for an unsupported action space
+    (``supported_action_spaces``), so code written against SB3 catches it as it would there.
+    """
 
 
 class SARSA(BaseAlgorithm):
@@ -132,7 +147,7 @@ class SARSA(BaseAlgorithm):
             seed=seed,
         )
         if getattr(self, "action_space", None) is not None and not isinstance(self.action_space, spaces.Discrete):
-            raise ValueError(f"SARSA needs a gymnasium.spaces.Discrete action space, got {self.action_space!r}")
+            raise SpaceError(f"SARSA needs a gymnasium.spaces.Discrete action space, got {self.action_space!r}")
         self.gamma = gamma
         self.exploration_initial_eps = exploration_initial_eps
         self.exploration_final_eps = exploration_final_eps
@@ -147,6 +162,17 @@ class SARSA(BaseAlgorithm):
         self._last_actions: np.ndarray | None = None
         if _init_setup_model:
             self._setup_model()
+
+    def _get_policy_from_name(self, policy_name: str) -> type[BasePolicy]:
+        """SB3's alias lookup, with an error that says why SB3's other policy names do not exist here."""
+        if policy_name in self.policy_aliases:
+            return self.policy_aliases[policy_name]
+        raise ValueError(
+            f"SARSA has no policy {policy_name!r}; use one of {sorted(self.policy_aliases)} or a KWTAPolicy "
+            "subclass. Its networks start with the Gaussian population code of section 3.3, which needs a "
+            "1-D Box observation space (no images as for CnnPolicy, no Dict as for MultiInputPolicy), and a "
+            "Discrete action space"
+        )
 
     def _setup_model(self) -> None:
         self._setup_lr_schedule()
@@ -223,9 +249,14 @@ class SARSA(BaseAlgorithm):
         handles episode ends, the epsilon schedule, the callbacks and the logs for both.
 
         :param total_timesteps: environment steps to take
-        :param callback: SB3 callback(s), called after every vectorised step (with the compiled
-            engine: at every step on which an episode ends and at the steps they ask for, with
-            ``n_calls`` and ``num_timesteps`` as if called at every step)
+        :param callback: SB3 callback(s). ``on_step`` is called after every vectorised step, after
+            its update (with the compiled engine: at every step on which an episode ends and at the
+            steps they ask for, with ``n_calls`` and ``num_timesteps`` as if called at every step).
+            SARSA updates online, so SB3's rollout (collect, then train) is read as the stretch of
+            steps up to an episode end: ``on_rollout_start`` before the first step and after each
+            episode end, ``on_rollout_end`` after the ``on_step`` of a step in which an episode of
+            any env ended, and after the last step (unless a callback stopped training: SB3 does
+            not call it then either). Both engines call them at the same steps.
         :param log_interval: write the logs every this many episodes (None: never)
         :param tb_log_name: name of the TensorBoard run
         :param reset_num_timesteps: start the step counter (and the episodes) anew
@@ -243,6 +274,9 @@ class SARSA(BaseAlgorithm):
         )
         # the network as compiled-kernel views of the parameters: the closed-form step without torch
         net = self.policy.closed_form_net() if use_closed_form else None
+        # SB3's convention (DQN's train()): training mode while learning, whatever predict() left
+        # (it matters for dropout or batch norm on the autograd path)
+        self.policy.set_training_mode(True)
         callback.on_training_start(locals(), globals())  # the paper's epsilon callbacks set epsilon here
         if need_first_actions:
             self._last_actions = self._epsilon_greedy(self._q_values(self._last_obs, net))
@@ -251,16 +285,37 @@ class SARSA(BaseAlgorithm):
         self.engine_used = "python" if compiled is None else "compiled"
         if self.verbose >= 1:
             print(f"SARSA: {self.engine_used} engine")
+        in_rollout, stopped = False, False
         while self.num_timesteps < total_timesteps:
+            if not in_rollout:
+                callback.on_rollout_start()
+                in_rollout = True
             if compiled is None:
                 step = self._sarsa_step(net)
             else:
                 step = compiled.run(self, total_timesteps, _calls_until_needed(callback))
             if not self._finish_step(step, net, callback, log_interval):
+                stopped = True  # as in SB3, a callback's stop ends the rollout without on_rollout_end
                 break
+            if step.dones.any():
+                callback.on_rollout_end()
+                in_rollout = False
 
+        if in_rollout and not stopped:
+            callback.on_rollout_end()
+        # the train/* values of the last update stay readable in logger.name_to_value, as after
+        # SB3's train() (dump_logs clears them)
+        self._record_train_logs()
         callback.on_training_end()
         return self
+
+    def _record_train_logs(self) -> None:
+        """Record SB3's ``train/*`` keys (and ``train/td_error``): at each episode end, where the
+        episode's TD error is produced, and at the end of ``learn()``."""
+        if len(self.ep_td_error_buffer) > 0:
+            self.logger.record("train/td_error", safe_mean(self.ep_td_error_buffer))
+        self.logger.record("train/learning_rate", self.lr_schedule(self._current_progress_remaining))
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
 
     def _sarsa_step(self, net: ClosedFormNet | None) -> Step:
         """One step of Algorithm 1 for every env: act, observe, choose a', update."""
@@ -343,6 +398,7 @@ class SARSA(BaseAlgorithm):
                 self._ep_abs_td_sum[i] = self._ep_td_sum[i] = 0.0
                 self._ep_steps[i] = 0
             self._update_info_buffer(infos, dones)
+            self._record_train_logs()
         self._last_obs, self._last_actions = new_obs, next_actions
         if self.carry_forward:
             self._carried = (q_next, next_cache)
@@ -410,10 +466,7 @@ class SARSA(BaseAlgorithm):
         if len(self.ep_success_buffer) > 0:
             self.logger.record("rollout/success_rate", safe_mean(self.ep_success_buffer))
         self.logger.record("rollout/exploration_rate", self.exploration_rate)
-        if len(self.ep_td_error_buffer) > 0:
-            self.logger.record("train/td_error", safe_mean(self.ep_td_error_buffer))
-        self.logger.record("train/learning_rate", self.lr_schedule(self._current_progress_remaining))
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        self._record_train_logs()
         self.logger.record("time/fps", fps)
         self.logger.record("time/time_elapsed", int(time_elapsed), exclude="tensorboard")
         self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
@@ -456,8 +509,6 @@ class SARSA(BaseAlgorithm):
         :func:`sb3_kwta.checkpoint.load_weights`.
         """
         if isinstance(path, (str, os.PathLike)):
-            from sb3_kwta.checkpoint import check_model_file  # a file-format helper; imports this module
-
             path = check_model_file(path)
         return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
 
