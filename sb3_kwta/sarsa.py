@@ -312,8 +312,9 @@ class SARSA(BaseAlgorithm):
     def _record_train_logs(self) -> None:
         """Record SB3's ``train/*`` keys (and ``train/td_error``): at each episode end, where the
         episode's TD error is produced, and at the end of ``learn()``."""
-        if len(self.ep_td_error_buffer) > 0:
-            self.logger.record("train/td_error", safe_mean(self.ep_td_error_buffer))
+        window = self.ep_td_error_buffer
+        if len(window) > 0:  # the mean of the last episodes' mean |delta| (plain sum: called per episode)
+            self.logger.record("train/td_error", sum(window) / len(window))
         self.logger.record("train/learning_rate", self.lr_schedule(self._current_progress_remaining))
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
 
