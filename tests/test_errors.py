@@ -109,7 +109,7 @@ CONSTRUCTION = [
     ("mountain car force <= 0", lambda: gym.make("sb3_kwta/MountainCar-v0", force=0.0), ValueError,
      "force must be a finite number > 0, got 0.0"),
     ("mountain car start", lambda: gym.make("sb3_kwta/MountainCar-v0", start="top"), ValueError,
-     "start must be one of ['uniform', 'gymnasium'], got 'top'"),
+     "start must be one of ['uniform', 'gymnasium', 'grid'], got 'top'"),
     ("acrobot dynamics", lambda: gym.make("sb3_kwta/Acrobot-v0", dynamics="nips"), ValueError,
      "dynamics must be one of ['sutton1996', 'book'], got 'nips'"),
     ("acrobot integrator", lambda: gym.make("sb3_kwta/Acrobot-v0", integrator="verlet"), ValueError,
