@@ -651,9 +651,10 @@ def add_targets_and_profiles(result: dict[str, Any], profile_steps: int) -> None
         t["explanation"] = prof["explanation"]
         result["profiles"].append(prof)
         print(f"profile {t['env_id']} {t['net']}: {prof['explanation']}", flush=True)
+    explained = {(p["env_id"], p["net"]): p["explanation"] for p in result["profiles"]}
     for t in result["targets"]:
-        if not t["met"] and "explanation" not in t:
-            t["explanation"] = "not profiled: see benchmarks/README.md"
+        if not t["met"]:  # one profile per configuration explains all of its misses
+            t["explanation"] = explained.get((t["env_id"], t["net"]), "not profiled")
 
 
 def machine(threads: int) -> dict[str, Any]:
