@@ -77,3 +77,62 @@ sb3_kwta/Acrobot-v0:
     - sb3_kwta.callbacks.StopOnConvergence:
         td_threshold: 0.05
         max_episodes: 200000
+
+# --- Gymnasium's classic control (benchmarks/learning.py) --------------------------------
+# UNTUNED: the paper's settings of the matching task, moved to Gymnasium's version of it;
+# CartPole-v1 has no counterpart in the paper. No StopOnConvergence: the benchmark trains a
+# fixed step budget (the zoo's DQN budget, read from rl_zoo3's dqn.yml; n_timesteps here is
+# the same number, for rl_zoo3). The Gaussian code's ranges are given explicitly (low/high).
+
+MountainCar-v0:
+  n_timesteps: 120000
+  policy: KWTAPolicy
+  # the paper's mountain-car network (60 bins, 2604 hidden, k = 260); ranges = Gymnasium's
+  # observation bounds, x in [-1.2, 0.6] (the paper's task stops at 0.5), v in [-0.07, 0.07]
+  policy_kwargs: "dict(net='kwta', n_hidden=2604, k_ratio=0.1, n_bins=60, low=[-1.2, -0.07], high=[0.6, 0.07])"
+  learning_rate: 0.001
+  gamma: 0.99
+  n_envs: 1
+  callback:
+    - sb3_kwta.callbacks.MountainCarEpsilon:
+        initial_epsilon: 0.1
+        decay: 0.99
+        floor: 0.0001
+
+Acrobot-v1:
+  n_timesteps: 100000
+  policy: KWTAPolicy
+  # the paper's acrobot network (20 bins per variable, 8400 hidden, k = 840) on Gymnasium's
+  # 6 observations (cos th1, sin th1, cos th2, sin th2, th1', th2'): 126 inputs, not 84.
+  # Ranges = Gymnasium's bounds: [-1, 1] for cos/sin, the paper's velocity bounds 4 pi, 9 pi.
+  policy_kwargs: "dict(net='kwta', n_hidden=8400, k_ratio=0.1, n_bins=20, low=[-1.0, -1.0, -1.0, -1.0, -12.566370614359172, -28.274333882308138], high=[1.0, 1.0, 1.0, 1.0, 12.566370614359172, 28.274333882308138])"
+  learning_rate: 0.0001
+  gamma: 0.99
+  n_envs: 1
+  callback:
+    # epsilon 0.05; from the first goal on, x 0.999 per goal reached (benchmarks/learning.py
+    # sets info["is_success"] = terminated, Gymnasium's goal), floor 0.0001
+    - sb3_kwta.callbacks.AcrobotEpsilon:
+        initial_epsilon: 0.05
+        decay: 0.999
+        floor: 0.0001
+
+CartPole-v1:
+  n_timesteps: 50000
+  policy: KWTAPolicy
+  # No paper task matches: the paper's puddle-world network (20 bins per variable, 220 hidden,
+  # k = 22, alpha 0.005) and its per-episode epsilon rule of mountain car.
+  # Ranges (velocities are unbounded in Gymnasium's Box, so they must be given):
+  #   x in [-2.4, 2.4] and theta in [-0.2095, 0.2095] rad: the termination thresholds
+  #   (2.4, 12 degrees); x' in [-3, 3], theta' in [-3.5, 3.5]: they cover the extremes seen
+  #   in 2000 random-policy episodes (|x'| <= 2.7, |theta'| <= 3.1; 99.9 % within 1.9 and 2.6).
+  #   Values outside a range still excite the end units of its code.
+  policy_kwargs: "dict(net='kwta', n_hidden=220, k_ratio=0.1, n_bins=20, low=[-2.4, -3.0, -0.2095, -3.5], high=[2.4, 3.0, 0.2095, 3.5])"
+  learning_rate: 0.005
+  gamma: 0.99
+  n_envs: 1
+  callback:
+    - sb3_kwta.callbacks.MountainCarEpsilon:
+        initial_epsilon: 0.1
+        decay: 0.99
+        floor: 0.0001

@@ -43,9 +43,12 @@ def _zoo_callback_names(entry):
 @pytest.mark.parametrize("algo", ["sarsa", "dqn"])
 def test_yaml_files_have_an_entry_per_task_in_zoo_format(algo):
     entries = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text())
-    assert set(entries) == set(TASKS.values())
-    for entry in entries.values():
-        assert {"n_timesteps", "policy", "policy_kwargs", "gamma", "learning_rate", "n_envs", "env_kwargs"} <= set(entry)
+    # sarsa.yml also has untuned entries for Gymnasium's classic control (benchmarks/learning.py)
+    gymnasium_tasks = {"CartPole-v1", "MountainCar-v0", "Acrobot-v1"} if algo == "sarsa" else set()
+    assert set(entries) == set(TASKS.values()) | gymnasium_tasks
+    for env_id, entry in entries.items():
+        keys = {"n_timesteps", "policy", "policy_kwargs", "gamma", "learning_rate", "n_envs"}
+        assert keys | ({"env_kwargs"} if env_id in TASKS.values() else set()) <= set(entry)
         assert isinstance(entry["policy_kwargs"], str) and entry["policy_kwargs"].startswith("dict(")
         assert isinstance(eval_kwargs(entry["policy_kwargs"]), dict)  # as the zoo evaluates it
         for name, _ in _zoo_callback_names(entry):

@@ -1,0 +1,101 @@
+"""The learning benchmark's machinery (benchmarks/learning.py) on a tiny budget."""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import sys
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+pytest.importorskip("rl_zoo3")
+
+REPO = Path(__file__).resolve().parent.parent
+_spec = importlib.util.spec_from_file_location("learning_benchmark", REPO / "benchmarks" / "learning.py")
+learning = importlib.util.module_from_spec(_spec)
+sys.modules["learning_benchmark"] = learning
+_spec.loader.exec_module(learning)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("learning")
+    jobs = learning.run_queue(out, tasks=["CartPole-v1"], agents=["sarsa-kwta", "dqn"], max_seed=1,
+                              budget=1000, n_evaluations=2, n_eval_episodes=2)
+    return out, jobs
+
+
+def test_a_run_writes_one_json_per_seed_with_the_eval_curve(tiny):
+    out, jobs = tiny
+    assert jobs == [("run", "CartPole-v1", "sarsa-kwta", 0), ("run", "CartPole-v1", "dqn", 0)]
+    record = json.loads((out / "runs" / "CartPole-v1" / "sarsa-kwta" / "seed0.json").read_text())
+    assert record["env_steps"] == 1000 and record["budget"] == 1000
+    assert [e["timesteps"] for e in record["evaluations"]] == [500, 1000]
+    for ev in record["evaluations"]:
+        assert len(ev["returns"]) == 2 and ev["mean_return"] == pytest.approx(np.mean(ev["returns"]))
+    assert record["final_return"] == record["evaluations"][-1]["mean_return"]
+    assert record["evaluations"][0]["train_cpu_s"] <= record["evaluations"][1]["train_cpu_s"] <= record["cpu_s_train"]
+    assert record["cpu_s_total"] == pytest.approx(record["cpu_s_train"] + record["cpu_s_eval"], abs=0.01)
+    assert record["config"]["source"] == "hyperparams/sarsa.yml[CartPole-v1]"
+
+
+def test_dqn_takes_rl_zoo3s_own_entry(tiny):
+    out, _ = tiny
+    record = json.loads((out / "runs" / "CartPole-v1" / "dqn" / "seed0.json").read_text())
+    zoo = learning._load_yaml(learning.zoo_hyperparams_file("dqn"))["CartPole-v1"]
+    assert record["config"]["hyperparams"] == {k: v for k, v in zoo.items() if k != "n_timesteps"}
+    assert learning.budget_of("CartPole-v1") == int(zoo["n_timesteps"])
+
+
+def test_a_second_pass_skips_finished_runs(tiny):
+    out, _ = tiny
+    path = out / "runs" / "CartPole-v1" / "dqn" / "seed0.json"
+    before = path.stat().st_mtime_ns
+    again = learning.run_queue(out, tasks=["CartPole-v1"], agents=["sarsa-kwta", "dqn"], max_seed=1,
+                               budget=1000, n_evaluations=2, n_eval_episodes=2)
+    assert again == [] and path.stat().st_mtime_ns == before
+
+
+def test_report_writes_tables_figures_and_one_readme_section(tiny, tmp_path):
+    out, _ = tiny
+    (out / "random_scores.json").write_text(json.dumps({"scores": {"CartPole-v1": 20.0, "MountainCar-v0": -200.0, "Acrobot-v1": -500.0}}))
+    readme = tmp_path / "README.md"
+    readme.write_text("# Benchmarks\n\nthroughput table\n")
+    for _ in range(2):
+        summary = learning.report(out, readme)
+    text = readme.read_text()
+    assert text.startswith("# Benchmarks\n\nthroughput table\n")
+    assert text.count(learning.BEGIN) == 1 and text.count(learning.END) == 1
+    assert "| CartPole-v1 | sarsa-kwta | 1 |" in text and "**Partial**: 2 of" in text
+    assert {(c["task"], c["agent"], c["n"]) for c in summary["cells"]} == {("CartPole-v1", "sarsa-kwta", 1), ("CartPole-v1", "dqn", 1)}
+    assert summary["aggregates"] == []  # no agent has all three Gymnasium tasks
+    assert (out / "figures" / "curves_gymnasium.png").is_file()
+
+
+def test_the_queue_interleaves_seeds_across_agents_and_tasks():
+    jobs = learning.queue()
+    first = jobs[: 3 * 5]  # seed 0 of the five untuned agents on the three Gymnasium tasks
+    assert {j[3] for j in first} == {0} and {j[1] for j in first} == set(learning.GYM_TASKS)
+    assert jobs.index(("tune", "CartPole-v1", "sarsa-kwta-tuned", None)) < jobs.index(("run", "CartPole-v1", "sarsa-kwta", 2))
+    assert jobs.index(("run", "CartPole-v1", "sarsa-kwta", 3)) < jobs.index(("run", "sb3_kwta/PuddleWorld-v0", "sarsa-kwta", 0))
+    runs = [j for j in jobs if j[0] == "run"]
+    assert len(runs) == len(set(runs))
+    assert sum(1 for j in runs if j[1] == "Acrobot-v1" and j[2] == "sarsa-kwta") == 10
+
+
+def test_stratified_bootstrap_resamples_within_tasks():
+    a, b = np.zeros(5), np.ones(5)
+    point, lo, hi = learning.stratified_bootstrap_ci([a, b], np.mean, n_boot=200)
+    assert point == lo == hi == 0.5  # each task keeps its 5 runs, so the mean cannot move
+    assert learning.iqm(np.array([0, 1, 2, 3, 100, 4, 5, 6])) == pytest.approx(3.5)
+    assert learning.optimality_gap(np.array([0.5, 1.5])) == pytest.approx(0.25)
+
+
+def test_goal_info_marks_the_goal_end_of_each_task():
+    env = learning.GoalInfo(gym.make("CartPole-v1", max_episode_steps=3), "truncated")
+    env.reset(seed=0)
+    infos = [env.step(i % 2)[4] for i in range(3)]
+    assert "is_success" not in infos[0] and infos[-1]["is_success"] is True
