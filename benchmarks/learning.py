@@ -771,7 +771,7 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
         f"Machine: {m['platform']}, {m['cpu_count']} CPUs shared with other jobs (runs under `nice -n 10`), "
         f"torch {m['torch']}, SB3 {m['sb3']}, Gymnasium {m['gymnasium']}.",
         "",
-        "| task | agent | n | final return (95 % CI) | zoo's published, one run | reached zoo DQN score | median steps to it | median CPU s to it | median CPU s per run (train) | train steps / CPU s |",
+        "| task | agent | n | final return (95 % CI) | zoo's published, one run | reached zoo DQN score | median steps to it | median CPU s to it | median CPU s per run: train / total | train steps / CPU s |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for row in cells:
@@ -785,7 +785,7 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
             f"| {row['task']} | {row['agent']} | {row['n']} | {_fmt(row['final_mean'])} "
             f"({_fmt(row['final_ci'][0])}, {_fmt(row['final_ci'][1])}) | {zoo_txt} | {reached} "
             f"| {_fmt(row.get('steps_to_score_median'), 0)} | {_fmt(row.get('cpu_s_to_score_median'))} "
-            f"| {_fmt(row['cpu_s_train_median'])} | {_fmt(row['train_steps_per_cpu_s'], 0)} |")
+            f"| {_fmt(row['cpu_s_train_median'])} / {_fmt(row['cpu_s_total_median'])} | {_fmt(row['train_steps_per_cpu_s'], 0)} |")
     lines += ["", "SARSA-kWTA against DQN per task (final return, difference of means with a 95 % bootstrap CI, runs "
               "resampled within each agent; Welch's t-test p; CPU = median training CPU seconds per run):", "",
               "| task | SARSA agent | n SARSA / DQN | SARSA − DQN final return (95 % CI) | Welch p | CPU s per run SARSA / DQN |",
@@ -802,6 +802,29 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
             lines.append(f"| {task} | {agent} | {by_cell[(task, agent)]['n']} / {by_cell[(task, 'dqn')]['n']} "
                          f"| {_fmt(d['difference'])} ({_fmt(d['ci'][0])}, {_fmt(d['ci'][1])}) | {_fmt(d['welch_p'], 3)} "
                          f"| {_fmt(by_cell[(task, agent)]['cpu_s_train_median'])} / {_fmt(by_cell[(task, 'dqn')]['cpu_s_train_median'])} |")
+    verdicts = []
+    for task in TASKS:
+        for agent in ("sarsa-kwta", "sarsa-kwta-tuned"):
+            if (task, agent) not in by_cell or (task, "dqn") not in by_cell:
+                continue
+            a, b = np.array(finals[(task, agent)]), np.array(finals[(task, "dqn")])
+            d = difference_ci(a, b)
+            lo, hi = d["ci"]
+            word = ("higher than" if lo > 0 else "lower than" if hi < 0 else "not distinguishable from")
+            if min(len(a), len(b)) < 3:
+                word = "too few seeds to compare with"
+            cpu = by_cell[(task, agent)]["cpu_s_train_median"] / by_cell[(task, "dqn")]["cpu_s_train_median"]
+            verdicts.append(f"- {task}, {agent} (n = {len(a)} vs {len(b)}): final return {a.mean():.1f} vs DQN's {b.mean():.1f}, "
+                            f"{word} DQN's (difference {d['difference']:+.1f}, 95 % CI {lo:+.1f} to {hi:+.1f}), "
+                            f"at {cpu:.2f}x DQN's training CPU seconds per run.")
+    if verdicts:
+        lines += ["", "In words (generated from the table above; with n < 10 per cell these are provisional):", "", *verdicts]
+    lines += ["", "SARSA's untuned settings (from `hyperparams/sarsa.yml`; CartPole-v1 has no counterpart in the paper):", ""]
+    sarsa_yml = _load_yaml(SARSA_YML)
+    for task in GYM_TASKS:
+        entry = sarsa_yml[task]
+        rules = ", ".join(next(iter(c)).rsplit(".", 1)[-1] + str(dict(next(iter(c.values())))) for c in entry.get("callback") or [])
+        lines.append(f"- {task}: `{entry['policy_kwargs']}`, alpha {entry['learning_rate']}, gamma {entry['gamma']}, epsilon {rules}")
     lines += ["", "Aggregates over the three Gymnasium tasks (final return normalised per task: 0 = uniform-random "
               "policy, " + ", ".join(f"{t} {v:.1f}" for t, v in summary["random_scores"].items())
               + "; 1 = the zoo's published DQN score). Stratified bootstrap (runs resampled within each task, "
@@ -890,9 +913,15 @@ def main(argv: list[str] | None = None) -> None:
                   args.n_evaluations, args.n_eval_episodes, args.tune_trials)
     elif args.command == "queue":
         left = [job for job in queue(args.tasks, args.agents, args.max_seed) if not job_done(args.out, job)]
+        cost: dict[tuple[str, str], list[float]] = {}
+        for run in load_runs(args.out):
+            cost.setdefault((run["task"], run["agent"]), []).append(run["cpu_s_total"])
+        known = 0.0
         for job in left:
-            print(*[x for x in job if x is not None])
-        print(f"{len(left)} jobs left")
+            c = cost.get((job[1], job[2]))
+            known += float(np.median(c)) if (job[0] == "run" and c) else 0.0
+            print(*[x for x in job if x is not None], f"(~{np.median(c):.0f} CPU s)" if job[0] == "run" and c else "")
+        print(f"{len(left)} jobs left; ~{known / 3600:.1f} CPU hours for those whose cell has a finished run")
     else:
         report(args.out, args.readme)
         print(f"wrote {args.out / 'REPORT.md'}, {args.out / 'summary.json'}, figures and {args.readme}")
