@@ -99,3 +99,17 @@ def test_goal_info_marks_the_goal_end_of_each_task():
     env.reset(seed=0)
     infos = [env.step(i % 2)[4] for i in range(3)]
     assert "is_success" not in infos[0] and infos[-1]["is_success"] is True
+
+
+def test_the_tuned_agent_takes_the_studys_best_trial_and_no_epsilon_callback(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        learning.agent_config("CartPole-v1", "sarsa-kwta-tuned", tmp_path)
+    best = {"learning_rate": 0.01, "gamma": 0.98, "exploration_initial_eps": 0.2, "exploration_final_eps": 0.001,
+            "exploration_fraction": 0.5, "policy_kwargs": "dict(low=[-2.4, -3.0, -0.2095, -3.5], high=[2.4, 3.0, 0.2095, 3.5], "
+            "net='kwta', n_hidden=64, k_ratio=0.1, q=0.3, n_bins=10)"}
+    learning._write_json(learning.tuned_file("CartPole-v1", tmp_path), {"n_trials": 20, "hyperparams": best})
+    config = learning.agent_config("CartPole-v1", "sarsa-kwta-tuned", tmp_path)
+    assert config["hyperparams"] == {"policy": "KWTAPolicy", "n_envs": 1, **best}
+    untuned = learning.agent_config("MountainCar-v0", "sarsa-regular")
+    assert "net='regular'" in untuned["hyperparams"]["policy_kwargs"]
+    assert [next(iter(c)) for c in untuned["hyperparams"]["callback"]] == ["sb3_kwta.callbacks.MountainCarEpsilon"]
