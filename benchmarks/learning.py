@@ -417,7 +417,8 @@ def run_path(out: Path, task: str, agent: str, seed: int) -> Path:
 
 def queue(tasks=TASKS, agents=tuple(AGENTS), max_seed: int | None = None) -> list[tuple]:
     """All jobs, most informative first: seeds interleaved across agents and tasks (seed 0 of
-    every Gymnasium cell, then seed 1, ...); the tuning jobs after seed 1; the paper's tasks
+    every Gymnasium cell, then seed 1, ...); the tuning jobs after seed 2 (so that every
+    untuned cell has the 3 seeds of a first comparison before them); the paper's tasks
     three seeds behind the Gymnasium ones (their T = 2000-3000 evaluation episodes are the
     costliest)."""
     jobs = []
@@ -427,10 +428,10 @@ def queue(tasks=TASKS, agents=tuple(AGENTS), max_seed: int | None = None) -> lis
             if agent == "sarsa-kwta-tuned" and task not in GYM_TASKS:
                 continue
             for seed in range(n):
-                rank = seed + (3 if task in PAPER_TASKS else 0) + (2 if agent == "sarsa-kwta-tuned" else 0)
+                rank = seed + (3 if task in PAPER_TASKS else 0) + (3 if agent == "sarsa-kwta-tuned" else 0)
                 jobs.append((rank, TASKS.index(task), list(AGENTS).index(agent), ("run", task, agent, seed)))
         if task in GYM_TASKS and "sarsa-kwta-tuned" in agents:
-            jobs.append((1.5, TASKS.index(task), 0, ("tune", task, "sarsa-kwta-tuned", None)))
+            jobs.append((2.5, TASKS.index(task), 0, ("tune", task, "sarsa-kwta-tuned", None)))
     return [job for *_, job in sorted(jobs)]
 
 
@@ -469,6 +470,9 @@ def run_queue(out: Path = OUT, tasks=TASKS, agents=tuple(AGENTS), max_runs: int 
     done_now = []
     for job in queue(tasks, agents, max_seed):
         if max_runs is not None and len(done_now) >= max_runs:
+            break
+        if (out / "STOP").exists():  # `touch results/learning/STOP`: stop after the run under way
+            print(f"[{time.strftime('%H:%M:%S')}] {out / 'STOP'} exists: stopping", flush=True)
             break
         kind, task, agent, seed = job
         if kind == "tune":
@@ -752,7 +756,8 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
         "`run` is resumable: it skips every run whose `results/learning/runs/<task>/<agent>/seed<k>.json` exists "
         "(a killed runner loses only the run under way) and, with `--commit`, commits each file as it is written. "
         "The queue interleaves seeds across agents and tasks (seed 0 of every Gymnasium cell, then seed 1, ...), "
-        "tunes SARSA-kWTA after seed 1, and runs the paper's tasks three seeds behind. Needs the `zoo` extra "
+        "tunes SARSA-kWTA after seed 2, and runs the paper's tasks three seeds behind. "
+        "`touch benchmarks/results/learning/STOP` stops the runner after the run under way (delete the file to continue). Needs the `zoo` extra "
         "(rl_zoo3, optuna), which `./run` installs; nothing else.",
         "",
         f"**Partial**: {len(runs)} of {total_wanted} planned runs are finished (n per cell below); "
@@ -850,7 +855,7 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
         lines.append(f"- {t['task']}: {t['n_trials']} trials ({t['n_complete']} complete) x {t['steps_per_trial']} steps, "
                      f"{t['cpu_s']:.0f} CPU s; best trial {t['best_trial']} (value {t['best_value']:.1f}): `{t['hyperparams']}`")
     if not tuning:
-        lines.append("- no tuning study has finished yet (queued after seed 1).")
+        lines.append("- no tuning study has finished yet (queued after seed 2).")
     figs = sorted((out / "figures").glob("*.png"))
     lines += [""] + [f"![{p.stem}](results/learning/figures/{p.name})" for p in figs]
     return "\n".join(lines) + "\n"

@@ -79,7 +79,8 @@ def test_the_queue_interleaves_seeds_across_agents_and_tasks():
     jobs = learning.queue()
     first = jobs[: 3 * 5]  # seed 0 of the five untuned agents on the three Gymnasium tasks
     assert {j[3] for j in first} == {0} and {j[1] for j in first} == set(learning.GYM_TASKS)
-    assert jobs.index(("tune", "CartPole-v1", "sarsa-kwta-tuned", None)) < jobs.index(("run", "CartPole-v1", "sarsa-kwta", 2))
+    assert jobs.index(("tune", "CartPole-v1", "sarsa-kwta-tuned", None)) < jobs.index(("run", "CartPole-v1", "sarsa-kwta", 3))
+    assert jobs.index(("run", "Acrobot-v1", "sarsa-linear", 2)) < jobs.index(("tune", "CartPole-v1", "sarsa-kwta-tuned", None))
     assert jobs.index(("run", "CartPole-v1", "sarsa-kwta", 3)) < jobs.index(("run", "sb3_kwta/PuddleWorld-v0", "sarsa-kwta", 0))
     runs = [j for j in jobs if j[0] == "run"]
     assert len(runs) == len(set(runs))
