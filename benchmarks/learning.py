@@ -690,7 +690,7 @@ def make_figures(runs: list[dict[str, Any]], summary: dict[str, Any], out: Path 
                 ax.set_ylabel("eval return (10 episodes, greedy)")
                 ax.set_title(task)
                 ax.grid(alpha=0.3)
-            axes[0, j].legend(fontsize=7, loc="best")
+            axes[0, j].legend(fontsize=7, loc="best", framealpha=0.5)
         fig.suptitle("Mean over seeds with 95 % bootstrap band; x of the CPU row: median over seeds")
         path = figdir / f"curves_{group_name}.png"
         fig.savefig(path, dpi=110)
