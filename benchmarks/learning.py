@@ -567,7 +567,9 @@ def difference_ci(a: np.ndarray, b: np.ndarray, n_boot: int = N_BOOT, seed: int 
 
     rng = np.random.default_rng(seed)
     boots = [a[rng.integers(len(a), size=len(a))].mean() - b[rng.integers(len(b), size=len(b))].mean() for _ in range(n_boot)]
-    p = float(ttest_ind(a, b, equal_var=False).pvalue) if len(a) > 1 and len(b) > 1 and (a.std() > 0 or b.std() > 0) else float("nan")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # scipy: near-identical samples (e.g. all 500)
+        p = float(ttest_ind(a, b, equal_var=False).pvalue) if len(a) > 1 and len(b) > 1 and (a.std() > 0 or b.std() > 0) else float("nan")
     return {"difference": float(a.mean() - b.mean()), "ci": [float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))],
             "welch_p": p}
 
@@ -705,6 +707,9 @@ def make_figures(runs: list[dict[str, Any]], summary: dict[str, Any], out: Path 
                 point, lo, hi = a[key]
                 ax.barh(k, hi - lo, left=lo, color=COLORS[a["agent"]], alpha=0.6, height=0.6)
                 ax.plot([point, point], [k - 0.3, k + 0.3], color="k")
+            ends = [v for a in aggs for v in a[key]]
+            ax.set_xlim(min(-0.05, min(ends) - 0.05), max(1.1, max(ends) + 0.05))
+            ax.axvline(1.0 if key == "iqm" else 0.0, color="k", ls=":", lw=0.8)
             ax.set_yticks(range(len(aggs)), labels if key == "iqm" else [""] * len(aggs))
             ax.set_title(title)
             ax.set_xlabel("normalised final return (0 random, 1 zoo DQN score)")
