@@ -492,7 +492,14 @@ def run_queue(out: Path = OUT, tasks=TASKS, agents=tuple(AGENTS), max_runs: int 
             continue
         config = agent_config(task, agent, out)
         print(f"[{time.strftime('%H:%M:%S')}] run {task} {agent} seed {seed}", flush=True)
-        record = train_and_evaluate(config, seed, budget, n_evaluations, n_eval_episodes)
+        try:
+            record = train_and_evaluate(config, seed, budget, n_evaluations, n_eval_episodes)
+        except Exception:  # an unattended queue goes on; the run stays unfinished and is retried next time
+            import traceback
+
+            traceback.print_exc()
+            print(f"    FAILED: {task} {agent} seed {seed}", flush=True)
+            continue
         record["command"] = "python benchmarks/learning.py run"
         _write_json(path, record)
         done_now.append(job)
