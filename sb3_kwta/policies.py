@@ -222,6 +222,21 @@ class KWTAPolicy(DQNPolicy):
                 param.uniform_(-self.init_range, self.init_range)
         self.q_net_target.load_state_dict(self.q_net.state_dict())
 
+    def share_target_network(self) -> None:
+        """Make ``q_net_target`` the online network itself (SARSA has no target network), so a
+        saved model or checkpoint stores the weights once. DQN keeps its own target network."""
+        self.q_net_target = self.q_net
+
+    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
+        """``nn.Module.load_state_dict``; with a shared target network (:meth:`share_target_network`)
+        the file's ``q_net_target`` entries are ignored in favour of its ``q_net`` ones (files saved
+        before the sharing hold a stale copy there, which must not overwrite the loaded weights)."""
+        if self.q_net_target is self.q_net:
+            state_dict = dict(state_dict)
+            for key in [k for k in state_dict if k.startswith("q_net.")]:
+                state_dict["q_net_target." + key[len("q_net."):]] = state_dict[key]
+        return super().load_state_dict(state_dict, strict=strict, assign=assign)
+
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         for key in ("net_arch", "activation_fn", "features_extractor_class", "features_extractor_kwargs"):

@@ -185,6 +185,7 @@ class SARSA(BaseAlgorithm):
         self.policy = self.policy_class(
             self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
         ).to(self.device)
+        self.policy.share_target_network()  # no target network in SARSA: store the weights once
         if "exploration_schedule" not in self.__dict__:  # a loaded model keeps its (callback's) schedule
             self.exploration_schedule = LinearSchedule(
                 self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction

@@ -151,3 +151,24 @@ def test_bias_false_closed_form_update_matches_autograd():
 def test_bias_must_be_a_bool():
     with pytest.raises(ValueError, match="bias must be True or False"):
         make(bias="no")
+
+
+def test_sarsa_stores_its_weights_once_and_loads_files_with_a_stale_target_copy(tmp_path):
+    """SARSA has no target network: q_net_target is q_net. Older files hold a stale target copy,
+    which must not overwrite the weights on load."""
+    from sb3_kwta import SARSA
+
+    model = SARSA("KWTAPolicy", "sb3_kwta/PuddleWorld-v0", seed=0, policy_kwargs=dict(n_hidden=30))
+    model.learn(300)
+    assert model.policy.q_net_target is model.policy.q_net
+    state = model.policy.state_dict()
+    old_style = {k: (v.clone() * 0 + 7.0 if k.startswith("q_net_target.") else v.clone()) for k, v in state.items()}
+    fresh = SARSA("KWTAPolicy", "sb3_kwta/PuddleWorld-v0", seed=1, policy_kwargs=dict(n_hidden=30))
+    fresh.policy.load_state_dict(old_style)
+    for key, value in fresh.policy.q_net.state_dict().items():
+        th.testing.assert_close(value, state["q_net." + key])
+    model.save(tmp_path / "m.zip")
+    loaded = SARSA.load(tmp_path / "m.zip")
+    assert loaded.policy.q_net_target is loaded.policy.q_net
+    for key, value in loaded.policy.q_net.state_dict().items():
+        th.testing.assert_close(value, state["q_net." + key])
