@@ -171,7 +171,6 @@ def run_steps(env, episodes, net, encoder, buffers, rng, settings, counters, max
     b = buffers
     n = b.obs.shape[0]
     all_rows = np.arange(n)
-    s_rows, next_rows = np.arange(n), np.arange(n, 2 * n)
     abs_td, td_sum, td_steps = counters[3:3 + n], counters[3 + n:3 + 2 * n], counters[3 + 2 * n:3 + 3 * n]
     s_ready = False  # the pass on s was made with the update of the step before (fused)
     for t in range(max_steps):

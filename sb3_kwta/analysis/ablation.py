@@ -31,7 +31,6 @@ import functools
 import json
 import multiprocessing
 import time
-import traceback
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
@@ -235,6 +234,8 @@ def run_stage(stage: int, out: str | Path, workers: int = 1, seeds: int = SEEDS,
               stage1_episodes: int = SHORT_EPISODES) -> list[dict[str, Any]]:
     """Run every unfinished run of a stage on ``workers`` processes; skip (and list) runs this
     version cannot make (an option the policy lacks)."""
+    from sb3_kwta.analysis.study import record_failure
+
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     ensure_reference(out)
@@ -261,10 +262,7 @@ def run_stage(stage: int, out: str | Path, workers: int = 1, seeds: int = SEEDS,
             try:
                 results.append(future.result())
             except Exception as exc:  # one crashed run: recorded, retried on the next call
-                folder = run.folder(out)
-                folder.mkdir(parents=True, exist_ok=True)
-                (folder / "failed.txt").write_text("".join(traceback.format_exception(exc)))
-                print(f"run {folder} failed: {exc!r}")
+                record_failure(run.folder(out), exc)
             if bar is not None:
                 bar.update(1)
     if bar is not None:

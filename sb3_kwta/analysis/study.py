@@ -280,6 +280,13 @@ def run_one(spec: RunSpec, out: str | Path, stop_at_episodes: int | None = None)
     return result
 
 
+def record_failure(folder: Path, exc: BaseException) -> None:
+    """A run that crashed: its traceback in ``failed.txt`` (no ``result.json``, so a rerun retries it)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / "failed.txt").write_text("".join(traceback.format_exception(exc)))
+    print(f"run {folder} failed: {exc!r}")
+
+
 def run_study(budget: Budget, out: str | Path, workers: int | None = None, seeds: int | None = None,
               tasks: list[str] | None = None, agents: list[str] | None = None, progress: bool = True,
               executor: Executor | None = None, engine: str | None = None) -> list[dict]:
@@ -320,10 +327,7 @@ def run_study(budget: Budget, out: str | Path, workers: int | None = None, seeds
             try:
                 results.append(future.result())
             except Exception as exc:  # a crash of one run: record it, keep going, retry on rerun
-                folder = spec.folder(out)
-                folder.mkdir(parents=True, exist_ok=True)
-                (folder / "failed.txt").write_text("".join(traceback.format_exception(exc)))
-                print(f"run {spec.task}/{spec.agent}/seed{spec.seed} failed: {exc!r}")
+                record_failure(spec.folder(out), exc)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix_str(f"{spec.task}/{spec.agent}/seed{spec.seed}")
