@@ -74,7 +74,9 @@ def test_kwta_preserves_the_order_of_the_net_inputs(args):
     h = kwta(eta, k, q)
     order = th.argsort(eta, dim=-1)
     sorted_h = th.gather(h, -1, order)
-    assert bool((sorted_h[..., 1:] >= sorted_h[..., :-1]).all())
+    # tied inputs may differ in the last bit: torch's vectorised sigmoid and its scalar tail round differently
+    ulp = 1e-6
+    assert bool((sorted_h[..., 1:] >= sorted_h[..., :-1] - ulp).all())
 
 
 @SETTINGS
