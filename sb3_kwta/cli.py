@@ -215,7 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce = commands.add_parser("reproduce", help="the study: tasks x agents x seeds on all cores, with REPORT.md")
     reproduce.add_argument("--quick", action="store_true", help="the quick puddle-world comparison (= --budget quick)")
     reproduce.add_argument("--budget", choices=list(BUDGETS), default="full",
-                           help="; ".join(f"{b.name}: {b.description}" for b in BUDGETS.values()))
+                           help="; ".join(f"{b.name}: {b.description}" for b in BUDGETS.values()).replace("%", "%%"))
     reproduce.add_argument("--out", default=None, help="output folder (default: results/<budget>)")
     reproduce.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     reproduce.add_argument("--seeds", type=int, default=None, help="seeds per agent (default: the budget's)")

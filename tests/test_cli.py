@@ -191,3 +191,21 @@ def test_train_with_the_authors2015_preset_and_evaluate_with_both_scorings(tmp_p
 def test_ablation_plan_counts_the_runs_per_stage(capsys):
     main(["ablation", "--plan"])
     assert "{1: 440, 2: 120, 3: 10}; total 570" in capsys.readouterr().out
+
+
+def _commands():
+    import argparse
+
+    from sb3_kwta.cli import build_parser
+
+    (sub,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
+    return list(sub.choices)
+
+
+@pytest.mark.parametrize("command", _commands())
+def test_every_command_prints_its_help(command, capsys):
+    # argparse formats help strings with %: a literal "%" in one (e.g. "10 %") crashes --help
+    with pytest.raises(SystemExit) as exit_info:
+        main([command, "--help"])
+    assert exit_info.value.code == 0
+    assert f"usage: sb3-kwta {command}" in capsys.readouterr().out
