@@ -317,8 +317,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     :param argv: ``[command, *rl_zoo3 arguments]``; defaults to ``sys.argv[1:]``
     """
     argv = list(sys.argv[1:] if argv is None else argv)
+    usage = f"usage: python -m sb3_kwta.zoo {{{','.join(COMMANDS)}}} [rl_zoo3 arguments]\n{__doc__}"
+    if argv[:1] in (["-h"], ["--help"]):
+        print(usage)
+        raise SystemExit(0)
     if not argv or argv[0] not in COMMANDS:
-        raise SystemExit(f"usage: python -m sb3_kwta.zoo {{{','.join(COMMANDS)}}} [rl_zoo3 arguments]\n{__doc__}")
+        raise SystemExit(usage)
     command, args = argv[0], argv[1:]
     script = _script(command)  # a missing extra is reported before anything else
     if command == "record_training" and shutil.which("ffmpeg") is None:

@@ -124,6 +124,21 @@ def test_replays_on_our_envs_do_not_open_a_window(command):
     assert not parsed("--algo", "dqn", "--env", "CartPole-v1", command=command).no_render
 
 
+@pytest.mark.parametrize("argv", [["--help"], ["-h"]])
+def test_help_prints_the_usage_and_exits_with_status_0(argv, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert exit_info.value.code == 0
+    assert "usage: python -m sb3_kwta.zoo {train,enjoy," in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv", [[], ["fly"]])
+def test_a_missing_or_unknown_command_fails_with_the_usage(argv):
+    with pytest.raises(SystemExit) as exit_info:
+        main(argv)
+    assert "usage: python -m sb3_kwta.zoo {train,enjoy," in str(exit_info.value.code)  # a message: status 1
+
+
 def test_plots_without_seaborn_name_the_extra_that_installs_it(monkeypatch):
     for name in [m for m in sys.modules if m.startswith("rl_zoo3.plots")]:
         monkeypatch.delitem(sys.modules, name)
