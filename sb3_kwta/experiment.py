@@ -695,18 +695,17 @@ class _PauseAtEpisodes(BaseCallback):
 
 def fixed_starts_test(config: dict[str, Any]) -> BaseCallback:
     """The :class:`~sb3_kwta.callbacks.GreedyStartsTestCallback` of a config with a ``"test"`` entry
-    (mountain car in the paper's range also scores max_a Q against the tabular optimum)."""
+    (mountain car also scores max_a Q against the tabular optimum of its env's range and force)."""
     from sb3_kwta.callbacks import GreedyStartsTestCallback
 
     spec = config["test"]
     env_kwargs = dict(config["hyperparams"].get("env_kwargs") or {})
     optimum = None
-    default_range = all(env_kwargs.get(k, d) == d for k, d in (("min_position", -1.2), ("max_position", 0.5)))
-    if config["task"] == "mountain_car" and default_range:
-        from sb3_kwta.analysis.mountain_car_optimum import mountain_car_optimum
+    if config["task"] == "mountain_car":
+        from sb3_kwta.analysis.mountain_car_optimum import optimum_for
 
         gamma = float(config["hyperparams"].get("gamma", 0.99))
-        optimum = lambda states: mountain_car_optimum(gamma=gamma).value(states[:, 0], states[:, 1])  # noqa: E731
+        optimum = lambda states: optimum_for(env_kwargs, gamma).value(states[:, 0], states[:, 1])  # noqa: E731
 
     def make_test_env(n: int):
         return make_vec_env(config["env_id"], n_envs=n, seed=config["seed"] + 10_000, env_kwargs=env_kwargs)

@@ -190,3 +190,17 @@ def test_dqn_runs_are_tested_every_n_steps(tmp_path):
     test = pd.read_csv(tmp_path / "dqn" / "test.csv")
     assert test["timesteps"].tolist() == [500, 1000]
     assert {"test_steps", "value_rmse", "policy_change"} <= set(test.columns)
+
+
+def test_the_authors_range_is_scored_against_its_own_optimum():
+    from sb3_kwta.analysis.mountain_car_optimum import mountain_car_optimum
+    from sb3_kwta.experiment import fixed_starts_test
+
+    c = resolve_config("sarsa", "mountain_car", "linear", seed=0, n_episodes=2,
+                       hyperparams={"env_kwargs": "dict(min_position=-1.5, max_position=0.6)"})
+    c["test"] = {"starts": mountain_car_test_starts(3).tolist(), "grid_size": 4}
+    optimum = fixed_starts_test(c).optimum
+    states = np.array([[-1.4, 0.0], [-0.5, 0.01], [0.55, 0.0]])
+    expected = mountain_car_optimum(min_position=-1.5, max_position=0.6).value(states[:, 0], states[:, 1])
+    np.testing.assert_allclose(optimum(states), expected)
+    assert optimum(states)[2] == 0.0  # past the goal on the authors' wider range

@@ -19,7 +19,7 @@ from sb3_kwta.analysis.evaluation import (
     puddle_world_starts,
     tabular_sarsa_reference,
 )
-from sb3_kwta.analysis.mountain_car_optimum import mountain_car_optimum, mountain_car_step
+from sb3_kwta.analysis.mountain_car_optimum import mountain_car_optimum, step_states
 from sb3_kwta.analysis.optimum import puddle_world_optimum
 from sb3_kwta.envs import MountainCarEnv, PuddleWorldEnv
 
@@ -93,7 +93,7 @@ def test_mountain_car_step_matches_the_environment():
         x, v, a = rng.uniform(-1.2, 0.49), rng.uniform(-0.07, 0.07), int(rng.integers(3))
         env.reset(options={"state": (x, v)})
         obs, _, terminated, _, _ = env.step(a)
-        x2, v2, term = mountain_car_step(np.array(x), np.array(v), a)
+        x2, v2, term = step_states(np.array(x), np.array(v), a)
         assert list(obs) == pytest.approx([float(x2), float(v2)], abs=1e-6) and bool(term) == terminated
 
 
@@ -105,15 +105,29 @@ def test_mountain_car_optimum_gives_the_steps_of_its_greedy_path():
     while steps < 400:
         q = []
         for a in range(3):
-            x2, v2, t = mountain_car_step(x, v, a)
+            x2, v2, t = step_states(x, v, a)
             q.append(-1.0 + (0.0 if t else opt.gamma * opt.value(x2, v2)))
-        x, v, t = mountain_car_step(x, v, int(np.argmax(q)))
+        x, v, t = step_states(x, v, int(np.argmax(q)))
         steps += 1
         if t:
             break
     predicted = -(1 - opt.gamma ** (steps - 1)) / (1 - opt.gamma)
     assert steps < 130
     assert float(opt.value(np.array(-0.5), np.array(0.0))) == pytest.approx(predicted, abs=3.0)
+
+
+def test_mountain_car_optimum_on_the_authors_range_covers_it_and_differs_from_the_papers():
+    paper = mountain_car_optimum(n_x=81, n_v=81)
+    authors = mountain_car_optimum(n_x=81, n_v=81, min_position=-1.5, max_position=0.6)
+    assert authors.xs[0] == -1.5 and authors.xs[-1] == 0.6
+    assert (authors.V[authors.xs >= 0.5] == 0.0).all()  # at or past the goal: terminal
+    # the valley floor at rest is the same task on both ranges (the left wall is rarely reached)
+    assert float(authors.value(np.array(-0.5), np.array(0.0))) == pytest.approx(
+        float(paper.value(np.array(-0.5), np.array(0.0))), abs=2.0)
+    # near the far-left wall the ranges differ: x = -1.4 exists only on the authors' range
+    assert float(authors.value(np.array(-1.4), np.array(0.0))) > -100.0
+    with pytest.raises(ValueError, match="max_position"):
+        mountain_car_optimum(n_x=11, n_v=11, max_position=0.4)
 
 
 def test_value_comparison_reports_errors_on_the_grid():

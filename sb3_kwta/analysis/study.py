@@ -220,6 +220,7 @@ def evaluate_run(run_dir: Path, config: dict[str, Any], scoring: str = "paper") 
         evaluate_frozen,
         evaluate_puddle_world,
     )
+    from sb3_kwta.analysis.mountain_car_optimum import optimum_for
     from sb3_kwta.experiment import load_model
 
     if scoring not in SCORINGS:
@@ -242,7 +243,7 @@ def evaluate_run(run_dir: Path, config: dict[str, Any], scoring: str = "paper") 
         result = evaluate_frozen(model, lambda: gym.make(config["env_id"], **env_kwargs),
                                  n_episodes=int(config["n_test_episodes"]), seed=config["seed"] + 20_000)
         if task == "mountain_car":
-            values = compare_mountain_car_values(model)
+            values = compare_mountain_car_values(model, optimum_for(env_kwargs, float(model.gamma)))
             result.update({k: values[k] for k in ("value_rmse", "value_mae", "value_corr")})
     result.pop("episodes").to_csv(run_dir / "evaluation_episodes.csv", index=False)
     return result
