@@ -153,5 +153,9 @@ def test_the_report_has_the_claims_and_the_run_selection_of_a_finished_study(tmp
     assert set(selection["selection"]) == {"all", "first 20", "authors' list", "best 20"}
     cells = pd.read_csv(tmp_path / "cells_e44100.csv").set_index("setting")
     assert cells.loc["default", "frozen_kwta"] == 1.0 and cells.loc["default", "early_decay_regular"] == 0.0
-    assert cells.loc["authors2015", "n_kwta"] == 30
+    # the cells compare the seeds run for both networks; the 10 extra kWTA seeds are for run selection only
+    assert cells.loc["authors2015", "n_kwta"] == 20
+    first20 = pd.read_csv(tmp_path / "results.csv").query("combo != 'default' and net == 'kwta' and seed < 20")
+    assert cells.loc["authors2015", "mse_kwta"] == pytest.approx(first20["mse"].mean())
+    assert selection.query("selection == 'all' and metric == 'mse'")["n_kwta"].item() == 30
     assert (tmp_path / "figures" / "run_selection_mse.png").exists()

@@ -343,11 +343,17 @@ REPRESENTATION = ("interference_near", "interference_far", "shared_near", "share
 def cell_table(results: pd.DataFrame, settings: list[str] | tuple[str, ...], n_episodes: int,
                frozen_by: int = FROZEN_BY_EPISODE) -> pd.DataFrame:
     """One row per setting: per network the mean of each metric, the frozen fraction and the
-    representation measures; the kWTA-minus-Regular comparison of each MSE."""
+    representation measures; the kWTA-minus-Regular comparison of each MSE.
+
+    Where both networks have runs, only the seeds run for both count (the balanced design:
+    stage 3's extra kWTA seeds enter the run-selection analysis alone)."""
     rows = []
     for setting in settings:
         row: dict[str, Any] = {"setting": setting, "episodes": n_episodes}
         cells = {net: cell_runs(results, setting, net, n_episodes) for net in NETS}
+        if all(len(df) for df in cells.values()):
+            common = set.intersection(*(set(df["seed"]) for df in cells.values()))
+            cells = {net: df[df["seed"].isin(common)] for net, df in cells.items()}
         for net, df in cells.items():
             row[f"n_{net}"] = len(df)
             for metric, _ in METRICS:
@@ -639,7 +645,8 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
               f"{_fmt(wall, '.2f')} h of training in all (sum over runs). R = Regular, K = kWTA; means over seeds. "
               f"Frozen: epsilon reached {FROZEN_EPSILON:g} within {FROZEN_BY_EPISODE} episodes (reaching it before "
               f"episode 2000 is impossible: at most one x0.999 per episode gives 0.1 x 0.999^2000 = 0.0135). "
-              f"Decay onset: the first episode with epsilon below its start.", ""]
+              f"Decay onset: the first episode with epsilon below its start. The cells use the seeds run for both "
+              f"networks; stage 3's extra kWTA seeds enter only the run-selection section.", ""]
     lines += ["Settings:", ""]
     for name, diffs in SETTINGS.items():
         lines.append(f"- `{name}`: " + (", ".join(f"`{d}`" for d in diffs) if diffs else "the paper's text"))
