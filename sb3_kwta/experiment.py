@@ -655,9 +655,10 @@ def train_run(
 
     if save_model and status == "ok":
         model.save(out / "model.zip")
-    pd.DataFrame(log.rows).to_csv(out / "episodes.csv", index=False)
+    # float32's 7 significant digits: the logs keep what the float32 networks computed, at half the size
+    pd.DataFrame(log.rows).to_csv(out / "episodes.csv", index=False, float_format="%.7g")
     if test is not None:
-        pd.DataFrame(test.results).to_csv(out / "test.csv", index=False)
+        pd.DataFrame(test.results).to_csv(out / "test.csv", index=False, float_format="%.7g")
         if hasattr(test, "start_steps"):
             pd.DataFrame(test.start_steps, index=[r["episodes"] for r in test.results]).to_csv(
                 out / "test_starts.csv", index_label="episodes")
