@@ -6,6 +6,7 @@ import math
 
 import gymnasium as gym
 import numpy as np
+import pandas as pd
 import pytest
 import torch as th
 
@@ -60,3 +61,21 @@ def test_locality_of_the_input_code_has_no_majority_units():
     _, summary = locality(model_of("linear"))  # 42 input units, k = 4
     assert summary["majority_units"] == 0
     assert summary["shared_near"] > summary["shared_far"]
+
+
+def test_a_study_folders_saved_models_are_all_measured(tmp_path):
+    from sb3_kwta.analysis.representation import representation_report
+    from sb3_kwta.experiment import resolve_config, train_run
+
+    for agent, net in (("sarsa-linear", "linear"), ("sarsa-kwta", "kwta")):
+        for seed in (0, 1):
+            config = resolve_config("sarsa", "puddle_world", net, seed=seed, n_episodes=3,
+                                    hyperparams={"policy_kwargs": "dict(n_hidden=20)"} if net == "kwta" else None)
+            train_run(config, tmp_path / "runs" / "puddle_world" / agent / f"seed{seed}")
+    (tmp_path / "runs" / "puddle_world" / "sarsa-kwta" / "seed1" / "model.zip").unlink()  # a run without a model
+    figure = representation_report(tmp_path)
+    runs = pd.read_csv(tmp_path / "interference_puddle_world.csv")
+    assert sorted(zip(runs["agent"], runs["seed"])) == [("sarsa-kwta", 0), ("sarsa-linear", 0), ("sarsa-linear", 1)]
+    assert (runs["interference_far"] > 0).all() and np.isfinite(runs["interference_far"]).all() and figure.exists()
+    curves = pd.read_csv(tmp_path / "interference_curves_puddle_world.csv")
+    assert set(curves["agent"]) == {"sarsa-linear", "sarsa-kwta"} and curves["distance"].max() > 1.0

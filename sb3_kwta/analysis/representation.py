@@ -18,6 +18,7 @@ Two measures of a trained network, over the 441 grid states:
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -149,3 +150,94 @@ def locality(model: Any, env_kwargs: dict[str, Any] | None = None, k: int | None
         "n_units": int(units),
     }
     return table, summary
+
+
+#: The SARSA agents of a study whose trained networks :func:`study_representation` measures.
+STUDY_AGENTS = ("sarsa-linear", "sarsa-regular", "sarsa-kwta")
+
+
+def study_representation(out: str | Path, agents: tuple[str, ...] = STUDY_AGENTS,
+                         task: str = "puddle_world") -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Interference and locality of every saved puddle-world SARSA model of a study folder.
+
+    :param out: a study folder (``runs/<task>/<agent>/seed<n>/model.zip`` and ``config.yml``)
+    :return: one row per run (``agent``, ``seed``, the summaries of :func:`interference` and
+        :func:`locality`), and the interference curves (``agent``, ``seed``, ``distance``,
+        ``ratio``)
+    """
+    from sb3_kwta.experiment import load_config, load_model
+
+    rows, curves = [], []
+    for agent in agents:
+        for folder in sorted(Path(out, "runs", task, agent).glob("seed*"), key=lambda p: int(p.name[4:])):
+            if not (folder / "model.zip").exists():
+                continue
+            config = load_config(folder)
+            env_kwargs = dict(config["hyperparams"].get("env_kwargs") or {})
+            model = load_model(folder)
+            curve, inter = interference(model, env_kwargs)
+            _, local = locality(model, env_kwargs)
+            seed = int(folder.name[4:])
+            rows.append({"agent": agent, "seed": seed, **inter, **local})
+            curves.append(curve[["distance", "ratio"]].assign(agent=agent, seed=seed))
+    if not rows:
+        raise FileNotFoundError(f"no saved models of {list(agents)} under {Path(out, 'runs', task)}")
+    return pd.DataFrame(rows), pd.concat(curves, ignore_index=True)
+
+
+def representation_report(out: str | Path) -> Path:
+    """Write ``interference_<task>.csv`` (per run), ``interference_curves_<task>.csv`` and the
+    figure ``figures/interference_<task>.png`` of a study folder; print a summary table with
+    Welch's t of kWTA against Regular and Linear. Returns the figure's path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy import stats
+
+    from sb3_kwta.analysis.stats import welch_ttest
+
+    out = Path(out)
+    runs, curves = study_representation(out)
+    runs.to_csv(out / "interference_puddle_world.csv", index=False, float_format="%.7g")
+    curves.to_csv(out / "interference_curves_puddle_world.csv", index=False, float_format="%.7g")
+    columns = ["interference_near", "interference_far", "shared_near", "shared_far", "majority_units"]
+    print(runs.groupby("agent")[columns].agg(["mean", "std"]).round(3).to_string())
+    kwta = runs[runs["agent"] == "sarsa-kwta"]
+    for other in ("sarsa-regular", "sarsa-linear"):
+        peer = runs[runs["agent"] == other]
+        if len(kwta) >= 2 and len(peer) >= 2:
+            t = welch_ttest(kwta["interference_far"], peer["interference_far"])
+            print(f"interference_far kWTA - {other}: {t.mean_a - t.mean_b:+.3f}, Welch t = {t.t:.2f} "
+                  f"(df {t.df:.1f}), p = {t.p:.3g}")
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for agent, group in curves.groupby("agent", sort=False):
+        table = group.groupby("distance")["ratio"]
+        mean, sem, n = table.mean(), table.sem(), table.count()
+        half = sem * stats.t.ppf(0.975, np.maximum(n - 1, 1))
+        ax.plot(mean.index, mean.values, marker="o", label=f"{agent} (n={group['seed'].nunique()})")
+        ax.fill_between(mean.index, (mean - half).values, (mean + half).values, alpha=0.2)
+    ax.set_xlabel("|s - s'|")
+    ax.set_ylabel("|dV(s')| / |dV(s)| after one update at s")
+    ax.set_title("interference of trained networks (mean, 95 % CI over seeds)")
+    ax.legend()
+    fig.tight_layout()
+    path = out / "figures" / "interference_puddle_world.png"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m sb3_kwta.analysis.representation <study folder>``: :func:`representation_report`."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="python -m sb3_kwta.analysis.representation",
+                                     description=representation_report.__doc__)
+    parser.add_argument("out", help="a study folder with saved puddle-world SARSA models, e.g. results/medium20")
+    print(representation_report(parser.parse_args(argv).out))
+
+
+if __name__ == "__main__":
+    main()
