@@ -204,3 +204,29 @@ def test_the_authors_range_is_scored_against_its_own_optimum():
     expected = mountain_car_optimum(min_position=-1.5, max_position=0.6).value(states[:, 0], states[:, 1])
     np.testing.assert_allclose(optimum(states), expected)
     assert optimum(states)[2] == 0.0  # past the goal on the authors' wider range
+
+
+def test_the_figures_bands_stay_in_the_values_range_and_cover_only_what_every_seed_reached():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sb3_kwta.analysis.control import _band, bootstrap_mean_ci
+
+    rates = np.array([0.0, 1.0, 1.0, 1.0, 0.0])
+    low, high = bootstrap_mean_ci(rates)
+    assert 0.0 <= low < rates.mean() < high <= 1.0  # a t-interval here would be [-0.08, 1.28]
+    assert bootstrap_mean_ci(np.array([0.3])) == (0.3, 0.3)
+    # seed 1 is tested only up to 300 episodes / 3000 steps: nothing is drawn past them
+    df = pd.DataFrame({"seed": [0, 0, 0, 0, 1, 1, 1], "episodes": [100, 200, 300, 400, 100, 200, 300],
+                       "timesteps": [1000, 2000, 3000, 4000, 1000, 2000, 3000],
+                       "test_success_rate": [0.0, 0.5, 1.0, 1.0, 0.2, 0.4, 0.6]})
+    fig, axes = plt.subplots(1, 2)
+    _band(axes[0], df, "episodes", "test_success_rate", "a")
+    _band(axes[1], df, "timesteps", "test_success_rate", "a")
+    episodes, mean = axes[0].lines[0].get_data()
+    assert list(episodes) == [100, 200, 300] and mean == pytest.approx([0.1, 0.45, 0.8])
+    steps, _ = axes[1].lines[0].get_data()
+    assert steps.min() >= 1000 and steps.max() <= 3000 + 1e-9
+    plt.close(fig)

@@ -203,20 +203,36 @@ def collect_tests(out: str | Path) -> "pd.DataFrame":
     return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame()
 
 
-def _band(ax, df, x, y, label, color=None):
-    """Mean over seeds and a 95 % t-interval band, at the x values all seeds reached."""
-    from scipy import stats
+def bootstrap_mean_ci(values: np.ndarray, n_boot: int = 2000, seed: int = 0) -> tuple[float, float]:
+    """95 % percentile-bootstrap interval of the mean over seeds. Unlike a t-interval it stays
+    inside the values' range (a success rate's band stays in [0, 1], test steps stay positive)."""
+    values = np.asarray(values, dtype=float)
+    if values.size < 2:
+        return float(values.mean()), float(values.mean())
+    means = np.random.default_rng(seed).choice(values, size=(n_boot, values.size)).mean(axis=1)
+    low, high = np.percentile(means, [2.5, 97.5])
+    return float(low), float(high)
 
-    if x != "episodes":  # seeds reach different step counts: bin them
-        width = max(float(df[x].max()) / 40.0, 1.0)
-        df = df.assign(**{x: (np.floor(df[x] / width) + 0.5) * width})
-    g = df.groupby(x)[y]
-    m, s, n = g.mean(), g.std(ddof=1), g.count()
-    keep = n >= (n.max() if x == "episodes" else 1)
-    m, s, n = m[keep], s[keep], n[keep]
-    half = stats.t.ppf(0.975, np.maximum(n - 1, 1)) * s / np.sqrt(n)
-    line, = ax.plot(m.index, m.values, label=f"{label} (n={int(n.max()) if len(n) else 0})", color=color)
-    ax.fill_between(m.index, (m - half).values, (m + half).values, alpha=0.2, color=line.get_color())
+
+def _band(ax, df, x, y, label, color=None):
+    """Mean over seeds and a 95 % bootstrap band. On the episode axis every seed is tested at
+    the same episodes; on the step axis each seed's curve is interpolated onto 40 log-spaced
+    step counts. Either way only points that every seed reached are drawn."""
+    import pandas as pd
+
+    n_seeds = df["seed"].nunique()
+    if x == "episodes":
+        wide = df.pivot_table(index=x, columns="seed", values=y)
+    else:
+        grid = np.geomspace(max(float(df[x].min()), 1.0), float(df[x].max()), 40)
+        wide = pd.DataFrame({seed: np.interp(grid, g[x], g[y], left=np.nan, right=np.nan)
+                             for seed, g in df.sort_values(x).groupby("seed")}, index=grid)
+    wide = wide[wide.notna().sum(axis=1) == n_seeds]
+    if wide.empty:
+        return
+    bands = np.array([bootstrap_mean_ci(row.to_numpy()) for _, row in wide.iterrows()])
+    line, = ax.plot(wide.index, wide.mean(axis=1).values, label=f"{label} (n={n_seeds})", color=color)
+    ax.fill_between(wide.index, bands[:, 0], bands[:, 1], alpha=0.2, color=line.get_color())
 
 
 def progress_figures(out: str | Path) -> list[Path]:
@@ -247,8 +263,10 @@ def progress_figures(out: str | Path) -> list[Path]:
             ax.set_ylabel(y.replace("_", " "))
             if y == "test_steps":
                 ax.set_yscale("log")
+            if x == "timesteps":
+                ax.set_xscale("log")  # DQN's 1.2e5 steps next to SARSA's millions
         np.atleast_1d(axes)[0].legend(fontsize=7)
-        fig.suptitle(f"{task.replace('_', ' ')}: frozen greedy tests (mean, 95 % CI over seeds) -- PARTIAL if runs are unfinished")
+        fig.suptitle(f"{task.replace('_', ' ')}: frozen greedy tests (mean, 95 % bootstrap CI over seeds) -- PARTIAL if runs are unfinished")
         path = out / "figures" / f"{task}_progress.png"
         path.parent.mkdir(parents=True, exist_ok=True)
         fig.savefig(path, dpi=110)
