@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 import random
+import time
 from typing import Any
 
 import gymnasium as gym
@@ -910,7 +911,7 @@ class GreedyStartsTestCallback(EpisodeStatsCallback):
     """
 
     uses_td_error = False
-    _NOT_STATE = EpisodeStatsCallback._NOT_STATE | {"test_env", "optimum", "_grid", "_optimal"}
+    _NOT_STATE = EpisodeStatsCallback._NOT_STATE | {"test_env", "optimum", "_grid", "_optimal", "_cpu_mark"}
 
     def __init__(
         self,
@@ -938,6 +939,23 @@ class GreedyStartsTestCallback(EpisodeStatsCallback):
         self.previous_greedy: np.ndarray | None = None
         self.results: list[dict[str, Any]] = []
         self.start_steps: list[list[int]] = []
+        #: process CPU seconds spent training (tests excluded), summed over resumed sessions
+        self.train_cpu_s = 0.0
+        self._cpu_mark: float | None = None
+
+    def _on_training_start(self) -> None:
+        super()._on_training_start()
+        self._cpu_mark = time.process_time()
+
+    def _on_training_end(self) -> None:
+        super()._on_training_end()
+        self._count_training_cpu()
+
+    def _count_training_cpu(self) -> None:
+        now = time.process_time()
+        if self._cpu_mark is not None:
+            self.train_cpu_s += now - self._cpu_mark
+        self._cpu_mark = now
 
     def _q_function(self) -> Any:
         policy = self.model.policy
@@ -997,6 +1015,7 @@ class GreedyStartsTestCallback(EpisodeStatsCallback):
 
     def run_test_phase(self) -> dict[str, Any]:
         """Play the test now and record it; returns the row added to :attr:`results`."""
+        self._count_training_cpu()
         policy = self.model.policy
         was_training = policy.training
         policy.set_training_mode(False)
@@ -1006,6 +1025,7 @@ class GreedyStartsTestCallback(EpisodeStatsCallback):
             row: dict[str, Any] = {
                 "episodes": self.n_episodes,
                 "timesteps": int(self.model.num_timesteps),
+                "train_cpu_s": round(self.train_cpu_s, 3),
                 "test_steps": float(steps.mean()),
                 "test_success_rate": float(success.mean()),
                 "test_return": float(returns.mean()),
@@ -1030,6 +1050,7 @@ class GreedyStartsTestCallback(EpisodeStatsCallback):
                     row["value_rmse"] = float(np.sqrt(np.mean((q_grid.max(axis=1) - self._optimal) ** 2)))
         finally:
             policy.set_training_mode(was_training)
+            self._cpu_mark = time.process_time()  # the test's own CPU time is not training
         self.results.append(row)
         self.start_steps.append(steps.tolist())
         for key in ("test_steps", "test_success_rate", "test_return"):

@@ -154,7 +154,11 @@ def test_a_paused_and_resumed_run_ends_where_the_uninterrupted_run_ends(tmp_path
     assert whole["env_steps"] == second["env_steps"] and second["episodes"] == 12
     for name in ("episodes.csv", "test.csv", "test_starts.csv"):
         a, b = pd.read_csv(tmp_path / "whole" / name), pd.read_csv(tmp_path / "staged" / name)
-        pd.testing.assert_frame_equal(a, b)
+        # CPU time is measured, not replayed: the one column a resumed run cannot repeat
+        pd.testing.assert_frame_equal(a.drop(columns="train_cpu_s", errors="ignore"),
+                                      b.drop(columns="train_cpu_s", errors="ignore"))
+    cpu = pd.read_csv(tmp_path / "staged" / "test.csv")["train_cpu_s"]
+    assert cpu.iloc[0] > 0 and cpu.is_monotonic_increasing  # summed over both sessions
     assert not (tmp_path / "staged" / "checkpoint.zip").exists()  # a finished run keeps its model only
     from sb3_kwta.experiment import load_model
 

@@ -199,6 +199,11 @@ def collect_tests(out: str | Path) -> "pd.DataFrame":
         # wall time per env step of the run so far, to put the tests on a time axis
         steps = max(int(summary.get("env_steps", 0)), 1)
         df["wall_s"] = df["timesteps"] * float(summary.get("wall_time_s", np.nan)) / steps
+        # training CPU seconds as measured at each test; runs begun before the test callback
+        # measured it (or resumed from such a checkpoint) get the wall-time estimate instead
+        measured = "train_cpu_s" in df and bool(df["train_cpu_s"].notna().all())
+        df["cpu_s"] = df["train_cpu_s"] if measured else df["wall_s"]
+        df["cpu_measured"] = measured
         rows.append(df)
     return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame()
 
@@ -249,7 +254,8 @@ def progress_figures(out: str | Path) -> list[Path]:
         return paths
     for task in sorted(set(tests["task"])):
         df = tests[tests["task"] == task]
-        panels = [("episodes", "test_steps"), ("timesteps", "test_steps"), ("episodes", "test_success_rate")]
+        panels = [("episodes", "test_steps"), ("timesteps", "test_steps"), ("cpu_s", "test_steps"),
+                  ("episodes", "test_success_rate")]
         if task == "mountain_car":
             panels += [("episodes", "value_rmse"), ("episodes", "policy_change")]
         fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), constrained_layout=True)
@@ -259,11 +265,12 @@ def progress_figures(out: str | Path) -> list[Path]:
                 if y not in sub or sub[y].isna().all() or (x == "episodes" and agent.startswith("dqn")):
                     continue
                 _band(ax, sub.dropna(subset=[y]), x, y, agent)
-            ax.set_xlabel("training episodes" if x == "episodes" else "environment steps")
+            ax.set_xlabel({"episodes": "training episodes", "timesteps": "environment steps",
+                           "cpu_s": "training CPU seconds" + ("" if df["cpu_measured"].all() else " (some: wall-time estimate)")}[x])
             ax.set_ylabel(y.replace("_", " "))
             if y == "test_steps":
                 ax.set_yscale("log")
-            if x == "timesteps":
+            if x != "episodes":
                 ax.set_xscale("log")  # DQN's 1.2e5 steps next to SARSA's millions
         np.atleast_1d(axes)[0].legend(fontsize=7)
         fig.suptitle(f"{task.replace('_', ' ')}: frozen greedy tests (mean, 95 % bootstrap CI over seeds) -- PARTIAL if runs are unfinished")
