@@ -234,3 +234,18 @@ def test_the_figures_bands_stay_in_the_values_range_and_cover_only_what_every_se
     steps, _ = axes[1].lines[0].get_data()
     assert steps.min() >= 1000 and steps.max() <= 3000 + 1e-9
     plt.close(fig)
+
+
+def test_dqn_runs_of_the_control_study_train_the_zoos_step_budget_not_an_episode_cap():
+    from sb3_kwta.analysis.control import CONTROL_BUDGET
+    from sb3_kwta.analysis.study import plan
+
+    expected = {("mountain_car", "dqn-mlp"): 120_000, ("acrobot", "dqn-mlp"): 100_000,
+                ("mountain_car", "dqn-kwta"): 120_000, ("mountain_car", "dqn-mlp-5e5"): 500_000}
+    seen = {}
+    for spec in plan(CONTROL_BUDGET):
+        if (spec.task, spec.agent) in expected and spec.seed == 0:
+            config = resolve_config(spec.algo, spec.task, spec.net, seed=0, hyperparams=dict(spec.hyperparams),
+                                    n_episodes=spec.n_episodes, n_timesteps=spec.n_timesteps)
+            seen[(spec.task, spec.agent)] = config["hyperparams"]["n_timesteps"]
+    assert seen == expected

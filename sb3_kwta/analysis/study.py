@@ -183,7 +183,9 @@ def plan(budget: Budget, seeds: int | None = None, tasks: list[str] | None = Non
             for seed in range(n_seeds):
                 specs.append(RunSpec(
                     task=task, agent=agent, seed=seed,
-                    n_episodes=None if is_dqn and dqn_timesteps else tb.n_episodes,
+                    # DQN's budget is in steps: the given ones, else the zoo's n_timesteps of
+                    # hyperparams/dqn.yml (an episode cap would turn into n_episodes x T steps)
+                    n_episodes=None if is_dqn else tb.n_episodes,
                     n_timesteps=dqn_timesteps if is_dqn else None,
                     eval_every=tb.eval_every, n_test_episodes=tb.n_test_episodes,
                     hyperparams=tuple(sorted(hyperparams.items())),
