@@ -249,3 +249,35 @@ def test_dqn_runs_of_the_control_study_train_the_zoos_step_budget_not_an_episode
                                     n_episodes=spec.n_episodes, n_timesteps=spec.n_timesteps)
             seen[(spec.task, spec.agent)] = config["hyperparams"]["n_timesteps"]
     assert seen == expected
+
+
+def test_training_curves_are_binned_per_seed_and_keep_only_complete_bins(tmp_path):
+    from sb3_kwta.analysis.control import episode_curves
+
+    for seed, n in ((0, 250), (1, 120)):
+        folder = tmp_path / "runs" / "mountain_car" / "sarsa-kwta" / f"seed{seed}"
+        folder.mkdir(parents=True)
+        pd.DataFrame({"episode": np.arange(1, n + 1), "td_error": np.arange(n, dtype=float),
+                      "steps": np.full(n, 10 * (seed + 1))}).to_csv(folder / "episodes.csv", index=False)
+    curves = episode_curves(tmp_path, "mountain_car", "sarsa-kwta", bin_size=100)
+    assert curves.query("seed == 0")["episodes"].tolist() == [100, 200]  # episodes 201-250: no full bin
+    assert curves.query("seed == 0")["td_error"].tolist() == [49.5, 149.5]
+    assert curves.query("seed == 1")["steps"].tolist() == [20.0]
+
+
+def test_the_paper_figure_of_a_study_folder_is_drawn_from_every_seed(tmp_path):
+    from sb3_kwta.analysis.control import paper_figures
+
+    for agent, net in (("sarsa-linear", "linear"), ("sarsa-kwta", "kwta")):
+        for seed in (0, 1):
+            c = resolve_config("sarsa", "mountain_car", net, seed=seed, n_episodes=4, eval_every=2,
+                               hyperparams={"policy_kwargs": SMALL, "env_kwargs": "dict(max_steps=100)"})
+            c["test"] = {"starts": mountain_car_test_starts(3).tolist(), "grid_size": 4}
+            train_run(c, tmp_path / "runs" / "mountain_car" / agent / f"seed{seed}")
+    c = resolve_config("sarsa", "acrobot", "linear", seed=0, n_episodes=2, eval_every=1,
+                       hyperparams={"policy_kwargs": "dict(n_bins=6)", "env_kwargs": "dict(max_steps=50)"})
+    c["test"] = {"starts": [[0.0, 0.0, 0.0, 0.0]]}
+    train_run(c, tmp_path / "runs" / "acrobot" / "sarsa-linear" / "seed0")
+    paths = paper_figures(tmp_path, resolution=11)
+    assert [p.name for p in paths] == ["mountain_car_paper_figure.png", "acrobot_paper_figure.png"]
+    assert all(p.stat().st_size > 10_000 for p in paths)

@@ -282,6 +282,145 @@ def progress_figures(out: str | Path) -> list[Path]:
     return paths
 
 
+def episode_curves(out: str | Path, task: str, agent: str, bin_size: int = 100) -> "pd.DataFrame":
+    """Training curves of every seed of one agent: mean |delta| and steps per ``bin_size``
+    training episodes (columns ``seed``, ``episodes`` = the bin's last episode, ``td_error``,
+    ``steps``), partial runs included (``episodes.csv`` is written at each pause)."""
+    import pandas as pd
+
+    rows = []
+    for folder in sorted(Path(out, "runs", task, agent).glob("seed*")):
+        path = folder / "episodes.csv"
+        if not path.exists() or path.stat().st_size <= 1:
+            continue
+        df = pd.read_csv(path)
+        full = len(df) // bin_size * bin_size  # only complete bins
+        if full == 0:
+            continue
+        binned = df.iloc[:full].groupby(np.arange(full) // bin_size)[["td_error", "steps"]].mean()
+        binned["episodes"] = (binned.index + 1) * bin_size
+        binned["seed"] = int(folder.name[4:])
+        rows.append(binned)
+    return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame()
+
+
+def _value_map(folder: Path, xs: np.ndarray, vs: np.ndarray) -> np.ndarray | None:
+    """max_a Q of a run's final model (or its latest checkpoint) on the grid ``xs x vs``."""
+    from sb3_kwta.analysis.evaluation import q_values
+    from sb3_kwta.experiment import ALGOS, load_config
+
+    path = next((folder / name for name in ("model.zip", "checkpoint.zip") if (folder / name).exists()), None)
+    if path is None:
+        return None
+    model = ALGOS[load_config(folder)["algo"]].load(path, device="cpu")
+    grid = np.stack(np.meshgrid(xs, vs, indexing="ij"), -1).reshape(-1, 2)
+    return q_values(model, grid).max(axis=1).reshape(len(xs), len(vs))
+
+
+def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
+    """The paper's figures with every seed: mountain car 3 x 4 and acrobot 2 x 4.
+
+    Columns 1-3, one per network (the paper's settings): mountain car's mean over seeds of
+    max_a Q on the (x, v) plane (its last model or checkpoint), training mean |delta| and
+    steps per 100 episodes, and the frozen test's steps; acrobot the last two. Column 4:
+    the tabular optimum V* (mountain car), the RMSE of max_a Q against it, and the test steps
+    of every network and DQN on one axis against training episodes. Bands: 95 % bootstrap
+    intervals over seeds, drawn where every seed has data.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sb3_kwta.analysis.figures import NET_LABELS
+    from sb3_kwta.analysis.mountain_car_optimum import optimum_for
+    from sb3_kwta.envs.mountain_car import MAX_POSITION, MAX_SPEED, MIN_POSITION
+
+    out = Path(out)
+    tests = collect_tests(out)
+    paths = []
+    for task in ("mountain_car", "acrobot"):
+        if not Path(out, "runs", task).is_dir():
+            continue
+        task_tests = tests[tests["task"] == task] if not tests.empty else tests
+        rows = 3 if task == "mountain_car" else 2
+        fig, axes = plt.subplots(rows, 4, figsize=(19, 4.0 * rows), squeeze=False, layout="constrained")
+        value_axes, maps = [], []
+        for col, agent in enumerate(SARSA_AGENTS):
+            label = NET_LABELS[agent.split("-")[1]]
+            row = 0
+            if task == "mountain_car":
+                xs = np.linspace(MIN_POSITION, MAX_POSITION, resolution)
+                vs = np.linspace(-MAX_SPEED, MAX_SPEED, resolution)
+                found = [m for m in (_value_map(f, xs, vs) for f in sorted(Path(out, "runs", task, agent).glob("seed*")))
+                         if m is not None]
+                ax = axes[0, col]
+                ax.set_title(f"{label}: max_a Q, mean of {len(found)} seeds")
+                if found:
+                    maps.append(np.mean(found, axis=0))
+                    value_axes.append(ax)
+                ax.set_xlabel("position x")
+                ax.set_ylabel("velocity v")
+                row = 1
+            curves = episode_curves(out, task, agent)
+            ax = axes[row, col]
+            ax.set_title(f"{label}: training (per 100 episodes)")
+            if not curves.empty:
+                _band(ax, curves, "episodes", "td_error", "mean |TD error|", color="tab:blue")
+                twin = ax.twinx()
+                _band(twin, curves, "episodes", "steps", "steps", color="tab:orange")
+                twin.set_yscale("log")
+                twin.set_ylabel("steps per episode", color="tab:orange")
+            ax.set_ylabel("mean |TD error|", color="tab:blue")
+            ax.set_xlabel("training episodes")
+            ax = axes[row + 1, col]
+            ax.set_title(f"{label}: frozen greedy test")
+            sub = task_tests[task_tests["agent"] == agent] if not task_tests.empty else task_tests
+            if len(sub):
+                _band(ax, sub, "episodes", "test_steps", "test steps", color="tab:green")
+                ax.set_yscale("log")
+            ax.set_ylabel("test steps (mean over starts)")
+            ax.set_xlabel("training episodes")
+        if task == "mountain_car":
+            xs = np.linspace(MIN_POSITION, MAX_POSITION, resolution)
+            vs = np.linspace(-MAX_SPEED, MAX_SPEED, resolution)
+            x, v = np.meshgrid(xs, vs, indexing="ij")
+            maps.append(optimum_for({}, 0.99).value(x, v))
+            value_axes.append(axes[0, 3])
+            axes[0, 3].set_title("tabular optimum V* (value iteration, 201 x 201)")
+            low, high = min(float(m.min()) for m in maps), max(float(m.max()) for m in maps)
+            for ax, m in zip(value_axes, maps):
+                im = ax.imshow(m.T, origin="lower", aspect="auto", cmap="viridis", vmin=low, vmax=high,
+                               extent=(MIN_POSITION, MAX_POSITION, -MAX_SPEED, MAX_SPEED))
+            fig.colorbar(im, ax=axes[0, :].tolist(), fraction=0.02, label="value (one scale for all)")
+            ax = axes[1, 3]
+            ax.set_title("max_a Q against the optimum (41 x 41 grid)")
+            for agent in SARSA_AGENTS:
+                sub = task_tests[task_tests["agent"] == agent] if not task_tests.empty else task_tests
+                if len(sub) and "value_rmse" in sub and sub["value_rmse"].notna().any():
+                    _band(ax, sub.dropna(subset=["value_rmse"]), "episodes", "value_rmse", agent)
+            ax.set_ylabel("RMSE")
+            ax.set_xlabel("training episodes")
+            ax.legend(fontsize=7)
+        ax = axes[rows - 1, 3]
+        ax.set_title("test steps, every network and DQN")
+        for agent in [a for a in _ALL if not task_tests.empty and a in set(task_tests["agent"])]:
+            _band(ax, task_tests[task_tests["agent"] == agent], "episodes", "test_steps", agent)
+        ax.set_yscale("log")
+        ax.set_xscale("log")
+        ax.set_xlabel("training episodes")
+        ax.set_ylabel("test steps")
+        ax.legend(fontsize=7)
+        fig.suptitle(f"{task.replace('_', ' ')}: the paper's figure with every seed (mean, 95 % bootstrap band)"
+                     " -- PARTIAL if runs are unfinished")
+        path = out / "figures" / f"{task}_paper_figure.png"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(path, dpi=100)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
 def progress_table(out: str | Path, last: int = 5) -> "pd.DataFrame":
     """Per task and agent: seeds, episodes reached (min over seeds), and the mean over the last
     ``last`` tests of each seed (test steps, success, value RMSE, policy change), mean ± s.e.m."""
@@ -313,7 +452,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description="progress figures and table of a control study folder")
     parser.add_argument("out")
     args = parser.parse_args(argv)
-    paths = progress_figures(args.out)
+    paths = progress_figures(args.out) + paper_figures(args.out)
     table = progress_table(args.out)
     table.to_csv(Path(args.out) / "progress.csv", index=False)
     print(markdown_table(table))
