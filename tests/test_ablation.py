@@ -153,9 +153,21 @@ def test_the_report_has_the_claims_and_the_run_selection_of_a_finished_study(tmp
     assert set(selection["selection"]) == {"all", "first 20", "authors' list", "best 20"}
     cells = pd.read_csv(tmp_path / "cells_e44100.csv").set_index("setting")
     assert cells.loc["default", "frozen_kwta"] == 1.0 and cells.loc["default", "early_decay_regular"] == 0.0
+    assert cells.loc["default", "mse_frozen_kwta"] == pytest.approx(cells.loc["default", "mse_kwta"])  # all frozen
+    assert np.isnan(cells.loc["default", "mse_unfrozen_kwta"]) and cells.loc["default", "failed_regular"] == 0
     # the cells compare the seeds run for both networks; the 10 extra kWTA seeds are for run selection only
     assert cells.loc["authors2015", "n_kwta"] == 20
     first20 = pd.read_csv(tmp_path / "results.csv").query("combo != 'default' and net == 'kwta' and seed < 20")
     assert cells.loc["authors2015", "mse_kwta"] == pytest.approx(first20["mse"].mean())
     assert selection.query("selection == 'all' and metric == 'mse'")["n_kwta"].item() == 30
     assert (tmp_path / "figures" / "run_selection_mse.png").exists()
+
+
+def test_compare_gives_medians_and_a_rank_test_that_one_outlier_cannot_decide():
+    regular = pd.Series([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 200.0])  # one run far off
+    kwta = pd.Series([1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.7, 1.8, 1.9, 2.0])
+    out = ablation.compare(kwta, regular)
+    assert out["diff"] < 0  # the mean says kWTA is closer to optimal ...
+    assert out["median_regular"] == pytest.approx(0.55) and out["median_kwta"] == pytest.approx(1.55)
+    assert out["p_mannwhitney"] < 0.01  # ... the ranks say Regular is, in 9 runs of 10
+    assert out["p_mannwhitney"] == pytest.approx(stats.mannwhitneyu(kwta, regular).pvalue)

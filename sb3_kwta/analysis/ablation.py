@@ -322,10 +322,17 @@ def compare(kwta: pd.Series, regular: pd.Series) -> dict[str, float]:
     """kWTA minus Regular: difference of means, Welch's t, df and p, the 95 % bootstrap CI."""
     from sb3_kwta.analysis.stats import welch_ttest
 
+    from scipy import stats
+
     t = welch_ttest(kwta, regular)
     low, high = bootstrap_ci(kwta, regular)
+    k, r = (np.asarray(x, dtype=float) for x in (kwta, regular))
+    k, r = k[np.isfinite(k)], r[np.isfinite(r)]
+    # rank-based, so one outlying run cannot decide it (a mean difference can be one run's)
+    p_mw = float(stats.mannwhitneyu(k, r).pvalue) if k.size and r.size else float("nan")
     return {"diff": t.mean_a - t.mean_b, "t": t.t, "df": t.df, "p": t.p, "ci_low": low, "ci_high": high,
-            "n_kwta": t.n_a, "n_regular": t.n_b}
+            "n_kwta": t.n_a, "n_regular": t.n_b, "median_kwta": float(np.median(k)) if k.size else float("nan"),
+            "median_regular": float(np.median(r)) if r.size else float("nan"), "p_mannwhitney": p_mw}
 
 
 #: (column of result.json, label) of the per-cell metrics in the tables
@@ -358,14 +365,22 @@ def cell_table(results: pd.DataFrame, settings: list[str] | tuple[str, ...], n_e
             row[f"n_{net}"] = len(df)
             for metric, _ in METRICS:
                 row[f"{metric}_{net}"] = float(df[metric].mean()) if len(df) and metric in df else float("nan")
+            row[f"failed_{net}"] = int((df["success_rate"] == 0).sum()) if len(df) and "success_rate" in df else 0
             if len(df) and "first_episode_eps_floor" in df:
                 first = df["first_episode_eps_floor"].astype(float)
                 row[f"frozen_{net}"] = float((first <= frozen_by).mean())
+                # does freezing cost? the MSE of the frozen and of the other runs
+                frozen = (first <= frozen_by).to_numpy()
+                mse = df["mse"].to_numpy(dtype=float) if "mse" in df else np.full(len(df), np.nan)
+                row[f"mse_frozen_{net}"] = float(np.nanmean(mse[frozen])) if np.isfinite(mse[frozen]).any() else float("nan")
+                row[f"mse_unfrozen_{net}"] = (float(np.nanmean(mse[~frozen])) if np.isfinite(mse[~frozen]).any()
+                                              else float("nan"))
                 onset = df["decay_onset_episode"].astype(float)
                 row[f"decay_onset_{net}"] = float(np.nanmedian(onset)) if onset.notna().any() else float("nan")
                 row[f"early_decay_{net}"] = float((onset < EARLY_DECAY_EPISODE).mean())
             else:
                 row[f"frozen_{net}"] = row[f"decay_onset_{net}"] = row[f"early_decay_{net}"] = float("nan")
+                row[f"mse_frozen_{net}"] = row[f"mse_unfrozen_{net}"] = float("nan")
             for metric in REPRESENTATION:
                 row[f"{metric}_{net}"] = float(df[metric].mean()) if len(df) and metric in df else float("nan")
         for metric in DIFF_METRICS:
@@ -553,8 +568,11 @@ def markdown_cells(table: pd.DataFrame) -> list[str]:
         "MSE R/K (paper's)": [f"{_fmt(a)} / {_fmt(b)}" for a, b in zip(table["mse_regular"], table["mse_kwta"])],
         "MSE R/K (authors')": [f"{_fmt(a)} / {_fmt(b)}"
                                for a, b in zip(table["authors_mse_regular"], table["authors_mse_kwta"])],
+        "runs never reaching the goal R/K": [f"{a} / {b}" for a, b in zip(table["failed_regular"], table["failed_kwta"])],
         "frozen R/K": [f"{_fmt(a, '.2f')} / {_fmt(b, '.2f')}" for a, b in zip(table["frozen_regular"],
                                                                             table["frozen_kwta"])],
+        "kWTA MSE frozen / other runs": [f"{_fmt(a)} / {_fmt(b)}" for a, b in zip(table["mse_frozen_kwta"],
+                                                                                table["mse_unfrozen_kwta"])],
         "median decay onset (episode) R/K": [f"{_fmt(a, '.0f')} / {_fmt(b, '.0f')}" for a, b in
                                              zip(table["decay_onset_regular"], table["decay_onset_kwta"])],
         f"decay before ep. {EARLY_DECAY_EPISODE} R/K": [f"{_fmt(a, '.2f')} / {_fmt(b, '.2f')}" for a, b in
@@ -569,6 +587,9 @@ def markdown_cells(table: pd.DataFrame) -> list[str]:
             diffs[f"Welch t (df), p ({label})"] = [
                 f"{_fmt(t, '.2f')} ({_fmt(df, '.1f')}), {_p(p)}" for t, df, p in
                 zip(table[f"{metric}_t"], table[f"{metric}_df"], table[f"{metric}_p"])]
+            diffs[f"median R/K, Mann-Whitney p ({label})"] = [
+                f"{_fmt(r)} / {_fmt(k)}, {_p(p)}" for r, k, p in
+                zip(table[f"{metric}_median_regular"], table[f"{metric}_median_kwta"], table[f"{metric}_p_mannwhitney"])]
     rep = pd.DataFrame({
         "setting": table["setting"],
         "interference near R/K": [f"{_fmt(a)} / {_fmt(b)}" for a, b in zip(table["interference_near_regular"],
@@ -646,7 +667,10 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
               f"Frozen: epsilon reached {FROZEN_EPSILON:g} within {FROZEN_BY_EPISODE} episodes (reaching it before "
               f"episode 2000 is impossible: at most one x0.999 per episode gives 0.1 x 0.999^2000 = 0.0135). "
               f"Decay onset: the first episode with epsilon below its start. The cells use the seeds run for both "
-              f"networks; stage 3's extra kWTA seeds enter only the run-selection section.", ""]
+              f"networks; stage 3's extra kWTA seeds enter only the run-selection section. A run that never reaches "
+              f"the goal has no MSE under the paper's scoring (it is left out of that mean) and MSE 0, a perfect "
+              f"score, under the authors' (their script puts 0 in every failed cell). Means can be decided by one "
+              f"outlying run: the medians and the rank-based Mann-Whitney p are given next to Welch's t.", ""]
     lines += ["Settings:", ""]
     for name, diffs in SETTINGS.items():
         lines.append(f"- `{name}`: " + (", ".join(f"`{d}`" for d in diffs) if diffs else "the paper's text"))
