@@ -247,6 +247,8 @@ def progress_figures(out: str | Path) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from sb3_kwta.analysis.figures import save_figure
+
     out = Path(out)
     tests = collect_tests(out)
     paths = []
@@ -274,11 +276,7 @@ def progress_figures(out: str | Path) -> list[Path]:
                 ax.set_xscale("log")  # DQN's 1.2e5 steps next to SARSA's millions
         np.atleast_1d(axes)[0].legend(fontsize=7)
         fig.suptitle(f"{task.replace('_', ' ')}: frozen greedy tests (mean, 95 % bootstrap CI over seeds) -- PARTIAL if runs are unfinished")
-        path = out / "figures" / f"{task}_progress.png"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=110)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save_figure(fig, out / "figures" / f"{task}_progress.png"))
     return paths
 
 
@@ -332,7 +330,7 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sb3_kwta.analysis.figures import NET_LABELS
+    from sb3_kwta.analysis.figures import NET_LABELS, save_figure
     from sb3_kwta.analysis.mountain_car_optimum import optimum_for
     from sb3_kwta.envs.mountain_car import MAX_POSITION, MAX_SPEED, MIN_POSITION
 
@@ -413,11 +411,7 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
         ax.legend(fontsize=7)
         fig.suptitle(f"{task.replace('_', ' ')}: the paper's figure with every seed (mean, 95 % bootstrap band)"
                      " -- PARTIAL if runs are unfinished")
-        path = out / "figures" / f"{task}_paper_figure.png"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=100)
-        plt.close(fig)
-        paths.append(path)
+        paths.append(save_figure(fig, out / "figures" / f"{task}_paper_figure.png", dpi=100))
     return paths
 
 

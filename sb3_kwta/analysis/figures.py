@@ -59,10 +59,11 @@ def _has_model(run_dir: Path) -> bool:
     return (Path(run_dir) / "model.zip").exists()
 
 
-def _save(fig, path: str | Path) -> Path:
+def save_figure(fig, path: str | Path, dpi: int = 110) -> Path:
+    """Write ``fig`` to ``path`` (folders made as needed) and close it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110, bbox_inches="tight")
+    fig.savefig(path, dpi=dpi, bbox_inches="tight")
     plt.close(fig)
     return path
 
@@ -120,7 +121,7 @@ def puddle_world_figure(runs: dict[str, Path], path: str | Path) -> Path:
         ax_t.set_title("training: mean |TD error| per episode")
         ax_t.set_xlabel("episode")
         ax_t.set_yscale("log")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def mse_bar_chart(table: pd.DataFrame, path: str | Path, paper: dict[str, float] | None = None) -> Path:
@@ -146,7 +147,7 @@ def mse_bar_chart(table: pd.DataFrame, path: str | Path, paper: dict[str, float]
     ax_s.set_xticks(pos, labels, rotation=20)
     ax_s.set_ylabel("success rate (%)")
     ax_s.set_title("goal reached from non-puddle starts")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 # ------------------------------------------------------------------- mountain car, acrobot
@@ -171,7 +172,7 @@ def mountain_car_figure(runs: dict[str, Path], path: str | Path, resolution: int
         _td_and_steps(axes[1, col], _episodes(run))
         axes[1, col].set_title("training")
         _test_curves(axes[2, col], run)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def _test_curves(ax, run: Path) -> None:
@@ -193,7 +194,7 @@ def acrobot_figure(runs: dict[str, Path], path: str | Path) -> Path:
         _td_and_steps(axes[0, col], _episodes(run))
         axes[0, col].set_title(f"{NET_LABELS.get(net, net)}: training")
         _test_curves(axes[1, col], run)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 # ------------------------------------------------------------------- the representation
@@ -264,4 +265,4 @@ def representation_figure(runs: dict[str, Path], path: str | Path) -> tuple[Path
         ax.legend()
         ax.set_ylim(-0.05, 1.05)
     data = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame()
-    return _save(fig, path), data
+    return save_figure(fig, path), data

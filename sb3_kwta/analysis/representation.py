@@ -195,6 +195,7 @@ def representation_report(out: str | Path) -> Path:
     import matplotlib.pyplot as plt
     from scipy import stats
 
+    from sb3_kwta.analysis.figures import save_figure
     from sb3_kwta.analysis.stats import welch_ttest
 
     out = Path(out)
@@ -222,11 +223,7 @@ def representation_report(out: str | Path) -> Path:
     ax.set_title("interference of trained networks (mean, 95 % CI over seeds)")
     ax.legend()
     fig.tight_layout()
-    path = out / "figures" / "interference_puddle_world.png"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out / "figures" / "interference_puddle_world.png", dpi=120)
 
 
 def main(argv: list[str] | None = None) -> None:
