@@ -213,10 +213,19 @@ def _timed_eval_callback_class():
 
     class TimedEvalCallback(EvalCallback):
         """SB3's EvalCallback that also records, per evaluation, the CPU seconds spent
-        training so far (process CPU time since ``cpu_start``, evaluations excluded)."""
+        training so far (process CPU time since ``cpu_start``, evaluations excluded).
+
+        It acts only every ``eval_freq`` calls and says so (``episode_level`` and
+        ``steps_to_next_call``, SARSA's engine protocol), so SARSA on the paper's tasks keeps its
+        compiled engine, as it does for a user by default; it evaluates at the same steps either
+        way. DQN and PPO ignore both attributes."""
 
         cpu_start = 0.0
         wall_start = 0.0
+        episode_level = True
+
+        def steps_to_next_call(self) -> int:
+            return self.eval_freq - self.n_calls % self.eval_freq
 
         def _init_callback(self) -> None:
             super()._init_callback()
@@ -286,7 +295,10 @@ def train_and_evaluate(config: dict[str, Any], seed: int, budget: int | None = N
         env = gym.make(task, **env_kwargs)  # SARSA steps it with its array VecEnv
     else:
         env = _make_env(task, n_envs, seed, env_kwargs)
-    eval_env = _make_env(task, 1, seed + EVAL_SEED_OFFSET, env_kwargs)
+    # the paper's tasks: the evaluation's episodes run side by side, one per env (SB3's
+    # evaluate_policy splits them over the envs), so a failing policy's 2000-3000-step episodes
+    # cost one batched forward pass per step instead of ten; the Gymnasium tasks keep one env
+    eval_env = _make_env(task, n_eval_episodes if task in PAPER_TASKS else 1, seed + EVAL_SEED_OFFSET, env_kwargs)
     if normalize:
         env = VecNormalize(env, **normalize_kwargs)
         eval_env = VecNormalize(eval_env, **{**normalize_kwargs, "training": False, "norm_reward": False})
@@ -313,7 +325,9 @@ def train_and_evaluate(config: dict[str, Any], seed: int, budget: int | None = N
         "wall_s": round(time.perf_counter() - wall_start, 3),
         "config": config,
         "eval_protocol": {"n_evaluations": n_evaluations, "n_eval_episodes": n_eval_episodes,
-                          "deterministic": True, "eval_env_seed": seed + EVAL_SEED_OFFSET},
+                          "deterministic": True, "eval_env_seed": seed + EVAL_SEED_OFFSET,
+                          "eval_envs": eval_env.num_envs},
+        "engine": getattr(model, "engine_used", None),
         "machine": machine_info(),
     }
 
@@ -783,7 +797,10 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
         "the zoo's published DQN score (MountainCar-v0 -100.8, Acrobot-v1 -76.6, CartPole-v1 500), median "
         "over the seeds that reached it; CPU seconds are `time.process_time()` of the run's process, "
         "training only (evaluations excluded), torch with 1 thread. SARSA settings: the paper's (untuned) "
-        "unless marked tuned. DQN/PPO: rl_zoo3's tuned entries, read from its own YAML files.",
+        "unless marked tuned. DQN/PPO: rl_zoo3's tuned entries, read from its own YAML files. On the paper's "
+        "tasks SARSA trains on its compiled engine (the default a user gets; the evaluator declares itself "
+        "episode-level) and the 10 evaluation episodes run side by side in 10 envs; on Gymnasium's tasks "
+        "SARSA runs its Python loop (the compiled engine covers the paper's three tasks only) and one eval env.",
         "",
         f"Machine: {m['platform']}, {m['cpu_count']} CPUs shared with other jobs (runs under `nice -n 10`), "
         f"torch {m['torch']}, SB3 {m['sb3']}, Gymnasium {m['gymnasium']}.",

@@ -114,3 +114,19 @@ def test_the_tuned_agent_takes_the_studys_best_trial_and_no_epsilon_callback(tmp
     untuned = learning.agent_config("MountainCar-v0", "sarsa-regular")
     assert "net='regular'" in untuned["hyperparams"]["policy_kwargs"]
     assert [next(iter(c)) for c in untuned["hyperparams"]["callback"]] == ["sb3_kwta.callbacks.MountainCarEpsilon"]
+
+
+def test_sarsa_on_a_paper_task_keeps_the_compiled_engine_and_evaluates_at_the_same_steps():
+    config = learning.agent_config("sb3_kwta/PuddleWorld-v0", "sarsa-kwta")
+    config["hyperparams"]["policy_kwargs"] = "dict(net='kwta', n_hidden=20, n_bins=6)"
+    records = {}
+    for engine in ("compiled", "python"):
+        config["hyperparams"]["engine"] = engine
+        records[engine] = learning.train_and_evaluate(config, seed=0, budget=600, n_evaluations=3, n_eval_episodes=3)
+    compiled, python = records["compiled"], records["python"]
+    assert compiled["engine"] == "compiled" and python["engine"] == "python"
+    assert compiled["eval_protocol"]["eval_envs"] == 3  # the paper's tasks: one eval episode per env
+    assert [e["timesteps"] for e in compiled["evaluations"]] == [e["timesteps"] for e in python["evaluations"]] == [
+        200, 400, 600]
+    # the same seed, the same learning: the evaluations see the same policies
+    assert [e["returns"] for e in compiled["evaluations"]] == [e["returns"] for e in python["evaluations"]]
