@@ -1,9 +1,10 @@
 """The control-task study: mountain car and acrobot at budgets that test the paper's claims.
 
 ``sb3-kwta reproduce --budget control`` runs :data:`CONTROL_BUDGET` in *rounds*
-(:func:`run_rounds`): every unfinished SARSA run of a task is trained to 1000 episodes, then
+(:func:`run_rounds`): every unfinished mountain-car SARSA run is trained to 1000 episodes, then
 all to 3000, then to the cap, so a study stopped at any moment has informative partial
-results for every network and seed. Each SARSA run keeps a resumable checkpoint
+results for every network and seed; acrobot's runs (whose checkpoints are 2-4 times larger)
+go to their end one after another, seed-major, DQN first. Each SARSA run keeps a resumable checkpoint
 (:mod:`sb3_kwta.checkpoint`) in its folder, written every ``checkpoint_every`` steps and at
 each pause; rerunning the same command resumes every unfinished run from it (on another
 machine too, once the folder is copied) and skips every run with a ``result.json``. A
@@ -76,7 +77,8 @@ CONTROL_BUDGET = Budget(
     "mountain car: SARSA Linear/Regular/kWTA 5 seeds x 10,000 episodes (or the paper's stopping rule), the authors' "
     "settings for Regular/kWTA 3 seeds, DQN MlpPolicy/kWTA 5 seeds x 1.2e5 steps and 3 seeds x 5e5; acrobot: the "
     "same nets x 5,000 episodes (2.5 % of the paper's cap), DQN 5 x 1e5 and 3 x 5e5; a frozen greedy test every "
-    "100 episodes; trained in rounds (all runs to 1000 episodes, then 3000, then the cap), resumable",
+    "100 episodes; mountain car trained in rounds (all runs to 1000 episodes, then 3000, then the cap), acrobot run by "
+    "run; resumable",
     {
         "mountain_car": TaskBudget(
             _ALL, seeds=5, n_episodes=10_000, eval_every=100, n_test_episodes=10,
@@ -98,9 +100,9 @@ CONTROL_BUDGET = Budget(
         ("mountain_car", DQN_ZOO, None),
         ("mountain_car", _SARSA_ALL, 3000),
         ("mountain_car", _SARSA_ALL, None),
-        ("acrobot", _SARSA_ALL, 500),
+        # acrobot: each SARSA run to its end, one after another. Rounds would leave every run
+        # paused with a checkpoint of 3-6 MB (8400 / 16,800 hidden units) to commit each session.
         ("acrobot", DQN_ZOO, None),
-        ("acrobot", _SARSA_ALL, 1500),
         ("acrobot", _SARSA_ALL, None),
         ("mountain_car", DQN_LONG, None),
         ("acrobot", DQN_LONG, None),
