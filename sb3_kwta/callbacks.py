@@ -950,12 +950,18 @@ class GreedyStartsTestCallback(EpisodeStatsCallback):
     def _on_training_end(self) -> None:
         super()._on_training_end()
         self._count_training_cpu()
+        self._cpu_mark = None  # nothing after learn() returns is training
 
     def _count_training_cpu(self) -> None:
-        now = time.process_time()
+        """Add the CPU seconds since the last mark (while training) and move the mark to now."""
         if self._cpu_mark is not None:
+            now = time.process_time()
             self.train_cpu_s += now - self._cpu_mark
-        self._cpu_mark = now
+            self._cpu_mark = now
+
+    def state_dict(self) -> dict[str, Any]:
+        self._count_training_cpu()  # a checkpoint keeps the CPU seconds up to its own step
+        return super().state_dict()
 
     def _q_function(self) -> Any:
         policy = self.model.policy
@@ -1050,7 +1056,8 @@ class GreedyStartsTestCallback(EpisodeStatsCallback):
                     row["value_rmse"] = float(np.sqrt(np.mean((q_grid.max(axis=1) - self._optimal) ** 2)))
         finally:
             policy.set_training_mode(was_training)
-            self._cpu_mark = time.process_time()  # the test's own CPU time is not training
+            if self._cpu_mark is not None:
+                self._cpu_mark = time.process_time()  # the test's own CPU time is not training
         self.results.append(row)
         self.start_steps.append(steps.tolist())
         for key in ("test_steps", "test_success_rate", "test_return"):

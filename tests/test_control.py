@@ -117,6 +117,7 @@ def test_greedy_starts_test_plays_what_predict_plays():
                                     starts, grid_size=5)
     test.model = model
     row = test.run_test_phase()
+    assert test.run_test_phase()["train_cpu_s"] == row["train_cpu_s"] == 0.0  # no training between or before
     assert test.start_steps[-1] == _greedy_steps_by_predict(model, starts, 150)
     assert row["test_steps"] == pytest.approx(np.mean(test.start_steps[-1]))
     assert 0.0 <= row["frac_forward"] <= 1.0 and math.isnan(row["policy_change"])
@@ -157,8 +158,12 @@ def test_a_paused_and_resumed_run_ends_where_the_uninterrupted_run_ends(tmp_path
         # CPU time is measured, not replayed: the one column a resumed run cannot repeat
         pd.testing.assert_frame_equal(a.drop(columns="train_cpu_s", errors="ignore"),
                                       b.drop(columns="train_cpu_s", errors="ignore"))
-    cpu = pd.read_csv(tmp_path / "staged" / "test.csv")["train_cpu_s"]
-    assert cpu.iloc[0] > 0 and cpu.is_monotonic_increasing  # summed over both sessions
+    staged = pd.read_csv(tmp_path / "staged" / "test.csv")
+    cpu = staged["train_cpu_s"]
+    assert cpu.is_monotonic_increasing and cpu.iloc[-1] > 0
+    # summed over both sessions: the first test after the resume continues from the paused run's
+    paused_at = staged["episodes"] > 5
+    assert cpu[paused_at].iloc[0] >= cpu[~paused_at].iloc[-1]
     assert not (tmp_path / "staged" / "checkpoint.zip").exists()  # a finished run keeps its model only
     from sb3_kwta.experiment import load_model
 
@@ -281,3 +286,23 @@ def test_the_paper_figure_of_a_study_folder_is_drawn_from_every_seed(tmp_path):
     paths = paper_figures(tmp_path, resolution=11)
     assert [p.name for p in paths] == ["mountain_car_paper_figure.png", "acrobot_paper_figure.png"]
     assert all(p.stat().st_size > 10_000 for p in paths)
+
+
+def test_dqn_seeds_tested_at_different_episode_counts_are_interpolated_onto_one_axis():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sb3_kwta.analysis.control import _band
+
+    # DQN tests every N steps: its seeds have done different numbers of episodes at each test
+    df = pd.DataFrame({"seed": [0, 0, 0, 1, 1, 1], "episodes": [10, 50, 90, 20, 60, 120],
+                       "test_steps": [3000.0, 1000.0, 200.0, 3000.0, 800.0, 150.0]})
+    fig, ax = plt.subplots()
+    _band(ax, df, "episodes", "test_steps", "dqn")
+    episodes, mean = ax.lines[0].get_data()
+    assert episodes.min() >= 20 and episodes.max() <= 90  # where both seeds have data
+    expected = (np.interp(episodes, [10, 50, 90], [3000, 1000, 200]) + np.interp(episodes, [20, 60, 120], [3000, 800, 150])) / 2
+    np.testing.assert_allclose(mean, expected)
+    plt.close(fig)

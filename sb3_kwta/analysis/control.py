@@ -28,6 +28,7 @@ from __future__ import annotations
 import json
 import multiprocessing
 import os
+import re
 import traceback
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from pathlib import Path
@@ -35,7 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from sb3_kwta.analysis.study import BUDGETS, SARSA_AGENTS, Budget, RunSpec, TaskBudget, plan, run_one
+from sb3_kwta.analysis.study import BUDGETS, SARSA_AGENTS, Budget, RunSpec, TaskBudget, plan, run_one, seed_folders
 from sb3_kwta.callbacks import mountain_car_test_starts
 
 AUTHORS_AGENTS = ("sarsa-regular-authors", "sarsa-kwta-authors")
@@ -186,12 +187,15 @@ def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seed
 # ------------------------------------------------------------------ progress (partial) report
 def collect_tests(out: str | Path) -> "pd.DataFrame":
     """Every test phase of every run folder, finished or not (``test.csv``, or for a paused run its
-    checkpoint's callbacks are not read: ``test.csv`` is written at each pause too)."""
+    checkpoint's callbacks are not read: ``test.csv`` is written at each pause too), with the
+    run's ``task``, ``agent``, ``seed``, ``status``, ``wall_s`` (the run's wall time per step
+    times the test's steps) and ``cpu_s`` (training CPU seconds as measured, or ``wall_s`` for
+    runs begun before the tests measured it: ``cpu_measured`` says which)."""
     import pandas as pd
 
     rows = []
     for path in sorted(Path(out).glob("runs/*/*/seed*/test.csv")):
-        if path.stat().st_size <= 1:
+        if path.stat().st_size <= 1 or not re.fullmatch(r"seed\d+", path.parent.name):
             continue
         df = pd.read_csv(path)
         task, agent, seed = path.parts[-4], path.parts[-3], int(path.parts[-2][4:])
@@ -222,18 +226,26 @@ def bootstrap_mean_ci(values: np.ndarray, n_boot: int = 2000, seed: int = 0) -> 
 
 
 def _band(ax, df, x, y, label, color=None):
-    """Mean over seeds and a 95 % bootstrap band. On the episode axis every seed is tested at
-    the same episodes; on the step axis each seed's curve is interpolated onto 40 log-spaced
-    step counts. Either way only points that every seed reached are drawn."""
+    """Mean over seeds and a 95 % bootstrap band, drawn only where every seed has data. Where
+    the seeds are measured at the same x (SARSA's tests, every 100 episodes, some seeds further
+    than others) those points;
+    otherwise (steps and CPU seconds, DQN's episode counts) each seed's curve interpolated onto
+    40 points spaced evenly (on the episode axis) or logarithmically (from the smallest positive x)."""
     import pandas as pd
 
     n_seeds = df["seed"].nunique()
-    if x == "episodes":
+    per_seed = [g.sort_values(x) for _, g in df.groupby("seed")]
+    longest = max((g[x].to_numpy() for g in per_seed), key=len)
+    if all(np.array_equal(g[x].to_numpy(), longest[: len(g)]) for g in per_seed):  # one cadence
         wide = df.pivot_table(index=x, columns="seed", values=y)
     else:
-        grid = np.geomspace(max(float(df[x].min()), 1.0), float(df[x].max()), 40)
-        wide = pd.DataFrame({seed: np.interp(grid, g[x], g[y], left=np.nan, right=np.nan)
-                             for seed, g in df.sort_values(x).groupby("seed")}, index=grid)
+        positive = df[x][df[x] > 0]
+        if positive.empty:
+            return
+        low, high = float(positive.min()), float(df[x].max())
+        grid = np.linspace(low, high, 40) if x == "episodes" else np.geomspace(low, high, 40)
+        wide = pd.DataFrame({int(g["seed"].iloc[0]): np.interp(grid, g[x], g[y], left=np.nan, right=np.nan)
+                             for g in per_seed}, index=grid)
     wide = wide[wide.notna().sum(axis=1) == n_seeds]
     if wide.empty:
         return
@@ -266,9 +278,11 @@ def progress_figures(out: str | Path) -> list[Path]:
         for ax, (x, y) in zip(np.atleast_1d(axes), panels):
             for agent in [a for a in _ALL if a in set(df["agent"])]:
                 sub = df[df["agent"] == agent]
-                if y not in sub or sub[y].isna().all() or (x == "episodes" and agent.startswith("dqn")):
+                if y not in sub or sub[y].isna().all():
                     continue
-                _band(ax, sub.dropna(subset=[y]), x, y, agent)
+                # the authors' mountain car spans [-1.5, 0.6]: its RMSE is against that range's optimum
+                own = " (own range)" if y == "value_rmse" and agent in AUTHORS_AGENTS else ""
+                _band(ax, sub.dropna(subset=[y]), x, y, agent + own)
             ax.set_xlabel({"episodes": "training episodes", "timesteps": "environment steps",
                            "cpu_s": "training CPU seconds" + ("" if df["cpu_measured"].all() else " (some: wall-time estimate)")}[x])
             ax.set_ylabel(y.replace("_", " "))
@@ -289,7 +303,7 @@ def episode_curves(out: str | Path, task: str, agent: str, bin_size: int = 100) 
     import pandas as pd
 
     rows = []
-    for folder in sorted(Path(out, "runs", task, agent).glob("seed*")):
+    for folder in seed_folders(Path(out, "runs", task, agent)):
         path = folder / "episodes.csv"
         if not path.exists() or path.stat().st_size <= 1:
             continue
@@ -352,7 +366,7 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
             if task == "mountain_car":
                 xs = np.linspace(MIN_POSITION, MAX_POSITION, resolution)
                 vs = np.linspace(-MAX_SPEED, MAX_SPEED, resolution)
-                found = [m for m in (_value_map(f, xs, vs) for f in sorted(Path(out, "runs", task, agent).glob("seed*")))
+                found = [m for m in (_value_map(f, xs, vs) for f in seed_folders(Path(out, "runs", task, agent)))
                          if m is not None]
                 ax = axes[0, col]
                 ax.set_title(f"{label}: max_a Q, mean of {len(found)} seeds")
@@ -402,6 +416,8 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
             ax.set_ylabel("RMSE")
             ax.set_xlabel("training episodes")
             ax.legend(fontsize=7)
+        if task != "mountain_car":
+            axes[0, 3].axis("off")
         ax = axes[rows - 1, 3]
         ax.set_title("test steps, every network and DQN")
         for agent in [a for a in _ALL if not task_tests.empty and a in set(task_tests["agent"])]:

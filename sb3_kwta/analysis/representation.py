@@ -156,20 +156,20 @@ def locality(model: Any, env_kwargs: dict[str, Any] | None = None, k: int | None
 STUDY_AGENTS = ("sarsa-linear", "sarsa-regular", "sarsa-kwta")
 
 
-def study_representation(out: str | Path, agents: tuple[str, ...] = STUDY_AGENTS,
-                         task: str = "puddle_world") -> tuple[pd.DataFrame, pd.DataFrame]:
+def study_representation(out: str | Path, agents: tuple[str, ...] = STUDY_AGENTS) -> tuple[pd.DataFrame, pd.DataFrame]:
     """Interference and locality of every saved puddle-world SARSA model of a study folder.
 
-    :param out: a study folder (``runs/<task>/<agent>/seed<n>/model.zip`` and ``config.yml``)
+    :param out: a study folder (``runs/puddle_world/<agent>/seed<n>/model.zip`` and ``config.yml``)
     :return: one row per run (``agent``, ``seed``, the summaries of :func:`interference` and
         :func:`locality`), and the interference curves (``agent``, ``seed``, ``distance``,
         ``ratio``)
     """
+    from sb3_kwta.analysis.study import seed_folders
     from sb3_kwta.experiment import load_config, load_model
 
     rows, curves = [], []
     for agent in agents:
-        for folder in sorted(Path(out, "runs", task, agent).glob("seed*"), key=lambda p: int(p.name[4:])):
+        for folder in seed_folders(Path(out, "runs", "puddle_world", agent)):
             if not (folder / "model.zip").exists():
                 continue
             config = load_config(folder)
@@ -181,7 +181,7 @@ def study_representation(out: str | Path, agents: tuple[str, ...] = STUDY_AGENTS
             rows.append({"agent": agent, "seed": seed, **inter, **local})
             curves.append(curve[["distance", "ratio"]].assign(agent=agent, seed=seed))
     if not rows:
-        raise FileNotFoundError(f"no saved models of {list(agents)} under {Path(out, 'runs', task)}")
+        raise FileNotFoundError(f"no saved models of {list(agents)} under {Path(out, 'runs', 'puddle_world')}")
     return pd.DataFrame(rows), pd.concat(curves, ignore_index=True)
 
 

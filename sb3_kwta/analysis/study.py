@@ -19,6 +19,7 @@ import json
 import multiprocessing
 import os
 import platform
+import re
 import time
 import traceback
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
@@ -71,8 +72,9 @@ TEST_METRICS = {"puddle_world": ["mse", "success_rate"], "mountain_car": ["test_
 
 @dataclass
 class TaskBudget:
-    """How much of one task to run: ``n_episodes`` None means the paper's cap (and
-    stopping rule); ``dqn_timesteps`` None means the zoo's n_timesteps."""
+    """How much of one task to run: ``n_episodes`` (SARSA's; None means the paper's cap and
+    stopping rule); ``dqn_timesteps`` None means the zoo's n_timesteps (DQN's budget is always
+    in steps)."""
 
     agents: tuple[str, ...]
     seeds: int
@@ -442,12 +444,18 @@ def display_table(table: pd.DataFrame, task: str) -> pd.DataFrame:
     return out
 
 
+def seed_folders(agent_dir: str | Path) -> list[Path]:
+    """The ``seed<n>`` run folders of one agent, by n (anything else there, e.g. a
+    ``seed0.bak`` copy, is not a run)."""
+    folders = [p for p in Path(agent_dir).glob("seed*") if p.is_dir() and re.fullmatch(r"seed\d+", p.name)]
+    return sorted(folders, key=lambda p: int(p.name[4:]))
+
+
 def representative_runs(out: Path, task: str, agents=SARSA_AGENTS) -> dict[str, Path]:
     """The lowest seed with a saved model for each agent (the figures' runs), keyed by net."""
     runs = {}
     for agent in agents:
-        folders = sorted((out / "runs" / task / agent).glob("seed*"), key=lambda p: int(p.name[4:]))
-        for folder in folders:
+        for folder in seed_folders(out / "runs" / task / agent):
             if (folder / "model.zip").exists() and (folder / "result.json").exists():
                 runs[AGENTS[agent][1]] = folder
                 break
