@@ -225,6 +225,11 @@ def bootstrap_mean_ci(values: np.ndarray, n_boot: int = 2000, seed: int = 0) -> 
     return float(low), float(high)
 
 
+def agent_color(agent: str) -> str:
+    """One colour per agent in every figure of the study."""
+    return f"C{_ALL.index(agent) % 10}" if agent in _ALL else "0.5"
+
+
 def _band(ax, df, x, y, label, color=None):
     """Mean over seeds and a 95 % bootstrap band, drawn only where every seed has data. Where
     the seeds are measured at the same x (SARSA's tests, every 100 episodes, some seeds further
@@ -260,6 +265,7 @@ def progress_figures(out: str | Path) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     from sb3_kwta.analysis.figures import save_figure
 
@@ -282,7 +288,7 @@ def progress_figures(out: str | Path) -> list[Path]:
                     continue
                 # the authors' mountain car spans [-1.5, 0.6]: its RMSE is against that range's optimum
                 own = " (own range)" if y == "value_rmse" and agent in AUTHORS_AGENTS else ""
-                _band(ax, sub.dropna(subset=[y]), x, y, agent + own)
+                _band(ax, sub.dropna(subset=[y]), x, y, agent + own, color=agent_color(agent))
             ax.set_xlabel({"episodes": "training episodes", "timesteps": "environment steps",
                            "cpu_s": "training CPU seconds" + ("" if df["cpu_measured"].all() else " (some: wall-time estimate)")}[x])
             ax.set_ylabel(y.replace("_", " "))
@@ -290,6 +296,7 @@ def progress_figures(out: str | Path) -> list[Path]:
                 ax.set_yscale("log")
             if x != "episodes":
                 ax.set_xscale("log")  # DQN's 1.2e5 steps next to SARSA's millions
+                ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         np.atleast_1d(axes)[0].legend(fontsize=7)
         fig.suptitle(f"{task.replace('_', ' ')}: frozen greedy tests (mean, 95 % bootstrap CI over seeds) -- PARTIAL if runs are unfinished")
         paths.append(save_figure(fig, out / "figures" / f"{task}_progress.png"))
@@ -345,6 +352,7 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     from sb3_kwta.analysis.figures import NET_LABELS, save_figure
     from sb3_kwta.analysis.mountain_car_optimum import optimum_for
@@ -412,7 +420,8 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
             for agent in SARSA_AGENTS:
                 sub = task_tests[task_tests["agent"] == agent] if not task_tests.empty else task_tests
                 if len(sub) and "value_rmse" in sub and sub["value_rmse"].notna().any():
-                    _band(ax, sub.dropna(subset=["value_rmse"]), "episodes", "value_rmse", agent)
+                    _band(ax, sub.dropna(subset=["value_rmse"]), "episodes", "value_rmse", agent,
+                          color=agent_color(agent))
             ax.set_ylabel("RMSE")
             ax.set_xlabel("training episodes")
             ax.legend(fontsize=7)
@@ -421,9 +430,11 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
         ax = axes[rows - 1, 3]
         ax.set_title("test steps, every network and DQN")
         for agent in [a for a in _ALL if not task_tests.empty and a in set(task_tests["agent"])]:
-            _band(ax, task_tests[task_tests["agent"] == agent], "episodes", "test_steps", agent)
+            _band(ax, task_tests[task_tests["agent"] == agent], "episodes", "test_steps", agent,
+                  color=agent_color(agent))
         ax.set_yscale("log")
         ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("training episodes")
         ax.set_ylabel("test steps")
         ax.legend(fontsize=7)
