@@ -98,13 +98,17 @@ CONTROL_BUDGET = Budget(
     },
     rounds=[
         ("mountain_car", _SARSA_ALL, 1000),
-        ("mountain_car", DQN_ZOO, None),
+        ("mountain_car", ("dqn-mlp",), None),
         ("mountain_car", _SARSA_ALL, 3000),
         ("mountain_car", _SARSA_ALL, None),
+        # DQN with the paper's kWTA network (2604 / 8400 hidden units, torch autograd) costs
+        # 4.6 times DQN-MLP's CPU per mountain-car run (29 vs 6 minutes here): after the SARSA runs
+        ("mountain_car", ("dqn-kwta",), None),
         # acrobot: each SARSA run to its end, one after another. Rounds would leave every run
         # paused with a checkpoint of 3-6 MB (8400 / 16,800 hidden units) to commit each session.
-        ("acrobot", DQN_ZOO, None),
+        ("acrobot", ("dqn-mlp",), None),
         ("acrobot", _SARSA_ALL, None),
+        ("acrobot", ("dqn-kwta",), None),
         ("mountain_car", DQN_LONG, None),
         ("acrobot", DQN_LONG, None),
     ],
