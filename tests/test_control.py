@@ -306,3 +306,27 @@ def test_dqn_seeds_tested_at_different_episode_counts_are_interpolated_onto_one_
     expected = (np.interp(episodes, [10, 50, 90], [3000, 1000, 200]) + np.interp(episodes, [20, 60, 120], [3000, 800, 150])) / 2
     np.testing.assert_allclose(mean, expected)
     plt.close(fig)
+
+
+def test_metrics_at_a_budget_average_each_seeds_last_tests_and_leave_out_seeds_not_there_yet(tmp_path):
+    import json
+
+    from sb3_kwta.analysis.control import metrics_at
+
+    def write(agent, seed, episodes, rmse):
+        folder = tmp_path / "runs" / "mountain_car" / agent / f"seed{seed}"
+        folder.mkdir(parents=True)
+        pd.DataFrame({"episodes": episodes, "timesteps": np.array(episodes) * 100, "test_steps": 100.0 + np.array(rmse),
+                      "test_success_rate": 0.5 + 0.01 * np.array(rmse), "value_rmse": rmse}).to_csv(folder / "test.csv", index=False)
+        (folder / "summary.json").write_text(json.dumps({"status": "partial", "env_steps": 1, "wall_time_s": 1.0}))
+
+    write("sarsa-kwta", 0, [400, 500, 600, 1000], [9.0, 1.0, 3.0, 5.0])  # tests in (500, 1000]: 3.0, 5.0
+    write("sarsa-kwta", 1, [500, 1000], [2.0, 6.0])
+    write("sarsa-kwta", 2, [500], [1.0])  # has not reached 1000 episodes: left out
+    write("sarsa-regular", 0, [1000], [10.0])
+    write("sarsa-regular", 1, [1000], [12.0])
+    table = metrics_at(tmp_path, "mountain_car", 1000).set_index("agent")
+    assert table.loc["sarsa-kwta", "seeds"] == 2 and table.loc["sarsa-regular", "seeds"] == 2
+    assert table.loc["sarsa-kwta", "value_rmse"].startswith("5 [")  # mean of 4.0 and 6.0
+    assert table.loc["sarsa-regular", "value_rmse"].startswith("11 [")
+    assert "value_rmse: kWTA vs this, Welch p / MW p" in table.columns

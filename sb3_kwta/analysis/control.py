@@ -471,6 +471,43 @@ def progress_table(out: str | Path, last: int = 5) -> "pd.DataFrame":
     return pd.DataFrame(rows)
 
 
+def metrics_at(out: str | Path, task: str, episodes: int, window: int = 500,
+               metrics: tuple[str, ...] = ("test_steps", "test_success_rate", "value_rmse", "policy_change",
+                                           "frac_forward")) -> "pd.DataFrame":
+    """Every SARSA agent's tests at one training budget: per seed the mean of its tests in
+    ``(episodes - window, episodes]`` (seeds that have not reached ``episodes`` are left out),
+    then per agent the mean over seeds with a 95 % bootstrap interval, and kWTA against each
+    other agent (Welch's t and Mann-Whitney p over seeds). DQN agents are left out (their
+    budget is in steps)."""
+    import pandas as pd
+    from scipy import stats
+
+    tests = collect_tests(out)
+    if tests.empty:
+        return pd.DataFrame()
+    tests = tests[(tests["task"] == task) & ~tests["agent"].str.startswith("dqn")]
+    reached = tests.groupby(["agent", "seed"])["episodes"].transform("max") >= episodes
+    window_rows = tests[reached & (tests["episodes"] > episodes - window) & (tests["episodes"] <= episodes)]
+    per_seed = window_rows.groupby(["agent", "seed"])[[m for m in metrics if m in tests]].mean()
+    rows = []
+    for agent in [a for a in _ALL if a in per_seed.index.get_level_values(0)]:
+        values = per_seed.loc[agent]
+        row: dict[str, Any] = {"task": task, "episodes": episodes, "agent": agent, "seeds": len(values)}
+        for m in values:
+            v = values[m].dropna().to_numpy()
+            if not v.size:
+                continue
+            low, high = bootstrap_mean_ci(v)
+            row[m] = f"{v.mean():.3g} [{low:.3g}, {high:.3g}]"
+            if agent != "sarsa-kwta" and "sarsa-kwta" in per_seed.index.get_level_values(0):
+                k = per_seed.loc["sarsa-kwta"][m].dropna().to_numpy()
+                if k.size >= 2 and v.size >= 2:
+                    row[f"{m}: kWTA vs this, Welch p / MW p"] = (
+                        f"{stats.ttest_ind(k, v, equal_var=False).pvalue:.2g} / {stats.mannwhitneyu(k, v).pvalue:.2g}")
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def main(argv: list[str] | None = None) -> None:
     import argparse
 
@@ -483,6 +520,13 @@ def main(argv: list[str] | None = None) -> None:
     table = progress_table(args.out)
     table.to_csv(Path(args.out) / "progress.csv", index=False)
     print(markdown_table(table))
+    for task, budgets in (("mountain_car", (1000, 3000, 10_000)), ("acrobot", (500, 1500, 5000))):
+        for episodes in budgets:
+            at = metrics_at(args.out, task, episodes)
+            if not at.empty:
+                at.to_csv(Path(args.out) / f"metrics_{task}_e{episodes}.csv", index=False)
+                print(f"\n{task} at {episodes} episodes (tests in the last 500):\n")
+                print(markdown_table(at))
     for p in paths:
         print(p)
 
