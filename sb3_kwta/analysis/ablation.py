@@ -553,6 +553,15 @@ def _p(p: float) -> str:
     return "n/a" if not np.isfinite(p) else ("< 0.001" if p < 0.001 else f"{p:.3f}")
 
 
+def _pair(table: pd.DataFrame, metric: str, fmt: str = ".3g", scale: float | None = None) -> list[str]:
+    """One "Regular / kWTA" column: ``metric``'s two per-network columns side by side (counts stay integers
+    unless a ``scale`` is given)."""
+    def cell(v: Any) -> str:
+        return _fmt(v if scale is None else scale * v, fmt)
+
+    return [f"{cell(r)} / {cell(k)}" for r, k in zip(table[f"{metric}_regular"], table[f"{metric}_kwta"])]
+
+
 def markdown_cells(table: pd.DataFrame) -> list[str]:
     from sb3_kwta.analysis.study import markdown_table
 
@@ -561,23 +570,16 @@ def markdown_cells(table: pd.DataFrame) -> list[str]:
     main = pd.DataFrame({
         "setting": table["setting"],
         "seeds R/K": [f"{a}/{b}" for a, b in zip(table["n_regular"], table["n_kwta"])],
-        "success % R/K (paper's)": [f"{_fmt(100 * a, '.1f')} / {_fmt(100 * b, '.1f')}"
-                                    for a, b in zip(table["success_rate_regular"], table["success_rate_kwta"])],
-        "success % R/K (authors')": [f"{_fmt(100 * a, '.1f')} / {_fmt(100 * b, '.1f')}"
-                                     for a, b in zip(table["authors_success_rate_regular"],
-                                                     table["authors_success_rate_kwta"])],
-        "MSE R/K (paper's)": [f"{_fmt(a)} / {_fmt(b)}" for a, b in zip(table["mse_regular"], table["mse_kwta"])],
-        "MSE R/K (authors')": [f"{_fmt(a)} / {_fmt(b)}"
-                               for a, b in zip(table["authors_mse_regular"], table["authors_mse_kwta"])],
-        "runs never reaching the goal R/K": [f"{a} / {b}" for a, b in zip(table["failed_regular"], table["failed_kwta"])],
-        "frozen R/K": [f"{_fmt(a, '.2f')} / {_fmt(b, '.2f')}" for a, b in zip(table["frozen_regular"],
-                                                                            table["frozen_kwta"])],
+        "success % R/K (paper's)": _pair(table, "success_rate", ".1f", scale=100),
+        "success % R/K (authors')": _pair(table, "authors_success_rate", ".1f", scale=100),
+        "MSE R/K (paper's)": _pair(table, "mse"),
+        "MSE R/K (authors')": _pair(table, "authors_mse"),
+        "runs never reaching the goal R/K": _pair(table, "failed"),
+        "frozen R/K": _pair(table, "frozen", ".2f"),
         "kWTA MSE frozen / other runs": [f"{_fmt(a)} / {_fmt(b)}" for a, b in zip(table["mse_frozen_kwta"],
                                                                                 table["mse_unfrozen_kwta"])],
-        "median decay onset (episode) R/K": [f"{_fmt(a, '.0f')} / {_fmt(b, '.0f')}" for a, b in
-                                             zip(table["decay_onset_regular"], table["decay_onset_kwta"])],
-        f"decay before ep. {EARLY_DECAY_EPISODE} R/K": [f"{_fmt(a, '.2f')} / {_fmt(b, '.2f')}" for a, b in
-                                                        zip(table["early_decay_regular"], table["early_decay_kwta"])],
+        "median decay onset (episode) R/K": _pair(table, "decay_onset", ".0f"),
+        f"decay before ep. {EARLY_DECAY_EPISODE} R/K": _pair(table, "early_decay", ".2f"),
     })
     diffs = pd.DataFrame({"setting": table["setting"]})
     for metric, label in (("mse", "paper's"), ("authors_mse", "authors'")):
@@ -589,21 +591,15 @@ def markdown_cells(table: pd.DataFrame) -> list[str]:
                 f"{_fmt(t, '.2f')} ({_fmt(df, '.1f')}), {_p(p)}" for t, df, p in
                 zip(table[f"{metric}_t"], table[f"{metric}_df"], table[f"{metric}_p"])]
             diffs[f"median R/K, Mann-Whitney p ({label})"] = [
-                f"{_fmt(r)} / {_fmt(k)}, {_p(p)}" for r, k, p in
-                zip(table[f"{metric}_median_regular"], table[f"{metric}_median_kwta"], table[f"{metric}_p_mannwhitney"])]
+                f"{pair}, {_p(p)}" for pair, p in
+                zip(_pair(table, f"{metric}_median"), table[f"{metric}_p_mannwhitney"])]
     rep = pd.DataFrame({
         "setting": table["setting"],
-        "interference near R/K": [f"{_fmt(a)} / {_fmt(b)}" for a, b in zip(table["interference_near_regular"],
-                                                                         table["interference_near_kwta"])],
-        "interference far R/K": [f"{_fmt(a)} / {_fmt(b)}" for a, b in zip(table["interference_far_regular"],
-                                                                        table["interference_far_kwta"])],
-        "shared top-k near R/K": [f"{_fmt(a, '.2f')} / {_fmt(b, '.2f')}" for a, b in
-                                  zip(table["shared_near_regular"], table["shared_near_kwta"])],
-        "shared top-k far R/K": [f"{_fmt(a, '.2f')} / {_fmt(b, '.2f')}" for a, b in
-                                 zip(table["shared_far_regular"], table["shared_far_kwta"])],
-        "units in top-k at > half the states R/K": [f"{_fmt(a, '.1f')} / {_fmt(b, '.1f')}" for a, b in
-                                                    zip(table["majority_units_regular"],
-                                                        table["majority_units_kwta"])],
+        "interference near R/K": _pair(table, "interference_near"),
+        "interference far R/K": _pair(table, "interference_far"),
+        "shared top-k near R/K": _pair(table, "shared_near", ".2f"),
+        "shared top-k far R/K": _pair(table, "shared_far", ".2f"),
+        "units in top-k at > half the states R/K": _pair(table, "majority_units", ".1f"),
     })
     return [markdown_table(main), "", markdown_table(diffs), "", markdown_table(rep), ""]
 
