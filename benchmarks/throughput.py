@@ -61,6 +61,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from scipy.linalg.blas import sger
 import torch as th
 import yaml
 
@@ -140,7 +141,9 @@ class BareNumpy:
         x[x < 1e-20] = 0.0  # as the fast path: products would be subnormal (slow) and change nothing
         if self.net == "linear":
             return x, None, x @ self.W2.T + self.b2
-        eta = x @ self.W1.T + self.b1
+        # one matrix-vector product per row: OpenBLAS's sgemm with a 2-row operand (x @ W1.T) ran
+        # 4-8x slower here than two sgemv on the paper's networks
+        eta = np.stack([self.W1 @ row for row in x]) + self.b1
         if self.net == "kwta":
             n, k = eta.shape[1], self.k
             top = np.partition(eta, n - k - 1, axis=1)
@@ -155,7 +158,9 @@ class BareNumpy:
         else:
             err_h = step * self.W2[a] * h[0] * (1.0 - h[0])
             self.W2[a] += step * h[0]
-            self.W1 += np.outer(err_h, x[0])
+            # in place, one pass over W1 (BLAS ger, as torch's addr_): W1.T is Fortran-ordered, so
+            # sger updates W1's own memory. np.outer + += allocated W1's size and passed over it twice.
+            sger(1.0, x[0], err_h, a=self.W1.T, overwrite_a=True)
             self.b1 += err_h
         self.b2[a] += step
 
@@ -603,10 +608,38 @@ def check_targets(ratio_rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+def split_learn(model, n_steps: int) -> dict[str, float]:
+    """CPU time of ``model.learn(n_steps)`` inside and outside the compiled stretches, no profiler:
+    the kernel's time per step (numba's argument unboxing included) and the Python time per episode."""
+    from sb3_kwta import engine
+
+    kernel, inside = engine.run_steps, [0.0]
+
+    def timed(*args):
+        start = time.process_time()
+        out = kernel(*args)
+        inside[0] += time.process_time() - start
+        return out
+
+    episodes = model._episode_num
+    engine.run_steps = timed
+    try:
+        start = time.process_time()
+        model.learn(n_steps, reset_num_timesteps=False)
+        total = time.process_time() - start
+    finally:
+        engine.run_steps = kernel
+    episodes = model._episode_num - episodes
+    return dict(kernel_us_per_step=1e6 * inside[0] / n_steps, python_us_per_episode=1e6 * (total - inside[0]) / episodes,
+                python_share=(total - inside[0]) / total, mean_episode_steps=n_steps / episodes)
+
+
 def profile_learn(env_id: str, net: str, n_steps: int) -> dict[str, Any]:
-    """Split ``SARSA.learn(n_steps)`` (compiled engine, n_envs=1) into :data:`PROFILE_PARTS` with cProfile."""
+    """Split ``SARSA.learn(n_steps)`` (compiled engine, n_envs=1) into :data:`PROFILE_PARTS` with cProfile,
+    after :func:`split_learn` timed it without the profiler."""
     model = make_model("sarsa_compiled", env_id, net, 1)
     warm_up(model, "sarsa_compiled", max(200, n_steps // 10))
+    split = split_learn(model, n_steps)
     profiler = cProfile.Profile()
     profiler.enable()
     model.learn(n_steps, reset_num_timesteps=False)
@@ -626,17 +659,24 @@ def profile_learn(env_id: str, net: str, n_steps: int) -> dict[str, Any]:
     first = next(iter(PROFILE_PARTS))
     parts[first] -= parts["the last step's VecEnv part (infos, resets)"]  # run() calls complete_step
     parts["learn()'s own Python (state in and out of the engine, episode ends)"] = 1.0 - sum(parts.values())
-    return dict(env_id=env_id, net=net, n_steps=n_steps, profiled_seconds=learn,
+    return dict(env_id=env_id, net=net, n_steps=n_steps, profiled_seconds=learn, split=split,
                 shares={k: round(v, 3) for k, v in parts.items()},
                 note="cProfile adds a similar cost to every Python call, so shares are indicative")
 
 
-def explain(profile: dict[str, Any]) -> str:
+def explain(profile: dict[str, Any], bare_us_per_step: float | None = None) -> str:
     shares = profile["shares"]
     compiled = next(v for k, v in shares.items() if k.startswith("compiled"))
     others = ", ".join(f"{k.split(' (')[0]} {v:.0%}" for k, v in shares.items() if not k.startswith("compiled"))
-    return (f"compiled stretches {compiled:.0%} of learn(); Python once per episode: {others}. The bare "
-            "compiled loop pays none of the Python part")
+    text = (f"cProfile: compiled stretches {compiled:.0%} of learn(); Python once per episode: {others}")
+    split = profile.get("split")
+    if split:
+        text += (f". Unprofiled: {split['python_us_per_episode']:.0f} us of Python per episode of "
+                 f"{split['mean_episode_steps']:.0f} steps ({split['python_share']:.0%} of learn()), and "
+                 f"{split['kernel_us_per_step']:.1f} us per step in the kernel")
+        if bare_us_per_step:
+            text += f" against the bare loop's {bare_us_per_step:.1f}"
+    return text + ". The bare compiled loop pays none of the Python part"
 
 
 def add_targets_and_profiles(result: dict[str, Any], profile_steps: int) -> None:
@@ -645,9 +685,11 @@ def add_targets_and_profiles(result: dict[str, Any], profile_steps: int) -> None
     missed += [t for t in result["targets"] if not t["met"] and "today" in t["target"]
                and (t["env_id"], t["net"]) not in {(m["env_id"], m["net"]) for m in missed}]
     result["profiles"] = []
+    bare = {(m["env_id"], m["net"]): 1e6 / m["steps_per_s"] for m in result.get("measurements", [])
+            if m["kind"] == "bare_compiled" and m.get("n_envs", 1) == 1 and m.get("steps_per_s")}
     for t in missed:
         prof = profile_learn(t["env_id"], t["net"], profile_steps)
-        prof["explanation"] = explain(prof)
+        prof["explanation"] = explain(prof, bare.get((t["env_id"], t["net"])))
         t["explanation"] = prof["explanation"]
         result["profiles"].append(prof)
         print(f"profile {t['env_id']} {t['net']}: {prof['explanation']}", flush=True)
@@ -718,8 +760,10 @@ def write_readme(result: dict[str, Any], path: Path) -> None:
             lines.append(f"| {t['target']} | {t['env_id'].split('/')[1]} | {t['net']} | {t['ratio']:.2f} "
                          f"| {'yes' if t['met'] else '**no**'} | {t.get('explanation', '')} |")
     if result.get("study_times"):
-        lines += ["", "Studies timed end to end (`--studies`; each run on the engine named, the study's worker processes "
-                  "included; wall time depends on the machine's load, CPU time much less):", "",
+        lines += ["", "Studies timed end to end (`--studies`, with `--study-seeds N` in place of the study's own 20 "
+                  "(medium) or 10 (paper budget) seeds per network: the seeds each row ran are in its arguments; "
+                  "each run on the engine named, the study's worker processes included; wall time depends on the "
+                  "machine's load, CPU time much less):", "",
                   "| study | engine | wall s | CPU s | load average |", "|---|---|---|---|---|"]
         for r in result["study_times"]:
             lines.append(f"| {r['study']} (`{' '.join(r['args'])}`) | {r['engine']} | {r['wall_seconds']:.0f} "
@@ -749,8 +793,8 @@ def write_readme(result: dict[str, Any], path: Path) -> None:
 #: The studies timed by ``--studies``: (name, arguments of ``sb3-kwta reproduce``).
 STUDIES = {
     "main job (./run: reproduce --quick)": ["--quick"],
-    "20-seed medium puddle study": ["--budget", "medium", "--tasks", "puddle_world", "--agents", "sarsa-linear",
-                                    "sarsa-regular", "sarsa-kwta", "--seeds", "20"],
+    "medium puddle study": ["--budget", "medium", "--tasks", "puddle_world", "--agents", "sarsa-linear",
+                            "sarsa-regular", "sarsa-kwta", "--seeds", "20"],
     "paper-budget puddle study": ["--budget", "full", "--tasks", "puddle_world", "--agents", "sarsa-linear",
                                   "sarsa-regular", "sarsa-kwta", "--seeds", "10"],
 }
