@@ -77,8 +77,6 @@ ZOO_ENTRY_OF = {
     "sb3_kwta/MountainCar-v0": "MountainCar-v0",
     "sb3_kwta/Acrobot-v0": "Acrobot-v1",
 }
-#: Gymnasium tasks: which episode end is the goal (for the epsilon callbacks' is_success).
-GOAL_END = {"CartPole-v1": "truncated", "MountainCar-v0": "terminated", "Acrobot-v1": "terminated"}
 
 #: agent -> (algorithm, SARSA network, seeds wanted)
 AGENTS: dict[str, tuple[str, str | None, int]] = {
@@ -160,6 +158,7 @@ def agent_config(task: str, agent: str, out: Path = OUT) -> dict[str, Any]:
             source = f"{path.name} (best of {tuned['n_trials']} Optuna trials)"
         else:
             entry["callback"] = _without_stopping(entry.get("callback"))
+        entry.pop("env_wrapper", None)  # GoalInfo: _make_env wraps Gymnasium's tasks itself, under the Monitor
         policy_kwargs = eval_kwargs(entry.get("policy_kwargs"))
         policy_kwargs["net"] = net
         entry["policy_kwargs"] = kwargs_to_str(policy_kwargs)
@@ -179,25 +178,11 @@ def agent_config(task: str, agent: str, out: Path = OUT) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- one run
-class GoalInfo(gym.Wrapper):
-    """``info["is_success"]`` at an episode's end (the paper's epsilon callbacks read it):
-    the goal of MountainCar-v0 / Acrobot-v1 is termination, CartPole-v1's is lasting to the
-    time limit. Changes nothing else."""
-
-    def __init__(self, env: gym.Env, goal_end: str):
-        super().__init__(env)
-        self.goal_end = goal_end
-
-    def step(self, action):
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        if terminated or truncated:
-            info = {**info, "is_success": bool(terminated if self.goal_end == "terminated" else truncated and not terminated)}
-        return obs, reward, terminated, truncated, info
-
-
 def _make_env(task: str, n_envs: int, seed: int, env_kwargs: dict[str, Any]):
     """SB3's ``make_vec_env`` (DummyVecEnv, Monitor); Gymnasium tasks inside :class:`GoalInfo`."""
     from stable_baselines3.common.env_util import make_vec_env
+
+    from sb3_kwta.envs.wrappers import GOAL_END, GoalInfo
 
     env_id: Any = task
     if task in GYM_TASKS:

@@ -96,6 +96,11 @@ MountainCar-v0:
   learning_rate: 0.001
   gamma: 0.99
   n_envs: 1
+  # info["is_success"] at each episode's end (Gymnasium's tasks do not report it; the
+  # epsilon callbacks and success rates read it): the goal is reaching the flag
+  env_wrapper:
+    - sb3_kwta.envs.wrappers.GoalInfo:
+        goal_end: terminated
   callback:
     - sb3_kwta.callbacks.MountainCarEpsilon:
         initial_epsilon: 0.1
@@ -112,9 +117,13 @@ Acrobot-v1:
   learning_rate: 0.0001
   gamma: 0.99
   n_envs: 1
+  # info["is_success"] at each episode's end (Gymnasium's tasks do not report it; the
+  # epsilon callbacks and success rates read it): the goal is raising the tip above the line
+  env_wrapper:
+    - sb3_kwta.envs.wrappers.GoalInfo:
+        goal_end: terminated
   callback:
-    # epsilon 0.05; from the first goal on, x 0.999 per goal reached (benchmarks/learning.py
-    # sets info["is_success"] = terminated, Gymnasium's goal), floor 0.0001
+    # epsilon 0.05; from the first goal on, x 0.999 per goal reached (GoalInfo above), floor 0.0001
     - sb3_kwta.callbacks.AcrobotEpsilon:
         initial_epsilon: 0.05
         decay: 0.999
@@ -134,6 +143,11 @@ CartPole-v1:
   learning_rate: 0.005
   gamma: 0.99
   n_envs: 1
+  # info["is_success"] at each episode's end (Gymnasium's tasks do not report it; the
+  # epsilon callbacks and success rates read it): the goal is lasting to the time limit
+  env_wrapper:
+    - sb3_kwta.envs.wrappers.GoalInfo:
+        goal_end: truncated
   callback:
     - sb3_kwta.callbacks.MountainCarEpsilon:
         initial_epsilon: 0.1

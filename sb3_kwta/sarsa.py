@@ -512,7 +512,33 @@ class SARSA(BaseAlgorithm):
         """
         if isinstance(path, (str, os.PathLike)):
             path = check_model_file(path)
-        return super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        if env is not None and not force_reset:
+            model._continue_from_env_state()
+        return model
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """SB3's ``set_env``; with ``force_reset=False`` learning goes on from the env's state (see
+        :meth:`_continue_from_env_state`)."""
+        super().set_env(env, force_reset)
+        if not force_reset:
+            self._continue_from_env_state()
+
+    def _continue_from_env_state(self) -> None:
+        """After ``load``/``set_env`` with ``force_reset=False``: the next ``learn()`` goes on from
+        the state the given env is in, not from the observation saved with the model.
+
+        The array VecEnv of one of the paper's tasks takes over a used env's state, so ``s`` of the
+        first update is that env's current observation and the first action is drawn there
+        (the new VecEnv counts the episode's return from this point on). An env that was never
+        reset has no state to go on from: it is reset first, as with ``force_reset=True``. Under
+        SB3's own VecEnvs the saved observation is kept, as SB3 keeps it.
+        """
+        current = getattr(self.env, "current_observations", None)
+        if current is None:
+            return
+        self._last_obs = current()
+        self._last_actions, self._carried = None, None
 
     def _excluded_save_params(self) -> list[str]:
         return [*super()._excluded_save_params(), "_ep_abs_td_sum", "_ep_td_sum", "_ep_steps"]

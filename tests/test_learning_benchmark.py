@@ -95,11 +95,15 @@ def test_stratified_bootstrap_resamples_within_tasks():
     assert learning.optimality_gap(np.array([0.5, 1.5])) == pytest.approx(0.25)
 
 
-def test_goal_info_marks_the_goal_end_of_each_task():
-    env = learning.GoalInfo(gym.make("CartPole-v1", max_episode_steps=3), "truncated")
-    env.reset(seed=0)
-    infos = [env.step(i % 2)[4] for i in range(3)]
-    assert "is_success" not in infos[0] and infos[-1]["is_success"] is True
+def test_the_benchmark_wraps_gymnasium_tasks_itself_and_keeps_the_entrys_settings():
+    """The entry's env_wrapper (GoalInfo, for the zoo) is applied by the benchmark under the Monitor,
+    so the recorded settings of every seed stay those of the first seeds."""
+    config = learning.agent_config("Acrobot-v1", "sarsa-kwta")
+    assert "env_wrapper" not in config["hyperparams"]
+    env = learning._make_env("CartPole-v1", 1, 0, {"max_episode_steps": 3})
+    env.reset()
+    infos = [env.step(np.array([i % 2]))[3][0] for i in range(3)]
+    assert infos[-1]["is_success"] is True and "episode" in infos[-1]
 
 
 def test_the_tuned_agent_takes_the_studys_best_trial_and_no_epsilon_callback(tmp_path):

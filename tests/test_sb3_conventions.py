@@ -91,6 +91,47 @@ def test_load_without_reset_continues_the_env_from_its_state_or_refuses(tmp_path
         assert rewards[0] == reward and dones[0] == (terminated or truncated)
 
 
+class FirstStep(BaseCallback):
+    """Keeps the first step's s, a and s' as learn() hands them to the callbacks."""
+
+    def _on_step(self) -> bool:
+        if self.n_calls == 1:
+            self.first = (self.locals["obs"].copy(), self.locals["actions"].copy(), self.locals["new_obs"].copy())
+        return True
+
+
+@pytest.mark.parametrize("env_id", TASKS)
+def test_a_model_loaded_without_reset_learns_on_from_the_envs_state(tmp_path, env_id):
+    trained = small_model(SARSA, env_id)
+    trained.learn(50)  # its saved _last_obs is a state of its own env, not of the one given at load
+    trained.save(tmp_path / "model")
+    env = gym.make(env_id)
+    env.reset(seed=3)
+    for action in (0, 1, 2):
+        current = env.step(action % env.action_space.n)[0]  # the observation the env is at
+    twin = copy.deepcopy(env)
+    model = SARSA.load(tmp_path / "model", env=env, force_reset=False)
+    first = FirstStep()
+    model.learn(1, callback=first, reset_num_timesteps=False)
+    obs, actions, new_obs = first.first
+    np.testing.assert_array_equal(obs[0], current)  # the update's s is the env's state, not the saved one
+    np.testing.assert_array_equal(new_obs[0], twin.step(int(actions[0]))[0])
+
+
+@pytest.mark.parametrize("how", ["load", "set_env"])
+def test_a_fresh_env_given_without_reset_is_reset_before_learning(tmp_path, how):
+    trained = small_model(SARSA, "sb3_kwta/PuddleWorld-v0")
+    trained.learn(50)
+    trained.save(tmp_path / "model")
+    fresh = gym.make("sb3_kwta/PuddleWorld-v0")  # never reset: it has no state to continue from
+    if how == "load":
+        model = SARSA.load(tmp_path / "model", env=fresh, force_reset=False)
+    else:
+        model = SARSA.load(tmp_path / "model")
+        model.set_env(fresh, force_reset=False)
+    assert model._last_obs is None  # learn() resets it, as after force_reset=True
+
+
 # --- 2. rollout hooks ----------------------------------------------------------------------
 
 

@@ -12,6 +12,7 @@ import sys
 import venv
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -19,6 +20,7 @@ pytest.importorskip("rl_zoo3")
 optuna = pytest.importorskip("optuna")
 
 from sb3_kwta import SARSA  # noqa: E402
+from sb3_kwta.experiment import eval_kwargs  # noqa: E402
 from sb3_kwta.hyperparams_opt import convert_sarsa_params  # noqa: E402
 from sb3_kwta.zoo import HYPERPARAMS_DIR, main, register, zoo_arguments  # noqa: E402
 
@@ -231,6 +233,42 @@ def test_dqn_on_a_gymnasium_env_uses_the_zoos_tuned_entry(tmp_path):
         "--eval-freq", "-1", "--verbose", "0", cwd=tmp_path,
     ).stdout  # fmt: skip
     assert "rl_zoo3/hyperparams/dqn.yml" in out.split("Loading hyperparameters from: ")[1].splitlines()[0]
+
+
+@pytest.mark.parametrize("env_id", ["MountainCar-v0", "Acrobot-v1", "CartPole-v1"])
+def test_the_gymnasium_entries_tell_the_callbacks_when_the_goal_is_reached(env_id):
+    """The shipped sarsa.yml wraps Gymnasium's tasks (through rl_zoo3's own env_wrapper reader) so that
+    info["is_success"] marks the goal: AcrobotEpsilon decays only on it."""
+    import gymnasium as gym
+    from rl_zoo3.utils import get_wrapper_class
+
+    entry = yaml.safe_load((HYPERPARAMS_DIR / "sarsa.yml").read_text())[env_id]
+    env = get_wrapper_class(entry)(gym.make(env_id, max_episode_steps=5))
+    env.reset(seed=0)
+    if env_id == "CartPole-v1":  # lasting to the time limit is the goal
+        infos = [env.step(i % 2)[4] for i in range(5)]
+        assert [i.get("is_success") for i in infos] == [None] * 4 + [True]
+        return
+    env.step(0)  # an episode that only times out is no success
+    infos = [env.step(0)[4] for _ in range(4)]
+    assert infos[-1]["is_success"] is False
+    env.reset(seed=0)
+    if env_id == "Acrobot-v1":
+        env.unwrapped.state = np.array([np.pi, 0.0, 0.0, 0.0])  # both links up: the next step ends there
+    else:
+        env.unwrapped.state = np.array([0.55, 0.05])  # just left of the flag, moving right
+    _, _, terminated, _, info = env.step(2 if env_id == "MountainCar-v0" else 1)
+    assert terminated and info["is_success"] is True
+
+
+def test_zoo_trains_sarsa_on_a_gymnasium_task_with_the_shipped_entry(tmp_path):
+    run_zoo("train", "--algo", "sarsa", "--env", "CartPole-v1", "-n", "300", "-f", "logs", "--eval-freq", "-1",
+            "--verbose", "0", cwd=tmp_path)  # fmt: skip
+    run = max((tmp_path / "logs" / "sarsa").glob("CartPole-v1_*"))
+    model = SARSA.load(run / "CartPole-v1.zip")
+    entry = yaml.safe_load((HYPERPARAMS_DIR / "sarsa.yml").read_text())["CartPole-v1"]
+    assert model.num_timesteps == 300
+    assert model.policy.n_hidden == 220 and model.policy.low == eval_kwargs(entry["policy_kwargs"])["low"]
 
 
 # --- tuning and replaying a trial ----------------------------------------------------------

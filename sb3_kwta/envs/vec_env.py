@@ -141,7 +141,19 @@ class ArrayVecEnv(DummyVecEnv):
         step_envs(self.task, actions.astype(np.int64), *self.engine_arrays()[1:], obs, rewards, terminated, hit_wall)
         return obs, rewards, terminated, {key: hit_wall for key in self.extra_info}
 
+    def current_observations(self) -> np.ndarray | None:
+        """The observations the envs are at (the state they were taken over in, or have been
+        stepped to), or ``None`` when an env has no state yet (it was never reset)."""
+        if not all(self._has_state(env) for env in self.envs):
+            return None
+        self._store_all()
+        return np.stack([self._observation(i) for i in range(self.num_envs)])
+
     # ------------------------------------------------------------- subclass API
+    def _observation(self, i: int) -> np.ndarray:
+        """Env ``i``'s observation of its current state (float32), as its ``step`` returns it."""
+        return np.asarray(self.state[i], dtype=np.float32)
+
     def _load(self, i: int) -> None:
         raise NotImplementedError
 
@@ -278,6 +290,9 @@ class PuddleWorldVecEnv(ArrayVecEnv):
                 hits_wall[c, a] = new_cell == cell
         positions = np.array([env.position_of(cell) for cell in cells], dtype=np.float32)
         self.table = (next_cell, rewards, terminates, hits_wall, positions)
+
+    def _observation(self, i: int) -> np.ndarray:
+        return self.envs[i]._obs()
 
     def _load(self, i: int) -> None:
         env = self.envs[i]
