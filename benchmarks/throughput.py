@@ -20,8 +20,9 @@ less with the load than wall time. All in-process measurements run round-robin o
 configurations for ``--reps`` repetitions; the median is reported. BLAS and OpenMP are limited to
 one thread (``OPENBLAS_NUM_THREADS=1`` etc., set before numpy loads): with OpenBLAS's default of
 one thread per core, the bare numpy loop's small matrix products ran 9x slower on this 2-core
-machine (threads spinning against each other and against other processes), which is why the
-numpy reference once read slower than ``learn()`` itself.
+machine (threads spinning against each other and against other processes). That, and two slow
+numpy idioms (``np.outer`` + ``+=`` for the rank-one update, a 2-row ``x @ W1.T``; see
+:class:`BareNumpy`), is why the numpy reference once read slower than ``learn()`` itself.
 
 Peak memory: one subprocess per configuration, the process's peak resident set size (Linux
 ``VmHWM``, reset after the imports) minus its size after the imports. Time to solve (puddle
@@ -142,7 +143,7 @@ class BareNumpy:
         if self.net == "linear":
             return x, None, x @ self.W2.T + self.b2
         # one matrix-vector product per row: OpenBLAS's sgemm with a 2-row operand (x @ W1.T) ran
-        # 4-8x slower here than two sgemv on the paper's networks
+        # 3-4x slower here than two sgemv on the paper's networks
         eta = np.stack([self.W1 @ row for row in x]) + self.b1
         if self.net == "kwta":
             n, k = eta.shape[1], self.k

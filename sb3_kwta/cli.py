@@ -4,7 +4,7 @@ Commands, in the spirit of RL Baselines3 Zoo:
 
 - ``train``: one run from ``hyperparams/<algo>.yml`` (network, seed, zoo-style
   ``--hyperparams key:value`` overrides, ``--n-episodes``/``--n-timesteps``), writing
-  the model, config, monitor CSVs, training curves (and TensorBoard logs if installed);
+  the model, config, monitor CSVs, training curves (and TensorBoard logs with --tensorboard);
 - ``evaluate``: the paper's frozen-weights evaluation of a saved run;
 - ``plot``: the paper's figures from saved runs;
 - ``reproduce``: the whole study (``--quick``: the puddle-world comparison in minutes);
@@ -39,7 +39,7 @@ def _train(args: argparse.Namespace) -> None:
     out = Path(args.out) if args.out else Path(args.log_folder) / args.algo / f"{config['task']}_{config['net']}_seed{args.seed}"
     print(f"training {args.algo} ({config['net']}) on {config['env_id']}, seed {args.seed} -> {out}")
     summary = train_run(config, out, progress_bar=not args.no_progress,
-                        checkpoint_every=args.checkpoint_every, resume=args.resume)
+                        checkpoint_every=args.checkpoint_every, resume=args.resume, tensorboard=args.tensorboard)
     print(json.dumps(summary, indent=2))
     if summary["status"] == "ok" and not args.no_eval:
         _print_evaluation(out, config)
@@ -171,6 +171,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--hyperparams-dir", default=None, help="folder of sarsa.yml and dqn.yml (default: the ones installed with the package)")
     train.add_argument("--no-eval", action="store_true", help="skip the evaluation after training")
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
+    train.add_argument("--tensorboard", action="store_true",
+                       help="also write TensorBoard logs to <out>/tensorboard (needs the tensorboard extra)")
     train.add_argument("--checkpoint-every", type=int, default=10_000, metavar="STEPS",
                        help="write <out>/checkpoint.zip every this many vectorised steps, SARSA only (0: never; default 10000)")
     train.add_argument("--resume", action="store_true",

@@ -15,7 +15,7 @@ it, trains, and writes the run folder:
     episodes.csv     per training episode: steps, return, mean |delta|, success, epsilon
     test.csv         the frozen-weights test phases (FrozenTestCallback), if any
     summary.json     wall time, environment steps, episodes, why training stopped
-    tensorboard/     TensorBoard logs, only if tensorboard is installed
+    tensorboard/     TensorBoard logs, if asked for (``train_run(..., tensorboard=True)``, ``sb3-kwta train --tensorboard``)
 """
 
 from __future__ import annotations
@@ -579,6 +579,7 @@ def train_run(
     checkpoint_every: int | None = None,
     resume: bool = False,
     stop_at_episodes: int | None = None,
+    tensorboard: bool = False,
 ) -> dict[str, Any]:
     """Train the run described by ``config`` and write its folder (see the module doc).
 
@@ -591,9 +592,12 @@ def train_run(
     A config with a ``"test"`` entry (``{"starts": [...], "grid_size": n}``) tests from those fixed
     starts every ``eval_every`` episodes (:class:`~sb3_kwta.callbacks.GreedyStartsTestCallback`)
     instead of :class:`~sb3_kwta.callbacks.FrozenTestCallback`'s episodes.
+    With ``tensorboard`` SB3's TensorBoard logs go to ``out_dir/tensorboard`` (as SB3, off by default).
 
     :return: the run's summary (also ``summary.json``)
     """
+    if tensorboard and not tensorboard_available():
+        raise ImportError("tensorboard=True needs the tensorboard package: pip install 'sb3-kwta[tensorboard]'")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     checkpoint_path = out / "checkpoint.zip"
@@ -604,7 +608,7 @@ def train_run(
     entry = config["hyperparams"]
 
     env = make_env(config, monitor_dir=str(out / "monitor"))
-    tb = str(out / "tensorboard") if tensorboard_available() else None
+    tb = str(out / "tensorboard") if tensorboard else None
     model = build_model(config, env, tensorboard_log=tb)
     callbacks = build_callbacks(entry)
     stop = next((cb for cb in callbacks if isinstance(cb, StopOnConvergence)), None)

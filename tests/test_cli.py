@@ -156,6 +156,21 @@ def test_train_writes_model_config_and_curves(tmp_path: Path):
     assert json.loads((out / "summary.json").read_text())["episodes"] == 5
     evaluation = json.loads((out / "evaluation.json").read_text())
     assert 0.0 <= evaluation["success_rate"] <= 1.0
+    assert not (out / "tensorboard").exists()  # as SB3: TensorBoard only when asked for
+
+
+def test_train_writes_tensorboard_logs_when_asked(tmp_path: Path):
+    pytest.importorskip("tensorboard")  # in the dev extra; the package itself needs it only for this
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    out = tmp_path / "run"
+    main(["train", "--env", "puddle_world", "--net", "linear", "--n-episodes", "250", "--out", str(out),
+          "--no-progress", "--no-eval", "--tensorboard"])  # the logs are written every 100 episodes
+    (run,) = (out / "tensorboard").iterdir()
+    events = EventAccumulator(str(run))
+    events.Reload()
+    assert len(events.Scalars("rollout/ep_rew_mean")) == 2 and "train/td_error" in events.Tags()["scalars"]
+    assert json.loads((out / "summary.json").read_text())["tensorboard"] is True
 
 
 def test_evaluate_and_plot_commands_on_a_saved_run(tmp_path: Path, capsys):

@@ -391,3 +391,5 @@ def test_tensorboard_comes_with_an_extra_of_sb3s_requirement():
 
     extras = tomllib.loads((PACKAGE.parent / "pyproject.toml").read_text())["project"]["optional-dependencies"]
     assert extras["tensorboard"] == ["tensorboard>=2.9.1"]  # the requirement of stable-baselines3[extra]
+    assert "tensorboard>=2.9.1" in extras["dev"]  # so the TensorBoard tests run in CI, not skip
+    assert "seaborn" in extras["zoo"]  # rl_zoo3's plot scripts import it
