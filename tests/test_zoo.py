@@ -274,26 +274,24 @@ def test_zoo_trains_sarsa_on_a_gymnasium_task_with_the_shipped_entry(tmp_path):
 # --- tuning and replaying a trial ----------------------------------------------------------
 
 
-def optimize(cwd: Path, *extra: str, check: bool = True) -> subprocess.CompletedProcess:
-    return run_zoo(
-        "train", "--algo", "sarsa", "--env", ENV, "-n", "400", "-f", "logs", "-optimize",
-        "--n-trials", "1", "--n-evaluations", "1", "--eval-episodes", "1", "--no-optim-plots",
-        "--seed", "0", *extra, cwd=cwd, check=check,
-    )  # fmt: skip
-
-
 @pytest.fixture(scope="module")
 def study(tmp_path_factory) -> tuple[Path, str, str]:
-    """A one-trial SARSA study in the bridge's default storage and study name."""
+    """A two-trial SARSA study in the bridge's default storage and study name. The option is
+    abbreviated as argparse allows (rl_zoo3's --optimize-hyperparameters): the bridge must still
+    see it, or the study would not be in the default storage that the tests below open."""
     cwd = tmp_path_factory.mktemp("study")
-    optimize(cwd)
+    run_zoo(
+        "train", "--algo", "sarsa", "--env", ENV, "-n", "400", "-f", "logs", "--optimize-hyper",
+        "--n-trials", "2", "--n-evaluations", "1", "--eval-episodes", "1", "--no-optim-plots", "--seed", "0", cwd=cwd,
+    )  # fmt: skip
     return cwd, f"sqlite:///{cwd / 'logs' / 'sarsa' / 'optuna.db'}", f"sarsa_{RUN}_400steps"
 
 
-def test_replaying_trial_0_trains_with_its_parameters_and_exploration_schedule(study):
+@pytest.mark.parametrize("trial_id", [0, 1])  # 0: rl_zoo3 reads a trial id of 0 as "none" unless the bridge helps
+def test_replaying_a_trial_trains_with_its_parameters_and_exploration_schedule(study, trial_id):
     cwd, storage, name = study
-    trial = optuna.load_study(study_name=name, storage=storage).trials[0]
-    run_zoo("train", "--algo", "sarsa", "--env", ENV, "-n", "400", "-f", "logs", "--trial-id", "0",
+    trial = optuna.load_study(study_name=name, storage=storage).trials[trial_id]
+    run_zoo("train", "--algo", "sarsa", "--env", ENV, "-n", "400", "-f", "logs", "--trial-id", str(trial_id),
             "--eval-freq", "-1", "--verbose", "0", cwd=cwd)  # fmt: skip
     run = latest_run(cwd / "logs" / "sarsa")
     model = SARSA.load(run / f"{RUN}.zip")
@@ -339,13 +337,14 @@ def test_a_diverging_trial_is_pruned_and_reported_and_the_study_goes_on(tmp_path
     study.tell(study.ask(), 0.0)  # a finished trial, so the zoo's final report has a best trial
     result = run_zoo(
         "train", "--algo", "sarsa", "--env", "NanReward-v0", "--gym-packages", "nan_env", "-conf", str(conf),
-        "-n", "100", "-f", "logs", "-optimize", "--n-trials", "1", "--n-evaluations", "1", "--eval-episodes", "1",
+        "-n", "100", "-f", "logs", "-optimize", "--n-trials", "2", "--n-evaluations", "1", "--eval-episodes", "1",
         "--no-optim-plots", "--storage", storage, "--study-name", "nan", "--seed", "0", cwd=tmp_path,
     )  # fmt: skip
     assert "SARSA diverged at timestep 1" in result.stdout  # rl_zoo3 prints the error and the sampled values
     assert "Sampled hyperparams:" in result.stdout
     trials = optuna.load_study(study_name="nan", storage=storage).trials
-    assert [t.state for t in trials] == [optuna.trial.TrialState.COMPLETE, optuna.trial.TrialState.PRUNED]
+    # both new trials diverge: each is pruned, and the second still runs after the first
+    assert [t.state for t in trials] == [optuna.trial.TrialState.COMPLETE] + [optuna.trial.TrialState.PRUNED] * 2
 
 
 def test_tuning_keeps_the_entrys_policy_kwargs_low_high_and_net(tmp_path):
