@@ -101,13 +101,14 @@ CONTROL_BUDGET = Budget(
         ("mountain_car", ("dqn-mlp",), None),
         ("mountain_car", _SARSA_ALL, 3000),
         ("mountain_car", _SARSA_ALL, None),
-        # DQN with the paper's kWTA network (2604 / 8400 hidden units, torch autograd) costs
-        # 4.6 times DQN-MLP's CPU per mountain-car run (29 vs 6 minutes here): after the SARSA runs
-        ("mountain_car", ("dqn-kwta",), None),
         # acrobot: each SARSA run to its end, one after another. Rounds would leave every run
         # paused with a checkpoint of 3-6 MB (8400 / 16,800 hidden units) to commit each session.
         ("acrobot", ("dqn-mlp",), None),
         ("acrobot", _SARSA_ALL, None),
+        # DQN with the paper's kWTA network (2604 / 8400 hidden units, torch autograd) costs
+        # 4.6 times DQN-MLP's CPU per mountain-car run (29 vs 6 minutes here): after the SARSA
+        # runs of both tasks, which test the paper's claims
+        ("mountain_car", ("dqn-kwta",), None),
         ("acrobot", ("dqn-kwta",), None),
         ("mountain_car", DQN_LONG, None),
         ("acrobot", DQN_LONG, None),
