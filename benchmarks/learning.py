@@ -748,6 +748,17 @@ def _fmt(v, digits=1):
     return f"{v:,.{digits}f}"
 
 
+def direction(ci_low: float, ci_high: float, welch_p: float) -> tuple[str, str]:
+    """How SARSA's final return compares with DQN's, and a note: a direction only where the
+    bootstrap CI of the difference and Welch's test agree (with 3 seeds a bootstrap CI is too
+    narrow to trust alone)."""
+    if ci_low <= 0 <= ci_high:
+        return "not distinguishable from", ""
+    if not welch_p < 0.05:
+        return "not clearly different from", f"; the CI excludes 0 but Welch p = {welch_p:.2f}"
+    return ("higher than" if ci_low > 0 else "lower than"), ""
+
+
 def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Path = OUT) -> str:
     cells = summary["cells"]
     total_wanted = sum(1 for job in queue() if job[0] == "run")
@@ -829,13 +840,13 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
             a, b = np.array(finals[(task, agent)]), np.array(finals[(task, "dqn")])
             d = difference_ci(a, b)
             lo, hi = d["ci"]
-            word = ("higher than" if lo > 0 else "lower than" if hi < 0 else "not distinguishable from")
+            word, note = direction(lo, hi, d["welch_p"])
             if min(len(a), len(b)) < 3:
                 word = "too few seeds to compare with"
             cpu = by_cell[(task, agent)]["cpu_s_train_median"] / by_cell[(task, "dqn")]["cpu_s_train_median"]
             verdicts.append(f"- {task}, {agent} (n = {len(a)} vs {len(b)}): final return {a.mean():.1f} vs DQN's {b.mean():.1f}, "
-                            f"{word} DQN's (difference {d['difference']:+.1f}, 95 % CI {lo:+.1f} to {hi:+.1f}), "
-                            f"at {cpu:.2f}x DQN's training CPU seconds per run.")
+                            f"{word} DQN's (difference {d['difference']:+.1f}, 95 % CI {lo:+.1f} to {hi:+.1f}{note}), "
+                            f"at {cpu:.2g}x DQN's training CPU seconds per run.")
     if verdicts:
         lines += ["", "In words (generated from the table above; with n < 10 per cell these are provisional):", "", *verdicts]
     lines += ["", "SARSA's untuned settings (from `hyperparams/sarsa.yml`; CartPole-v1 has no counterpart in the paper):", ""]

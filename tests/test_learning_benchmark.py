@@ -95,6 +95,14 @@ def test_stratified_bootstrap_resamples_within_tasks():
     assert learning.optimality_gap(np.array([0.5, 1.5])) == pytest.approx(0.25)
 
 
+def test_a_direction_is_stated_only_where_the_bootstrap_ci_and_welchs_test_agree():
+    assert learning.direction(1.0, 5.0, 0.01)[0] == "higher than"
+    assert learning.direction(-5.0, -1.0, 0.001)[0] == "lower than"
+    assert learning.direction(-1.0, 5.0, 0.01)[0] == "not distinguishable from"
+    word, note = learning.direction(0.1, 58.0, 0.36)  # 3 seeds: a narrow bootstrap CI, a large p
+    assert word == "not clearly different from" and "p = 0.36" in note
+
+
 def test_the_benchmark_wraps_gymnasium_tasks_itself_and_keeps_the_entrys_settings():
     """The entry's env_wrapper (GoalInfo, for the zoo) is applied by the benchmark under the Monitor,
     so the recorded settings of every seed stay those of the first seeds."""
