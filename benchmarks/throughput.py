@@ -161,7 +161,8 @@ class BareNumpy:
             self.W2[a] += step * h[0]
             # in place, one pass over W1 (BLAS ger, as torch's addr_): W1.T is Fortran-ordered, so
             # sger updates W1's own memory. np.outer + += allocated W1's size and passed over it twice.
-            sger(1.0, x[0], err_h, a=self.W1.T, overwrite_a=True)
+            updated = sger(1.0, x[0], err_h, a=self.W1.T, overwrite_a=True)
+            assert np.shares_memory(updated, self.W1), "sger updates W1 in place only for float32 C-ordered W1"
             self.b1 += err_h
         self.b2[a] += step
 
@@ -631,6 +632,8 @@ def split_learn(model, n_steps: int) -> dict[str, float]:
     finally:
         engine.run_steps = kernel
     episodes = model._episode_num - episodes
+    if episodes == 0:
+        raise ValueError(f"--profile-steps {n_steps} ended no episode: give more steps")
     return dict(kernel_us_per_step=1e6 * inside[0] / n_steps, python_us_per_episode=1e6 * (total - inside[0]) / episodes,
                 python_share=(total - inside[0]) / total, mean_episode_steps=n_steps / episodes)
 

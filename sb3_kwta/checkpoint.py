@@ -369,7 +369,9 @@ def load_checkpoint(
         raise ValueError(f"{str(path)!r} has checkpoint format {state.get('format_version')}, expected {FORMAT_VERSION}")
     if env is not None and not isinstance(env, VecEnv):
         env = SARSA._wrap_env(env)
-    model = SARSA.load(path, env=env, device=device, force_reset=False)
+    # force_reset=True: the env's state, the observation, the actions and the carried pass are all
+    # restored from the checkpoint below (force_reset=False would make load() take them from the env)
+    model = SARSA.load(path, env=env, device=device, force_reset=True)
     flat = _flat_callbacks(callbacks)
     if len(flat) != len(state["callbacks"]):
         raise ValueError(

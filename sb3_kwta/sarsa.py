@@ -26,7 +26,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import LinearSchedule, safe_mean, update_learning_rate
 
 from sb3_kwta.engine import CompiledRun, Step, schedule_params
-from sb3_kwta.envs.vec_env import VEC_ENVS, as_array_vec_env
+from sb3_kwta.envs.vec_env import VEC_ENVS, ArrayVecEnv, as_array_vec_env
 from sb3_kwta.model_file import check_model_file
 from sb3_kwta.policies import ClosedFormNet, HiddenCache, KWTAPolicy
 
@@ -519,9 +519,10 @@ class SARSA(BaseAlgorithm):
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         """SB3's ``set_env``; with ``force_reset=False`` learning goes on from the env's state (see
-        :meth:`_continue_from_env_state`)."""
+        :meth:`_continue_from_env_state`). Setting the model's own env again changes nothing."""
+        same_env = env is self.env
         super().set_env(env, force_reset)
-        if not force_reset:
+        if not force_reset and not same_env:
             self._continue_from_env_state()
 
     def _continue_from_env_state(self) -> None:
@@ -531,13 +532,14 @@ class SARSA(BaseAlgorithm):
         The array VecEnv of one of the paper's tasks takes over a used env's state, so ``s`` of the
         first update is that env's current observation and the first action is drawn there
         (the new VecEnv counts the episode's return from this point on). An env that was never
-        reset has no state to go on from: it is reset first, as with ``force_reset=True``. Under
-        SB3's own VecEnvs the saved observation is kept, as SB3 keeps it.
+        reset has no state to go on from: then all envs are reset first, as with
+        ``force_reset=True`` (with several envs, also those that had a state). Any other VecEnv,
+        including a wrapper (VecNormalize) around an array VecEnv, keeps the saved observation, as
+        SB3 keeps it.
         """
-        current = getattr(self.env, "current_observations", None)
-        if current is None:
+        if not isinstance(self.env, ArrayVecEnv):
             return
-        self._last_obs = current()
+        self._last_obs = self.env.current_observations()
         self._last_actions, self._carried = None, None
 
     def _excluded_save_params(self) -> list[str]:

@@ -168,7 +168,10 @@ def test_progress_bar_counts_every_step_on_the_compiled_engine():
     assert bar.pbar.n == 1000 and bar.n_calls == 500
 
 
-def test_checkpoint_resume_on_the_compiled_engine_equals_the_uninterrupted_run(tmp_path):
+@pytest.mark.parametrize("carry_forward", [False, True])
+def test_checkpoint_resume_on_the_compiled_engine_equals_the_uninterrupted_run(tmp_path, carry_forward):
+    """Also for the authors' carried loop, whose pass on s is part of what a mid-episode
+    checkpoint must bring back."""
     env_id, total, save_freq = "sb3_kwta/PuddleWorld-v0", 6000, 500
 
     def run(path, n_steps, model=None, callback=None):
@@ -176,7 +179,8 @@ def test_checkpoint_resume_on_the_compiled_engine_equals_the_uninterrupted_run(t
             save_freq, path, [MountainCarEpsilon(initial_epsilon=0.3, decay=0.97, floor=0.01)],
             save_on_training_end=False)
         if model is None:
-            model = SARSA("KWTAPolicy", make_vec_env(env_id, 2, seed=4), seed=9, policy_kwargs=dict(n_hidden=40))
+            model = SARSA("KWTAPolicy", make_vec_env(env_id, 2, seed=4), seed=9, policy_kwargs=dict(n_hidden=40),
+                          carry_forward=carry_forward)
         model.learn(n_steps - model.num_timesteps, callback=callback, reset_num_timesteps=model.num_timesteps == 0)
         return model, callback
 

@@ -118,6 +118,23 @@ def test_a_model_loaded_without_reset_learns_on_from_the_envs_state(tmp_path, en
     np.testing.assert_array_equal(new_obs[0], twin.step(int(actions[0]))[0])
 
 
+def test_set_env_without_reset_of_a_wrapped_or_the_same_env_keeps_the_saved_state():
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from sb3_kwta.envs.vec_env import make_vec_env
+
+    model = small_model(SARSA, make_vec_env("sb3_kwta/MountainCar-v0", 2, seed=0))
+    model.learn(30)
+    obs, actions = model._last_obs.copy(), model._last_actions.copy()
+    model.set_env(model.get_env(), force_reset=False)  # its own env again: nothing changes, as in SB3
+    np.testing.assert_array_equal(model._last_obs, obs)
+    np.testing.assert_array_equal(model._last_actions, actions)
+    normalized = VecNormalize(make_vec_env("sb3_kwta/MountainCar-v0", 2, seed=1))
+    normalized.reset()
+    model.set_env(normalized, force_reset=False)  # a wrapper: SB3's rule, the saved observation stays
+    np.testing.assert_array_equal(model._last_obs, obs)
+
+
 @pytest.mark.parametrize("how", ["load", "set_env"])
 def test_a_fresh_env_given_without_reset_is_reset_before_learning(tmp_path, how):
     trained = small_model(SARSA, "sb3_kwta/PuddleWorld-v0")
@@ -130,6 +147,9 @@ def test_a_fresh_env_given_without_reset_is_reset_before_learning(tmp_path, how)
         model = SARSA.load(tmp_path / "model")
         model.set_env(fresh, force_reset=False)
     assert model._last_obs is None  # learn() resets it, as after force_reset=True
+    first = FirstStep()
+    model.learn(1, callback=first, reset_num_timesteps=False)
+    assert model.observation_space.contains(first.first[0][0])
 
 
 # --- 2. rollout hooks ----------------------------------------------------------------------

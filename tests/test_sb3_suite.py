@@ -36,15 +36,15 @@ ENVS = ["CartPole-v1", "sb3_kwta/PuddleWorld-v0"]
 CARTPOLE_RANGE = dict(low=[-2.4, -3.0, -0.21, -3.5], high=[2.4, 3.0, 0.21, 3.5])
 
 
-def small_model(model_class, env, env_id: str, **kwargs):
-    """A fast model of either algorithm on ``env`` (an id, an env or a VecEnv)."""
+def small_model(model_class, env_id: str, **kwargs):
+    """A fast model of either algorithm on the env ``env_id``."""
     if model_class is DQN:
-        return DQN("MlpPolicy", env, seed=0, learning_starts=50, buffer_size=1000,
+        return DQN("MlpPolicy", env_id, seed=0, learning_starts=50, buffer_size=1000,
                    policy_kwargs=dict(net_arch=[16]), **kwargs)
     net = dict(net="kwta", n_hidden=20, k=2, n_bins=4)
     if env_id == "CartPole-v1":
         net.update(CARTPOLE_RANGE)
-    return SARSA("KWTAPolicy", env, seed=0, policy_kwargs=net, **kwargs)
+    return SARSA("KWTAPolicy", env_id, seed=0, policy_kwargs=net, **kwargs)
 
 
 # --- SB3's tests/test_callbacks.py ---------------------------------------------------------
@@ -53,7 +53,7 @@ def small_model(model_class, env, env_id: str, **kwargs):
 @pytest.mark.parametrize("model_class", MODEL_LIST)
 @pytest.mark.parametrize("env_id", ENVS)
 def test_sb3_standard_callbacks(tmp_path, model_class, env_id):
-    model = small_model(model_class, env_id, env_id)
+    model = small_model(model_class, env_id)
     checkpoint = CheckpointCallback(save_freq=100, save_path=tmp_path)
     stop_on_reward = StopTrainingOnRewardThreshold(reward_threshold=1e9)  # never reached
     no_improvement = StopTrainingOnNoModelImprovement(max_no_improvement_evals=100, min_evals=1)
@@ -93,7 +93,7 @@ def test_sb3_standard_callbacks(tmp_path, model_class, env_id):
 @pytest.mark.parametrize("env_id", ENVS)
 def test_stop_training_on_max_episodes_stops_at_that_episode(model_class, env_id):
     stop = StopTrainingOnMaxEpisodes(max_episodes=3)
-    model = small_model(model_class, env_id, env_id)
+    model = small_model(model_class, env_id)
     model.learn(10**6, callback=stop)
     assert stop.n_episodes == 3
     assert stop.locals["dones"][0]  # it stopped at the step that ended the third episode
@@ -102,7 +102,7 @@ def test_stop_training_on_max_episodes_stops_at_that_episode(model_class, env_id
 
 def test_stop_training_on_max_episodes_counts_the_episodes_of_every_env():
     """SB3's test with n_envs = 2: the callback stops when each env has ended ``max_episodes``
-    (puddle world's 84-step episodes of a random policy almost never reach the goal)."""
+    (40-step episodes of a random policy on puddle world)."""
     stop = StopTrainingOnMaxEpisodes(max_episodes=1)
     env = make_vec_env("sb3_kwta/PuddleWorld-v0", n_envs=2, seed=0, env_kwargs=dict(max_steps=40))
     model = SARSA("KWTAPolicy", env, seed=0, exploration_initial_eps=1.0, exploration_final_eps=1.0,
@@ -122,7 +122,7 @@ def parameters_equal(a: dict, b: dict) -> bool:
 @pytest.mark.parametrize("model_class", MODEL_LIST)
 @pytest.mark.parametrize("env_id", ENVS)
 def test_save_load_keeps_the_parameters_and_the_predictions(tmp_path, model_class, env_id):
-    model = small_model(model_class, env_id, env_id)
+    model = small_model(model_class, env_id)
     model.learn(300)
     observations = np.stack([gym.make(env_id).observation_space.sample() for _ in range(20)])
     actions = model.predict(observations, deterministic=True)[0]
@@ -143,14 +143,14 @@ def test_save_load_keeps_the_parameters_and_the_predictions(tmp_path, model_clas
     assert parameters_equal(loaded.get_parameters()["policy"], model.get_parameters()["policy"])
     np.testing.assert_array_equal(loaded.predict(observations, deterministic=True)[0], actions)
     # the parameters from one saved file set into another model of the same kind
-    other = small_model(model_class, env_id, env_id)
+    other = small_model(model_class, env_id)
     other.set_parameters(str(tmp_path / "model.zip"))
     np.testing.assert_array_equal(other.predict(observations, deterministic=True)[0], actions)
 
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)
 def test_save_to_and_load_from_a_file_object(model_class):
-    model = small_model(model_class, "sb3_kwta/PuddleWorld-v0", "sb3_kwta/PuddleWorld-v0")
+    model = small_model(model_class, "sb3_kwta/PuddleWorld-v0")
     model.learn(100)
     buffer = io.BytesIO()
     model.save(buffer)
@@ -161,7 +161,7 @@ def test_save_to_and_load_from_a_file_object(model_class):
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)
 def test_exclude_and_include_saved_params(tmp_path, model_class):
-    model = small_model(model_class, "sb3_kwta/PuddleWorld-v0", "sb3_kwta/PuddleWorld-v0", gamma=0.9)
+    model = small_model(model_class, "sb3_kwta/PuddleWorld-v0", gamma=0.9)
     model.save(tmp_path / "model.zip", exclude=["gamma"])
     assert model_class.load(tmp_path / "model.zip").gamma == 0.99  # the default, not the excluded 0.9
     model.save(tmp_path / "model.zip", exclude=["gamma"], include=["gamma"])
@@ -170,7 +170,7 @@ def test_exclude_and_include_saved_params(tmp_path, model_class):
 
 def test_kwta_policy_saves_and_loads_on_its_own(tmp_path):
     """SB3's ``policy.save`` / ``Policy.load`` (its test_save_load_policy): the network without the algorithm."""
-    model = small_model(SARSA, "sb3_kwta/PuddleWorld-v0", "sb3_kwta/PuddleWorld-v0")
+    model = small_model(SARSA, "sb3_kwta/PuddleWorld-v0")
     model.learn(200)
     model.policy.save(tmp_path / "policy.pkl")
     policy = KWTAPolicy.load(tmp_path / "policy.pkl")
@@ -186,7 +186,7 @@ def test_kwta_policy_saves_and_loads_on_its_own(tmp_path):
 @pytest.mark.parametrize("model_class", MODEL_LIST)
 @pytest.mark.parametrize("env_id", ENVS)
 def test_predict_detects_single_and_batched_observations(model_class, env_id):
-    model = small_model(model_class, env_id, env_id)
+    model = small_model(model_class, env_id)
     env = gym.make(env_id)
     obs, _ = env.reset(seed=0)
     action, state = model.predict(obs)
@@ -205,6 +205,6 @@ def test_predict_detects_single_and_batched_observations(model_class, env_id):
 
 @pytest.mark.parametrize("model_class", MODEL_LIST)
 def test_predict_refuses_an_observation_of_the_wrong_shape(model_class):
-    model = small_model(model_class, "sb3_kwta/PuddleWorld-v0", "sb3_kwta/PuddleWorld-v0")
+    model = small_model(model_class, "sb3_kwta/PuddleWorld-v0")
     with pytest.raises(ValueError, match="observation"):
         model.predict(np.zeros(3, dtype=np.float32))

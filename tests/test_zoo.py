@@ -242,7 +242,10 @@ def test_the_gymnasium_entries_tell_the_callbacks_when_the_goal_is_reached(env_i
     import gymnasium as gym
     from rl_zoo3.utils import get_wrapper_class
 
+    from sb3_kwta.envs.wrappers import GOAL_END
+
     entry = yaml.safe_load((HYPERPARAMS_DIR / "sarsa.yml").read_text())[env_id]
+    assert entry["env_wrapper"] == [{"sb3_kwta.envs.wrappers.GoalInfo": {"goal_end": GOAL_END[env_id]}}]
     env = get_wrapper_class(entry)(gym.make(env_id, max_episode_steps=5))
     env.reset(seed=0)
     if env_id == "CartPole-v1":  # lasting to the time limit is the goal
