@@ -89,6 +89,13 @@ def test_study_name_separates_budgets(tmp_path):
     assert names == {f"sarsa_{RUN}_3528000steps", f"sarsa_{RUN}_400steps", f"sarsa_{RUN}_800steps"}
 
 
+def test_study_name_says_when_no_budget_is_known(tmp_path):
+    conf = tmp_path / "no_budget.yml"
+    conf.write_text(yaml.safe_dump({ENV: {"policy": "KWTAPolicy"}}))  # no n_timesteps, and no -n
+    ns = parsed("--algo", "sarsa", "--env", ENV, "-f", str(tmp_path), "-optimize", "-conf", str(conf))
+    assert ns.study_name == f"sarsa_{RUN}_default-budget"
+
+
 @pytest.mark.parametrize("flag", ["-params", "--hyperparams", "--hyper"])
 def test_users_hyperparams_survive_next_to_the_bridges_own(tmp_path, flag):
     ns = parsed("--algo", "sarsa", "--env", ENV, "-f", str(tmp_path), "-optimize", flag, "gamma:0.9", "n_envs:2")
