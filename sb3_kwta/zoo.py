@@ -48,6 +48,7 @@ from __future__ import annotations
 import argparse
 import ast
 import importlib
+import importlib.util
 import runpy
 import shutil
 import subprocess
@@ -113,9 +114,10 @@ def _parse_args_replaced(replacement: Callable[..., argparse.Namespace]) -> Iter
 
 def _script(command: str) -> Callable[[], Any]:
     module_name, function_name = COMMANDS[command]
-    if function_name is None:  # rl_zoo3's record_* scripts are module-level code
-        return partial(runpy.run_module, module_name, run_name="__main__", alter_sys=True)
     try:
+        if function_name is None:  # rl_zoo3's record_* scripts are module-level code
+            importlib.util.find_spec(module_name)  # a missing rl_zoo3 fails here, not in runpy
+            return partial(runpy.run_module, module_name, run_name="__main__", alter_sys=True)
         return getattr(importlib.import_module(module_name), function_name)
     except ImportError as error:
         raise SystemExit(

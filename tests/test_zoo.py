@@ -156,6 +156,15 @@ def test_plots_without_seaborn_name_the_extra_that_installs_it(monkeypatch):
         main(["plot_train", "-a", "sarsa", "-e", ENV, "-f", "logs"])
 
 
+@pytest.mark.parametrize("command", ["record_video", "record_training"])
+def test_record_scripts_without_rl_zoo3_name_the_extra_that_installs_it(monkeypatch, command):
+    for name in [m for m in sys.modules if m == "rl_zoo3" or m.startswith("rl_zoo3.")]:
+        monkeypatch.delitem(sys.modules, name)
+    monkeypatch.setitem(sys.modules, "rl_zoo3", None)  # import rl_zoo3 -> ImportError
+    with pytest.raises(SystemExit, match=r"rl_zoo3.*pip install 'sb3-kwta\[zoo\]'"):
+        main([command, "--algo", "sarsa", "--env", ENV, "-f", "logs"])
+
+
 def test_record_training_without_ffmpeg_says_what_is_missing(monkeypatch):
     monkeypatch.setattr(shutil, "which", lambda name: None)
     with pytest.raises(SystemExit, match="ffmpeg program, which is not on PATH"):
