@@ -53,6 +53,7 @@ import runpy
 import shutil
 import subprocess
 import sys
+import traceback
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from functools import partial
@@ -347,6 +348,14 @@ def main(argv: Sequence[str] | None = None) -> None:
                     script()
             else:
                 script()
+    except ValueError as error:
+        # optuna's study.best_trial, read by rl_zoo3's report after tuning, fails without a completed trial
+        if not any(frame.name == "best_trial" for frame in traceback.extract_tb(error.__traceback__)):
+            raise
+        raise SystemExit(
+            "no trial of the study completed: each was pruned or failed (a diverging SARSA trial is pruned, "
+            "with its error printed above); try smaller learning rates or a longer budget (-n)"
+        ) from error
     finally:
         sys.argv = saved_argv
 

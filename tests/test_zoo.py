@@ -366,6 +366,20 @@ def test_a_diverging_trial_is_pruned_and_reported_and_the_study_goes_on(tmp_path
     assert [t.state for t in trials] == [optuna.trial.TrialState.COMPLETE] + [optuna.trial.TrialState.PRUNED] * 2
 
 
+def test_a_study_whose_every_trial_diverges_ends_with_a_message_not_a_traceback(tmp_path):
+    (tmp_path / "nan_env.py").write_text(NAN_ENV)
+    conf = tmp_path / "nan.yml"
+    conf.write_text(yaml.safe_dump({"NanReward-v0": {"n_timesteps": 100, "policy": "KWTAPolicy"}}))
+    result = run_zoo(
+        "train", "--algo", "sarsa", "--env", "NanReward-v0", "--gym-packages", "nan_env", "-conf", str(conf),
+        "-n", "100", "-f", "logs", "-optimize", "--n-trials", "1", "--n-evaluations", "1", "--eval-episodes", "1",
+        "--no-optim-plots", "--seed", "0", cwd=tmp_path, check=False,
+    )  # fmt: skip
+    assert result.returncode != 0
+    assert "no trial of the study completed" in result.stderr
+    assert "Traceback" not in result.stderr
+
+
 def test_tuning_keeps_the_entrys_policy_kwargs_low_high_and_net(tmp_path):
     # CartPole's observation space is unbounded: the Gaussian code needs low/high from the entry
     conf = tmp_path / "cartpole.yml"
