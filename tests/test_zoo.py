@@ -280,14 +280,15 @@ def test_the_gymnasium_entries_tell_the_callbacks_when_the_goal_is_reached(env_i
     assert terminated and info["is_success"] is True
 
 
-def test_zoo_trains_sarsa_on_a_gymnasium_task_with_the_shipped_entry(tmp_path):
-    run_zoo("train", "--algo", "sarsa", "--env", "CartPole-v1", "-n", "300", "-f", "logs", "--eval-freq", "-1",
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "MountainCar-v0", "Acrobot-v1"])
+def test_zoo_trains_sarsa_on_a_gymnasium_task_with_the_shipped_entry(tmp_path, env_id):
+    run_zoo("train", "--algo", "sarsa", "--env", env_id, "-n", "300", "-f", "logs", "--eval-freq", "-1",
             "--verbose", "0", cwd=tmp_path)  # fmt: skip
-    run = max((tmp_path / "logs" / "sarsa").glob("CartPole-v1_*"))
-    model = SARSA.load(run / "CartPole-v1.zip")
-    entry = yaml.safe_load((HYPERPARAMS_DIR / "sarsa.yml").read_text())["CartPole-v1"]
+    run = max((tmp_path / "logs" / "sarsa").glob(f"{env_id}_*"))
+    model = SARSA.load(run / f"{env_id}.zip")
+    kwargs = eval_kwargs(yaml.safe_load((HYPERPARAMS_DIR / "sarsa.yml").read_text())[env_id]["policy_kwargs"])
     assert model.num_timesteps == 300
-    assert model.policy.n_hidden == 220 and model.policy.low == eval_kwargs(entry["policy_kwargs"])["low"]
+    assert model.policy.n_hidden == kwargs["n_hidden"] and model.policy.low == kwargs["low"]
 
 
 # --- tuning and replaying a trial ----------------------------------------------------------
