@@ -22,8 +22,10 @@ callbacks, logs) exactly as on the Python path.
 
 from __future__ import annotations
 
+import time
 from typing import Any, NamedTuple
 
+import numba
 import numpy as np
 from numba import njit
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
@@ -241,6 +243,19 @@ _UNLIMITED = 2**62
 _NO_SCHEDULE = (-1, 0.0, 0.0, 0.0)
 
 
+def _prepare_kernel(args: tuple) -> tuple[float, str]:
+    """Compile :func:`run_steps` for these arguments' types, or load it from numba's cache;
+    returns the seconds it took and which of the two (or "memory": nothing to do)."""
+    signature = tuple(numba.typeof(arg) for arg in args)
+    if signature in run_steps.overloads:
+        return 0.0, "memory"
+    hits = run_steps.stats.cache_hits[signature]
+    start = time.perf_counter()
+    run_steps.compile(signature)
+    seconds = time.perf_counter() - start
+    return seconds, "cache" if run_steps.stats.cache_hits[signature] > hits else "compiled"
+
+
 class CompiledRun:
     """The compiled engine of one ``learn()`` call: moves the model's state in and out of
     :func:`run_steps` and finishes the VecEnv's part of the stretch's last step.
@@ -256,9 +271,13 @@ class CompiledRun:
         self.buffers = Buffers.allocate(n, env.observation_space.shape[0], net.n_inputs, net.n_hidden, net.n_actions)
         self.counters = np.zeros(3 + 3 * n)
         self.max_steps = env.max_steps.astype(np.int64)
+        #: how the kernel was made ready at the first stretch: ``(seconds, source)``, source
+        #: "compiled" (a first run on this machine or after a source change), "cache" (loaded
+        #: from numba's cache) or "memory" (already in this process)
+        self.kernel: tuple[float, str] | None = None
 
-    def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
-        """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps``."""
+    def _arguments(self, model: Any, total_timesteps: int, max_steps: int | None) -> tuple:
+        """:func:`run_steps`'s arguments, with the model's state copied into the buffers."""
         b, c, n = self.buffers, self.counters, self.n_envs
         b.obs[:], b.actions[:] = model._last_obs, model._last_actions
         c[0], c[1], c[2] = model.num_timesteps, model.exploration_rate, model._carried is not None
@@ -284,10 +303,21 @@ class CompiledRun:
             float(total_timesteps),
         )
         episodes = (self.env.elapsed_steps, self.max_steps, self.env.episode_returns)
-        n_steps, why = run_steps(
+        return (
             self.env.engine_arrays(), episodes, self.net.arrays, self.net.encoder, b, model._rng, settings, c,
             _UNLIMITED if max_steps is None else max_steps,
         )
+
+    def prepare(self, model: Any) -> tuple[float, str]:
+        """Make the kernel ready for this model's argument types (:attr:`kernel`)."""
+        if self.kernel is None:
+            self.kernel = _prepare_kernel(self._arguments(model, model._total_timesteps, None))
+        return self.kernel
+
+    def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
+        """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps``."""
+        b, c, n = self.buffers, self.counters, self.n_envs
+        n_steps, why = run_steps(*self._arguments(model, total_timesteps, max_steps))
         model.num_timesteps = int(c[0])
         model._update_current_progress_remaining(model.num_timesteps, model._total_timesteps)
         model.exploration_rate = float(c[1])

@@ -157,6 +157,8 @@ class SARSA(BaseAlgorithm):
         self.carry_forward = bool(carry_forward)
         self.engine = engine
         self.engine_used: str | None = None  # which engine the last learn() ran
+        #: the compiled engine's kernel at the last learn(): (seconds, "compiled" | "cache" | "memory")
+        self.engine_kernel: tuple[float, str] | None = None
         self._carried: tuple[np.ndarray, HiddenCache] | None = None  # carry_forward: q(s, .) and its activity
         self._n_updates = 0
         self._last_actions: np.ndarray | None = None
@@ -284,8 +286,9 @@ class SARSA(BaseAlgorithm):
             self._carried = None
         compiled = self._compiled_run(net, callback)
         self.engine_used = "python" if compiled is None else "compiled"
+        self.engine_kernel = None if compiled is None else compiled.prepare(self)
         if self.verbose >= 1:
-            print(f"SARSA: {self.engine_used} engine")
+            print(f"SARSA: {self.engine_used} engine{_kernel_note(self.engine_kernel)}")
         in_rollout, stopped = False, False
         while self.num_timesteps < total_timesteps:
             if not in_rollout:
@@ -543,7 +546,7 @@ class SARSA(BaseAlgorithm):
         self._last_actions, self._carried = None, None
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_ep_abs_td_sum", "_ep_td_sum", "_ep_steps"]
+        return [*super()._excluded_save_params(), "_ep_abs_td_sum", "_ep_td_sum", "_ep_steps", "engine_kernel"]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []
@@ -576,6 +579,16 @@ def _step_level_callback(callback: BaseCallback) -> BaseCallback | None:
     if isinstance(callback, ConvertCallback) and callback.callback is None:  # learn(callback=None)
         return None
     return callback
+
+
+def _kernel_note(kernel: tuple[float, str] | None) -> str:
+    """The log line's account of how the compiled kernel was made ready."""
+    if kernel is None or kernel[1] == "memory":
+        return ""
+    seconds, source = kernel
+    if source == "compiled":
+        return f" (kernel compiled in {seconds:.1f} s, cached for later runs)"
+    return f" (kernel loaded from numba's cache in {seconds:.2f} s)"
 
 
 def _calls_until_needed(callback: BaseCallback) -> int | None:

@@ -2,6 +2,9 @@
 
 import hashlib
 import json
+import os
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -269,3 +272,26 @@ def test_stale_numba_caches_are_dropped_when_any_source_changes(tmp_path):
     assert not drop_stale_caches(tmp_path, stamp) and cached.exists()  # nothing changed
     (tmp_path / "envs" / "step.py").write_text("y = 2\n")  # another module than the cached function's
     assert drop_stale_caches(tmp_path, stamp) and not cached.exists()
+
+
+def test_the_log_line_says_whether_the_kernel_was_compiled_or_loaded_from_numbas_cache(tmp_path):
+    script = (
+        "from sb3_kwta import SARSA\n"
+        "from sb3_kwta.envs.vec_env import make_vec_env\n"
+        "model = SARSA('KWTAPolicy', make_vec_env('sb3_kwta/PuddleWorld-v0', 1, seed=0), seed=0, verbose=1)\n"
+        "model.learn(100)\n"
+        "print('kernel:', model.engine_kernel[1])\n"
+        "model.learn(100)\n"
+        "print('again:', model.engine_kernel)\n"
+    )
+    environ = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}  # an empty cache: the first process compiles
+
+    def run() -> str:
+        return subprocess.run([sys.executable, "-c", script], env=environ, capture_output=True, text=True,
+                              check=True).stdout  # fmt: skip
+
+    first, second = run(), run()
+    assert "SARSA: compiled engine (kernel compiled in " in first and "kernel: compiled" in first
+    assert "SARSA: compiled engine (kernel loaded from numba's cache in " in second and "kernel: cache" in second
+    for out in (first, second):  # the second learn() of a process finds the kernel in memory
+        assert "again: (0.0, 'memory')" in out and "SARSA: compiled engine\n" in out
