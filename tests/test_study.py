@@ -9,7 +9,7 @@ import pytest
 from scipy import stats
 
 from sb3_kwta.analysis.stats import mean_sem, welch_df, welch_ttest
-from sb3_kwta.analysis.study import BUDGETS, collect, plan, run_study, summarize, summary_table, ttest_table
+from sb3_kwta.analysis.study import BUDGETS, collect, plan, run_one, run_study, summarize, summary_table, ttest_table
 
 
 def test_welch_ttest_matches_scipy_on_known_numbers():
@@ -69,3 +69,12 @@ def test_tiny_study_writes_runs_skips_them_on_rerun_and_builds_the_report(tmp_pa
     assert (out / "summary_puddle_world.csv").exists()
     assert (out / "figures" / "puddle_world_3x3.png").exists()
     assert (out / "figures" / "puddle_world_mse.png").exists()
+
+
+def test_a_run_finished_after_the_queue_was_made_is_not_trained_again(tmp_path):
+    spec = plan(BUDGETS["tiny"])[0]
+    result = run_one(spec, tmp_path)
+    folder = spec.folder(tmp_path)
+    stamps = {p: p.stat().st_mtime_ns for p in folder.iterdir()}
+    assert run_one(spec, tmp_path) == json.loads((folder / "result.json").read_text()) == json.loads(json.dumps(result))
+    assert {p: p.stat().st_mtime_ns for p in folder.iterdir()} == stamps  # nothing rewritten

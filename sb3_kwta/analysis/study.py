@@ -257,14 +257,18 @@ def run_one(spec: RunSpec, out: str | Path, stop_at_episodes: int | None = None)
     """Train, evaluate and write ``result.json`` for one run (in a worker process).
 
     A spec with ``checkpoint_every`` resumes from its folder's checkpoint; with
-    ``stop_at_episodes`` it pauses there (status ``partial``, no ``result.json``).
+    ``stop_at_episodes`` it pauses there (status ``partial``, no ``result.json``). A run
+    that finished after the queue was made (e.g. by another process on the same folder, with
+    ``--agents``) is not trained again: its ``result.json`` is returned.
     """
     import torch
 
     from sb3_kwta.experiment import resolve_config, train_run
 
-    torch.set_num_threads(1)
     folder = spec.folder(Path(out))
+    if (folder / "result.json").exists():
+        return json.loads((folder / "result.json").read_text())
+    torch.set_num_threads(1)
     config = resolve_config(spec.algo, spec.task, spec.net, seed=spec.seed, hyperparams=dict(spec.hyperparams),
                             n_episodes=spec.n_episodes, n_timesteps=spec.n_timesteps,
                             eval_every=spec.eval_every, n_test_episodes=spec.n_test_episodes)
