@@ -124,6 +124,11 @@ def _reproduce(args: argparse.Namespace) -> None:
         executor = make_executor(args.backend, args.ray_address, workers=args.workers)
         run_study(budget, out, workers=args.workers, seeds=args.seeds, tasks=args.tasks, agents=args.agents,
                   progress=not args.no_progress, executor=executor, engine=args.engine)
+    if budget.rounds is not None:  # the control study: its tables and figures read its own test logs
+        from sb3_kwta.analysis.control import report as control_report
+
+        print(control_report(out))
+        return
     # the command that runs the study (a --report-only rebuild shows the study's own command)
     command = "python -m sb3_kwta " + " ".join(shlex.quote(a) for a in (args.argv or []) if a != "--report-only")
     report = summarize(out, command=command)

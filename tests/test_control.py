@@ -330,3 +330,22 @@ def test_metrics_at_a_budget_average_each_seeds_last_tests_and_leave_out_seeds_n
     assert table.loc["sarsa-kwta", "value_rmse"].startswith("5 [")  # mean of 4.0 and 6.0
     assert table.loc["sarsa-regular", "value_rmse"].startswith("11 [")
     assert "value_rmse: kWTA vs this, Welch p / MW p" in table.columns
+
+
+def test_the_control_studys_report_reads_its_own_test_logs(tmp_path, capsys):
+    from sb3_kwta.cli import main
+
+    c = resolve_config("sarsa", "mountain_car", "kwta", seed=0, n_episodes=4, eval_every=2,
+                       hyperparams={"policy_kwargs": SMALL, "env_kwargs": "dict(max_steps=100)"})
+    c["test"] = {"starts": mountain_car_test_starts(3).tolist(), "grid_size": 4}
+    train_run(c, tmp_path / "runs" / "mountain_car" / "sarsa-kwta" / "seed0")
+    c = resolve_config("dqn", "mountain_car", "mlp", seed=0, n_timesteps=600, eval_every=100,
+                       hyperparams={"env_kwargs": "dict(max_steps=200)", "learning_starts": 100,
+                                    "policy_kwargs": "dict(net_arch=[16])"})
+    c["test"] = {"starts": mountain_car_test_starts(3).tolist(), "grid_size": 4, "every_steps": 300}
+    train_run(c, tmp_path / "runs" / "mountain_car" / "dqn-mlp" / "seed0")
+    main(["reproduce", "--budget", "control", "--out", str(tmp_path), "--report-only"])
+    progress = pd.read_csv(tmp_path / "progress.csv")
+    assert set(progress["agent"]) == {"sarsa-kwta", "dqn-mlp"}
+    assert (tmp_path / "figures" / "mountain_car_progress.png").exists()
+    assert "| mountain_car | dqn-mlp |" in capsys.readouterr().out

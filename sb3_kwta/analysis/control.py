@@ -509,27 +509,33 @@ def metrics_at(out: str | Path, task: str, episodes: int, window: int = 500,
     return pd.DataFrame(rows)
 
 
+def report(out: str | Path) -> str:
+    """Write a control study folder's progress figures, the paper's figures, ``progress.csv`` and
+    ``metrics_<task>_e<N>.csv``; returns their tables (markdown) and the figures' paths as text."""
+    from sb3_kwta.analysis.study import markdown_table
+
+    out = Path(out)
+    paths = progress_figures(out) + paper_figures(out)
+    table = progress_table(out)
+    table.to_csv(out / "progress.csv", index=False)
+    parts = [markdown_table(table)]
+    for task, budgets in (("mountain_car", (1000, 3000, 10_000)), ("acrobot", (500, 1500, 5000))):
+        for episodes in budgets:
+            at = metrics_at(out, task, episodes)
+            if not at.empty:
+                at.to_csv(out / f"metrics_{task}_e{episodes}.csv", index=False)
+                parts.append(f"{task} at {episodes} episodes (tests in the last 500):\n\n{markdown_table(at)}")
+    parts.append("\n".join(str(p) for p in paths))
+    return "\n\n".join(parts)
+
+
 def main(argv: list[str] | None = None) -> None:
     import argparse
-
-    from sb3_kwta.analysis.study import markdown_table
 
     parser = argparse.ArgumentParser(description="progress figures and table of a control study folder")
     parser.add_argument("out")
     args = parser.parse_args(argv)
-    paths = progress_figures(args.out) + paper_figures(args.out)
-    table = progress_table(args.out)
-    table.to_csv(Path(args.out) / "progress.csv", index=False)
-    print(markdown_table(table))
-    for task, budgets in (("mountain_car", (1000, 3000, 10_000)), ("acrobot", (500, 1500, 5000))):
-        for episodes in budgets:
-            at = metrics_at(args.out, task, episodes)
-            if not at.empty:
-                at.to_csv(Path(args.out) / f"metrics_{task}_e{episodes}.csv", index=False)
-                print(f"\n{task} at {episodes} episodes (tests in the last 500):\n")
-                print(markdown_table(at))
-    for p in paths:
-        print(p)
+    print(report(args.out))
 
 
 if __name__ == "__main__":
