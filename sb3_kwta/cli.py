@@ -219,7 +219,9 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--out", default="figures", help="folder for the PNGs (default: figures)")
     plot.set_defaults(func=_plot)
 
-    reproduce = commands.add_parser("reproduce", help="the study: tasks x agents x seeds on all cores, with REPORT.md")
+    reproduce = commands.add_parser(
+        "reproduce", help="the study: tasks x agents x seeds on all cores, with REPORT.md (control: progress tables)"
+    )
     reproduce.add_argument("--quick", action="store_true", help="the quick puddle-world comparison (= --budget quick)")
     reproduce.add_argument("--budget", choices=list(BUDGETS), default="full",
                            help="; ".join(f"{b.name}: {b.description}" for b in BUDGETS.values()).replace("%", "%%"))
@@ -228,7 +230,8 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--seeds", type=int, default=None, help="seeds per agent (default: the budget's)")
     reproduce.add_argument("--tasks", nargs="+", choices=list(TASKS), default=None, help="only these tasks")
     reproduce.add_argument("--agents", nargs="+", choices=list(AGENTS), default=None, help="only these agents")
-    reproduce.add_argument("--report-only", action="store_true", help="only rebuild the tables, figures and report")
+    reproduce.add_argument("--report-only", action="store_true", help="only rebuild the tables, figures and report "
+                           "(control: progress.csv, metrics_*.csv, figures)")
     reproduce.add_argument("--engine", choices=["auto", "python", "compiled"], default=None,
                            help="SARSA's engine for every run (default: the hyperparameter files', i.e. auto)")
     reproduce.add_argument("--no-progress", action="store_true", help="no progress bar")

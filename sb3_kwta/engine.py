@@ -246,6 +246,8 @@ _NO_SCHEDULE = (-1, 0.0, 0.0, 0.0)
 def _prepare_kernel(args: tuple) -> tuple[float, str]:
     """Compile :func:`run_steps` for these arguments' types, or load it from numba's cache;
     returns the seconds it took and which of the two (or "memory": nothing to do)."""
+    if not hasattr(run_steps, "overloads"):  # NUMBA_DISABLE_JIT=1: a plain Python function
+        return 0.0, "memory"
     signature = tuple(numba.typeof(arg) for arg in args)
     if signature in run_steps.overloads:
         return 0.0, "memory"
@@ -271,7 +273,7 @@ class CompiledRun:
         self.buffers = Buffers.allocate(n, env.observation_space.shape[0], net.n_inputs, net.n_hidden, net.n_actions)
         self.counters = np.zeros(3 + 3 * n)
         self.max_steps = env.max_steps.astype(np.int64)
-        #: how the kernel was made ready at the first stretch: ``(seconds, source)``, source
+        #: how the kernel was made ready before the first stretch: ``(seconds, source)``, source
         #: "compiled" (a first run on this machine or after a source change), "cache" (loaded
         #: from numba's cache) or "memory" (already in this process)
         self.kernel: tuple[float, str] | None = None

@@ -286,7 +286,8 @@ class SARSA(BaseAlgorithm):
             self._carried = None
         compiled = self._compiled_run(net, callback)
         self.engine_used = "python" if compiled is None else "compiled"
-        self.engine_kernel = None if compiled is None else compiled.prepare(self)
+        ready = compiled is not None and self.num_timesteps < total_timesteps  # learn(0) compiles nothing
+        self.engine_kernel = compiled.prepare(self) if ready else None
         if self.verbose >= 1:
             print(f"SARSA: {self.engine_used} engine{_kernel_note(self.engine_kernel)}")
         in_rollout, stopped = False, False

@@ -117,7 +117,8 @@ def _script(command: str) -> Callable[[], Any]:
     module_name, function_name = COMMANDS[command]
     try:
         if function_name is None:  # rl_zoo3's record_* scripts are module-level code
-            importlib.util.find_spec(module_name)  # a missing rl_zoo3 fails here, not in runpy
+            if importlib.util.find_spec(module_name) is None:  # a missing rl_zoo3 fails here, not in runpy
+                raise ImportError(f"No module named {module_name!r}")
             return partial(runpy.run_module, module_name, run_name="__main__", alter_sys=True)
         return getattr(importlib.import_module(module_name), function_name)
     except ImportError as error:
@@ -350,7 +351,8 @@ def main(argv: Sequence[str] | None = None) -> None:
                 script()
     except ValueError as error:
         # optuna's study.best_trial, read by rl_zoo3's report after tuning, fails without a completed trial
-        if not any(frame.name == "best_trial" for frame in traceback.extract_tb(error.__traceback__)):
+        frames = traceback.extract_tb(error.__traceback__)
+        if not any(f.name == "best_trial" and "optuna" in f.filename for f in frames):
             raise
         raise SystemExit(
             "no trial of the study completed: each was pruned or failed (a diverging SARSA trial is pruned, "

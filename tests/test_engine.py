@@ -274,6 +274,7 @@ def test_stale_numba_caches_are_dropped_when_any_source_changes(tmp_path):
     assert drop_stale_caches(tmp_path, stamp) and not cached.exists()
 
 
+@pytest.mark.slow
 def test_the_log_line_says_whether_the_kernel_was_compiled_or_loaded_from_numbas_cache(tmp_path):
     script = (
         "from sb3_kwta import SARSA\n"
@@ -283,6 +284,8 @@ def test_the_log_line_says_whether_the_kernel_was_compiled_or_loaded_from_numbas
         "print('kernel:', model.engine_kernel[1])\n"
         "model.learn(100)\n"
         "print('again:', model.engine_kernel)\n"
+        "from sb3_kwta.engine import run_steps\n"
+        "print('compilations:', len(run_steps.overloads), sum(run_steps.stats.cache_misses.values()))\n"
     )
     environ = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}  # an empty cache: the first process compiles
 
@@ -293,5 +296,7 @@ def test_the_log_line_says_whether_the_kernel_was_compiled_or_loaded_from_numbas
     first, second = run(), run()
     assert "SARSA: compiled engine (kernel compiled in " in first and "kernel: compiled" in first
     assert "SARSA: compiled engine (kernel loaded from numba's cache in " in second and "kernel: cache" in second
+    # one kernel per process, and the calls after the first made no other
+    assert "compilations: 1 1" in first and "compilations: 1 0" in second
     for out in (first, second):  # the second learn() of a process finds the kernel in memory
         assert "again: (0.0, 'memory')" in out and "SARSA: compiled engine\n" in out
