@@ -782,6 +782,7 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
         "`touch benchmarks/results/learning/STOP` stops the runner after the run under way (delete the file to continue). Needs the `zoo` extra "
         "(rl_zoo3, optuna), which `./run` installs; nothing else.",
         "",
+        f"**Complete**: all {total_wanted} planned runs are finished." if len(runs) >= total_wanted else
         f"**Partial**: {len(runs)} of {total_wanted} planned runs are finished (n per cell below); "
         "`python benchmarks/learning.py run` continues the queue.",
         "",
@@ -848,7 +849,8 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
                             f"{word} DQN's (difference {d['difference']:+.1f}, 95 % CI {lo:+.1f} to {hi:+.1f}{note}), "
                             f"at {cpu:.2g}x DQN's training CPU seconds per run.")
     if verdicts:
-        lines += ["", "In words (generated from the table above; with n < 10 per cell these are provisional):", "", *verdicts]
+        caveat = "" if len(runs) >= total_wanted else "; with n < 10 per cell these are provisional"
+        lines += ["", f"In words (generated from the table above{caveat}):", "", *verdicts]
     lines += ["", "SARSA's untuned settings (from `hyperparams/sarsa.yml`; CartPole-v1 has no counterpart in the paper):", ""]
     sarsa_yml = _load_yaml(SARSA_YML)
     for task in GYM_TASKS:
