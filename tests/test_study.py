@@ -78,3 +78,30 @@ def test_a_run_finished_after_the_queue_was_made_is_not_trained_again(tmp_path):
     stamps = {p: p.stat().st_mtime_ns for p in folder.iterdir()}
     assert run_one(spec, tmp_path) == json.loads((folder / "result.json").read_text()) == json.loads(json.dumps(result))
     assert {p: p.stat().st_mtime_ns for p in folder.iterdir()} == stamps  # nothing rewritten
+
+
+def _sleep_forever() -> None:
+    import time
+
+    time.sleep(600)
+
+
+def test_a_killed_study_takes_its_worker_processes_with_it():
+    import multiprocessing
+    import os
+    import signal
+
+    from sb3_kwta.analysis.study import workers_end_with_the_study
+
+    before = signal.getsignal(signal.SIGTERM)
+    worker = multiprocessing.get_context("spawn").Process(target=_sleep_forever)
+    worker.start()
+    try:
+        with pytest.raises(SystemExit) as stopped, workers_end_with_the_study():
+            os.kill(os.getpid(), signal.SIGTERM)  # what `kill <study pid>` sends
+        worker.join(timeout=30)
+        assert stopped.value.code == 128 + signal.SIGTERM and not worker.is_alive()
+    finally:
+        if worker.is_alive():
+            worker.kill()
+    assert signal.getsignal(signal.SIGTERM) is before  # the handler is the study's only

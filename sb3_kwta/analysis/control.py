@@ -36,7 +36,17 @@ from typing import Any
 
 import numpy as np
 
-from sb3_kwta.analysis.study import BUDGETS, SARSA_AGENTS, Budget, RunSpec, TaskBudget, plan, run_one, seed_folders
+from sb3_kwta.analysis.study import (
+    BUDGETS,
+    SARSA_AGENTS,
+    Budget,
+    RunSpec,
+    TaskBudget,
+    plan,
+    run_one,
+    seed_folders,
+    workers_end_with_the_study,
+)
 from sb3_kwta.callbacks import mountain_car_test_starts
 
 AUTHORS_AGENTS = ("sarsa-regular-authors", "sarsa-kwta-authors")
@@ -169,21 +179,22 @@ def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seed
               f"{episodes if episodes is not None else 'the end'}", flush=True)
         pool = executor if not own_executor else ProcessPoolExecutor(
             max_workers=min(workers, len(batch)), mp_context=multiprocessing.get_context("spawn"))
-        futures = {pool.submit(run_one, spec, str(out), stop): spec for spec, stop in batch}
-        for future in as_completed(futures):
-            spec = futures[future]
-            try:
-                res = future.result()
-                if res.get("status") != "partial":
-                    results.append(res)
-                if progress:
-                    print(f"  {spec.task}/{spec.agent}/seed{spec.seed}: {res.get('status')}, {res.get('episodes')} "
-                          f"episodes, {res.get('wall_time_s', 0):.0f} s", flush=True)
-            except Exception as exc:  # one run's crash: record it, keep going, retry on rerun
-                folder = spec.folder(out)
-                folder.mkdir(parents=True, exist_ok=True)
-                (folder / "failed.txt").write_text("".join(traceback.format_exception(exc)))
-                print(f"run {spec.task}/{spec.agent}/seed{spec.seed} failed: {exc!r}", flush=True)
+        with workers_end_with_the_study():
+            futures = {pool.submit(run_one, spec, str(out), stop): spec for spec, stop in batch}
+            for future in as_completed(futures):
+                spec = futures[future]
+                try:
+                    res = future.result()
+                    if res.get("status") != "partial":
+                        results.append(res)
+                    if progress:
+                        print(f"  {spec.task}/{spec.agent}/seed{spec.seed}: {res.get('status')}, {res.get('episodes')} "
+                              f"episodes, {res.get('wall_time_s', 0):.0f} s", flush=True)
+                except Exception as exc:  # one run's crash: record it, keep going, retry on rerun
+                    folder = spec.folder(out)
+                    folder.mkdir(parents=True, exist_ok=True)
+                    (folder / "failed.txt").write_text("".join(traceback.format_exception(exc)))
+                    print(f"run {spec.task}/{spec.agent}/seed{spec.seed} failed: {exc!r}", flush=True)
         if own_executor:
             pool.shutdown()
     return results

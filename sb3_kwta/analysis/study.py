@@ -20,9 +20,12 @@ import multiprocessing
 import os
 import platform
 import re
+import signal
 import time
 import traceback
+from collections.abc import Iterator
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -289,6 +292,27 @@ def run_one(spec: RunSpec, out: str | Path, stop_at_episodes: int | None = None)
     return result
 
 
+@contextmanager
+def workers_end_with_the_study() -> Iterator[None]:
+    """On SIGTERM (``kill``, a session's end) terminate the pool's worker processes, then exit.
+
+    A spawned worker outlives a killed parent and goes on with the runs already handed to it,
+    so a restarted study would train the same run folder twice at once. Checkpoints are written
+    atomically, so a worker terminated mid-run resumes from its last one.
+    """
+
+    def stop(signum: int, frame: Any) -> None:
+        for child in multiprocessing.active_children():
+            child.terminate()
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def record_failure(folder: Path, exc: BaseException) -> None:
     """A run that crashed: its traceback in ``failed.txt`` (no ``result.json``, so a rerun retries it)."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -329,7 +353,7 @@ def run_study(budget: Budget, out: str | Path, workers: int | None = None, seeds
     if executor is None:
         ctx = multiprocessing.get_context("spawn")
         executor = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx)
-    with executor as pool:
+    with executor as pool, workers_end_with_the_study():
         futures = {pool.submit(run_one, spec, str(out)): spec for spec in todo}
         for future in as_completed(futures):
             spec = futures[future]
