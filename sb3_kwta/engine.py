@@ -273,10 +273,6 @@ class CompiledRun:
         self.buffers = Buffers.allocate(n, env.observation_space.shape[0], net.n_inputs, net.n_hidden, net.n_actions)
         self.counters = np.zeros(3 + 3 * n)
         self.max_steps = env.max_steps.astype(np.int64)
-        #: how the kernel was made ready before the first stretch: ``(seconds, source)``, source
-        #: "compiled" (a first run on this machine or after a source change), "cache" (loaded
-        #: from numba's cache) or "memory" (already in this process)
-        self.kernel: tuple[float, str] | None = None
 
     def _arguments(self, model: Any, total_timesteps: int, max_steps: int | None) -> tuple:
         """:func:`run_steps`'s arguments, with the model's state copied into the buffers."""
@@ -311,10 +307,10 @@ class CompiledRun:
         )
 
     def prepare(self, model: Any) -> tuple[float, str]:
-        """Make the kernel ready for this model's argument types (:attr:`kernel`)."""
-        if self.kernel is None:
-            self.kernel = _prepare_kernel(self._arguments(model, model._total_timesteps, None))
-        return self.kernel
+        """Make the kernel ready for this model's argument types, before the first stretch:
+        ``(seconds, source)``, source "compiled" (a first run on this machine or after a source
+        change), "cache" (loaded from numba's cache) or "memory" (already in this process)."""
+        return _prepare_kernel(self._arguments(model, model._total_timesteps, None))
 
     def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
         """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps``."""

@@ -29,7 +29,6 @@ import json
 import multiprocessing
 import os
 import re
-import traceback
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
@@ -43,6 +42,7 @@ from sb3_kwta.analysis.study import (
     RunSpec,
     TaskBudget,
     plan,
+    record_failure,
     run_one,
     seed_folders,
     workers_end_with_the_study,
@@ -191,10 +191,7 @@ def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seed
                         print(f"  {spec.task}/{spec.agent}/seed{spec.seed}: {res.get('status')}, {res.get('episodes')} "
                               f"episodes, {res.get('wall_time_s', 0):.0f} s", flush=True)
                 except Exception as exc:  # one run's crash: record it, keep going, retry on rerun
-                    folder = spec.folder(out)
-                    folder.mkdir(parents=True, exist_ok=True)
-                    (folder / "failed.txt").write_text("".join(traceback.format_exception(exc)))
-                    print(f"run {spec.task}/{spec.agent}/seed{spec.seed} failed: {exc!r}", flush=True)
+                    record_failure(spec.folder(out), exc)
         if own_executor:
             pool.shutdown()
     return results
