@@ -274,8 +274,8 @@ class CompiledRun:
         self.counters = np.zeros(3 + 3 * n)
         self.max_steps = env.max_steps.astype(np.int64)
 
-    def _arguments(self, model: Any, total_timesteps: int, max_steps: int | None) -> tuple:
-        """:func:`run_steps`'s arguments, with the model's state copied into the buffers."""
+    def _load_state(self, model: Any) -> None:
+        """Copy the model's state (observations, actions, carried pass, counters) into the buffers."""
         b, c, n = self.buffers, self.counters, self.n_envs
         b.obs[:], b.actions[:] = model._last_obs, model._last_actions
         c[0], c[1], c[2] = model.num_timesteps, model.exploration_rate, model._carried is not None
@@ -285,6 +285,11 @@ class CompiledRun:
             if cache.h is not None:
                 b.carried_h[:] = cache.h
         c[3:3 + n], c[3 + n:3 + 2 * n], c[3 + 2 * n:] = model._ep_abs_td_sum, model._ep_td_sum, model._ep_steps
+
+    def _call_arguments(self, model: Any, total_timesteps: int, max_steps: int | None) -> tuple:
+        """:func:`run_steps`'s arguments (their types do not depend on the model's state, so
+        :meth:`prepare` can use them before the first actions exist)."""
+        b, c = self.buffers, self.counters
         # read at every stretch: a callback may have replaced a schedule at an episode's end
         lr_params = schedule_params(model.lr_schedule)
         eps_params = _NO_SCHEDULE if model.exploration_schedule is None else schedule_params(model.exploration_schedule)
@@ -310,12 +315,13 @@ class CompiledRun:
         """Make the kernel ready for this model's argument types, before the first stretch:
         ``(seconds, source)``, source "compiled" (a first run on this machine or after a source
         change), "cache" (loaded from numba's cache) or "memory" (already in this process)."""
-        return _prepare_kernel(self._arguments(model, model._total_timesteps, None))
+        return _prepare_kernel(self._call_arguments(model, model._total_timesteps, None))
 
     def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
         """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps``."""
         b, c, n = self.buffers, self.counters, self.n_envs
-        n_steps, why = run_steps(*self._arguments(model, total_timesteps, max_steps))
+        self._load_state(model)
+        n_steps, why = run_steps(*self._call_arguments(model, total_timesteps, max_steps))
         model.num_timesteps = int(c[0])
         model._update_current_progress_remaining(model.num_timesteps, model._total_timesteps)
         model.exploration_rate = float(c[1])

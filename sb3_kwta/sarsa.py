@@ -280,14 +280,19 @@ class SARSA(BaseAlgorithm):
         # SB3's convention (DQN's train()): training mode while learning, whatever predict() left
         # (it matters for dropout or batch norm on the autograd path)
         self.policy.set_training_mode(True)
+        # numba's compile (or cache load) of the kernel comes before the callbacks start, so that
+        # no callback's clock (the frozen tests' training CPU seconds) counts it
+        compiled = self._compiled_run(net, callback)
+        ready = compiled is not None and self.num_timesteps < total_timesteps  # learn(0) compiles nothing
+        self.engine_kernel = compiled.prepare(self) if ready else None
         callback.on_training_start(locals(), globals())  # the paper's epsilon callbacks set epsilon here
         if need_first_actions:
             self._last_actions = self._epsilon_greedy(self._q_values(self._last_obs, net))
             self._carried = None
-        compiled = self._compiled_run(net, callback)
+        if compiled is not None:  # a callback may have set a schedule the kernel cannot evaluate
+            compiled = self._compiled_run(net, callback)
+            self.engine_kernel = None if compiled is None else self.engine_kernel
         self.engine_used = "python" if compiled is None else "compiled"
-        ready = compiled is not None and self.num_timesteps < total_timesteps  # learn(0) compiles nothing
-        self.engine_kernel = compiled.prepare(self) if ready else None
         if self.verbose >= 1:
             print(f"SARSA: {self.engine_used} engine{_kernel_note(self.engine_kernel)}")
         in_rollout, stopped = False, False

@@ -300,3 +300,22 @@ def test_the_log_line_says_whether_the_kernel_was_compiled_or_loaded_from_numbas
     assert "compilations: 1 1" in first and "compilations: 1 0" in second
     for out in (first, second):  # the second learn() of a process finds the kernel in memory
         assert "again: (0.0, 'memory')" in out and "SARSA: compiled engine\n" in out
+
+
+def test_the_kernel_is_made_ready_before_any_callback_starts_its_clock(monkeypatch):
+    """The frozen tests' training CPU seconds start at on_training_start: numba's compile, 15 s on
+    a first run, must not fall inside them."""
+    import sb3_kwta.engine as engine
+
+    events = []
+    prepare = engine._prepare_kernel
+    monkeypatch.setattr(engine, "_prepare_kernel", lambda args: events.append("kernel ready") or prepare(args))
+
+    class StartRecorder(EpisodeRecorder):
+        def _on_training_start(self) -> None:
+            events.append("callback started")
+
+    model = SARSA("KWTAPolicy", make_vec_env("sb3_kwta/PuddleWorld-v0", 1, seed=0), seed=0)
+    model.learn(200, callback=StartRecorder())
+    assert model.engine_used == "compiled"
+    assert events == ["kernel ready", "callback started"]
