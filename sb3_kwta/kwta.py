@@ -24,16 +24,27 @@ from torch import nn
 def kwta_bias(eta: th.Tensor, k: int, q: float = 0.25) -> th.Tensor:
     """The kWTA bias ``b`` of Algorithm 2, one value per row of ``eta``.
 
-    Only the top ``k + 1`` values are needed (``torch.topk``, a partial sort). The
-    bias is returned detached: the paper holds it constant in the backward pass.
+    Only the k-th and (k+1)-th largest values are needed: on the CPU the compiled
+    selection :func:`top_k_pair` finds them row by row, 2.7 times faster than ``torch.topk``
+    on DQN's batches of 128 x 2604 (``benchmarks/results/kwta_selection.json``); other
+    devices use ``torch.topk``. Both are exact. The bias is returned detached: the paper
+    holds it constant in the backward pass.
 
     :param eta: net input, shape ``(..., n_hidden)``
     :param k: number of winners, ``1 <= k < n_hidden``
     :param q: where ``b`` lies between the k-th and the (k+1)-th value, ``0 < q < 1``
     :return: bias of shape ``(..., 1)``
     """
-    top = th.topk(eta.detach(), k + 1, dim=-1, sorted=True).values
-    eta_k, eta_k1 = top[..., k - 1 : k], top[..., k : k + 1]
+    eta = eta.detach()
+    if eta.device.type == "cpu" and eta.dtype in (th.float32, th.float64):
+        rows = eta.reshape(-1, eta.shape[-1]).contiguous().numpy()
+        pairs = np.empty((rows.shape[0], 2), dtype=rows.dtype)
+        top_k_pairs_into(rows, k, pairs)
+        pair = th.from_numpy(pairs).reshape(*eta.shape[:-1], 2)
+        eta_k, eta_k1 = pair[..., 0:1], pair[..., 1:2]
+    else:
+        top = th.topk(eta, k + 1, dim=-1, sorted=True).values
+        eta_k, eta_k1 = top[..., k - 1 : k], top[..., k : k + 1]
     return eta_k - q * (eta_k - eta_k1)
 
 
@@ -159,6 +170,13 @@ def top_k_pair(eta: np.ndarray, k: int) -> tuple[np.float32, np.float32]:
     for j in range(p + 2, count):
         eta_k = min(eta_k, candidates[j])
     return eta_k1, eta_k
+
+
+@njit(cache=True)
+def top_k_pairs_into(rows: np.ndarray, k: int, out: np.ndarray) -> None:
+    """:func:`top_k_pair` of every row: ``out[i] = (eta'_k, eta'_{k+1})`` of ``rows[i]``."""
+    for i in range(rows.shape[0]):
+        out[i, 1], out[i, 0] = top_k_pair(rows[i], k)
 
 
 @njit(cache=True)

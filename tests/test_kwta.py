@@ -33,6 +33,24 @@ def test_hand_computed_example():
     assert th.allclose(kwta(eta, k=2), expected)
 
 
+@pytest.mark.parametrize("dtype", [th.float32, th.float64])
+@pytest.mark.parametrize("shape", [(7,), (3, 40), (2, 5, 600), (128, 2604)])
+def test_the_bias_on_the_cpu_is_exactly_the_one_from_torch_topk(shape, dtype):
+    """kwta_bias selects with the compiled top_k_pair on the CPU (rows over 512 take its
+    sampled-threshold path); torch.topk is the definition it must match bit for bit."""
+    gen = th.Generator().manual_seed(sum(shape))
+    eta = th.randn(*shape, generator=gen, dtype=dtype)
+    eta[..., : shape[-1] // 3] = th.round(eta[..., : shape[-1] // 3], decimals=1)  # ties
+    if len(shape) > 1:
+        eta[0] = 2.5  # a constant row
+    for values in (eta, eta.transpose(0, -1).contiguous().transpose(0, -1)):  # contiguous or not
+        k = max(1, shape[-1] // 10)
+        top = th.topk(values, k + 1, dim=-1).values
+        want = top[..., k - 1 : k] - 0.3 * (top[..., k - 1 : k] - top[..., k : k + 1])
+        got = kwta_bias(values.requires_grad_(), k, 0.3)
+        assert got.dtype == dtype and not got.requires_grad and th.equal(got, want)
+
+
 def test_invariant_to_adding_a_constant_to_eta():
     eta = th.randn(4, 30, generator=th.Generator().manual_seed(2), dtype=th.float64)
     assert th.allclose(kwta(eta, 3), kwta(eta + 17.5, 3))
