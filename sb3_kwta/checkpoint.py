@@ -39,6 +39,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
+from stable_baselines3 import DQN
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 
@@ -248,10 +249,26 @@ def _metadata(model: SARSA) -> dict[str, Any]:
     }
 
 
-def _resume_state(model: SARSA, callbacks: list[BaseCallback], pending_episodes: int) -> dict[str, Any]:
+def _resume_state(model: SARSA | DQN, callbacks: list[BaseCallback], pending_episodes: int) -> dict[str, Any]:
     env = model.get_env()
-    return {
+    common = {
         "format_version": FORMAT_VERSION,
+        "algorithm": type(model).__name__,
+        "global_rng": (random.getstate(), np.random.get_state(), th.get_rng_state()),
+        "env": None if env is None else get_env_state(env),
+        "callbacks": [_callback_state(cb) for cb in callbacks],
+    }
+    if isinstance(model, DQN):
+        # SB3's save keeps the counters, _last_obs, the episode buffers and the schedules; it
+        # leaves out the replay buffer, and load re-seeds the action space's generator (which
+        # draws DQN's random actions)
+        return {
+            **common,
+            "replay_buffer": model.replay_buffer,
+            "action_space_rng": model.action_space.np_random.bit_generator.state,
+        }
+    return {
+        **common,
         "rng": model._rng.bit_generator.state,
         "exploration_rate": model.exploration_rate,
         "exploration_schedule": model.exploration_schedule,
@@ -267,9 +284,6 @@ def _resume_state(model: SARSA, callbacks: list[BaseCallback], pending_episodes:
         "last_obs": model._last_obs,
         "last_actions": model._last_actions,
         "last_episode_starts": model._last_episode_starts,
-        "global_rng": (random.getstate(), np.random.get_state(), th.get_rng_state()),
-        "env": None if env is None else get_env_state(env),
-        "callbacks": [_callback_state(cb) for cb in callbacks],
     }
 
 
@@ -278,7 +292,7 @@ def _check_finite_weights(model: SARSA) -> None:
         if param.is_floating_point() and not bool(th.isfinite(param).all()):
             bad = float(param[~th.isfinite(param)].flatten()[0])
             raise DivergenceError(
-                f"SARSA diverged by timestep {model.num_timesteps}: the weights {name!r} hold {bad} "
+                f"{type(model).__name__} diverged by timestep {model.num_timesteps}: the weights {name!r} hold {bad} "
                 "(NaN or infinite), so no checkpoint was written (the last one is kept). The learning rate "
                 f"{model.lr_schedule(model._current_progress_remaining):g} is probably too large for this network; "
                 "lower `learning_rate`."
@@ -309,7 +323,7 @@ def save_model(model: SARSA, path: str | os.PathLike) -> Path:
 
 
 def save_checkpoint(
-    model: SARSA,
+    model: SARSA | DQN,
     path: str | os.PathLike,
     callbacks: BaseCallback | Iterable[BaseCallback] | None = None,
     pending_episodes: int = 0,
@@ -320,7 +334,8 @@ def save_checkpoint(
     a crash during the save leaves the previous checkpoint whole. Weights with NaN or
     infinite values are never written: that raises :class:`~sb3_kwta.DivergenceError`.
 
-    :param model: the SARSA model (its env must be an in-process VecEnv such as DummyVecEnv)
+    :param model: the SARSA model, or SB3's DQN (its replay buffer is saved too; take the checkpoint between rollouts, as :class:`ResumableCheckpointCallback`
+        does); its env must be an in-process VecEnv such as DummyVecEnv
     :param path: the ``.zip`` file
     :param callbacks: the callbacks whose state to save, in the order :func:`load_checkpoint`
         will be given them (``CallbackList`` s are searched)
@@ -329,10 +344,13 @@ def save_checkpoint(
     :return: the path written
     """
     path = Path(path)
+    if not isinstance(model, (SARSA, DQN)):
+        raise ValueError(f"save_checkpoint writes resumable checkpoints of SARSA and DQN, got {type(model).__name__}")
     _check_finite_weights(model)
-    meta = json.dumps(_metadata(model), indent=1).encode()
+    # the plain-JSON description that load_weights reads is SARSA's (DQN's policies take classes)
+    extra = {META_ENTRY: json.dumps(_metadata(model), indent=1).encode()} if isinstance(model, SARSA) else {}
     state = pickle.dumps(_resume_state(model, _flat_callbacks(callbacks), pending_episodes), pickle.HIGHEST_PROTOCOL)
-    _atomic_write(path, _model_zip(model, {META_ENTRY: meta, RESUME_ENTRY: state}))
+    _atomic_write(path, _model_zip(model, {**extra, RESUME_ENTRY: state}))
     return path
 
 
@@ -341,8 +359,11 @@ def load_checkpoint(
     env: gym.Env | VecEnv | None = None,
     callbacks: BaseCallback | Iterable[BaseCallback] | None = None,
     device: th.device | str = "cpu",
-) -> SARSA:
+) -> SARSA | DQN:
     """Load a checkpoint of :func:`save_checkpoint` so that training continues exactly.
+
+    The checkpoint names its algorithm: SARSA, or SB3's DQN, whose replay buffer and
+    action-space generator are put back as well.
 
     Continue with ``model.learn(total - model.num_timesteps, callback=..., reset_num_timesteps=False)``.
     **Unpickles the file: only for files you trust** (use :func:`load_weights` otherwise).
@@ -369,15 +390,12 @@ def load_checkpoint(
         raise ValueError(f"{str(path)!r} has checkpoint format {state.get('format_version')}, expected {FORMAT_VERSION}")
     if env is not None and not isinstance(env, VecEnv):
         env = SARSA._wrap_env(env)
+    algorithm = state.get("algorithm", "SARSA")
+    if algorithm != "SARSA":
+        return _load_dqn_checkpoint(path, state, env, callbacks, device)
     # force_reset=True: the env's state, the observation, the actions and the carried pass are all
     # restored from the checkpoint below (force_reset=False would make load() take them from the env)
     model = SARSA.load(path, env=env, device=device, force_reset=True)
-    flat = _flat_callbacks(callbacks)
-    if len(flat) != len(state["callbacks"]):
-        raise ValueError(
-            f"the checkpoint holds the state of {len(state['callbacks'])} callbacks "
-            f"({[c['class'] for c in state['callbacks']]}), {len(flat)} were given ({[type(c).__name__ for c in flat]})"
-        )
 
     # SB3's load re-runs _setup_model, which re-seeds all generators: put the saved ones back.
     model._rng = np.random.default_rng()
@@ -390,18 +408,46 @@ def load_checkpoint(
         model.ep_td_error_buffer = state["ep_td_error_buffer"]
     model.ep_info_buffer, model.ep_success_buffer = state["ep_info_buffer"], state["ep_success_buffer"]
     model._episode_num = state["episode_num"]
+    if env is not None:
+        model._last_obs, model._last_actions = state["last_obs"], state["last_actions"]
+        model._last_episode_starts = state["last_episode_starts"]
+    _restore_globals_env_and_callbacks(model, state, callbacks, path)
+    return model
+
+
+def _restore_globals_env_and_callbacks(model: Any, state: dict[str, Any], callbacks: Any, path: Path) -> None:
+    """Put back the global generators, the env's state and the callbacks' (checked first: a
+    mismatch raises before anything outside the new model is changed)."""
+    flat = _flat_callbacks(callbacks)
+    if len(flat) != len(state["callbacks"]):
+        raise ValueError(
+            f"the checkpoint holds the state of {len(state['callbacks'])} callbacks "
+            f"({[c['class'] for c in state['callbacks']]}), {len(flat)} were given ({[type(c).__name__ for c in flat]})"
+        )
     py_state, np_state, th_state = state["global_rng"]
     random.setstate(py_state)
     np.random.set_state(np_state)
     th.set_rng_state(th_state)
-    if env is not None:
+    if model.get_env() is not None:
         if state["env"] is None:
             raise ValueError(f"{str(path)!r} was saved without an environment")
         set_env_state(model.get_env(), state["env"])
-        model._last_obs, model._last_actions = state["last_obs"], state["last_actions"]
-        model._last_episode_starts = state["last_episode_starts"]
     for cb, saved in zip(flat, state["callbacks"]):
         _restore_callback(cb, saved)
+
+
+def _load_dqn_checkpoint(path: Path, state: dict[str, Any], env: VecEnv | None, callbacks: Any,
+                                device: th.device | str) -> DQN:
+    """:func:`load_checkpoint` of SB3's DQN."""
+    if state["algorithm"] != "DQN":
+        raise ValueError(f"{str(path)!r} is a checkpoint of {state['algorithm']}; load_checkpoint reads SARSA's and DQN's")
+    # force_reset=False keeps the saved _last_obs (SB3's save has it); the env's state is put back below
+    model = DQN.load(path, env=env, device=device, force_reset=False)
+    model.replay_buffer = state["replay_buffer"]
+    model.replay_buffer.device = model.device
+    # SB3's load re-runs _setup_model, which re-seeds the action space: put its generator back
+    model.action_space.np_random.bit_generator.state = state["action_space_rng"]
+    _restore_globals_env_and_callbacks(model, state, callbacks, path)
     return model
 
 
@@ -507,6 +553,12 @@ class ResumableCheckpointCallback(CallbackList):
             model = SARSA(..., env)
         model.learn(total - model.num_timesteps, callback=cb, reset_num_timesteps=False)
 
+    SARSA updates at every step, so it is checkpointed at the ``save_freq``-th step itself. DQN
+    is not: inside a step its transition is not stored yet and its
+    gradient steps follow the rollout. It is checkpointed at the first rollout start at or after
+    each multiple of ``save_freq`` calls (DQN's ``train_freq`` steps later at most), and at the end
+    of ``learn`` only if no callback stopped it mid-rollout.
+
     :param save_freq: calls of ``on_step`` (vectorised steps) between checkpoints
     :param path: the checkpoint file (``.zip``)
     :param callbacks: the callbacks to run and to checkpoint
@@ -530,6 +582,8 @@ class ResumableCheckpointCallback(CallbackList):
         self.path = Path(path)
         self.save_on_training_end = save_on_training_end
         self.n_saves = 0
+        self.saved_at_call = 0  # n_calls at the last save
+        self._stopped = False  # a wrapped callback stopped this learn() (DQN: mid-rollout)
 
     #: With episode-level wrapped callbacks, SARSA's compiled engine calls this one at episode
     #: ends and at every ``save_freq``-th call (:meth:`steps_to_next_call`).
@@ -540,28 +594,44 @@ class ResumableCheckpointCallback(CallbackList):
         return self.save_freq - self.n_calls % self.save_freq
 
     def state_dict(self) -> dict[str, Any]:
-        return {"n_calls": self.n_calls, "num_timesteps": self.num_timesteps, "n_saves": self.n_saves}
+        return {"n_calls": self.n_calls, "num_timesteps": self.num_timesteps, "n_saves": self.n_saves,
+                "saved_at_call": self.saved_at_call}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.n_calls, self.num_timesteps, self.n_saves = state["n_calls"], state["num_timesteps"], state["n_saves"]
+        self.saved_at_call = state.get("saved_at_call", self.n_calls)  # checkpoints written before DQN's
 
     def save(self, pending_episodes: int = 0) -> Path:
         """Write the checkpoint now."""
         self.n_saves += 1
+        self.saved_at_call = self.n_calls
         path = save_checkpoint(self.model, self.path, callbacks=self, pending_episodes=pending_episodes)
         if self.verbose >= 1:
             print(f"Saved checkpoint at timestep {self.model.num_timesteps} to {path}")
         return path
 
+    def _init_callback(self) -> None:
+        super()._init_callback()
+        self._stopped = False
+
     def _on_step(self) -> bool:
         continue_training = super()._on_step()
-        if self.n_calls % self.save_freq == 0:
+        self._stopped = self._stopped or not continue_training
+        if isinstance(self.model, SARSA) and self.n_calls % self.save_freq == 0:
             # SARSA skips counting this step's episodes when training stops here.
             pending = int(np.sum(self.locals.get("dones", 0))) if continue_training else 0
             self.save(pending)
         return continue_training
 
+    def _on_rollout_start(self) -> None:
+        super()._on_rollout_start()
+        # DQN between rollouts: the last one stored and trained on
+        if not isinstance(self.model, SARSA) and self.n_calls // self.save_freq > self.saved_at_call // self.save_freq:
+            self.save()
+
     def _on_training_end(self) -> None:
         super()._on_training_end()
-        if self.save_on_training_end and self.n_calls % self.save_freq != 0:
+        if not self.save_on_training_end or self.saved_at_call == self.n_calls:
+            return
+        if isinstance(self.model, SARSA) or not self._stopped:  # DQN stopped mid-rollout: keep the last one
             self.save()

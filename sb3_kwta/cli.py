@@ -179,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--tensorboard", action="store_true",
                        help="also write TensorBoard logs to <out>/tensorboard (needs the tensorboard extra)")
     train.add_argument("--checkpoint-every", type=int, default=10_000, metavar="STEPS",
-                       help="write <out>/checkpoint.zip every this many vectorised steps, SARSA only (0: never; default 10000)")
+                       help="write <out>/checkpoint.zip every this many vectorised steps (DQN: at the next rollout start; 0: never; default 10000)")
     train.add_argument("--resume", action="store_true",
                        help="continue a killed run from <out>/checkpoint.zip, exactly as it would have run")
     train.set_defaults(func=_train)

@@ -583,9 +583,10 @@ def train_run(
 ) -> dict[str, Any]:
     """Train the run described by ``config`` and write its folder (see the module doc).
 
-    With ``checkpoint_every`` (SARSA only) a resumable ``checkpoint.zip`` is written every
-    that many vectorised steps; with ``resume`` a run folder holding one continues from it
-    exactly as the uninterrupted run would have (:mod:`sb3_kwta.checkpoint`).
+    With ``checkpoint_every`` a resumable ``checkpoint.zip`` is written every that many
+    vectorised steps (DQN: at the first rollout start after them, with its replay buffer);
+    with ``resume`` a run folder holding one continues from it exactly as the uninterrupted
+    run would have (:mod:`sb3_kwta.checkpoint`).
     With ``stop_at_episodes`` (and a checkpoint) training pauses once that many episodes are
     done: the checkpoint, ``episodes.csv`` and ``test.csv`` so far are written, the summary's
     status is ``"partial"``, and a later call with ``resume=True`` continues (a staged study).
@@ -626,7 +627,7 @@ def train_run(
         )
         callbacks.append(test)
     run_callback: BaseCallback = CallbackList([log, *callbacks])
-    if checkpoint_every and config["algo"] == "sarsa":
+    if checkpoint_every:
         from sb3_kwta.checkpoint import ResumableCheckpointCallback, load_checkpoint
 
         run_callback = ResumableCheckpointCallback(checkpoint_every, checkpoint_path, [log, *callbacks])

@@ -335,3 +335,12 @@ def test_cli_train_resumes_a_sigkilled_run_exactly(tmp_path):
     assert {k: summary[k] for k in ("env_steps", "episodes", "stop_reason")} == {
         k: expected[k] for k in ("env_steps", "episodes", "stop_reason")
     }
+
+
+def test_only_sarsa_and_dqn_can_be_checkpointed(tmp_path):
+    from stable_baselines3 import PPO
+
+    model = PPO("MlpPolicy", "CartPole-v1", n_steps=64, batch_size=32)
+    with pytest.raises(ValueError, match="SARSA and DQN, got PPO"):
+        checkpoint.save_checkpoint(model, tmp_path / "ppo.zip")
+    assert not (tmp_path / "ppo.zip").exists()

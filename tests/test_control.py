@@ -1,7 +1,9 @@
 """The control-task study's pieces: the authors' mountain-car range, their adaptive rates,
 the fixed-start greedy test, and a staged run that pauses and resumes exactly."""
 
+import json
 import math
+import zipfile
 
 import numpy as np
 import pandas as pd
@@ -253,6 +255,7 @@ def test_dqn_runs_of_the_control_study_train_the_zoos_step_budget_not_an_episode
             config = resolve_config(spec.algo, spec.task, spec.net, seed=0, hyperparams=dict(spec.hyperparams),
                                     n_episodes=spec.n_episodes, n_timesteps=spec.n_timesteps)
             seen[(spec.task, spec.agent)] = config["hyperparams"]["n_timesteps"]
+            assert spec.checkpoint_every == 10_000  # resumable too: a session's end loses at most 10,000 steps
     assert seen == expected
 
 
@@ -349,3 +352,49 @@ def test_the_control_studys_report_reads_its_own_test_logs(tmp_path, capsys):
     assert set(progress["agent"]) == {"sarsa-kwta", "dqn-mlp"}
     assert (tmp_path / "figures" / "mountain_car_progress.png").exists()
     assert "| mountain_car | dqn-mlp |" in capsys.readouterr().out
+
+
+def test_a_dqn_run_killed_after_a_checkpoint_resumes_exactly(tmp_path, monkeypatch):
+    """DQN runs of the study are checkpointed with their replay buffer between rollouts; a run
+    that dies resumes from the last checkpoint and ends as the uninterrupted run ends."""
+    from sb3_kwta.checkpoint import ResumableCheckpointCallback
+    from sb3_kwta.experiment import load_model
+
+    def config():
+        c = resolve_config("dqn", "mountain_car", "mlp", seed=4, n_timesteps=1500, eval_every=100,
+                           hyperparams={"env_kwargs": "dict(max_steps=200)", "learning_starts": 100, "buffer_size": 800,
+                                        "batch_size": 16, "train_freq": 8, "gradient_steps": 2,
+                                        "target_update_interval": 50, "policy_kwargs": "dict(net_arch=[16])"})
+        c["test"] = {"starts": mountain_car_test_starts(3).tolist(), "grid_size": 4, "every_steps": 250}
+        return c
+
+    whole = train_run(config(), tmp_path / "whole", checkpoint_every=300, resume=True)
+
+    class Killed(Exception):
+        pass
+
+    save = ResumableCheckpointCallback.save
+
+    def save_then_die(self, pending_episodes=0):
+        path = save(self, pending_episodes)
+        if self.n_saves == 2:  # the process dies right after its second checkpoint
+            raise Killed
+        return path
+
+    with monkeypatch.context() as patch:
+        patch.setattr(ResumableCheckpointCallback, "save", save_then_die)
+        with pytest.raises(Killed):
+            train_run(config(), tmp_path / "run", checkpoint_every=300, resume=True)
+    with zipfile.ZipFile(tmp_path / "run" / "checkpoint.zip") as archive:
+        saved_at = json.loads(archive.read("data"))["num_timesteps"]
+    assert 600 <= saved_at < 608 and saved_at % 8 == 0  # between rollouts of train_freq = 8 steps
+    resumed = train_run(config(), tmp_path / "run", checkpoint_every=300, resume=True)
+    assert whole["status"] == resumed["status"] == "ok" and whole["env_steps"] == resumed["env_steps"] >= 1500
+    assert whole["episodes"] == resumed["episodes"]
+    for name in ("episodes.csv", "test.csv", "test_starts.csv"):
+        a, b = pd.read_csv(tmp_path / "whole" / name), pd.read_csv(tmp_path / "run" / name)
+        pd.testing.assert_frame_equal(a.drop(columns="train_cpu_s", errors="ignore"),
+                                      b.drop(columns="train_cpu_s", errors="ignore"))
+    assert not (tmp_path / "run" / "checkpoint.zip").exists()
+    a, b = (load_model(tmp_path / d).policy.state_dict() for d in ("whole", "run"))
+    assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)

@@ -96,14 +96,14 @@ CONTROL_BUDGET = Budget(
             agent_hyperparams={a: AUTHORS_VARIANT["mountain_car"] for a in AUTHORS_AGENTS},
             agent_seeds={**{a: 3 for a in AUTHORS_AGENTS}, **{a: 3 for a in DQN_LONG}},
             agent_timesteps={a: 500_000 for a in DQN_LONG},
-            checkpoint_every=100_000, test=MOUNTAIN_CAR_TEST,
+            checkpoint_every=100_000, dqn_checkpoint_every=10_000, test=MOUNTAIN_CAR_TEST,
         ),
         "acrobot": TaskBudget(
             _ALL, seeds=5, n_episodes=5_000, eval_every=100, n_test_episodes=1,
             agent_hyperparams={a: AUTHORS_VARIANT["acrobot"] for a in AUTHORS_AGENTS},
             agent_seeds={**{a: 3 for a in AUTHORS_AGENTS}, **{a: 3 for a in DQN_LONG}},
             agent_timesteps={a: 500_000 for a in DQN_LONG},
-            checkpoint_every=100_000, test=ACROBOT_TEST,
+            checkpoint_every=100_000, dqn_checkpoint_every=10_000, test=ACROBOT_TEST,
         ),
     },
     rounds=[

@@ -92,6 +92,8 @@ class TaskBudget:
     agent_timesteps: dict[str, int] = field(default_factory=dict)
     #: SARSA: a resumable checkpoint every this many steps (run_study resumes from it)
     checkpoint_every: int | None = None
+    #: DQN's (with its replay buffer; at the next rollout start after this many steps)
+    dqn_checkpoint_every: int | None = None
     #: a "test" entry of the run's config (fixed-start greedy tests, see train_run)
     test: dict[str, Any] | None = None
 
@@ -194,7 +196,7 @@ def plan(budget: Budget, seeds: int | None = None, tasks: list[str] | None = Non
                     n_timesteps=dqn_timesteps if is_dqn else None,
                     eval_every=tb.eval_every, n_test_episodes=tb.n_test_episodes,
                     hyperparams=tuple(sorted(hyperparams.items())),
-                    checkpoint_every=None if is_dqn else tb.checkpoint_every,
+                    checkpoint_every=tb.dqn_checkpoint_every if is_dqn else tb.checkpoint_every,
                     test=None if tb.test is None else json.dumps(tb.test),
                 ))
     return specs
