@@ -8,7 +8,10 @@ needs only the k-th and the (k+1)-th). Both selections are exact (``tests/test_k
 them bit-identical), so only the time differs. Each pair of timings is measured in the same run,
 alternating, with one torch thread (as the study's workers use); the ratios are what to read.
 
-    python benchmarks/kwta_selection.py   # about 1 CPU minute; writes benchmarks/results/kwta_selection.json
+It also measures what the study's DQN-kWTA costs per env step while it learns, on both tasks,
+and so per seed at the zoo's budget and at 5e5 steps: the basis of the study's budget.
+
+    python benchmarks/kwta_selection.py   # about 2 CPU minutes; writes benchmarks/results/kwta_selection.json
 """
 
 from __future__ import annotations
@@ -86,6 +89,37 @@ def dqn_gradient_step(rounds: int, gradient_steps: int) -> dict:
                 speedup=med["torch_topk"] / med["compiled"])
 
 
+#: The study's DQN-kWTA settings (hyperparams/dqn.yml with the paper's network, control.py's budgets).
+STUDY_DQN_KWTA = {
+    "sb3_kwta/MountainCar-v0": dict(
+        learning_rate=0.004, batch_size=128, buffer_size=10_000, learning_starts=1000, gamma=0.98,
+        target_update_interval=600, train_freq=16, gradient_steps=8,
+        policy_kwargs=dict(net="kwta", n_hidden=2604, k_ratio=0.1, n_bins=60, optimizer_class=th.optim.Adam)),
+    "sb3_kwta/Acrobot-v0": dict(
+        learning_rate=0.00063, batch_size=128, buffer_size=50_000, learning_starts=0, gamma=0.99,
+        target_update_interval=250, train_freq=4, gradient_steps=-1,
+        policy_kwargs=dict(net="kwta", n_hidden=8400, k_ratio=0.1, n_bins=20, optimizer_class=th.optim.Adam)),
+}
+STUDY_BUDGETS = {"sb3_kwta/MountainCar-v0": (120_000, 500_000), "sb3_kwta/Acrobot-v0": (100_000, 500_000)}
+
+
+def dqn_kwta_run_cost(steps: dict[str, int]) -> list[dict]:
+    """CPU seconds per env step of the study's DQN-kWTA while it learns (past learning_starts),
+    and what the zoo's budget and 5e5 steps cost per seed at that rate."""
+    rows = []
+    for env_id, kwargs in STUDY_DQN_KWTA.items():
+        model = DQN(KWTAPolicy, make_vec_env(env_id, 1, seed=0), seed=0, **kwargs)
+        model.learn(max(kwargs["learning_starts"], 200))
+        start = time.process_time()
+        model.learn(steps[env_id], reset_num_timesteps=False)
+        per_step = (time.process_time() - start) / steps[env_id]
+        zoo, long = STUDY_BUDGETS[env_id]
+        rows.append(dict(env_id=env_id, steps_measured=steps[env_id], cpu_ms_per_env_step=per_step * 1e3,
+                         cpu_hours_zoo_budget=per_step * zoo / 3600, cpu_hours_5e5=per_step * long / 3600))
+        print(rows[-1], flush=True)
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=5)
@@ -99,6 +133,7 @@ def main(argv: list[str] | None = None) -> None:
                      torch=th.__version__, torch_threads=th.get_num_threads()),
         selection=selection(args.rounds),
         dqn_kwta_gradient_step=dqn_gradient_step(args.rounds, gradient_steps=100),
+        dqn_kwta_run_cost=dqn_kwta_run_cost({"sb3_kwta/MountainCar-v0": 3000, "sb3_kwta/Acrobot-v0": 800}),
     )
     print(result["dqn_kwta_gradient_step"])
     Path(args.out).write_text(json.dumps(result, indent=1) + "\n")

@@ -81,14 +81,18 @@ MOUNTAIN_CAR_TEST = {"starts": mountain_car_test_starts().tolist(), "grid_size":
 ACROBOT_TEST = {"starts": [[0.0, 0.0, 0.0, 0.0]], "grid_size": 0, "every_steps": 10_000}
 
 _ALL = (*SARSA_AGENTS, *AUTHORS_AGENTS, *DQN_ZOO, *DQN_LONG)
+#: Acrobot leaves out DQN-kWTA at 5e5 steps: 33 CPU ms per env step while it learns (8400 hidden
+#: units, a gradient step of batch 128 per env step), 4.6 CPU hours per seed, 14 for 3 seeds
+#: (benchmarks/kwta_selection.py); its 5 seeds at the zoo's 1e5 steps stay.
+_ACROBOT = tuple(a for a in _ALL if a != "dqn-kwta-5e5")
 _SARSA_ALL = (*SARSA_AGENTS, *AUTHORS_AGENTS)
 
 CONTROL_BUDGET = Budget(
     "control",
     "mountain car: SARSA Linear/Regular/kWTA 5 seeds x 10,000 episodes (or the paper's stopping rule), the authors' "
     "settings for Regular/kWTA 3 seeds, DQN MlpPolicy/kWTA 5 seeds x 1.2e5 steps and 3 seeds x 5e5; acrobot: the "
-    "same nets x 5,000 episodes (2.5 % of the paper's cap), DQN 5 x 1e5 and 3 x 5e5; a frozen greedy test every "
-    "100 episodes; mountain car trained in rounds (all runs to 1000 episodes, then 3000, then the cap), acrobot run by "
+    "same nets x 5,000 episodes (2.5 % of the paper's cap), DQN MlpPolicy/kWTA 5 x 1e5, MlpPolicy 3 x 5e5; a "
+    "frozen greedy test every 100 episodes; mountain car trained in rounds (all runs to 1000 episodes, then 3000, then the cap), acrobot run by "
     "run; resumable",
     {
         "mountain_car": TaskBudget(
@@ -99,7 +103,7 @@ CONTROL_BUDGET = Budget(
             checkpoint_every=100_000, dqn_checkpoint_every=10_000, test=MOUNTAIN_CAR_TEST,
         ),
         "acrobot": TaskBudget(
-            _ALL, seeds=5, n_episodes=5_000, eval_every=100, n_test_episodes=1,
+            _ACROBOT, seeds=5, n_episodes=5_000, eval_every=100, n_test_episodes=1,
             agent_hyperparams={a: AUTHORS_VARIANT["acrobot"] for a in AUTHORS_AGENTS},
             agent_seeds={**{a: 3 for a in AUTHORS_AGENTS}, **{a: 3 for a in DQN_LONG}},
             agent_timesteps={a: 500_000 for a in DQN_LONG},
