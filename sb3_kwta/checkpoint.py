@@ -30,6 +30,7 @@ import json
 import os
 import pickle
 import random
+import time
 import zipfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -584,6 +585,10 @@ class ResumableCheckpointCallback(CallbackList):
         self.n_saves = 0
         self.saved_at_call = 0  # n_calls at the last save
         self._stopped = False  # a wrapped callback stopped this learn() (DQN: mid-rollout)
+        #: wall-clock seconds of training up to the last save, summed over resumed sessions
+        #: (None: resumed from a checkpoint written before it was kept)
+        self.wall_time_s: float | None = 0.0
+        self._wall_mark: float | None = None
 
     #: With episode-level wrapped callbacks, SARSA's compiled engine calls this one at episode
     #: ends and at every ``save_freq``-th call (:meth:`steps_to_next_call`).
@@ -595,16 +600,25 @@ class ResumableCheckpointCallback(CallbackList):
 
     def state_dict(self) -> dict[str, Any]:
         return {"n_calls": self.n_calls, "num_timesteps": self.num_timesteps, "n_saves": self.n_saves,
-                "saved_at_call": self.saved_at_call}
+                "saved_at_call": self.saved_at_call, "wall_time_s": self.wall_time_s}
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.n_calls, self.num_timesteps, self.n_saves = state["n_calls"], state["num_timesteps"], state["n_saves"]
-        self.saved_at_call = state.get("saved_at_call", self.n_calls)  # checkpoints written before DQN's
+        # both missing from checkpoints written before DQN's were resumable
+        self.saved_at_call = state.get("saved_at_call", self.n_calls)
+        self.wall_time_s = state.get("wall_time_s")
+
+    def _count_wall_time(self) -> None:
+        now = time.perf_counter()
+        if self._wall_mark is not None and self.wall_time_s is not None:
+            self.wall_time_s += now - self._wall_mark
+        self._wall_mark = now
 
     def save(self, pending_episodes: int = 0) -> Path:
         """Write the checkpoint now."""
         self.n_saves += 1
         self.saved_at_call = self.n_calls
+        self._count_wall_time()
         path = save_checkpoint(self.model, self.path, callbacks=self, pending_episodes=pending_episodes)
         if self.verbose >= 1:
             print(f"Saved checkpoint at timestep {self.model.num_timesteps} to {path}")
@@ -613,6 +627,10 @@ class ResumableCheckpointCallback(CallbackList):
     def _init_callback(self) -> None:
         super()._init_callback()
         self._stopped = False
+
+    def _on_training_start(self) -> None:
+        super()._on_training_start()
+        self._wall_mark = time.perf_counter()
 
     def _on_step(self) -> bool:
         continue_training = super()._on_step()

@@ -627,16 +627,22 @@ def train_run(
         )
         callbacks.append(test)
     run_callback: BaseCallback = CallbackList([log, *callbacks])
+    saved_wall: float | None = None
     if checkpoint_every:
         from sb3_kwta.checkpoint import ResumableCheckpointCallback, load_checkpoint
 
-        run_callback = ResumableCheckpointCallback(checkpoint_every, checkpoint_path, [log, *callbacks])
+        run_callback = checkpointing = ResumableCheckpointCallback(checkpoint_every, checkpoint_path, [log, *callbacks])
         if resuming:
-            model = load_checkpoint(checkpoint_path, env, callbacks=run_callback)
+            model = load_checkpoint(checkpoint_path, env, callbacks=checkpointing)
+            saved_wall = checkpointing.wall_time_s
         if stop_at_episodes is not None:  # outside the checkpointed callbacks: each call sets its own
             run_callback = CallbackList([run_callback, _PauseAtEpisodes(log, int(stop_at_episodes))])
+    # training wall time before this session: up to the checkpoint (a killed session's steps after
+    # it are trained again), or the paused run's summary for a checkpoint that does not keep it
     previous_wall = 0.0
-    if resuming and (out / "summary.json").exists():
+    if saved_wall is not None:
+        previous_wall = float(saved_wall)
+    elif resuming and (out / "summary.json").exists():
         previous_wall = float(json.loads((out / "summary.json").read_text()).get("wall_time_s", 0.0))
 
     start = time.perf_counter()

@@ -3,6 +3,7 @@ the fixed-start greedy test, and a staged run that pauses and resumes exactly.""
 
 import json
 import math
+import pickle
 import zipfile
 
 import numpy as np
@@ -387,8 +388,10 @@ def test_a_dqn_run_killed_after_a_checkpoint_resumes_exactly(tmp_path, monkeypat
             train_run(config(), tmp_path / "run", checkpoint_every=300, resume=True)
     with zipfile.ZipFile(tmp_path / "run" / "checkpoint.zip") as archive:
         saved_at = json.loads(archive.read("data"))["num_timesteps"]
+        saved_wall = pickle.loads(archive.read("sb3_kwta_resume.pkl"))["callbacks"][0]["state"]["wall_time_s"]
     assert 600 <= saved_at < 608 and saved_at % 8 == 0  # between rollouts of train_freq = 8 steps
     resumed = train_run(config(), tmp_path / "run", checkpoint_every=300, resume=True)
+    assert resumed["wall_time_s"] > saved_wall > 0  # the killed session's training up to its checkpoint counts
     assert whole["status"] == resumed["status"] == "ok" and whole["env_steps"] == resumed["env_steps"] >= 1500
     assert whole["episodes"] == resumed["episodes"]
     for name in ("episodes.csv", "test.csv", "test_starts.csv"):
