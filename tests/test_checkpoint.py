@@ -224,8 +224,9 @@ def test_load_weights_rebuilds_the_network_without_unpickling(tmp_path, monkeypa
     model = build_model(build_env(1), "kwta")
     model.learn(100)
     path = getattr(checkpoint, saver)(model, tmp_path / "model.zip")
-    forbid_unpickling(monkeypatch)
-    loaded = load_weights(path)
+    with monkeypatch.context() as patch:  # only while reading the file: numba's own cache is a pickle
+        forbid_unpickling(patch)
+        loaded = load_weights(path)
     for (name, a), (_, b) in zip(model.policy.state_dict().items(), loaded.policy.state_dict().items()):
         assert th.equal(a, b), name
     assert loaded.policy.k == model.policy.k and loaded.gamma == model.gamma
