@@ -336,6 +336,30 @@ def test_metrics_at_a_budget_average_each_seeds_last_tests_and_leave_out_seeds_n
     assert "value_rmse: kWTA vs this, Welch p / MW p" in table.columns
 
 
+def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path):
+    from sb3_kwta.analysis.control import seeds_that_learn
+
+    def write(agent, seed, successes, status="ok"):
+        folder = tmp_path / "runs" / "acrobot" / agent / f"seed{seed}"
+        folder.mkdir(parents=True)
+        episodes = 100 * np.arange(1, len(successes) + 1)
+        pd.DataFrame({"episodes": episodes, "timesteps": episodes * 1000, "test_steps": 500.0,
+                      "test_success_rate": np.array(successes, dtype=float)}).to_csv(folder / "test.csv", index=False)
+        (folder / "summary.json").write_text(json.dumps({"status": status, "env_steps": 1, "wall_time_s": 1.0}))
+
+    for seed in range(4):
+        write("sarsa-kwta", seed, [0, 0, 1, 1, 1, 0, 1])  # 3 of its last 5 succeed: learns
+    write("sarsa-kwta", 4, [1, 1, 1, 0, 0, 0, 0])  # succeeded early, then forgot: does not
+    for seed in range(5):
+        write("sarsa-regular", seed, [0, 0, 0, 1, 0, 1, 0])  # 2 of 5: does not
+    write("sarsa-regular", 5, [1, 1, 1, 1, 1], status="partial")  # unfinished: left out
+    table = seeds_that_learn(tmp_path).set_index("agent")
+    assert table.loc["sarsa-kwta", "learn"] == 4 and table.loc["sarsa-kwta", "seeds"] == 5
+    assert table.loc["sarsa-regular", "learn"] == 0 and table.loc["sarsa-regular", "seeds"] == 5
+    assert table.loc["sarsa-kwta", "first successful test (median episode)"] == 300
+    assert table.loc["sarsa-regular", "kWTA vs this, Fisher p"] == pytest.approx(0.0476, abs=1e-4)  # 4/5 vs 0/5
+
+
 def test_the_control_studys_report_reads_its_own_test_logs(tmp_path, capsys):
     from sb3_kwta.cli import main
 

@@ -521,6 +521,41 @@ def metrics_at(out: str | Path, task: str, episodes: int, window: int = 500,
     return pd.DataFrame(rows)
 
 
+def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_successes: int = 3) -> "pd.DataFrame":
+    """The acrobot claim ("only kWTA learns") as a count: a seed *learns* when its frozen greedy
+    policy reaches the goal in at least ``min_successes`` of its ``last`` tests (for acrobot: from
+    rest, in the last 500 of 5000 episodes). Per agent, finished seeds only: how many learn, the
+    exact (Clopper-Pearson) 95 % interval of that fraction, the first episode with a successful
+    test (median over the seeds that have one), and Fisher's exact test of kWTA's count against
+    this agent's (two-sided; the authors' variants against the authors' kWTA)."""
+    import pandas as pd
+    from scipy import stats
+
+    tests = collect_tests(out)
+    if tests.empty:
+        return pd.DataFrame()
+    tests = tests[(tests["task"] == task) & (tests["status"] == "ok")]
+    counts: dict[str, tuple[int, int]] = {}
+    rows = []
+    for agent in [a for a in _ALL if a in set(tests["agent"])]:
+        df = tests[tests["agent"] == agent].sort_values("timesteps")
+        final = df.groupby("seed").tail(last).groupby("seed")["test_success_rate"]
+        learned = int(((final.apply(lambda r: (r > 0.5).sum()) >= min_successes)).sum())
+        n = int(df["seed"].nunique())
+        counts[agent] = (learned, n)
+        ci = stats.binomtest(learned, n).proportion_ci(method="exact")
+        firsts = df[df["test_success_rate"] > 0.5].groupby("seed")["episodes"].min()
+        rows.append({"task": task, "agent": agent, "seeds": n, "learn": learned,
+                     "fraction [95 % CI]": f"{learned / n:.2g} [{ci.low:.2g}, {ci.high:.2g}]",
+                     "first successful test (median episode)": float(firsts.median()) if len(firsts) else np.nan})
+    for row in rows:  # the authors' variants against the authors' kWTA, the others against the paper's
+        kwta = "sarsa-kwta-authors" if row["agent"].endswith("-authors") else "sarsa-kwta"
+        if kwta in counts and row["agent"] != kwta:
+            (k, nk), (o, no) = counts[kwta], counts[row["agent"]]
+            row["kWTA vs this, Fisher p"] = float(stats.fisher_exact([[k, nk - k], [o, no - o]]).pvalue)
+    return pd.DataFrame(rows)
+
+
 def report(out: str | Path) -> str:
     """Write a control study folder's progress figures, the paper's figures, ``progress.csv`` and
     ``metrics_<task>_e<N>.csv``; returns their tables (markdown) and the figures' paths as text."""
@@ -537,6 +572,11 @@ def report(out: str | Path) -> str:
             if not at.empty:
                 at.to_csv(out / f"metrics_{task}_e{episodes}.csv", index=False)
                 parts.append(f"{task} at {episodes} episodes (tests in the last 500):\n\n{markdown_table(at)}")
+    learners = seeds_that_learn(out)
+    if not learners.empty:
+        learners.to_csv(out / "learners_acrobot.csv", index=False)
+        parts.append(f"acrobot: seeds whose greedy policy succeeds in >= 3 of their last 5 tests:\n\n"
+                     f"{markdown_table(learners)}")
     parts.append("\n".join(str(p) for p in paths))
     return "\n\n".join(parts)
 
