@@ -6,15 +6,16 @@ environments restart, SARSA's epsilon-greedy generator is re-seeded by ``load``,
 the callbacks (the paper's epsilon schedules, the stopping rule) start from scratch.
 A checkpoint here is an ordinary SB3 model zip with two more entries:
 
-- ``sb3_kwta.json``: plain JSON of what is needed to rebuild the network (policy
-  keyword arguments, the spaces) -- read by :func:`load_weights`, which never
+- ``sb3_kwta.json`` (SARSA's only): plain JSON of what is needed to rebuild the network
+  (policy keyword arguments, the spaces) -- read by :func:`load_weights`, which never
   unpickles anything;
 - ``sb3_kwta_resume.pkl``: a pickle of the rest of the run's state -- the algorithm's
-  generator and episode accumulators, Python/NumPy/torch global random states, every
-  environment's internal state and ``np_random``, each wrapper's (e.g. ``Monitor``'s
-  episode sums), and the callbacks' counters -- read by :func:`load_checkpoint`.
+  generator and episode accumulators (SARSA) or its replay buffer and action-space
+  generator (SB3's DQN), Python/NumPy/torch global random states, every environment's
+  internal state and ``np_random``, each wrapper's (e.g. ``Monitor``'s episode sums),
+  and the callbacks' counters -- read by :func:`load_checkpoint`.
 
-So ``SARSA.load(checkpoint)`` still works, and a run resumed with
+So ``SARSA.load(checkpoint)`` (``DQN.load``) still works, and a run resumed with
 :func:`load_checkpoint` takes bit-for-bit the steps the uninterrupted run takes.
 
 Trust: :func:`load_checkpoint` (like SB3's ``load``, which unpickles the ``data``
@@ -31,6 +32,7 @@ import os
 import pickle
 import random
 import time
+import warnings
 import zipfile
 from collections.abc import Iterable, Sequence
 from pathlib import Path
@@ -417,8 +419,8 @@ def load_checkpoint(
 
 
 def _restore_globals_env_and_callbacks(model: Any, state: dict[str, Any], callbacks: Any, path: Path) -> None:
-    """Put back the global generators, the env's state and the callbacks' (checked first: a
-    mismatch raises before anything outside the new model is changed)."""
+    """Put back the global generators, the env's state and the callbacks' (the callbacks are
+    checked first: a mismatch raises before they or the env are changed)."""
     flat = _flat_callbacks(callbacks)
     if len(flat) != len(state["callbacks"]):
         raise ValueError(
@@ -466,7 +468,7 @@ def load_weights(
     saved weights, ``gamma``, learning rate and exploration rate; the optimizer state,
     episode statistics and random generators are not restored.
 
-    :param path: a file of :func:`save_model`, :func:`save_checkpoint` or ``SARSA.save``
+    :param path: a file of :func:`save_model`, :func:`save_checkpoint` (of SARSA) or ``SARSA.save``
     :param env: an environment for the model; required for a plain ``SARSA.save`` zip
         (whose spaces are stored only as pickles)
     :param policy_kwargs: the policy's arguments, for a plain zip whose ``data`` stores
@@ -557,8 +559,13 @@ class ResumableCheckpointCallback(CallbackList):
     SARSA updates at every step, so it is checkpointed at the ``save_freq``-th step itself. DQN
     is not: inside a step its transition is not stored yet and its
     gradient steps follow the rollout. It is checkpointed at the first rollout start at or after
-    each multiple of ``save_freq`` calls (DQN's ``train_freq`` steps later at most), and at the end
-    of ``learn`` only if no callback stopped it mid-rollout.
+    each multiple of ``save_freq`` calls (one rollout of ``train_freq`` later at most), and at the
+    end of ``learn`` only if the last rollout was completed (a callback that stops training ends
+    it mid-rollout). A DQN checkpoint with non-finite weights is skipped with a warning (the last
+    one is kept and training goes on, as it would without checkpoints); SARSA's raises
+    :class:`~sb3_kwta.DivergenceError`. On a resume the wrapped callbacks see
+    ``on_training_start`` again, and with DQN the ``on_rollout_start`` of the rollout the
+    checkpoint was taken in.
 
     :param save_freq: calls of ``on_step`` (vectorised steps) between checkpoints
     :param path: the checkpoint file (``.zip``)
@@ -584,7 +591,7 @@ class ResumableCheckpointCallback(CallbackList):
         self.save_on_training_end = save_on_training_end
         self.n_saves = 0
         self.saved_at_call = 0  # n_calls at the last save
-        self._stopped = False  # a wrapped callback stopped this learn() (DQN: mid-rollout)
+        self._in_rollout = False  # between on_rollout_start and on_rollout_end (DQN's clean points)
         #: wall-clock seconds of training up to the last save, summed over resumed sessions
         #: (None: resumed from a checkpoint written before it was kept)
         self.wall_time_s: float | None = 0.0
@@ -619,22 +626,24 @@ class ResumableCheckpointCallback(CallbackList):
         self.n_saves += 1
         self.saved_at_call = self.n_calls
         self._count_wall_time()
-        path = save_checkpoint(self.model, self.path, callbacks=self, pending_episodes=pending_episodes)
+        try:
+            path = save_checkpoint(self.model, self.path, callbacks=self, pending_episodes=pending_episodes)
+        except DivergenceError as exc:
+            if isinstance(self.model, SARSA):
+                raise
+            warnings.warn(f"no checkpoint at timestep {self.model.num_timesteps}: {exc}", stacklevel=2)
+            return self.path
         if self.verbose >= 1:
             print(f"Saved checkpoint at timestep {self.model.num_timesteps} to {path}")
         return path
 
     def _init_callback(self) -> None:
         super()._init_callback()
-        self._stopped = False
-
-    def _on_training_start(self) -> None:
-        super()._on_training_start()
-        self._wall_mark = time.perf_counter()
+        self._in_rollout = False
+        self._wall_mark = time.perf_counter()  # learn()'s set-up (and SARSA's kernel) counts, as in train_run
 
     def _on_step(self) -> bool:
         continue_training = super()._on_step()
-        self._stopped = self._stopped or not continue_training
         if isinstance(self.model, SARSA) and self.n_calls % self.save_freq == 0:
             # SARSA skips counting this step's episodes when training stops here.
             pending = int(np.sum(self.locals.get("dones", 0))) if continue_training else 0
@@ -646,10 +655,15 @@ class ResumableCheckpointCallback(CallbackList):
         # DQN between rollouts: the last one stored and trained on
         if not isinstance(self.model, SARSA) and self.n_calls // self.save_freq > self.saved_at_call // self.save_freq:
             self.save()
+        self._in_rollout = True
+
+    def _on_rollout_end(self) -> None:
+        super()._on_rollout_end()
+        self._in_rollout = False
 
     def _on_training_end(self) -> None:
         super()._on_training_end()
         if not self.save_on_training_end or self.saved_at_call == self.n_calls:
             return
-        if isinstance(self.model, SARSA) or not self._stopped:  # DQN stopped mid-rollout: keep the last one
+        if isinstance(self.model, SARSA) or not self._in_rollout:  # DQN stopped mid-rollout: keep the last one
             self.save()

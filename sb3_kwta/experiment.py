@@ -587,7 +587,7 @@ def train_run(
     vectorised steps (DQN: at the first rollout start after them, with its replay buffer);
     with ``resume`` a run folder holding one continues from it exactly as the uninterrupted
     run would have (:mod:`sb3_kwta.checkpoint`).
-    With ``stop_at_episodes`` (and a checkpoint) training pauses once that many episodes are
+    With ``stop_at_episodes`` (SARSA with a checkpoint) training pauses once that many episodes are
     done: the checkpoint, ``episodes.csv`` and ``test.csv`` so far are written, the summary's
     status is ``"partial"``, and a later call with ``resume=True`` continues (a staged study).
     A config with a ``"test"`` entry (``{"starts": [...], "grid_size": n}``) tests from those fixed
@@ -599,6 +599,9 @@ def train_run(
     """
     if tensorboard and not tensorboard_available():
         raise ImportError("tensorboard=True needs the tensorboard package: pip install 'sb3-kwta[tensorboard]'")
+    if stop_at_episodes is not None and config["algo"] != "sarsa":
+        # DQN can only stop cleanly between rollouts, and its budget is in steps
+        raise ValueError(f"stop_at_episodes pauses SARSA runs only, got algo={config['algo']!r}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     checkpoint_path = out / "checkpoint.zip"

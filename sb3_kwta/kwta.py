@@ -26,18 +26,21 @@ def kwta_bias(eta: th.Tensor, k: int, q: float = 0.25) -> th.Tensor:
 
     Only the k-th and (k+1)-th largest values are needed: on the CPU the compiled
     selection :func:`top_k_pair` finds them row by row, 2.7 times faster than ``torch.topk``
-    on DQN's batches of 128 x 2604 (``benchmarks/results/kwta_selection.json``); other
-    devices use ``torch.topk``. Both are exact. The bias is returned detached: the paper
-    holds it constant in the backward pass.
+    with one torch thread on DQN's batches of 128 x 2604
+    (``benchmarks/results/kwta_selection.json``); other devices and dtypes use
+    ``torch.topk``. Both select the same values (NaN ranks above every number in both). The bias is returned detached: the paper holds it constant in the
+    backward pass, so it is not traced by ``torch.jit.trace``.
 
     :param eta: net input, shape ``(..., n_hidden)``
     :param k: number of winners, ``1 <= k < n_hidden``
     :param q: where ``b`` lies between the k-th and the (k+1)-th value, ``0 < q < 1``
     :return: bias of shape ``(..., 1)``
     """
+    if not 1 <= k < eta.shape[-1]:
+        raise ValueError(f"k must satisfy 1 <= k < n_hidden={eta.shape[-1]}, got {k!r}")
     eta = eta.detach()
     if eta.device.type == "cpu" and eta.dtype in (th.float32, th.float64):
-        rows = eta.reshape(-1, eta.shape[-1]).contiguous().numpy()
+        rows = eta.reshape(-1, eta.shape[-1]).resolve_neg().contiguous().numpy()
         pairs = np.empty((rows.shape[0], 2), dtype=rows.dtype)
         top_k_pairs_into(rows, k, pairs)
         pair = th.from_numpy(pairs).reshape(*eta.shape[:-1], 2)
@@ -174,9 +177,19 @@ def top_k_pair(eta: np.ndarray, k: int) -> tuple[np.float32, np.float32]:
 
 @njit(cache=True)
 def top_k_pairs_into(rows: np.ndarray, k: int, out: np.ndarray) -> None:
-    """:func:`top_k_pair` of every row: ``out[i] = (eta'_k, eta'_{k+1})`` of ``rows[i]``."""
+    """:func:`top_k_pair` of every row: ``out[i] = (eta'_k, eta'_{k+1})`` of ``rows[i]``, with
+    NaN ranked above every number, as ``torch.topk`` ranks it."""
     for i in range(rows.shape[0]):
-        out[i, 1], out[i, 0] = top_k_pair(rows[i], k)
+        row = rows[i]
+        n_nan = np.isnan(row).sum()
+        if n_nan == 0:
+            out[i, 1], out[i, 0] = top_k_pair(row, k)
+        elif n_nan > k:
+            out[i, 0] = out[i, 1] = np.nan
+        elif n_nan == k:
+            out[i, 0], out[i, 1] = np.nan, row[~np.isnan(row)].max()
+        else:
+            out[i, 1], out[i, 0] = top_k_pair(row[~np.isnan(row)], k - n_nan)
 
 
 @njit(cache=True)
@@ -235,6 +248,8 @@ class KWTA(nn.Module):
         if not 0.0 < q < 1.0:
             raise ValueError(f"q must lie in the open interval (0, 1), got {q!r}")
         self.k, self.q, self.shunt, self.zero_losers = k, q, float(shunt), bool(zero_losers)
+        # compile (or load from numba's cache) the CPU selection now, not inside a training clock
+        top_k_pairs_into(np.zeros((1, k + 1), dtype=np.float32), k, np.empty((1, 2), dtype=np.float32))
 
     def forward(self, eta: th.Tensor) -> th.Tensor:
         if eta.shape[-1] <= self.k:

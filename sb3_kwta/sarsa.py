@@ -282,16 +282,19 @@ class SARSA(BaseAlgorithm):
         self.policy.set_training_mode(True)
         # numba's compile (or cache load) of the kernel comes before the callbacks start, so that
         # no callback's clock (the frozen tests' training CPU seconds) counts it
-        compiled = self._compiled_run(net, callback)
-        ready = compiled is not None and self.num_timesteps < total_timesteps  # learn(0) compiles nothing
-        self.engine_kernel = compiled.prepare(self) if ready else None
+        steps_left = self.num_timesteps < total_timesteps  # learn(0) compiles nothing
+        early = self._compiled_run(net, callback, refuse_quietly=True) if steps_left else None
+        self.engine_kernel = early.prepare(self) if early is not None else None
         callback.on_training_start(locals(), globals())  # the paper's epsilon callbacks set epsilon here
         if need_first_actions:
             self._last_actions = self._epsilon_greedy(self._q_values(self._last_obs, net))
             self._carried = None
-        if compiled is not None:  # a callback may have set a schedule the kernel cannot evaluate
-            compiled = self._compiled_run(net, callback)
-            self.engine_kernel = None if compiled is None else self.engine_kernel
+        # the choice itself: the callbacks may have set the schedules (either way round)
+        compiled = self._compiled_run(net, callback, built=early)
+        if compiled is None:
+            self.engine_kernel = None
+        elif self.engine_kernel is None and steps_left:
+            self.engine_kernel = compiled.prepare(self)
         self.engine_used = "python" if compiled is None else "compiled"
         if self.verbose >= 1:
             print(f"SARSA: {self.engine_used} engine{_kernel_note(self.engine_kernel)}")
@@ -429,20 +432,22 @@ class SARSA(BaseAlgorithm):
                     self.dump_logs()
         return True
 
-    def _compiled_run(self, net: ClosedFormNet | None, callback: BaseCallback) -> CompiledRun | None:
+    def _compiled_run(self, net: ClosedFormNet | None, callback: BaseCallback, built: CompiledRun | None = None,
+                      refuse_quietly: bool = False) -> CompiledRun | None:
         """The compiled engine for this ``learn()``, or ``None`` for the Python loop.
 
         ``engine="auto"`` takes it when it can run: one of the paper's tasks stepped by its
         array VecEnv, the closed-form update, schedules it can evaluate (constant or linear)
         and only episode-level callbacks. ``engine="compiled"`` raises ``ValueError`` saying
-        which of these fails.
+        which of these fails (unless ``refuse_quietly``). ``built``: an engine made earlier in
+        this ``learn()``, returned if the engine can still run.
         """
         if self.engine == "python":
             return None
         reason = compiled_engine_refusal(self, net, callback)
         if reason is None:
-            return CompiledRun(self, net)
-        if self.engine == "compiled":
+            return built if built is not None else CompiledRun(self, net)
+        if self.engine == "compiled" and not refuse_quietly:
             raise ValueError(f"engine='compiled' cannot run here: {reason} (use engine='auto' or 'python')")
         return None
 

@@ -345,3 +345,27 @@ def test_only_sarsa_and_dqn_can_be_checkpointed(tmp_path):
     with pytest.raises(ValueError, match="SARSA and DQN, got PPO"):
         checkpoint.save_checkpoint(model, tmp_path / "ppo.zip")
     assert not (tmp_path / "ppo.zip").exists()
+
+
+def test_a_dqn_checkpoint_with_non_finite_weights_is_skipped_and_training_goes_on(tmp_path):
+    from stable_baselines3 import DQN
+
+    path = tmp_path / "dqn.zip"
+    callback = ResumableCheckpointCallback(50, path)
+    model = DQN("MlpPolicy", "CartPole-v1", learning_starts=10, policy_kwargs=dict(net_arch=[8]), seed=0)
+    model.learn(60, callback=callback)
+    before = file_hash(path)
+    with th.no_grad():
+        model.q_net.q_net[0].weight[0, 0] = float("nan")
+    with pytest.warns(UserWarning, match="no checkpoint at timestep 60: DQN diverged"):
+        callback.save()
+    assert file_hash(path) == before  # the last good checkpoint is kept
+
+
+def test_a_dqn_run_cannot_be_paused_at_an_episode_count(tmp_path):
+    from sb3_kwta.experiment import resolve_config, train_run
+
+    config = resolve_config("dqn", "puddle_world", "mlp", seed=0, n_timesteps=100)
+    with pytest.raises(ValueError, match="stop_at_episodes pauses SARSA runs only, got algo='dqn'"):
+        train_run(config, tmp_path / "run", checkpoint_every=50, stop_at_episodes=3)
+    assert not (tmp_path / "run").exists()

@@ -353,9 +353,14 @@ def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path
     for seed in range(5):
         write("sarsa-regular", seed, [0, 0, 0, 1, 0, 1, 0])  # 2 of 5: does not
     write("sarsa-regular", 5, [1, 1, 1, 1, 1], status="partial")  # unfinished: left out
+    write("sarsa-linear", 0, [0, 1, 1, 1, 1])
+    write("sarsa-linear", 1, [0, 0, 0], status="diverged")  # finished, and a failure
+    write("dqn-mlp", 0, [1, 1, 1, 1, 1])  # tested every 1e4 steps: not comparable, left out
     table = seeds_that_learn(tmp_path).set_index("agent")
     assert table.loc["sarsa-kwta", "learn"] == 4 and table.loc["sarsa-kwta", "seeds"] == 5
     assert table.loc["sarsa-regular", "learn"] == 0 and table.loc["sarsa-regular", "seeds"] == 5
+    assert table.loc["sarsa-linear", "learn"] == 1 and table.loc["sarsa-linear", "seeds"] == 2
+    assert "dqn-mlp" not in table.index
     assert table.loc["sarsa-kwta", "first successful test (median episode)"] == 300
     assert table.loc["sarsa-regular", "kWTA vs this, Fisher p"] == pytest.approx(0.0476, abs=1e-4)  # 4/5 vs 0/5
 

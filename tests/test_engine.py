@@ -126,6 +126,18 @@ def test_auto_takes_the_compiled_engine_only_where_it_can_run():
     assert model.engine_used == "python"
 
 
+@pytest.mark.parametrize("engine", ["auto", "compiled"])
+def test_a_callback_that_sets_a_constant_learning_rate_at_training_start_gets_the_compiled_engine(engine):
+    """The engine is chosen after on_training_start (the authors' adaptive rates replace the
+    schedule there), though its kernel is made ready before."""
+    from sb3_kwta.callbacks import AuthorsAdaptiveRates
+
+    model = SARSA("KWTAPolicy", make_vec_env("sb3_kwta/PuddleWorld-v0", 1), engine=engine,
+                  learning_rate=lambda p: 0.001 * p)
+    model.learn(100, callback=AuthorsAdaptiveRates())
+    assert model.engine_used == "compiled" and model.engine_kernel is not None
+
+
 @pytest.mark.parametrize(
     ("kwargs", "callbacks", "reason"),
     [

@@ -36,19 +36,27 @@ def test_hand_computed_example():
 @pytest.mark.parametrize("dtype", [th.float32, th.float64])
 @pytest.mark.parametrize("shape", [(7,), (3, 40), (2, 5, 600), (128, 2604)])
 def test_the_bias_on_the_cpu_is_exactly_the_one_from_torch_topk(shape, dtype):
-    """kwta_bias selects with the compiled top_k_pair on the CPU (rows over 512 take its
-    sampled-threshold path); torch.topk is the definition it must match bit for bit."""
+    """kwta_bias selects with the compiled top_k_pair on the CPU (rows of 512 or more take its
+    sampled-threshold path); torch.topk is the definition it must match."""
     gen = th.Generator().manual_seed(sum(shape))
     eta = th.randn(*shape, generator=gen, dtype=dtype)
     eta[..., : shape[-1] // 3] = th.round(eta[..., : shape[-1] // 3], decimals=1)  # ties
     if len(shape) > 1:
         eta[0] = 2.5  # a constant row
-    for values in (eta, eta.transpose(0, -1).contiguous().transpose(0, -1)):  # contiguous or not
-        k = max(1, shape[-1] // 10)
-        top = th.topk(values, k + 1, dim=-1).values
-        want = top[..., k - 1 : k] - 0.3 * (top[..., k - 1 : k] - top[..., k : k + 1])
-        got = kwta_bias(values.requires_grad_(), k, 0.3)
-        assert got.dtype == dtype and not got.requires_grad and th.equal(got, want)
+        eta[-1, ..., :4] = th.tensor([float("inf"), -float("inf"), float("nan"), float("nan")], dtype=dtype)
+    for values in (eta, eta.transpose(0, -1).contiguous().transpose(0, -1), -eta.neg()):  # strided, negative bit
+        for k in {1, 2, max(1, shape[-1] // 10), shape[-1] - 1}:  # with 2 NaNs: fewer, as many, more
+            top = th.topk(values, k + 1, dim=-1).values
+            want = top[..., k - 1 : k] - 0.3 * (top[..., k - 1 : k] - top[..., k : k + 1])
+            got = kwta_bias(values.detach().requires_grad_(), k, 0.3)
+            assert got.dtype == dtype and not got.requires_grad
+            assert th.equal(got.isnan(), want.isnan()) and th.equal(got.nan_to_num(), want.nan_to_num())
+
+
+@pytest.mark.parametrize("k", [0, 7, 8])
+def test_the_bias_needs_k_between_1_and_the_units_minus_1(k):
+    with pytest.raises(ValueError, match=f"1 <= k < n_hidden=7, got {k}"):
+        kwta_bias(th.zeros(2, 7), k)
 
 
 def test_invariant_to_adding_a_constant_to_eta():

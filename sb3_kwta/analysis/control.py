@@ -4,9 +4,9 @@
 (:func:`run_rounds`): every unfinished mountain-car SARSA run is trained to 1000 episodes, then
 all to 3000, then to the cap, so a study stopped at any moment has informative partial
 results for every network and seed; acrobot's runs (whose checkpoints are 2-4 times larger)
-go to their end one after another, seed-major, DQN first. Each SARSA run keeps a resumable checkpoint
-(:mod:`sb3_kwta.checkpoint`) in its folder, written every ``checkpoint_every`` steps and at
-each pause; rerunning the same command resumes every unfinished run from it (on another
+go to their end one after another, seed-major, DQN first. Each run keeps a resumable checkpoint
+(:mod:`sb3_kwta.checkpoint`) in its folder, written every ``checkpoint_every`` steps (SARSA) or
+``dqn_checkpoint_every`` steps (DQN, with its replay buffer) and at each pause; rerunning the same command resumes every unfinished run from it (on another
 machine too, once the folder is copied) and skips every run with a ``result.json``. A
 finished run keeps its final model (float32), ``episodes.csv`` (every training episode),
 ``test.csv`` (a frozen greedy test every 100 episodes) and ``test_starts.csv`` (steps per
@@ -19,8 +19,8 @@ and the greedy policy on a 41 x 41 grid; acrobot from rest.
 
 Agents: SARSA Linear / Regular / kWTA with the paper's settings; the authors' code's settings
 (:data:`AUTHORS_VARIANT`) for Regular and kWTA; SB3's DQN (zoo-derived settings of
-``hyperparams/dqn.yml``) with MlpPolicy and with the kWTA network at the zoo's budgets and at
-5e5 steps.
+``hyperparams/dqn.yml``) with MlpPolicy and with the kWTA network at the zoo's budgets, and at
+5e5 steps (acrobot: MlpPolicy only, see :data:`_ACROBOT`).
 """
 
 from __future__ import annotations
@@ -120,8 +120,9 @@ CONTROL_BUDGET = Budget(
         ("acrobot", ("dqn-mlp",), None),
         ("acrobot", _SARSA_ALL, None),
         # DQN with the paper's kWTA network (2604 / 8400 hidden units, torch autograd) costs
-        # 4.6 times DQN-MLP's CPU per mountain-car run (29 vs 6 minutes here): after the SARSA
-        # runs of both tasks, which test the paper's claims
+        # 0.2 (mountain car) and 0.9 (acrobot) CPU hours per seed at the zoo's budgets
+        # (benchmarks/kwta_selection.py; mountain car's first seeds took 29 minutes, against
+        # DQN-MLP's 6): after the SARSA runs of both tasks, which test the paper's claims
         ("mountain_car", ("dqn-kwta",), None),
         ("acrobot", ("dqn-kwta",), None),
         ("mountain_car", DQN_LONG, None),
@@ -523,18 +524,22 @@ def metrics_at(out: str | Path, task: str, episodes: int, window: int = 500,
 
 def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_successes: int = 3) -> "pd.DataFrame":
     """The acrobot claim ("only kWTA learns") as a count: a seed *learns* when its frozen greedy
-    policy reaches the goal in at least ``min_successes`` of its ``last`` tests (for acrobot: from
-    rest, in the last 500 of 5000 episodes). Per agent, finished seeds only: how many learn, the
-    exact (Clopper-Pearson) 95 % interval of that fraction, the first episode with a successful
-    test (median over the seeds that have one), and Fisher's exact test of kWTA's count against
-    this agent's (two-sided; the authors' variants against the authors' kWTA)."""
+    policy reaches the goal in at least ``min_successes`` of its ``last`` tests (acrobot: from rest,
+    every 100 episodes, so the last 500 episodes of a run that trains to the 5000-episode cap; an
+    authors'-variant run that meets its stopping rule earlier, its last 500). SARSA agents only
+    (DQN's tests come every 1e4 steps: its last 5 are half of its run). Per agent, finished seeds
+    (diverged ones count as not learning): how many learn, the exact (Clopper-Pearson) 95 %
+    interval of that fraction, the first episode with a successful test (median over the seeds
+    that have one), and Fisher's exact test of kWTA's count against this agent's (two-sided; the
+    authors' variants against the authors' kWTA). The paper's claim is kWTA against Regular; the
+    other p-values are not corrected for the several comparisons."""
     import pandas as pd
     from scipy import stats
 
     tests = collect_tests(out)
     if tests.empty:
         return pd.DataFrame()
-    tests = tests[(tests["task"] == task) & (tests["status"] == "ok")]
+    tests = tests[(tests["task"] == task) & tests["status"].isin(["ok", "diverged"]) & ~tests["agent"].str.startswith("dqn")]
     counts: dict[str, tuple[int, int]] = {}
     rows = []
     for agent in [a for a in _ALL if a in set(tests["agent"])]:
