@@ -339,9 +339,11 @@ def test_metrics_at_a_budget_average_each_seeds_last_tests_and_leave_out_seeds_n
 def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path):
     from sb3_kwta.analysis.control import seeds_that_learn
 
-    def write(agent, seed, successes, status="ok"):
+    def write(agent, seed, successes, status="ok", training=0.5):
         folder = tmp_path / "runs" / "acrobot" / agent / f"seed{seed}"
         folder.mkdir(parents=True)
+        reached = np.r_[np.zeros(300), np.arange(100) < 100 * training]  # the last 100: `training` at the goal
+        pd.DataFrame({"episode": np.arange(400), "success": reached}).to_csv(folder / "episodes.csv", index=False)
         episodes = 100 * np.arange(1, len(successes) + 1)
         pd.DataFrame({"episodes": episodes, "timesteps": episodes * 1000, "test_steps": 500.0,
                       "test_success_rate": np.array(successes, dtype=float)}).to_csv(folder / "test.csv", index=False)
@@ -351,7 +353,7 @@ def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path
         write("sarsa-kwta", seed, [0, 0, 1, 1, 1, 0, 1])  # 3 of its last 5 succeed: learns
     write("sarsa-kwta", 4, [1, 1, 1, 0, 0, 0, 0])  # succeeded early, then forgot: does not
     for seed in range(5):
-        write("sarsa-regular", seed, [0, 0, 0, 1, 0, 1, 0])  # 2 of 5: does not
+        write("sarsa-regular", seed, [0, 0, 0, 1, 0, 1, 0], training=0.95 if seed < 2 else 0.3)  # 2 of 5: does not
     write("sarsa-regular", 5, [1, 1, 1, 1, 1], status="partial")  # unfinished: left out
     write("sarsa-linear", 0, [0, 1, 1, 1, 1])
     write("sarsa-linear", 1, [0, 0, 0], status="diverged")  # finished, and a failure
@@ -361,6 +363,9 @@ def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path
     assert table.loc["sarsa-regular", "learn"] == 0 and table.loc["sarsa-regular", "seeds"] == 5
     assert table.loc["sarsa-linear", "learn"] == 1 and table.loc["sarsa-linear", "seeds"] == 2
     assert "dqn-mlp" not in table.index
+    # in training, two Regular seeds reach the goal in >= 90 % of their last 100 episodes
+    assert table.loc["sarsa-regular", "learn in training (>= 90%)"] == 2
+    assert table.loc["sarsa-regular", "training: last 100 episodes at the goal (per seed)"] == "0.95 0.95 0.30 0.30 0.30"
     assert table.loc["sarsa-kwta", "first successful test (median episode)"] == 300
     assert table.loc["sarsa-regular", "kWTA vs this, Fisher p"] == pytest.approx(0.0476, abs=1e-4)  # 4/5 vs 0/5
 

@@ -522,7 +522,18 @@ def metrics_at(out: str | Path, task: str, episodes: int, window: int = 500,
     return pd.DataFrame(rows)
 
 
-def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_successes: int = 3) -> "pd.DataFrame":
+def _training_success(folder: Path, window: int) -> float:
+    """The share of a run's last ``window`` training episodes that reached the goal (NaN without a log)."""
+    import pandas as pd
+
+    path = folder / "episodes.csv"
+    if not path.exists():
+        return float("nan")
+    return float(pd.read_csv(path, usecols=["success"]).tail(window)["success"].mean())
+
+
+def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_successes: int = 3,
+                     train_window: int = 100, train_share: float = 0.9) -> "pd.DataFrame":
     """The acrobot claim ("only kWTA learns") as a count: a seed *learns* when its frozen greedy
     policy reaches the goal in at least ``min_successes`` of its ``last`` tests (acrobot: from rest,
     every 100 episodes, so the last 500 episodes of a run that trains to the 5000-episode cap; an
@@ -532,7 +543,10 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
     interval of that fraction, the first episode with a successful test (median over the seeds
     that have one), and Fisher's exact test of kWTA's count against this agent's (two-sided; the
     authors' variants against the authors' kWTA). The paper's claim is kWTA against Regular; the
-    other p-values are not corrected for the several comparisons."""
+    other p-values are not corrected for the several comparisons. Beside it, the training
+    stream's view (epsilon-greedy, from the task's starts): per seed the share of its last
+    ``train_window`` training episodes that reach the goal, and how many seeds reach it in at
+    least ``train_share`` of them."""
     import pandas as pd
     from scipy import stats
 
@@ -550,9 +564,14 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
         counts[agent] = (learned, n)
         ci = stats.binomtest(learned, n).proportion_ci(method="exact")
         firsts = df[df["test_success_rate"] > 0.5].groupby("seed")["episodes"].min()
+        # the training stream's view: the share of each seed's last episodes that reach the goal
+        training = np.array([_training_success(Path(out) / "runs" / task / agent / f"seed{seed}", train_window)
+                             for seed in sorted(df["seed"].unique())])
         rows.append({"task": task, "agent": agent, "seeds": n, "learn": learned,
                      "fraction [95 % CI]": f"{learned / n:.2g} [{ci.low:.2g}, {ci.high:.2g}]",
-                     "first successful test (median episode)": float(firsts.median()) if len(firsts) else np.nan})
+                     "first successful test (median episode)": float(firsts.median()) if len(firsts) else np.nan,
+                     f"training: last {train_window} episodes at the goal (per seed)": " ".join(f"{v:.2f}" for v in training),
+                     f"learn in training (>= {train_share:.0%})": int((training >= train_share).sum())})
     for row in rows:  # the authors' variants against the authors' kWTA, the others against the paper's
         kwta = "sarsa-kwta-authors" if row["agent"].endswith("-authors") else "sarsa-kwta"
         if kwta in counts and row["agent"] != kwta:
