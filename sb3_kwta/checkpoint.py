@@ -337,8 +337,9 @@ def save_checkpoint(
     a crash during the save leaves the previous checkpoint whole. Weights with NaN or
     infinite values are never written: that raises :class:`~sb3_kwta.DivergenceError`.
 
-    :param model: the SARSA model, or SB3's DQN (its replay buffer is saved too; take the checkpoint between rollouts, as :class:`ResumableCheckpointCallback`
-        does); its env must be an in-process VecEnv such as DummyVecEnv
+    :param model: the SARSA model, or SB3's DQN (its replay buffer is saved too; take the
+        checkpoint between rollouts, as :class:`ResumableCheckpointCallback` does); its env
+        must be an in-process VecEnv such as DummyVecEnv
     :param path: the ``.zip`` file
     :param callbacks: the callbacks whose state to save, in the order :func:`load_checkpoint`
         will be given them (``CallbackList`` s are searched)
@@ -440,10 +441,11 @@ def _restore_globals_env_and_callbacks(model: Any, state: dict[str, Any], callba
 
 
 def _load_dqn_checkpoint(path: Path, state: dict[str, Any], env: VecEnv | None, callbacks: Any,
-                                device: th.device | str) -> DQN:
+                         device: th.device | str) -> DQN:
     """:func:`load_checkpoint` of SB3's DQN."""
     if state["algorithm"] != "DQN":
-        raise ValueError(f"{str(path)!r} is a checkpoint of {state['algorithm']}; load_checkpoint reads SARSA's and DQN's")
+        raise ValueError(
+            f"{str(path)!r} is a checkpoint of {state['algorithm']}; load_checkpoint reads SARSA's and DQN's")
     # force_reset=False keeps the saved _last_obs (SB3's save has it); the env's state is put back below
     model = DQN.load(path, env=env, device=device, force_reset=False)
     model.replay_buffer = state["replay_buffer"]

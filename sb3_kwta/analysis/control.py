@@ -6,8 +6,9 @@ all to 3000, then to the cap, so a study stopped at any moment has informative p
 results for every network and seed; acrobot's runs (whose checkpoints are 2-4 times larger)
 go to their end one after another, seed-major, DQN first. Each run keeps a resumable checkpoint
 (:mod:`sb3_kwta.checkpoint`) in its folder, written every ``checkpoint_every`` steps (SARSA) or
-``dqn_checkpoint_every`` steps (DQN, with its replay buffer) and at each pause; rerunning the same command resumes every unfinished run from it (on another
-machine too, once the folder is copied) and skips every run with a ``result.json``. A
+``dqn_checkpoint_every`` steps (DQN, with its replay buffer) and at each pause; rerunning the
+same command resumes every unfinished run from it (on another machine too, once the folder is
+copied) and skips every run with a ``result.json``. A
 finished run keeps its final model (float32), ``episodes.csv`` (every training episode),
 ``test.csv`` (a frozen greedy test every 100 episodes) and ``test_starts.csv`` (steps per
 test start); its checkpoint is deleted.
@@ -92,8 +93,8 @@ CONTROL_BUDGET = Budget(
     "mountain car: SARSA Linear/Regular/kWTA 5 seeds x 10,000 episodes (or the paper's stopping rule), the authors' "
     "settings for Regular/kWTA 3 seeds, DQN MlpPolicy/kWTA 5 seeds x 1.2e5 steps and 3 seeds x 5e5; acrobot: the "
     "same nets x 5,000 episodes (2.5 % of the paper's cap), DQN MlpPolicy/kWTA 5 x 1e5, MlpPolicy 3 x 5e5; a "
-    "frozen greedy test every 100 episodes; mountain car trained in rounds (all runs to 1000 episodes, then 3000, then the cap), acrobot run by "
-    "run; resumable",
+    "frozen greedy test every 100 episodes; mountain car trained in rounds (all runs to 1000 episodes, then 3000, "
+    "then the cap), acrobot run by run; resumable",
     {
         "mountain_car": TaskBudget(
             _ALL, seeds=5, n_episodes=10_000, eval_every=100, n_test_episodes=10,
@@ -553,7 +554,8 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
     tests = collect_tests(out)
     if tests.empty:
         return pd.DataFrame()
-    tests = tests[(tests["task"] == task) & tests["status"].isin(["ok", "diverged"]) & ~tests["agent"].str.startswith("dqn")]
+    finished = tests["status"].isin(["ok", "diverged"])
+    tests = tests[(tests["task"] == task) & finished & ~tests["agent"].str.startswith("dqn")]
     counts: dict[str, tuple[int, int]] = {}
     rows = []
     for agent in [a for a in _ALL if a in set(tests["agent"])]:
@@ -570,7 +572,8 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
         rows.append({"task": task, "agent": agent, "seeds": n, "learn": learned,
                      "fraction [95 % CI]": f"{learned / n:.2g} [{ci.low:.2g}, {ci.high:.2g}]",
                      "first successful test (median episode)": float(firsts.median()) if len(firsts) else np.nan,
-                     f"training: last {train_window} episodes at the goal (per seed)": " ".join(f"{v:.2f}" for v in training),
+                     f"training: last {train_window} episodes at the goal (per seed)":
+                         " ".join(f"{v:.2f}" for v in training),
                      f"learn in training (>= {train_share:.0%})": int((training >= train_share).sum())})
     for row in rows:  # the authors' variants against the authors' kWTA, the others against the paper's
         kwta = "sarsa-kwta-authors" if row["agent"].endswith("-authors") else "sarsa-kwta"
