@@ -28,8 +28,9 @@ def kwta_bias(eta: th.Tensor, k: int, q: float = 0.25) -> th.Tensor:
     selection :func:`top_k_pair` finds them row by row, 2.7 times faster than ``torch.topk``
     with one torch thread on DQN's batches of 128 x 2604
     (``benchmarks/results/kwta_selection.json``); other devices and dtypes use
-    ``torch.topk``. Both select the same values (NaN ranks above every number in both). The bias is returned detached: the paper holds it constant in the
-    backward pass, so it is not traced by ``torch.jit.trace``.
+    ``torch.topk``. Both select the same values (NaN ranks above every number in both). The
+    bias is returned detached: the paper holds it constant in the backward pass, so it is
+    not traced by ``torch.jit.trace``.
 
     :param eta: net input, shape ``(..., n_hidden)``
     :param k: number of winners, ``1 <= k < n_hidden``
