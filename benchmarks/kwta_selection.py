@@ -5,7 +5,7 @@ DQN with the paper's kWTA network is the slowest agent of the control study (iss
 29 minutes per 1.2e5-step mountain-car run, and a profile put 38 % of its gradient step in
 ``torch.topk`` (batches of 128 x 2604 net inputs, k + 1 = 261 sorted values, though Algorithm 2
 needs only the k-th and the (k+1)-th). Both selections are exact (``tests/test_kwta.py`` holds
-them bit-identical), so only the time differs. Each pair of timings is measured in the same run,
+them to the same values), so only the time differs. Each pair of timings is measured in the same run,
 alternating, with one torch thread (as the study's workers use); the ratios are what to read.
 
 It also measures what the study's DQN-kWTA costs per env step while it learns, on both tasks,

@@ -25,7 +25,7 @@ def kwta_bias(eta: th.Tensor, k: int, q: float = 0.25) -> th.Tensor:
     """The kWTA bias ``b`` of Algorithm 2, one value per row of ``eta``.
 
     Only the k-th and (k+1)-th largest values are needed: on the CPU the compiled
-    selection :func:`top_k_pair` finds them row by row, 2.7 times faster than ``torch.topk``
+    selection :func:`top_k_pair` finds them row by row, 2.4 times faster than ``torch.topk``
     with one torch thread on DQN's batches of 128 x 2604
     (``benchmarks/results/kwta_selection.json``); other devices and dtypes use
     ``torch.topk``. Both select the same values (NaN ranks above every number in both). The
@@ -182,7 +182,9 @@ def top_k_pairs_into(rows: np.ndarray, k: int, out: np.ndarray) -> None:
     NaN ranked above every number, as ``torch.topk`` ranks it."""
     for i in range(rows.shape[0]):
         row = rows[i]
-        n_nan = np.isnan(row).sum()
+        n_nan = 0
+        for x in row:  # no temporary array: this runs on every row of every batch
+            n_nan += np.isnan(x)
         if n_nan == 0:
             out[i, 1], out[i, 0] = top_k_pair(row, k)
         elif n_nan > k:

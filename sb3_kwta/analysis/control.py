@@ -82,8 +82,8 @@ MOUNTAIN_CAR_TEST = {"starts": mountain_car_test_starts().tolist(), "grid_size":
 ACROBOT_TEST = {"starts": [[0.0, 0.0, 0.0, 0.0]], "grid_size": 0, "every_steps": 10_000}
 
 _ALL = (*SARSA_AGENTS, *AUTHORS_AGENTS, *DQN_ZOO, *DQN_LONG)
-#: Acrobot leaves out DQN-kWTA at 5e5 steps: 33 CPU ms per env step while it learns (8400 hidden
-#: units, a gradient step of batch 128 per env step), 4.6 CPU hours per seed, 14 for 3 seeds
+#: Acrobot leaves out DQN-kWTA at 5e5 steps: 35 CPU ms per env step while it learns (8400 hidden
+#: units, a gradient step of batch 128 per env step), 4.8 CPU hours per seed, 14 for 3 seeds
 #: (benchmarks/kwta_selection.py); its 5 seeds at the zoo's 1e5 steps stay.
 _ACROBOT = tuple(a for a in _ALL if a != "dqn-kwta-5e5")
 _SARSA_ALL = (*SARSA_AGENTS, *AUTHORS_AGENTS)
