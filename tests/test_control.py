@@ -337,7 +337,7 @@ def test_metrics_at_a_budget_average_each_seeds_last_tests_and_leave_out_seeds_n
 
 
 def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path):
-    from sb3_kwta.analysis.control import seeds_that_learn
+    from sb3_kwta.analysis.control import _finished_sarsa_tests, learners_figure, learning_by_rule, seeds_that_learn
 
     def write(agent, seed, successes, status="ok", training=0.5):
         folder = tmp_path / "runs" / "acrobot" / agent / f"seed{seed}"
@@ -368,6 +368,13 @@ def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path
     assert table.loc["sarsa-regular", "training: last 100 episodes at the goal (per seed)"] == "0.95 0.95 0.30 0.30 0.30"
     assert table.loc["sarsa-kwta", "first successful test (median episode)"] == 300
     assert table.loc["sarsa-regular", "kWTA vs this, Fisher p"] == pytest.approx(0.0476, abs=1e-4)  # 4/5 vs 0/5
+    # the same rule after every test: the seed that forgot learns from its 3rd test to its 5th
+    over_training = learning_by_rule(_finished_sarsa_tests(tmp_path, "acrobot"))
+    forgot = over_training[(over_training["agent"] == "sarsa-kwta") & (over_training["seed"] == 4)]
+    assert forgot["learns"].tolist() == [False, False, True, True, True, False, False]
+    assert "sarsa-regular" in set(over_training["agent"]) and 5 not in set(
+        over_training.loc[over_training["agent"] == "sarsa-regular", "seed"])  # unfinished: left out
+    assert learners_figure(tmp_path).exists()
 
 
 def test_the_control_studys_report_reads_its_own_test_logs(tmp_path, capsys):

@@ -323,9 +323,10 @@ def progress_figures(out: str | Path) -> list[Path]:
 
 
 def episode_curves(out: str | Path, task: str, agent: str, bin_size: int = 100) -> "pd.DataFrame":
-    """Training curves of every seed of one agent: mean |delta| and steps per ``bin_size``
-    training episodes (columns ``seed``, ``episodes`` = the bin's last episode, ``td_error``,
-    ``steps``), partial runs included (``episodes.csv`` is written at each pause)."""
+    """Training curves of every seed of one agent: mean |delta|, steps and the share of episodes
+    that reach the goal per ``bin_size`` training episodes (columns ``seed``, ``episodes`` = the
+    bin's last episode, ``td_error``, ``steps``, ``success``), partial runs included
+    (``episodes.csv`` is written at each pause)."""
     import pandas as pd
 
     rows = []
@@ -337,7 +338,8 @@ def episode_curves(out: str | Path, task: str, agent: str, bin_size: int = 100) 
         full = len(df) // bin_size * bin_size  # only complete bins
         if full == 0:
             continue
-        binned = df.iloc[:full].groupby(np.arange(full) // bin_size)[["td_error", "steps"]].mean()
+        columns = [c for c in ("td_error", "steps", "success") if c in df]
+        binned = df.iloc[:full][columns].astype(float).groupby(np.arange(full) // bin_size).mean()
         binned["episodes"] = (binned.index + 1) * bin_size
         binned["seed"] = int(folder.name[4:])
         rows.append(binned)
@@ -533,6 +535,33 @@ def _training_success(folder: Path, window: int) -> float:
     return float(pd.read_csv(path, usecols=["success"]).tail(window)["success"].mean())
 
 
+def _finished_sarsa_tests(out: str | Path, task: str) -> "pd.DataFrame":
+    """The tests of a task's finished SARSA runs (diverged ones included: a legitimate outcome)."""
+    tests = collect_tests(out)
+    if tests.empty:
+        return tests
+    finished = tests["status"].isin(["ok", "diverged"])
+    return tests[(tests["task"] == task) & finished & ~tests["agent"].str.startswith("dqn")]
+
+
+def learning_by_rule(tests: "pd.DataFrame", last: int = 5, min_successes: int = 3) -> "pd.DataFrame":
+    """The acrobot rule applied after every test: at each of a seed's tests, whether at least
+    ``min_successes`` of its ``last`` tests so far (this one included) reached the goal. A seed
+    with fewer than ``last`` tests so far is judged on those it has. Columns ``agent``, ``seed``,
+    ``episodes``, ``timesteps``, ``learns``; at a run's last test ``learns`` is the verdict
+    ``seeds_that_learn`` counts."""
+    import pandas as pd
+
+    parts = []
+    for (agent, seed), g in tests.sort_values("timesteps").groupby(["agent", "seed"], sort=False):
+        passed = (g["test_success_rate"] > 0.5).astype(int).rolling(last, min_periods=1).sum()
+        parts.append(pd.DataFrame({"agent": agent, "seed": seed, "episodes": g["episodes"].to_numpy(),
+                                   "timesteps": g["timesteps"].to_numpy(),
+                                   "learns": (passed >= min_successes).to_numpy()}))
+    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(
+        columns=["agent", "seed", "episodes", "timesteps", "learns"])
+
+
 def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_successes: int = 3,
                      train_window: int = 100, train_share: float = 0.9) -> "pd.DataFrame":
     """The acrobot claim ("only kWTA learns") as a count: a seed *learns* when its frozen greedy
@@ -551,17 +580,15 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
     import pandas as pd
     from scipy import stats
 
-    tests = collect_tests(out)
+    tests = _finished_sarsa_tests(out, task)
     if tests.empty:
         return pd.DataFrame()
-    finished = tests["status"].isin(["ok", "diverged"])
-    tests = tests[(tests["task"] == task) & finished & ~tests["agent"].str.startswith("dqn")]
+    verdicts = learning_by_rule(tests, last, min_successes).groupby(["agent", "seed"]).tail(1)
     counts: dict[str, tuple[int, int]] = {}
     rows = []
     for agent in [a for a in _ALL if a in set(tests["agent"])]:
-        df = tests[tests["agent"] == agent].sort_values("timesteps")
-        final = df.groupby("seed").tail(last).groupby("seed")["test_success_rate"]
-        learned = int(((final.apply(lambda r: (r > 0.5).sum()) >= min_successes)).sum())
+        df = tests[tests["agent"] == agent]
+        learned = int(verdicts.loc[verdicts["agent"] == agent, "learns"].sum())
         n = int(df["seed"].nunique())
         counts[agent] = (learned, n)
         ci = stats.binomtest(learned, n).proportion_ci(method="exact")
@@ -583,6 +610,41 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
     return pd.DataFrame(rows)
 
 
+def learners_figure(out: str | Path, task: str = "acrobot", last: int = 5, min_successes: int = 3) -> Path | None:
+    """The acrobot claim over training, finished SARSA runs only: left, the share of each agent's
+    seeds that learn by the rule of ``seeds_that_learn`` applied after every test (a run that
+    stopped early keeps its last verdict); right, the share of training episodes that reach the
+    goal, per 100 episodes (mean and 95 % bootstrap band over seeds)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sb3_kwta.analysis.figures import save_figure
+
+    tests = _finished_sarsa_tests(out, task)
+    if tests.empty:
+        return None
+    verdicts = learning_by_rule(tests, last, min_successes)
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
+    for agent in [a for a in _ALL if a in set(verdicts["agent"])]:
+        wide = (verdicts[verdicts["agent"] == agent].pivot_table(index="episodes", columns="seed", values="learns")
+                .sort_index().ffill())
+        left.step(wide.index, wide.mean(axis=1), where="post", color=agent_color(agent),
+                  label=f"{agent} (n={wide.shape[1]})")
+        training = episode_curves(out, task, agent)
+        training = training[training["seed"].isin(wide.columns)] if not training.empty else training
+        if "success" in training:
+            _band(right, training, "episodes", "success", agent, color=agent_color(agent))
+    left.set(xlabel="training episodes", ylabel="share of seeds that learn", ylim=(-0.03, 1.03),
+             title=f"greedy test: >= {min_successes} of the last {last} tests reach the goal")
+    right.set(xlabel="training episodes", ylabel="share of episodes at the goal", ylim=(-0.03, 1.03),
+              title="training (epsilon-greedy), per 100 episodes")
+    left.legend(fontsize=7)
+    fig.suptitle(f"{task.replace('_', ' ')}: which seeds learn (finished SARSA runs)")
+    return save_figure(fig, Path(out) / "figures" / f"{task}_learners.png")
+
+
 def report(out: str | Path) -> str:
     """Write a control study folder's progress figures, the paper's figures, ``progress.csv`` and
     ``metrics_<task>_e<N>.csv``; returns their tables (markdown) and the figures' paths as text."""
@@ -602,6 +664,7 @@ def report(out: str | Path) -> str:
     learners = seeds_that_learn(out)
     if not learners.empty:
         learners.to_csv(out / "learners_acrobot.csv", index=False)
+        paths.append(learners_figure(out))
         parts.append(f"acrobot: seeds whose greedy policy succeeds in >= 3 of their last 5 tests:\n\n"
                      f"{markdown_table(learners)}")
     parts.append("\n".join(str(p) for p in paths))
