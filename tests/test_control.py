@@ -358,7 +358,7 @@ def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path
     write("sarsa-linear", 0, [0, 1, 1, 1, 1])
     write("sarsa-linear", 1, [0, 0, 0], status="diverged")  # finished, and a failure
     write("dqn-mlp", 0, [1, 1, 1, 1, 1])  # tested every 1e4 steps: not comparable, left out
-    table = seeds_that_learn(tmp_path).set_index("agent")
+    table = seeds_that_learn(tmp_path, early=(300, 400)).set_index("agent")
     assert table.loc["sarsa-kwta", "learn"] == 4 and table.loc["sarsa-kwta", "seeds"] == 5
     assert table.loc["sarsa-regular", "learn"] == 0 and table.loc["sarsa-regular", "seeds"] == 5
     assert table.loc["sarsa-linear", "learn"] == 1 and table.loc["sarsa-linear", "seeds"] == 2
@@ -366,6 +366,9 @@ def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path
     # in training, two Regular seeds reach the goal in >= 90 % of their last 100 episodes
     assert table.loc["sarsa-regular", "learn in training (>= 90%)"] == 2
     assert table.loc["sarsa-regular", "training: last 100 episodes at the goal (per seed)"] == "0.95 0.95 0.30 0.30 0.30"
+    assert table.loc["sarsa-regular", "training: episodes 301-400 at the goal (per seed)"] == "0.95 0.95 0.30 0.30 0.30"
+    earlier = seeds_that_learn(tmp_path, early=(100, 300)).set_index("agent")
+    assert earlier.loc["sarsa-regular", "training: episodes 101-300 at the goal (per seed)"] == "0.00 0.00 0.00 0.00 0.00"
     assert table.loc["sarsa-kwta", "first successful test (median episode)"] == 300
     assert table.loc["sarsa-regular", "kWTA vs this, Fisher p"] == pytest.approx(0.0476, abs=1e-4)  # 4/5 vs 0/5
     # the same rule after every test: the seed that forgot learns from its 3rd test to its 5th

@@ -525,14 +525,17 @@ def metrics_at(out: str | Path, task: str, episodes: int, window: int = 500,
     return pd.DataFrame(rows)
 
 
-def _training_success(folder: Path, window: int) -> float:
-    """The share of a run's last ``window`` training episodes that reached the goal (NaN without a log)."""
+def _training_success(folder: Path, window: int | tuple[int, int]) -> float:
+    """The share of a run's training episodes that reached the goal: its last ``window`` episodes,
+    or episodes ``window[0] + 1`` to ``window[1]`` (NaN without a log or without those episodes)."""
     import pandas as pd
 
     path = folder / "episodes.csv"
     if not path.exists():
         return float("nan")
-    return float(pd.read_csv(path, usecols=["success"]).tail(window)["success"].mean())
+    success = pd.read_csv(path, usecols=["success"])["success"]
+    chosen = success.iloc[window[0]:window[1]] if isinstance(window, tuple) else success.tail(window)
+    return float(chosen.mean()) if len(chosen) else float("nan")
 
 
 def _finished_sarsa_tests(out: str | Path, task: str) -> "pd.DataFrame":
@@ -563,7 +566,8 @@ def learning_by_rule(tests: "pd.DataFrame", last: int = 5, min_successes: int = 
 
 
 def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_successes: int = 3,
-                     train_window: int = 100, train_share: float = 0.9) -> "pd.DataFrame":
+                     train_window: int = 100, train_share: float = 0.9,
+                     early: tuple[int, int] = (500, 1500)) -> "pd.DataFrame":
     """The acrobot claim ("only kWTA learns") as a count: a seed *learns* when its frozen greedy
     policy reaches the goal in at least ``min_successes`` of its ``last`` tests (acrobot: from rest,
     every 100 episodes, so the last 500 episodes of a run that trains to the 5000-episode cap; an
@@ -576,7 +580,8 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
     other p-values are not corrected for the several comparisons. Beside it, the training
     stream's view (epsilon-greedy, from the task's starts): per seed the share of its last
     ``train_window`` training episodes that reach the goal, and how many seeds reach it in at
-    least ``train_share`` of them."""
+    least ``train_share`` of them, and the same share in its episodes ``early[0] + 1`` to
+    ``early[1]`` (a network can learn in training and then lose it)."""
     import pandas as pd
     from scipy import stats
 
@@ -594,11 +599,14 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
         ci = stats.binomtest(learned, n).proportion_ci(method="exact")
         firsts = df[df["test_success_rate"] > 0.5].groupby("seed")["episodes"].min()
         # the training stream's view: the share of each seed's last episodes that reach the goal
-        training = np.array([_training_success(Path(out) / "runs" / task / agent / f"seed{seed}", train_window)
-                             for seed in sorted(df["seed"].unique())])
+        folders = [Path(out) / "runs" / task / agent / f"seed{seed}" for seed in sorted(df["seed"].unique())]
+        training = np.array([_training_success(folder, train_window) for folder in folders])
+        earlier = np.array([_training_success(folder, early) for folder in folders])
         rows.append({"task": task, "agent": agent, "seeds": n, "learn": learned,
                      "fraction [95 % CI]": f"{learned / n:.2g} [{ci.low:.2g}, {ci.high:.2g}]",
                      "first successful test (median episode)": float(firsts.median()) if len(firsts) else np.nan,
+                     f"training: episodes {early[0] + 1}-{early[1]} at the goal (per seed)":
+                         " ".join(f"{v:.2f}" for v in earlier),
                      f"training: last {train_window} episodes at the goal (per seed)":
                          " ".join(f"{v:.2f}" for v in training),
                      f"learn in training (>= {train_share:.0%})": int((training >= train_share).sum())})
