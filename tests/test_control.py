@@ -337,6 +337,8 @@ def test_metrics_at_a_budget_average_each_seeds_last_tests_and_leave_out_seeds_n
 
 
 def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path):
+    from scipy import stats
+
     from sb3_kwta.analysis.control import _finished_sarsa_tests, learners_figure, learning_by_rule, seeds_that_learn
 
     def write(agent, seed, successes, status="ok", training=0.5):
@@ -371,6 +373,9 @@ def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path
     assert earlier.loc["sarsa-regular", "training: episodes 101-300 at the goal (per seed)"] == "0.00 0.00 0.00 0.00 0.00"
     assert table.loc["sarsa-kwta", "first successful test (median episode)"] == 300
     assert table.loc["sarsa-regular", "kWTA vs this, Fisher p"] == pytest.approx(0.0476, abs=1e-4)  # 4/5 vs 0/5
+    # kWTA's training shares (0.5 in every seed) against Regular's (0.95 0.95 0.3 0.3 0.3)
+    assert table.loc["sarsa-regular", "kWTA vs this, last 100 training episodes, Mann-Whitney p"] == pytest.approx(
+        stats.mannwhitneyu([0.5] * 5, [0.95, 0.95, 0.3, 0.3, 0.3]).pvalue)
     # the same rule after every test: the seed that forgot learns from its 3rd test to its 5th
     over_training = learning_by_rule(_finished_sarsa_tests(tmp_path, "acrobot"))
     forgot = over_training[(over_training["agent"] == "sarsa-kwta") & (over_training["seed"] == 4)]

@@ -581,7 +581,9 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
     stream's view (epsilon-greedy, from the task's starts): per seed the share of its last
     ``train_window`` training episodes that reach the goal, and how many seeds reach it in at
     least ``train_share`` of them, and the same share in its episodes ``early[0] + 1`` to
-    ``early[1]`` (a network can learn in training and then lose it)."""
+    ``early[1]`` (a network can learn in training and then lose it); and, exploratory (added after
+    the runs were seen), a Mann-Whitney test of kWTA's last-``train_window`` shares against this
+    agent's."""
     import pandas as pd
     from scipy import stats
 
@@ -590,6 +592,7 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
         return pd.DataFrame()
     verdicts = learning_by_rule(tests, last, min_successes).groupby(["agent", "seed"]).tail(1)
     counts: dict[str, tuple[int, int]] = {}
+    shares: dict[str, np.ndarray] = {}
     rows = []
     for agent in [a for a in _ALL if a in set(tests["agent"])]:
         df = tests[tests["agent"] == agent]
@@ -602,6 +605,7 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
         folders = [Path(out) / "runs" / task / agent / f"seed{seed}" for seed in sorted(df["seed"].unique())]
         training = np.array([_training_success(folder, train_window) for folder in folders])
         earlier = np.array([_training_success(folder, early) for folder in folders])
+        shares[agent] = training
         rows.append({"task": task, "agent": agent, "seeds": n, "learn": learned,
                      "fraction [95 % CI]": f"{learned / n:.2g} [{ci.low:.2g}, {ci.high:.2g}]",
                      "first successful test (median episode)": float(firsts.median()) if len(firsts) else np.nan,
@@ -615,6 +619,11 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
         if kwta in counts and row["agent"] != kwta:
             (k, nk), (o, no) = counts[kwta], counts[row["agent"]]
             row["kWTA vs this, Fisher p"] = float(stats.fisher_exact([[k, nk - k], [o, no - o]]).pvalue)
+            # exploratory (chosen after the runs were seen): the training shares, seed by seed
+            kt, ot = shares[kwta][~np.isnan(shares[kwta])], shares[row["agent"]][~np.isnan(shares[row["agent"]])]
+            if len(kt) and len(ot):
+                row[f"kWTA vs this, last {train_window} training episodes, Mann-Whitney p"] = float(
+                    stats.mannwhitneyu(kt, ot).pvalue)
     return pd.DataFrame(rows)
 
 
