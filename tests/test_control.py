@@ -371,7 +371,7 @@ def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path
     assert table.loc["sarsa-regular", "training: episodes 301-400 at the goal (per seed)"] == "0.95 0.95 0.30 0.30 0.30"
     earlier = seeds_that_learn(tmp_path, early=(100, 300)).set_index("agent")
     assert earlier.loc["sarsa-regular", "training: episodes 101-300 at the goal (per seed)"] == "0.00 0.00 0.00 0.00 0.00"
-    assert table.loc["sarsa-kwta", "first successful test (median episode)"] == 300
+    assert table.loc["sarsa-kwta", "first successful test (median episode, over seeds with one)"] == 300
     assert table.loc["sarsa-regular", "kWTA vs this, Fisher p"] == pytest.approx(0.0476, abs=1e-4)  # 4/5 vs 0/5
     # kWTA's training shares (0.5 in every seed) against Regular's (0.95 0.95 0.3 0.3 0.3)
     assert table.loc["sarsa-regular", "kWTA vs this, last 100 training episodes, Mann-Whitney p"] == pytest.approx(

@@ -608,7 +608,7 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
         shares[agent] = training
         rows.append({"task": task, "agent": agent, "seeds": n, "learn": learned,
                      "fraction [95 % CI]": f"{learned / n:.2g} [{ci.low:.2g}, {ci.high:.2g}]",
-                     "first successful test (median episode)": float(firsts.median()) if len(firsts) else np.nan,
+                     "first successful test (median episode, over seeds with one)": float(firsts.median()) if len(firsts) else np.nan,
                      f"training: episodes {early[0] + 1}-{early[1]} at the goal (per seed)":
                          " ".join(f"{v:.2f}" for v in earlier),
                      f"training: last {train_window} episodes at the goal (per seed)":
