@@ -385,6 +385,34 @@ def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path
     assert learners_figure(tmp_path).exists()
 
 
+def test_dqn_with_the_kwta_network_is_compared_with_dqn_mlp_at_the_end_of_its_budget(tmp_path):
+    from scipy import stats
+
+    from sb3_kwta.analysis.control import dqn_metrics
+
+    def write(agent, seed, rmse, status="ok"):
+        folder = tmp_path / "runs" / "mountain_car" / agent / f"seed{seed}"
+        folder.mkdir(parents=True)
+        steps = 10_000 * np.arange(1, 13)
+        values = np.r_[np.full(7, 50.0), np.full(5, rmse)]  # only the last 5 tests count
+        pd.DataFrame({"episodes": steps // 100, "timesteps": steps, "test_steps": 100.0, "test_success_rate": 1.0,
+                      "value_rmse": values}).to_csv(folder / "test.csv", index=False)
+        (folder / "summary.json").write_text(json.dumps({"status": status, "env_steps": 120_000, "wall_time_s": 1.0}))
+
+    for seed, rmse in enumerate([4.0, 4.2, 3.9]):
+        write("dqn-mlp", seed, rmse)
+    for seed, rmse in enumerate([3.5, 3.6, 3.4]):
+        write("dqn-kwta", seed, rmse)
+    write("dqn-kwta", 3, 0.1, status="partial")  # still running: left out
+    write("sarsa-kwta", 0, 14.0)  # SARSA: not in this table
+    table = dqn_metrics(tmp_path, "mountain_car").set_index("agent")
+    assert list(table.index) == ["dqn-mlp", "dqn-kwta"]
+    assert table.loc["dqn-kwta", "seeds"] == 3 and table.loc["dqn-kwta", "value_rmse"].startswith("3.5 ")
+    expected = (f"{stats.ttest_ind([3.5, 3.6, 3.4], [4.0, 4.2, 3.9], equal_var=False).pvalue:.2g} / "
+                f"{stats.mannwhitneyu([3.5, 3.6, 3.4], [4.0, 4.2, 3.9]).pvalue:.2g}")
+    assert table.loc["dqn-mlp", "value_rmse: kWTA vs this, Welch p / MW p"] == expected
+
+
 def test_the_control_studys_report_reads_its_own_test_logs(tmp_path, capsys):
     from sb3_kwta.cli import main
 
@@ -402,6 +430,7 @@ def test_the_control_studys_report_reads_its_own_test_logs(tmp_path, capsys):
     assert set(progress["agent"]) == {"sarsa-kwta", "dqn-mlp"}
     assert (tmp_path / "figures" / "mountain_car_progress.png").exists()
     assert "| mountain_car | dqn-mlp |" in capsys.readouterr().out
+    assert list(pd.read_csv(tmp_path / "dqn_mountain_car.csv")["agent"]) == ["dqn-mlp"]
 
 
 def test_a_dqn_run_killed_after_a_checkpoint_resumes_exactly(tmp_path, monkeypatch):

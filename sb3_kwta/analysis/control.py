@@ -488,6 +488,16 @@ def progress_table(out: str | Path, last: int = 5) -> "pd.DataFrame":
     return pd.DataFrame(rows)
 
 
+def _kwta_vs(k: np.ndarray, v: np.ndarray) -> str:
+    """Welch's t and Mann-Whitney p of kWTA's per-seed values against another agent's; "n/a" when
+    neither group varies (every seed 1.0, say), where no test is defined."""
+    from scipy import stats
+
+    if np.ptp(k) == 0 and np.ptp(v) == 0:
+        return "n/a"
+    return f"{stats.ttest_ind(k, v, equal_var=False).pvalue:.2g} / {stats.mannwhitneyu(k, v).pvalue:.2g}"
+
+
 def metrics_at(out: str | Path, task: str, episodes: int, window: int = 500,
                metrics: tuple[str, ...] = ("test_steps", "test_success_rate", "value_rmse", "policy_change",
                                            "frac_forward")) -> "pd.DataFrame":
@@ -497,7 +507,6 @@ def metrics_at(out: str | Path, task: str, episodes: int, window: int = 500,
     other agent (Welch's t and Mann-Whitney p over seeds). DQN agents are left out (their
     budget is in steps)."""
     import pandas as pd
-    from scipy import stats
 
     tests = collect_tests(out)
     if tests.empty:
@@ -519,8 +528,43 @@ def metrics_at(out: str | Path, task: str, episodes: int, window: int = 500,
             if agent != "sarsa-kwta" and "sarsa-kwta" in per_seed.index.get_level_values(0):
                 k = per_seed.loc["sarsa-kwta"][m].dropna().to_numpy()
                 if k.size >= 2 and v.size >= 2:
-                    row[f"{m}: kWTA vs this, Welch p / MW p"] = (
-                        f"{stats.ttest_ind(k, v, equal_var=False).pvalue:.2g} / {stats.mannwhitneyu(k, v).pvalue:.2g}")
+                    row[f"{m}: kWTA vs this, Welch p / MW p"] = _kwta_vs(k, v)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def dqn_metrics(out: str | Path, task: str, last: int = 5,
+                metrics: tuple[str, ...] = ("test_steps", "test_success_rate", "value_rmse", "policy_change",
+                                            "frac_forward")) -> "pd.DataFrame":
+    """SB3's DQN at the end of its step budget, finished runs only: per seed the mean of its
+    ``last`` tests (every 1e4 steps), per agent the mean over seeds with a 95 % bootstrap
+    interval, and DQN with the kWTA network against DQN with the MLP at the same budget (the zoo's,
+    or 5e5 steps): Welch's t and Mann-Whitney p over seeds. Does the paper's network help DQN?"""
+    import pandas as pd
+
+    tests = collect_tests(out)
+    if tests.empty:
+        return pd.DataFrame()
+    tests = tests[(tests["task"] == task) & tests["agent"].str.startswith("dqn") & (tests["status"] == "ok")]
+    per_seed = (tests.sort_values("timesteps").groupby(["agent", "seed"]).tail(last)
+                .groupby(["agent", "seed"])[[m for m in metrics if m in tests]].mean())
+    agents = [a for a in _ALL if a in per_seed.index.get_level_values(0)]
+    rows = []
+    for agent in agents:
+        values = per_seed.loc[agent]
+        row: dict[str, Any] = {"task": task, "agent": agent, "seeds": len(values)}
+        # the kWTA agent of this one's budget: dqn-kwta for dqn-mlp, dqn-kwta-5e5 for dqn-mlp-5e5
+        kwta = agent.replace("mlp", "kwta")
+        for m in values:
+            v = values[m].dropna().to_numpy()
+            if not v.size:
+                continue
+            low, high = bootstrap_mean_ci(v)
+            row[m] = f"{v.mean():.3g} [{low:.3g}, {high:.3g}]"
+            if kwta != agent and kwta in agents:
+                k = per_seed.loc[kwta][m].dropna().to_numpy()
+                if k.size >= 2 and v.size >= 2:
+                    row[f"{m}: kWTA vs this, Welch p / MW p"] = _kwta_vs(k, v)
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -678,6 +722,11 @@ def report(out: str | Path) -> str:
             if not at.empty:
                 at.to_csv(out / f"metrics_{task}_e{episodes}.csv", index=False)
                 parts.append(f"{task} at {episodes} episodes (tests in the last 500):\n\n{markdown_table(at)}")
+    for task in ("mountain_car", "acrobot"):
+        dqn = dqn_metrics(out, task)
+        if not dqn.empty:
+            dqn.to_csv(out / f"dqn_{task}.csv", index=False)
+            parts.append(f"{task}, DQN at the end of its budget (its last 5 tests):\n\n{markdown_table(dqn)}")
     learners = seeds_that_learn(out)
     if not learners.empty:
         learners.to_csv(out / "learners_acrobot.csv", index=False)
