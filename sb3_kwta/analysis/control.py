@@ -498,6 +498,32 @@ def _kwta_vs(k: np.ndarray, v: np.ndarray) -> str:
     return f"{stats.ttest_ind(k, v, equal_var=False).pvalue:.2g} / {stats.mannwhitneyu(k, v).pvalue:.2g}"
 
 
+def _summarise(per_seed: "pd.DataFrame", first: dict[str, Any], kwta_of) -> "pd.DataFrame":
+    """One row per agent of ``per_seed`` (index agent, seed; a column per metric): ``first``, the
+    seeds, each metric's mean over seeds with its 95 % bootstrap interval, and the tests of the
+    agent ``kwta_of(agent)`` against this one where that is another agent of the table."""
+    import pandas as pd
+
+    agents = [a for a in _ALL if a in per_seed.index.get_level_values(0)]
+    rows = []
+    for agent in agents:
+        values = per_seed.loc[agent]
+        row: dict[str, Any] = {**first, "agent": agent, "seeds": len(values)}
+        kwta = kwta_of(agent)
+        for m in values:
+            v = values[m].dropna().to_numpy()
+            if not v.size:
+                continue
+            low, high = bootstrap_mean_ci(v)
+            row[m] = f"{v.mean():.3g} [{low:.3g}, {high:.3g}]"
+            if kwta != agent and kwta in agents:
+                k = per_seed.loc[kwta][m].dropna().to_numpy()
+                if k.size >= 2 and v.size >= 2:
+                    row[f"{m}: kWTA vs this, Welch p / MW p"] = _kwta_vs(k, v)
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
 def metrics_at(out: str | Path, task: str, episodes: int, window: int = 500,
                metrics: tuple[str, ...] = ("test_steps", "test_success_rate", "value_rmse", "policy_change",
                                            "frac_forward")) -> "pd.DataFrame":
@@ -515,22 +541,7 @@ def metrics_at(out: str | Path, task: str, episodes: int, window: int = 500,
     reached = tests.groupby(["agent", "seed"])["episodes"].transform("max") >= episodes
     window_rows = tests[reached & (tests["episodes"] > episodes - window) & (tests["episodes"] <= episodes)]
     per_seed = window_rows.groupby(["agent", "seed"])[[m for m in metrics if m in tests]].mean()
-    rows = []
-    for agent in [a for a in _ALL if a in per_seed.index.get_level_values(0)]:
-        values = per_seed.loc[agent]
-        row: dict[str, Any] = {"task": task, "episodes": episodes, "agent": agent, "seeds": len(values)}
-        for m in values:
-            v = values[m].dropna().to_numpy()
-            if not v.size:
-                continue
-            low, high = bootstrap_mean_ci(v)
-            row[m] = f"{v.mean():.3g} [{low:.3g}, {high:.3g}]"
-            if agent != "sarsa-kwta" and "sarsa-kwta" in per_seed.index.get_level_values(0):
-                k = per_seed.loc["sarsa-kwta"][m].dropna().to_numpy()
-                if k.size >= 2 and v.size >= 2:
-                    row[f"{m}: kWTA vs this, Welch p / MW p"] = _kwta_vs(k, v)
-        rows.append(row)
-    return pd.DataFrame(rows)
+    return _summarise(per_seed, {"task": task, "episodes": episodes}, lambda agent: "sarsa-kwta")
 
 
 def dqn_metrics(out: str | Path, task: str, last: int = 5,
@@ -548,25 +559,8 @@ def dqn_metrics(out: str | Path, task: str, last: int = 5,
     tests = tests[(tests["task"] == task) & tests["agent"].str.startswith("dqn") & (tests["status"] == "ok")]
     per_seed = (tests.sort_values("timesteps").groupby(["agent", "seed"]).tail(last)
                 .groupby(["agent", "seed"])[[m for m in metrics if m in tests]].mean())
-    agents = [a for a in _ALL if a in per_seed.index.get_level_values(0)]
-    rows = []
-    for agent in agents:
-        values = per_seed.loc[agent]
-        row: dict[str, Any] = {"task": task, "agent": agent, "seeds": len(values)}
-        # the kWTA agent of this one's budget: dqn-kwta for dqn-mlp, dqn-kwta-5e5 for dqn-mlp-5e5
-        kwta = agent.replace("mlp", "kwta")
-        for m in values:
-            v = values[m].dropna().to_numpy()
-            if not v.size:
-                continue
-            low, high = bootstrap_mean_ci(v)
-            row[m] = f"{v.mean():.3g} [{low:.3g}, {high:.3g}]"
-            if kwta != agent and kwta in agents:
-                k = per_seed.loc[kwta][m].dropna().to_numpy()
-                if k.size >= 2 and v.size >= 2:
-                    row[f"{m}: kWTA vs this, Welch p / MW p"] = _kwta_vs(k, v)
-        rows.append(row)
-    return pd.DataFrame(rows)
+    # the kWTA agent of each one's budget: dqn-kwta for dqn-mlp, dqn-kwta-5e5 for dqn-mlp-5e5
+    return _summarise(per_seed, {"task": task}, lambda agent: agent.replace("mlp", "kwta"))
 
 
 def _training_success(folder: Path, window: int | tuple[int, int]) -> float:
