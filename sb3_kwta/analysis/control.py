@@ -701,8 +701,10 @@ def learners_figure(out: str | Path, task: str = "acrobot", last: int = 5, min_s
 
 
 def report(out: str | Path) -> str:
-    """Write a control study folder's progress figures, the paper's figures, ``progress.csv`` and
-    ``metrics_<task>_e<N>.csv``; returns their tables (markdown) and the figures' paths as text."""
+    """Write a control study folder's progress figures, the paper's figures, ``progress.csv``,
+    ``metrics_<task>_e<N>.csv`` (SARSA at fixed budgets), ``dqn_<task>.csv`` (DQN at the end of its
+    budget), ``learners_acrobot.csv`` and its figure; returns their tables (markdown) and the
+    figures' paths as text."""
     from sb3_kwta.analysis.study import markdown_table
 
     out = Path(out)
