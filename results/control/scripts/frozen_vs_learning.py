@@ -8,10 +8,16 @@ conditions, each from a fresh copy of those weights:
 - learning, greedy: SARSA keeps updating at its training alpha, epsilon = 0 (one episode);
 - learning, epsilon-greedy at the last epsilon: the next training episode (``--episodes`` seeds).
 
-Frozen against learning separates the in-episode updates from the random actions.
+Frozen against learning separates the in-episode updates from the random actions. With
+``--episodes 0`` only the two deterministic (greedy) conditions are played.
 
     python results/control/scripts/frozen_vs_learning.py results/control/study/runs/acrobot/sarsa-kwta/seed3 \
         --out results/control/diagnosis/frozen_vs_learning_kwta_seed3.json
+    for run in results/control/study/runs/acrobot/sarsa-*/seed*; do
+        python results/control/scripts/frozen_vs_learning.py $run --episodes 0 \
+            --out results/control/diagnosis/greedy_frozen_vs_learning/$(basename $(dirname $run))_$(basename $run).json
+    done
+    python results/control/scripts/frozen_vs_learning_table.py results/control/diagnosis/greedy_frozen_vs_learning
 """
 import argparse
 import json
@@ -75,10 +81,11 @@ report = {
     "last_100_training_episodes_at_goal": float(pd.read_csv(run / "episodes.csv", usecols=["success"])
                                                 ["success"].tail(100).mean()),
     "frozen_greedy": summary([frozen(0.0, 0)]),
-    "frozen_epsilon_greedy": summary([frozen(epsilon, s) for s in seeds]),
     "learning_greedy": summary([learning(0.0, 0)]),
-    "learning_epsilon_greedy": summary([learning(epsilon, s) for s in seeds]),
 }
+if a.episodes > 0:
+    report["frozen_epsilon_greedy"] = summary([frozen(epsilon, s) for s in seeds])
+    report["learning_epsilon_greedy"] = summary([learning(epsilon, s) for s in seeds])
 Path(a.out).parent.mkdir(parents=True, exist_ok=True)
 Path(a.out).write_text(json.dumps(report, indent=1))
 print(json.dumps({k: (v if not isinstance(v, dict) else {kk: vv for kk, vv in v.items() if kk != "steps"})
