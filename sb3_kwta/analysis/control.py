@@ -563,17 +563,21 @@ def dqn_metrics(out: str | Path, task: str, last: int = 5,
     return _summarise(per_seed, {"task": task}, lambda agent: agent.replace("mlp", "kwta"))
 
 
-def _training_success(folder: Path, window: int | tuple[int, int]) -> float:
-    """The share of a run's training episodes that reached the goal: its last ``window`` episodes,
-    or episodes ``window[0] + 1`` to ``window[1]`` (NaN without a log or without those episodes)."""
+def _training_success(folder: Path, windows: list[int | tuple[int, int]]) -> list[float]:
+    """The share of a run's training episodes that reached the goal in each window: an ``int`` is
+    its last that many episodes, ``(a, b)`` episodes ``a + 1`` to ``b`` (NaN without a log or
+    without those episodes). The log is read once for all the windows."""
     import pandas as pd
 
     path = folder / "episodes.csv"
     if not path.exists():
-        return float("nan")
+        return [float("nan")] * len(windows)
     success = pd.read_csv(path, usecols=["success"])["success"]
-    chosen = success.iloc[window[0]:window[1]] if isinstance(window, tuple) else success.tail(window)
-    return float(chosen.mean()) if len(chosen) else float("nan")
+    shares = []
+    for window in windows:
+        chosen = success.iloc[window[0]:window[1]] if isinstance(window, tuple) else success.tail(window)
+        shares.append(float(chosen.mean()) if len(chosen) else float("nan"))
+    return shares
 
 
 def _finished_sarsa_tests(out: str | Path, task: str) -> "pd.DataFrame":
@@ -641,8 +645,8 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
         firsts = df[df["test_success_rate"] > 0.5].groupby("seed")["episodes"].min()
         # the training stream's view: the share of each seed's last episodes that reach the goal
         folders = [Path(out) / "runs" / task / agent / f"seed{seed}" for seed in sorted(df["seed"].unique())]
-        training = np.array([_training_success(folder, train_window) for folder in folders])
-        earlier = np.array([_training_success(folder, early) for folder in folders])
+        shares_of_seeds = np.array([_training_success(folder, [train_window, early]) for folder in folders])
+        training, earlier = shares_of_seeds[:, 0], shares_of_seeds[:, 1]
         shares[agent] = training
         rows.append({"task": task, "agent": agent, "seeds": n, "learn": learned,
                      "fraction [95 % CI]": f"{learned / n:.2g} [{ci.low:.2g}, {ci.high:.2g}]",

@@ -37,12 +37,16 @@ p.add_argument("--episodes", type=int, default=20, help="seeds of the epsilon-gr
 a = p.parse_args()
 run = Path(a.run)
 config = load_config(run)
-epsilon = float(pd.read_csv(run / "episodes.csv", usecols=["epsilon"])["epsilon"].iloc[-1])
+episodes = pd.read_csv(run / "episodes.csv", usecols=["epsilon", "success"])
+epsilon = float(episodes["epsilon"].iloc[-1])
 max_steps = int(make_env(config, n_envs=1).get_attr("max_steps")[0])
 
 
+frozen_model = SARSA.load(run / "model.zip", device="cpu")  # never updated: one copy serves every frozen episode
+
+
 def frozen(eps: float, seed: int) -> tuple[bool, int]:
-    model = SARSA.load(run / "model.zip", device="cpu")
+    model = frozen_model
     env = make_env(config, n_envs=1, seed=seed)
     rng = np.random.default_rng(seed)
     obs = env.reset()
@@ -78,8 +82,7 @@ def summary(results: list[tuple[bool, int]]) -> dict:
 seeds = range(a.episodes)
 report = {
     "run": str(run), "last_training_epsilon": epsilon, "max_steps": max_steps,
-    "last_100_training_episodes_at_goal": float(pd.read_csv(run / "episodes.csv", usecols=["success"])
-                                                ["success"].tail(100).mean()),
+    "last_100_training_episodes_at_goal": float(episodes["success"].tail(100).mean()),
     "frozen_greedy": summary([frozen(0.0, 0)]),
     "learning_greedy": summary([learning(0.0, 0)]),
 }
