@@ -479,3 +479,88 @@ def test_a_dqn_run_killed_after_a_checkpoint_resumes_exactly(tmp_path, monkeypat
     assert not (tmp_path / "run" / "checkpoint.zip").exists()
     a, b = (load_model(tmp_path / d).policy.state_dict() for d in ("whole", "run"))
     assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
+
+
+def _fake_study(monkeypatch, behaviour):
+    """``run_rounds`` on threads, with ``run_one`` replaced by ``behaviour(spec, stop)`` around
+    the run folder's bookkeeping (summary + checkpoint at a pause, result.json at the end)."""
+    import threading
+    from concurrent.futures import ThreadPoolExecutor
+    from pathlib import Path
+
+    from sb3_kwta.analysis import control
+
+    calls, busy, lock = [], set(), threading.Lock()
+
+    def run_one(spec, out, stop):
+        with lock:
+            assert spec not in busy, "two stages of one run at once"
+            busy.add(spec)
+            calls.append(("start", spec.agent, spec.seed, stop))
+        behaviour(spec, stop)
+        folder = spec.folder(Path(out))
+        folder.mkdir(parents=True, exist_ok=True)
+        if stop is not None:
+            (folder / "summary.json").write_text(json.dumps({"episodes": stop}))
+            (folder / "checkpoint.zip").write_bytes(b"")
+        else:
+            (folder / "result.json").write_text("{}")
+        with lock:
+            busy.discard(spec)
+            calls.append(("end", spec.agent, spec.seed, stop))
+        return {"status": "partial" if stop is not None else "ok", "episodes": stop}
+
+    monkeypatch.setattr(control, "run_one", run_one)
+    monkeypatch.setattr(control, "ProcessPoolExecutor", lambda max_workers, mp_context: ThreadPoolExecutor(max_workers))
+    return calls
+
+
+def _budget(rounds, seeds=3):
+    from sb3_kwta.analysis.study import Budget, TaskBudget
+
+    agents = ("sarsa-linear", "sarsa-kwta")
+    return Budget("t", "t", {"mountain_car": TaskBudget(agents, seeds=seeds, n_episodes=300)}, rounds=rounds)
+
+
+def test_a_worker_free_at_a_rounds_end_starts_the_next_round(tmp_path, monkeypatch):
+    import threading
+
+    from sb3_kwta.analysis.control import run_rounds
+
+    next_round_started = threading.Event()
+
+    def behaviour(spec, stop):
+        if spec.agent == "sarsa-linear":
+            next_round_started.set()
+        elif spec.seed == 0:  # the round's long run: it ends only once the next round has begun
+            next_round_started.wait(timeout=10)
+
+    calls = _fake_study(monkeypatch, behaviour)
+    rounds = [("mountain_car", ("sarsa-kwta",), None), ("mountain_car", ("sarsa-linear",), None)]
+    run_rounds(_budget(rounds), tmp_path, workers=2, seeds=3, progress=False)
+    assert next_round_started.is_set()
+    started = [c[1:3] for c in calls if c[0] == "start"]
+    assert started[:3] == [("sarsa-kwta", 0), ("sarsa-kwta", 1), ("sarsa-kwta", 2)]
+    assert calls.index(("start", "sarsa-linear", 0, None)) < calls.index(("end", "sarsa-kwta", 0, None))
+    assert sorted(started) == sorted([(a, s) for a in ("sarsa-kwta", "sarsa-linear") for s in range(3)])
+
+
+def test_a_runs_stages_go_in_round_order_and_finished_runs_are_skipped(tmp_path, monkeypatch):
+    from sb3_kwta.analysis.control import run_rounds
+
+    calls = _fake_study(monkeypatch, lambda spec, stop: None)
+    budget = _budget([("mountain_car", ("sarsa-linear", "sarsa-kwta"), 100),
+                      ("mountain_car", ("sarsa-linear", "sarsa-kwta"), None)], seeds=2)
+    done = tmp_path / "runs" / "mountain_car" / "sarsa-kwta" / "seed1"
+    done.mkdir(parents=True)
+    (done / "result.json").write_text("{}")
+    results = run_rounds(budget, tmp_path, workers=3, seeds=2, progress=False)
+    starts = [c[1:] for c in calls if c[0] == "start"]
+    assert ("sarsa-kwta", 1, 100) not in starts and ("sarsa-kwta", 1, None) not in starts
+    for agent, seed in [("sarsa-linear", 0), ("sarsa-linear", 1), ("sarsa-kwta", 0)]:
+        assert [c[2] for c in starts if c[:2] == (agent, seed)] == [100, None]
+    assert len(results) == 3  # the finished runs, not the pauses
+    # rerun: everything is finished, nothing is trained again
+    calls.clear()
+    assert run_rounds(budget, tmp_path, workers=3, seeds=2, progress=False) == []
+    assert calls == []

@@ -4,7 +4,9 @@
 (:func:`run_rounds`): every unfinished mountain-car SARSA run is trained to 1000 episodes, then
 all to 3000, then to the cap, so a study stopped at any moment has informative partial
 results for every network and seed; acrobot's runs (whose checkpoints are 2-4 times larger)
-go to their end one after another, seed-major, DQN first. Each run keeps a resumable checkpoint
+go to their end one after another, seed-major, DQN first. Rounds order the work without
+holding it up: a worker that finds its round's remaining runs all taken starts the next
+round's first one (never a second stage of a run that is training). Each run keeps a resumable checkpoint
 (:mod:`sb3_kwta.checkpoint`) in its folder, written every ``checkpoint_every`` steps (SARSA) or
 ``dqn_checkpoint_every`` steps (DQN, with its replay buffer) and at each pause; rerunning the
 same command resumes every unfinished run from it (on another machine too, once the folder is
@@ -30,7 +32,7 @@ import json
 import multiprocessing
 import os
 import re
-from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
+from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
@@ -155,7 +157,14 @@ def interleaved(specs: list[RunSpec]) -> list[RunSpec]:
 def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seeds: int | None = None,
                tasks: list[str] | None = None, agents: list[str] | None = None, progress: bool = True,
                executor: Executor | None = None, engine: str | None = None) -> list[dict]:
-    """Run a budget with :attr:`Budget.rounds` (see the module doc); returns the finished runs' results."""
+    """Run a budget with :attr:`Budget.rounds` (see the module doc); returns the finished runs' results.
+
+    Each round is a list of *stages* (a run trained to the round's episode count). A free
+    worker takes the first stage, in round order, whose run is not training already, so one
+    run's stages go in order and never at once, and no worker sits idle at a round's end
+    while later rounds have work. With the local pool at most ``workers`` stages are in
+    flight; an ``executor`` (e.g. Ray) is given every stage whose run is free, and queues them.
+    """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     specs = interleaved(plan(budget, seeds, tasks, agents, engine))
@@ -166,29 +175,39 @@ def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seed
     n_done = sum(run_state(s, out)[0] for s in specs)
     print(f"{len(specs)} runs, {n_done} already finished, {len(specs) - n_done} to run, in {len(budget.rounds)} rounds",
           flush=True)
-    results: list[dict] = []
+    stages = [(r, spec, episodes) for r, (task, round_agents, episodes) in enumerate(budget.rounds)
+              for spec in specs if spec.task == task and spec.agent in round_agents]
     workers = workers or os.cpu_count() or 1
     own_executor = executor is None
-    for r, (task, round_agents, episodes) in enumerate(budget.rounds):
-        batch = []
-        for spec in specs:
-            if spec.task != task or spec.agent not in round_agents:
-                continue
-            finished, so_far = run_state(spec, out)
-            if finished or (episodes is not None and so_far >= episodes):
-                continue
-            stop = episodes if episodes is not None and spec.n_episodes and episodes < spec.n_episodes else None
-            batch.append((spec, stop))
-        if not batch:
-            continue
-        print(f"round {r + 1}/{len(budget.rounds)}: {task}, {len(batch)} runs to "
-              f"{episodes if episodes is not None else 'the end'}", flush=True)
-        pool = executor if not own_executor else ProcessPoolExecutor(
-            max_workers=min(workers, len(batch)), mp_context=multiprocessing.get_context("spawn"))
-        with workers_end_with_the_study():
-            futures = {pool.submit(run_one, spec, str(out), stop): spec for spec, stop in batch}
-            for future in as_completed(futures):
-                spec = futures[future]
+    pool = executor or ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+    in_flight = workers if own_executor else len(stages)
+    results: list[dict] = []
+    running: dict[Future, RunSpec] = {}
+    announced: set[int] = set()
+    with workers_end_with_the_study():
+        while stages or running:
+            for stage in list(stages):
+                if len(running) >= in_flight:
+                    break
+                r, spec, episodes = stage
+                if spec in running.values():
+                    continue  # its earlier stage is training; this one waits for it
+                stages.remove(stage)
+                finished, so_far = run_state(spec, out)
+                if finished or (episodes is not None and so_far >= episodes):
+                    continue
+                if r not in announced:
+                    announced.add(r)
+                    task, _, _ = budget.rounds[r]
+                    print(f"round {r + 1}/{len(budget.rounds)}: {task}, runs to "
+                          f"{episodes if episodes is not None else 'the end'}", flush=True)
+                stop = episodes if episodes is not None and spec.n_episodes and episodes < spec.n_episodes else None
+                running[pool.submit(run_one, spec, str(out), stop)] = spec
+            if not running:
+                break
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in done:
+                spec = running.pop(future)
                 try:
                     res = future.result()
                     if res.get("status") != "partial":
@@ -198,8 +217,8 @@ def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seed
                               f"episodes, {res.get('wall_time_s', 0):.0f} s", flush=True)
                 except Exception as exc:  # one run's crash: record it, keep going, retry on rerun
                     record_failure(spec.folder(out), exc)
-        if own_executor:
-            pool.shutdown()
+    if own_executor:
+        pool.shutdown()
     return results
 
 

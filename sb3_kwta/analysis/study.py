@@ -104,7 +104,8 @@ class Budget:
     description: str
     tasks: dict[str, TaskBudget]
     #: staged order ``[(task, agents, episodes), ...]``: every unfinished run of ``agents`` on
-    #: ``task`` is trained to ``episodes`` (None: to its end) before the next round starts
+    #: ``task`` is trained to ``episodes`` (None: to its end); workers take the stages in this
+    #: order, a run's next stage once its previous one is done (see ``run_rounds``)
     rounds: list[tuple[str, tuple[str, ...], int | None]] | None = None
 
 
