@@ -83,7 +83,9 @@ def _pack(folder: Path) -> bytes:
 
 
 def _unpack(archive: bytes, folder: Path) -> None:
-    """Unpack a run folder in place, its ``result.json`` last and atomically."""
+    """Unpack a run folder in place, its ``result.json`` last and atomically; a run that came
+    back finished (without a checkpoint) drops the checkpoint it was paused with, as it would
+    have in place."""
     folder.mkdir(parents=True, exist_ok=True)
     result_json = None
     with tarfile.open(fileobj=io.BytesIO(archive), mode="r:gz") as tar:
@@ -98,24 +100,32 @@ def _unpack(archive: bytes, folder: Path) -> None:
         tmp = folder / "result.json.tmp"
         tmp.write_bytes(result_json)
         os.replace(tmp, folder / "result.json")
+        if not any(Path(m.name) == Path("checkpoint.zip") for m in members):
+            (folder / "checkpoint.zip").unlink(missing_ok=True)
 
 
-def _run_task(fn: RunFunction, spec: Any, out: str, driver_node: str, ship_files: bool | None):
-    """One run inside a Ray worker: ``(result, None)`` in place, or ``(result, archive)``."""
+def _run_task(fn: RunFunction, spec: Any, out: str, driver_node: str, ship_files: bool | None,
+              inbound: bytes | None, *args: Any):
+    """One run inside a Ray worker: ``(result, None)`` in place, or ``(result, archive)``.
+
+    ``inbound`` is the run folder of a paused run (its checkpoint), for a worker that runs in a
+    scratch folder; ``args`` go on to ``fn`` (e.g. the episode count a staged run pauses at)."""
     import ray
 
     if ship_files is None:
         ship_files = ray.get_runtime_context().get_node_id() != driver_node
     if not ship_files:
-        return fn(spec, out), None
+        return fn(spec, out, *args), None
     with tempfile.TemporaryDirectory(prefix="sb3_kwta_run_") as scratch:
-        result = fn(spec, scratch)
+        if inbound is not None:
+            _unpack(inbound, spec.folder(Path(scratch)))
+        result = fn(spec, scratch, *args)
         return result, _pack(spec.folder(Path(scratch)))
 
 
 class RayExecutor(Executor):
     """
-    Runs study runs as Ray tasks, one CPU each: ``submit(run_one, spec, out)``.
+    Runs study runs as Ray tasks, one CPU each: ``submit(run_one, spec, out[, stop_at_episodes])``.
 
     :param address: Ray cluster address; None starts a local Ray on the first submit
     :param num_cpus: CPUs of that local Ray (default: all cores)
@@ -149,13 +159,17 @@ class RayExecutor(Executor):
         Start one run; the future's result is ``fn``'s, once its folder is in place.
 
         :param fn: the run, e.g. :func:`sb3_kwta.analysis.study.run_one`
-        :param args: ``(spec, out)``: the run's spec (with ``folder(out)``) and the study folder
+        :param args: ``(spec, out, *rest)``: the run's spec (with ``folder(out)``), the study
+            folder, and what else ``fn`` takes (``run_one``: the episode count to pause at)
         :return: a future of the run's result
         """
-        spec, out = args
+        spec, out, *rest = args
         if self._task is None:
             self._connect()
-        ref = self._task.remote(fn, spec, str(out), self._driver_node, self.ship_files)
+        folder = spec.folder(Path(out))
+        # a paused run resumes from its checkpoint, also on a node that runs it in a scratch folder
+        inbound = _pack(folder) if self.ship_files is not False and (folder / "checkpoint.zip").exists() else None
+        ref = self._task.remote(fn, spec, str(out), self._driver_node, self.ship_files, inbound, *rest)
         self._pending.append(ref)
         future: Future = Future()
         future.set_running_or_notify_cancel()
@@ -172,6 +186,14 @@ class RayExecutor(Executor):
 
         ref.future().add_done_callback(finish)
         return future
+
+    def capacity(self) -> int:
+        """The Ray cluster's CPUs (connecting first): how many runs train at once."""
+        if self._task is None:
+            self._connect()
+        import ray
+
+        return max(1, int(ray.cluster_resources().get("CPU", 1)))
 
     def shutdown(self, wait: bool = True, *, cancel_futures: bool = False) -> None:
         """Cancel runs still in flight (an interrupted study) and stop the Ray this executor started."""

@@ -481,20 +481,23 @@ def test_a_dqn_run_killed_after_a_checkpoint_resumes_exactly(tmp_path, monkeypat
     assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
 
 
+
 def _fake_study(monkeypatch, behaviour):
     """``run_rounds`` on threads, with ``run_one`` replaced by ``behaviour(spec, stop)`` around
-    the run folder's bookkeeping (summary + checkpoint at a pause, result.json at the end)."""
+    the run folder's bookkeeping (summary + checkpoint at a pause, result.json at the end).
+    Returns the log of ``("start"|"end", agent, seed, stop)`` and the list of overlaps seen."""
     import threading
     from concurrent.futures import ThreadPoolExecutor
     from pathlib import Path
 
     from sb3_kwta.analysis import control
 
-    calls, busy, lock = [], set(), threading.Lock()
+    calls, overlaps, busy, lock = [], [], set(), threading.Lock()
 
     def run_one(spec, out, stop):
         with lock:
-            assert spec not in busy, "two stages of one run at once"
+            if spec in busy:
+                overlaps.append((spec.agent, spec.seed, stop))
             busy.add(spec)
             calls.append(("start", spec.agent, spec.seed, stop))
         behaviour(spec, stop)
@@ -511,8 +514,8 @@ def _fake_study(monkeypatch, behaviour):
         return {"status": "partial" if stop is not None else "ok", "episodes": stop}
 
     monkeypatch.setattr(control, "run_one", run_one)
-    monkeypatch.setattr(control, "ProcessPoolExecutor", lambda max_workers, mp_context: ThreadPoolExecutor(max_workers))
-    return calls
+    monkeypatch.setattr(control, "ProcessPoolExecutor", lambda max_workers, **_: ThreadPoolExecutor(max_workers))
+    return calls, overlaps
 
 
 def _budget(rounds, seeds=3):
@@ -535,32 +538,77 @@ def test_a_worker_free_at_a_rounds_end_starts_the_next_round(tmp_path, monkeypat
         elif spec.seed == 0:  # the round's long run: it ends only once the next round has begun
             next_round_started.wait(timeout=10)
 
-    calls = _fake_study(monkeypatch, behaviour)
+    calls, overlaps = _fake_study(monkeypatch, behaviour)
     rounds = [("mountain_car", ("sarsa-kwta",), None), ("mountain_car", ("sarsa-linear",), None)]
     run_rounds(_budget(rounds), tmp_path, workers=2, seeds=3, progress=False)
     assert next_round_started.is_set()
-    started = [c[1:3] for c in calls if c[0] == "start"]
-    assert started[:3] == [("sarsa-kwta", 0), ("sarsa-kwta", 1), ("sarsa-kwta", 2)]
     assert calls.index(("start", "sarsa-linear", 0, None)) < calls.index(("end", "sarsa-kwta", 0, None))
+    started = [c[1:3] for c in calls if c[0] == "start"]
+    assert {a for a, _ in started[:3]} == {"sarsa-kwta"}  # the first round's runs start first
     assert sorted(started) == sorted([(a, s) for a in ("sarsa-kwta", "sarsa-linear") for s in range(3)])
+    assert overlaps == []
+
+
+def test_a_runs_next_stage_waits_for_its_previous_one_while_other_runs_go_ahead(tmp_path, monkeypatch):
+    import threading
+
+    from sb3_kwta.analysis.control import run_rounds
+
+    other_run_finished = threading.Event()
+
+    def behaviour(spec, stop):
+        if spec.seed == 0 and stop == 100:  # run 0's first stage lasts until run 1's second has begun
+            other_run_finished.wait(timeout=10)
+        elif spec.seed == 1 and stop is None:
+            other_run_finished.set()
+
+    calls, overlaps = _fake_study(monkeypatch, behaviour)
+    budget = _budget([("mountain_car", ("sarsa-kwta",), 100), ("mountain_car", ("sarsa-kwta",), None)], seeds=2)
+    run_rounds(budget, tmp_path, workers=3, seeds=2, progress=False)
+    assert other_run_finished.is_set()
+    assert overlaps == []
+    # run 1 goes through both its stages while run 0's first goes on; run 0's second waits for it
+    assert calls.index(("start", "sarsa-kwta", 1, None)) < calls.index(("end", "sarsa-kwta", 0, 100))
+    assert calls.index(("end", "sarsa-kwta", 0, 100)) < calls.index(("start", "sarsa-kwta", 0, None))
 
 
 def test_a_runs_stages_go_in_round_order_and_finished_runs_are_skipped(tmp_path, monkeypatch):
+    from concurrent.futures import ThreadPoolExecutor
+
     from sb3_kwta.analysis.control import run_rounds
 
-    calls = _fake_study(monkeypatch, lambda spec, stop: None)
+    calls, overlaps = _fake_study(monkeypatch, lambda spec, stop: None)
     budget = _budget([("mountain_car", ("sarsa-linear", "sarsa-kwta"), 100),
                       ("mountain_car", ("sarsa-linear", "sarsa-kwta"), None)], seeds=2)
     done = tmp_path / "runs" / "mountain_car" / "sarsa-kwta" / "seed1"
     done.mkdir(parents=True)
     (done / "result.json").write_text("{}")
-    results = run_rounds(budget, tmp_path, workers=3, seeds=2, progress=False)
+    with ThreadPoolExecutor(3) as executor:  # an executor of the caller's (as --backend ray passes one)
+        results = run_rounds(budget, tmp_path, workers=3, seeds=2, progress=False, executor=executor)
     starts = [c[1:] for c in calls if c[0] == "start"]
     assert ("sarsa-kwta", 1, 100) not in starts and ("sarsa-kwta", 1, None) not in starts
     for agent, seed in [("sarsa-linear", 0), ("sarsa-linear", 1), ("sarsa-kwta", 0)]:
         assert [c[2] for c in starts if c[:2] == (agent, seed)] == [100, None]
     assert len(results) == 3  # the finished runs, not the pauses
+    assert overlaps == []
     # rerun: everything is finished, nothing is trained again
     calls.clear()
     assert run_rounds(budget, tmp_path, workers=3, seeds=2, progress=False) == []
     assert calls == []
+
+
+def test_a_stage_that_crashes_is_recorded_and_the_study_goes_on(tmp_path, monkeypatch):
+    from sb3_kwta.analysis.control import run_rounds
+
+    def behaviour(spec, stop):
+        if spec.seed == 0 and stop == 100:
+            raise RuntimeError("worker out of memory")
+
+    calls, _ = _fake_study(monkeypatch, behaviour)
+    budget = _budget([("mountain_car", ("sarsa-kwta",), 100), ("mountain_car", ("sarsa-kwta",), None)], seeds=2)
+    results = run_rounds(budget, tmp_path, workers=2, seeds=2, progress=False)
+    failed = tmp_path / "runs" / "mountain_car" / "sarsa-kwta" / "seed0" / "failed.txt"
+    assert "worker out of memory" in failed.read_text()
+    # the crashed run is tried again at its next stage (it resumes from its last checkpoint), the other is unaffected
+    assert ("start", "sarsa-kwta", 0, None) in calls
+    assert len(results) == 2

@@ -89,3 +89,35 @@ def test_a_run_that_raises_is_retried_then_reported_failed_with_its_error(local_
         with pytest.raises(RuntimeError, match="run sarsa-kwta/seed0 broke"):
             future.result(timeout=60)
     assert (tmp_path / "attempts.txt").read_text().count("attempt") == 3  # 1 + max_retries
+
+
+def test_a_staged_study_on_ray_pauses_resumes_and_ends_like_the_local_pool(local_ray, tmp_path, capsys):
+    # two rounds: both runs to 3 episodes, then to their end; on Ray every run's folder takes the
+    # path of another node, so its checkpoint must travel to the worker and back
+    staged = Budget("staged", "two rounds", {
+        "puddle_world": TaskBudget(("sarsa-kwta",), seeds=2, n_episodes=6, checkpoint_every=200),
+    }, rounds=[("puddle_world", ("sarsa-kwta",), 3), ("puddle_world", ("sarsa-kwta",), None)])
+    run_study(staged, tmp_path / "local", workers=2, progress=False)
+    capsys.readouterr()
+    run_study(staged, tmp_path / "ray", progress=True, executor=RayExecutor(max_retries=0, ship_files=True))
+    log = capsys.readouterr().out
+    assert log.count("partial, 3 episodes") == 2  # each run paused at the first round's count
+    local, on_ray = results(tmp_path / "local"), results(tmp_path / "ray")
+    assert len(local) == 2 and on_ray == local
+    for spec in plan(staged):
+        assert files(spec.folder(tmp_path / "ray")) == files(spec.folder(tmp_path / "local"))
+
+
+def reads_its_checkpoint(spec: RunSpec, out: str, stop: int | None) -> dict:
+    return {"checkpoint": (spec.folder(Path(out)) / "checkpoint.zip").read_text(), "stop": stop, "out": out}
+
+
+def test_a_paused_runs_checkpoint_goes_to_a_worker_in_a_scratch_folder(local_ray, tmp_path):
+    (spec,) = plan(Budget("one", "one run", {"puddle_world": TaskBudget(("sarsa-kwta",), seeds=1, n_episodes=6)}))
+    folder = spec.folder(tmp_path)
+    folder.mkdir(parents=True)
+    (folder / "checkpoint.zip").write_text("paused at episode 3")
+    with RayExecutor(max_retries=0, ship_files=True) as executor:
+        got = executor.submit(reads_its_checkpoint, spec, str(tmp_path), 3).result(timeout=60)
+    assert got["checkpoint"] == "paused at episode 3" and got["stop"] == 3
+    assert got["out"] != str(tmp_path)  # it did run in a scratch folder

@@ -4,9 +4,9 @@
 (:func:`run_rounds`): every unfinished mountain-car SARSA run is trained to 1000 episodes, then
 all to 3000, then to the cap, so a study stopped at any moment has informative partial
 results for every network and seed; acrobot's runs (whose checkpoints are 2-4 times larger)
-go to their end one after another, seed-major, DQN first. Rounds order the work without
-holding it up: a worker that finds its round's remaining runs all taken starts the next
-round's first one (never a second stage of a run that is training). Each run keeps a resumable checkpoint
+go to their end one after another, seed-major, DQN first. The rounds set the order in which
+stages start, not barriers: a run's next stage starts when its previous one has ended, and a
+round may begin while an earlier round's last runs finish, so no worker sits idle. Each run keeps a resumable checkpoint
 (:mod:`sb3_kwta.checkpoint`) in its folder, written every ``checkpoint_every`` steps (SARSA) or
 ``dqn_checkpoint_every`` steps (DQN, with its replay buffer) and at each pause; rerunning the
 same command resumes every unfinished run from it (on another machine too, once the folder is
@@ -33,6 +33,7 @@ import multiprocessing
 import os
 import re
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
@@ -159,11 +160,14 @@ def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seed
                executor: Executor | None = None, engine: str | None = None) -> list[dict]:
     """Run a budget with :attr:`Budget.rounds` (see the module doc); returns the finished runs' results.
 
-    Each round is a list of *stages* (a run trained to the round's episode count). A free
-    worker takes the first stage, in round order, whose run is not training already, so one
-    run's stages go in order and never at once, and no worker sits idle at a round's end
-    while later rounds have work. With the local pool at most ``workers`` stages are in
-    flight; an ``executor`` (e.g. Ray) is given every stage whose run is free, and queues them.
+    Each round is a list of *stages* (a run trained to the round's episode count). Stages start
+    in round order, a run's next stage when its previous one has ended; a free worker takes the
+    first stage whose run is not training, so a round may begin while an earlier round's last
+    runs finish, and no worker sits idle. At most ``workers`` stages are in flight (an
+    executor with a ``capacity()``, such as :class:`~sb3_kwta.distributed.RayExecutor`: that
+    many), so the order holds on a cluster too. The local pool gives each stage a fresh process,
+    and is remade if a worker dies (its stages are recorded as failed, as any crash is; a rerun
+    retries them).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -178,47 +182,56 @@ def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seed
     stages = [(r, spec, episodes) for r, (task, round_agents, episodes) in enumerate(budget.rounds)
               for spec in specs if spec.task == task and spec.agent in round_agents]
     workers = workers or os.cpu_count() or 1
+
+    def local_pool() -> ProcessPoolExecutor:
+        return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
+                                   max_tasks_per_child=1)
+
     own_executor = executor is None
-    pool = executor or ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
-    in_flight = workers if own_executor else len(stages)
+    pool = local_pool() if own_executor else executor
+    in_flight = pool.capacity() if callable(getattr(pool, "capacity", None)) else workers
     results: list[dict] = []
-    running: dict[Future, RunSpec] = {}
+    running: dict[Future, tuple[RunSpec, Executor]] = {}
     announced: set[int] = set()
-    with workers_end_with_the_study():
-        while stages or running:
-            for stage in list(stages):
-                if len(running) >= in_flight:
+    try:
+        with workers_end_with_the_study():
+            while stages or running:
+                for stage in list(stages):
+                    if len(running) >= in_flight:
+                        break
+                    r, spec, episodes = stage
+                    if any(spec == busy for busy, _ in running.values()):
+                        continue  # its earlier stage is training; this one waits for it
+                    stages.remove(stage)
+                    finished, so_far = run_state(spec, out)
+                    if finished or (episodes is not None and so_far >= episodes):
+                        continue
+                    if r not in announced:
+                        announced.add(r)
+                        print(f"round {r + 1}/{len(budget.rounds)}: {budget.rounds[r][0]}, runs to "
+                              f"{episodes if episodes is not None else 'the end'}", flush=True)
+                    stop = episodes if episodes is not None and spec.n_episodes and episodes < spec.n_episodes else None
+                    running[pool.submit(run_one, spec, str(out), stop)] = (spec, pool)
+                if not running:
                     break
-                r, spec, episodes = stage
-                if spec in running.values():
-                    continue  # its earlier stage is training; this one waits for it
-                stages.remove(stage)
-                finished, so_far = run_state(spec, out)
-                if finished or (episodes is not None and so_far >= episodes):
-                    continue
-                if r not in announced:
-                    announced.add(r)
-                    task, _, _ = budget.rounds[r]
-                    print(f"round {r + 1}/{len(budget.rounds)}: {task}, runs to "
-                          f"{episodes if episodes is not None else 'the end'}", flush=True)
-                stop = episodes if episodes is not None and spec.n_episodes and episodes < spec.n_episodes else None
-                running[pool.submit(run_one, spec, str(out), stop)] = spec
-            if not running:
-                break
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
-            for future in done:
-                spec = running.pop(future)
-                try:
-                    res = future.result()
-                    if res.get("status") != "partial":
-                        results.append(res)
-                    if progress:
-                        print(f"  {spec.task}/{spec.agent}/seed{spec.seed}: {res.get('status')}, {res.get('episodes')} "
-                              f"episodes, {res.get('wall_time_s', 0):.0f} s", flush=True)
-                except Exception as exc:  # one run's crash: record it, keep going, retry on rerun
-                    record_failure(spec.folder(out), exc)
-    if own_executor:
-        pool.shutdown()
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in done:
+                    spec, its_pool = running.pop(future)
+                    try:
+                        res = future.result()
+                        if res.get("status") != "partial":
+                            results.append(res)
+                        if progress:
+                            print(f"  {spec.task}/{spec.agent}/seed{spec.seed}: {res.get('status')}, "
+                                  f"{res.get('episodes')} episodes, {res.get('wall_time_s', 0):.0f} s", flush=True)
+                    except Exception as exc:  # one run's crash: record it, keep going, retry on rerun
+                        record_failure(spec.folder(out), exc)
+                        if own_executor and isinstance(exc, BrokenProcessPool) and its_pool is pool:
+                            pool.shutdown(wait=False, cancel_futures=True)
+                            pool = local_pool()  # a worker died (killed, out of memory): go on with a new pool
+    finally:
+        if own_executor:
+            pool.shutdown(cancel_futures=True)
     return results
 
 
