@@ -15,6 +15,7 @@ finishes (so an interrupted study resumes), and ``failed.txt`` for a run that fa
 - Files: a task on the driver's own node writes its run folder in place; a task on
   another node runs in a scratch folder and sends the folder back, which the driver
   unpacks into the same place (``result.json`` last), so no shared filesystem is needed.
+  A paused run (a staged budget's, with a ``checkpoint.zip``) takes its folder with it.
 - Failures: a run that raises, or whose worker dies, is retried ``max_retries`` times
   by Ray; then its error (with the remote traceback) is the future's exception, which
   the study reports and records in ``failed.txt``. No run is dropped silently.
