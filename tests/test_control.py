@@ -396,7 +396,7 @@ def test_dqn_with_the_kwta_network_is_compared_with_dqn_mlp_at_the_end_of_its_bu
         steps = 10_000 * np.arange(1, 13)
         values = np.r_[np.full(7, 50.0), np.full(5, rmse)]  # only the last 5 tests count
         pd.DataFrame({"episodes": steps // 100, "timesteps": steps, "test_steps": 100.0, "test_success_rate": 1.0,
-                      "value_rmse": values}).to_csv(folder / "test.csv", index=False)
+                      "value_rmse": values, "max_q": values - 10}).to_csv(folder / "test.csv", index=False)
         (folder / "summary.json").write_text(json.dumps({"status": status, "env_steps": 120_000, "wall_time_s": 1.0}))
 
     for seed, rmse in enumerate([4.0, 4.2, 3.9]):
@@ -408,6 +408,7 @@ def test_dqn_with_the_kwta_network_is_compared_with_dqn_mlp_at_the_end_of_its_bu
     table = dqn_metrics(tmp_path, "mountain_car").set_index("agent")
     assert list(table.index) == ["dqn-mlp", "dqn-kwta"]
     assert table.loc["dqn-kwta", "seeds"] == 3 and table.loc["dqn-kwta", "value_rmse"].startswith("3.5 ")
+    assert table.loc["dqn-mlp", "max_q"].startswith("-5.97 ")  # the largest value on the grid, averaged alike
     expected = (f"{stats.ttest_ind([3.5, 3.6, 3.4], [4.0, 4.2, 3.9], equal_var=False).pvalue:.2g} / "
                 f"{stats.mannwhitneyu([3.5, 3.6, 3.4], [4.0, 4.2, 3.9]).pvalue:.2g}")
     assert table.loc["dqn-mlp", "value_rmse: kWTA vs this, Welch p / MW p"] == expected

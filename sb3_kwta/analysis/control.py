@@ -577,12 +577,13 @@ def metrics_at(out: str | Path, task: str, episodes: int, window: int = 500,
 
 
 def dqn_metrics(out: str | Path, task: str, last: int = 5,
-                metrics: tuple[str, ...] = ("test_steps", "test_success_rate", "value_rmse", "policy_change",
-                                            "frac_forward")) -> "pd.DataFrame":
+                metrics: tuple[str, ...] = ("test_steps", "test_success_rate", "value_rmse", "max_q",
+                                            "policy_change", "frac_forward")) -> "pd.DataFrame":
     """SB3's DQN at the end of its step budget, finished runs only: per seed the mean of its
     ``last`` tests (every 1e4 steps), per agent the mean over seeds with a 95 % bootstrap
     interval, and DQN with the kWTA network against DQN with the MLP at the same budget (the zoo's,
-    or 5e5 steps): Welch's t and Mann-Whitney p over seeds. Does the paper's network help DQN?"""
+    or 5e5 steps): Welch's t and Mann-Whitney p over seeds. Does the paper's network help DQN?
+    (``max_q``, mountain car: the largest max_a Q on the test grid; no return exceeds 0.)"""
     import pandas as pd
 
     tests = collect_tests(out)
