@@ -343,7 +343,7 @@ def progress_figures(out: str | Path) -> list[Path]:
             ax.set_xlabel({"episodes": "training episodes", "timesteps": "environment steps",
                            "cpu_s": "training CPU seconds" + ("" if df["cpu_measured"].all() else " (some: wall-time estimate)")}[x])
             ax.set_ylabel(y.replace("_", " "))
-            if y == "test_steps":
+            if y in ("test_steps", "value_rmse"):  # RMSE: a diverging DQN run goes from 4 to 1e4
                 ax.set_yscale("log")
             if x != "episodes":
                 ax.set_xscale("log")  # DQN's 1.2e5 steps next to SARSA's millions
