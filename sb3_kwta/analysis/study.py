@@ -15,6 +15,7 @@ figures, and ``REPORT.md`` beside the paper's published numbers.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import multiprocessing
 import os
@@ -329,13 +330,15 @@ def run_study(budget: Budget, out: str | Path, workers: int | None = None, seeds
     """Run every not yet finished run of ``budget`` on ``workers`` processes (default: all cores).
 
     ``executor`` replaces the local process pool (e.g. :class:`sb3_kwta.distributed.RayExecutor`):
-    it gets ``submit(run_one, spec, out)`` per run and is shut down at the end.
+    it gets ``submit(run_one, spec, out[, stop_at_episodes])`` per run (per stage of a budget
+    with rounds) and is shut down at the end.
     """
     if budget.rounds is not None:
         from sb3_kwta.analysis.control import run_rounds
 
-        return run_rounds(budget, out, workers=workers, seeds=seeds, tasks=tasks, agents=agents, progress=progress,
-                          executor=executor, engine=engine)
+        with executor if executor is not None else contextlib.nullcontext():
+            return run_rounds(budget, out, workers=workers, seeds=seeds, tasks=tasks, agents=agents,
+                              progress=progress, executor=executor, engine=engine)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     specs = plan(budget, seeds, tasks, agents, engine)
