@@ -482,7 +482,6 @@ def test_a_dqn_run_killed_after_a_checkpoint_resumes_exactly(tmp_path, monkeypat
     assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
 
 
-
 def _fake_study(monkeypatch, behaviour):
     """``run_rounds`` on threads, with ``run_one`` replaced by ``behaviour(spec, stop)`` around
     the run folder's bookkeeping (summary + checkpoint at a pause, result.json at the end).

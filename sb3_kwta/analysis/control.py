@@ -6,9 +6,10 @@ all to 3000, then to the cap, so a study stopped at any moment has informative p
 results for every network and seed; acrobot's runs (whose checkpoints are 2-4 times larger)
 go to their end one after another, seed-major, DQN first. The rounds set the order in which
 stages start, not barriers: a run's next stage starts when its previous one has ended, and a
-round may begin while an earlier round's last runs finish, so no worker sits idle. Each run keeps a resumable checkpoint
-(:mod:`sb3_kwta.checkpoint`) in its folder, written every ``checkpoint_every`` steps (SARSA) or
-``dqn_checkpoint_every`` steps (DQN, with its replay buffer) and at each pause; rerunning the
+round may begin while an earlier round's last runs finish, so no worker sits idle. Each run
+keeps a resumable checkpoint (:mod:`sb3_kwta.checkpoint`) in its folder, written every
+``checkpoint_every`` steps (SARSA) or ``dqn_checkpoint_every`` steps (DQN, with its replay
+buffer) and at each pause; rerunning the
 same command resumes every unfinished run from it (on another machine too, once the folder is
 copied) and skips every run with a ``result.json``. A
 finished run keeps its final model (float32), ``episodes.csv`` (every training episode),
