@@ -292,6 +292,17 @@ def test_the_paper_figure_of_a_study_folder_is_drawn_from_every_seed(tmp_path):
     assert all(p.stat().st_size > 10_000 for p in paths)
 
 
+def test_a_figure_title_says_partial_only_while_some_of_its_runs_are_unfinished():
+    from sb3_kwta.analysis.control import _partial
+
+    # two tests per run; a run's status is that of its summary.json (None while it trains)
+    tests = pd.DataFrame({"agent": ["sarsa-kwta"] * 4 + ["dqn-mlp"] * 2, "seed": [0, 0, 1, 1, 0, 0],
+                          "status": ["ok", "ok", "diverged", "diverged", None, None]})
+    assert _partial(tests) == " -- PARTIAL: 1 of 3 runs unfinished"
+    assert _partial(tests[tests["agent"] == "sarsa-kwta"]) == ""
+    assert _partial(pd.DataFrame()) == ""
+
+
 def test_dqn_seeds_tested_at_different_episode_counts_are_interpolated_onto_one_axis():
     import matplotlib
 

@@ -311,6 +311,15 @@ def _band(ax, df, x, y, label, color=None):
     ax.fill_between(wide.index, bands[:, 0], bands[:, 1], alpha=0.2, color=line.get_color())
 
 
+def _partial(tests: "pd.DataFrame") -> str:
+    """A figure title's warning when some of the runs it draws are unfinished, else ``""``."""
+    if tests.empty:
+        return ""
+    status = tests.groupby(["agent", "seed"])["status"].last()
+    unfinished = int((~status.isin(["ok", "diverged"])).sum())
+    return f" -- PARTIAL: {unfinished} of {len(status)} runs unfinished" if unfinished else ""
+
+
 def progress_figures(out: str | Path) -> list[Path]:
     """Test curves of every agent per task (mean and 95 % CI over seeds), partial runs included."""
     import matplotlib
@@ -350,7 +359,8 @@ def progress_figures(out: str | Path) -> list[Path]:
                 ax.set_xscale("log")  # DQN's 1.2e5 steps next to SARSA's millions
                 ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         np.atleast_1d(axes)[0].legend(fontsize=7)
-        fig.suptitle(f"{task.replace('_', ' ')}: frozen greedy tests (mean, 95 % bootstrap CI over seeds) -- PARTIAL if runs are unfinished")
+        fig.suptitle(f"{task.replace('_', ' ')}: frozen greedy tests (mean, 95 % bootstrap CI over seeds)"
+                     + _partial(df))
         paths.append(save_figure(fig, out / "figures" / f"{task}_progress.png"))
     return paths
 
@@ -431,7 +441,8 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
                 found = [m for m in (_value_map(f, xs, vs) for f in seed_folders(Path(out, "runs", task, agent)))
                          if m is not None]
                 ax = axes[0, col]
-                ax.set_title(f"{label}: max_a Q, mean of {len(found)} seeds")
+                seeds = "1 seed" if len(found) == 1 else f"mean of {len(found)} seeds"
+                ax.set_title(f"{label}: max_a Q, {seeds} with a final model")
                 if found:
                     maps.append(np.mean(found, axis=0))
                     value_axes.append(ax)
@@ -493,7 +504,7 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
         ax.set_ylabel("test steps")
         ax.legend(fontsize=7)
         fig.suptitle(f"{task.replace('_', ' ')}: the paper's figure with every seed (mean, 95 % bootstrap band)"
-                     " -- PARTIAL if runs are unfinished")
+                     + _partial(task_tests))
         paths.append(save_figure(fig, out / "figures" / f"{task}_paper_figure.png", dpi=100))
     return paths
 
