@@ -292,6 +292,35 @@ def test_the_paper_figure_of_a_study_folder_is_drawn_from_every_seed(tmp_path):
     assert all(p.stat().st_size > 10_000 for p in paths)
 
 
+def test_the_cost_table_sums_each_runs_last_measured_cpu_and_flags_wall_time_estimates(tmp_path):
+    import json
+
+    from sb3_kwta.analysis.control import cost_table
+
+    def run(agent, seed, cpu, steps=(100, 200)):
+        folder = tmp_path / "runs" / "acrobot" / agent / f"seed{seed}"
+        folder.mkdir(parents=True)
+        df = pd.DataFrame({"episodes": [1, 2], "timesteps": list(steps), "test_steps": [50.0, 40.0]})
+        if cpu is not None:
+            df["train_cpu_s"] = cpu
+        df.to_csv(folder / "test.csv", index=False)
+        (folder / "summary.json").write_text(json.dumps({"status": "ok", "env_steps": steps[-1],
+                                                        "wall_time_s": 36.0}))
+
+    run("dqn-mlp", 0, [1800.0, 3600.0])
+    run("dqn-mlp", 1, [900.0, 1800.0])
+    run("sarsa-kwta", 0, None, steps=(100, 400))  # no CPU measured: its wall time counts
+    cost = cost_table(tmp_path).set_index("agent")
+    assert cost.loc["dqn-mlp", "runs"] == 2
+    assert cost.loc["dqn-mlp", "training CPU s per run"] == "1800-3600"
+    assert cost.loc["dqn-mlp", "training CPU h, all runs"] == 1.5
+    assert cost.loc["dqn-mlp", "CPU measured"] == "yes"
+    assert cost.loc["sarsa-kwta", "training CPU h, all runs"] == 0.01  # 36 s of wall time
+    assert cost.loc["sarsa-kwta", "CPU measured"] == "no (wall time)"
+    assert cost.loc["all", "runs"] == 3 and cost.loc["all", "training CPU h, all runs"] == 1.51
+    assert cost.loc["all", "CPU measured"] == "partly"
+
+
 def test_a_figure_title_says_partial_only_while_some_of_its_runs_are_unfinished():
     from sb3_kwta.analysis.control import _partial
 

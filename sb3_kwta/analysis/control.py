@@ -532,6 +532,31 @@ def progress_table(out: str | Path, last: int = 5) -> "pd.DataFrame":
     return pd.DataFrame(rows)
 
 
+def cost_table(out: str | Path) -> "pd.DataFrame":
+    """What each agent's runs cost, from their last test: runs, env steps per run, training CPU
+    seconds per run (min-max) and in hours summed over its runs, and whether the CPU is measured
+    (``no``: runs begun before the tests measured it, counted at their wall time). The last row is
+    the whole folder."""
+    import pandas as pd
+
+    tests = collect_tests(out)
+    if tests.empty:
+        return pd.DataFrame()
+    last = tests.sort_values("timesteps").groupby(["task", "agent", "seed"]).tail(1)
+    rows = []
+    for (task, agent), df in last.groupby(["task", "agent"], sort=True):
+        rows.append({"task": task, "agent": agent, "runs": len(df),
+                     "env steps per run (mean)": f"{df['timesteps'].mean():.3g}",
+                     "training CPU s per run": f"{df['cpu_s'].min():.0f}-{df['cpu_s'].max():.0f}",
+                     "training CPU h, all runs": round(float(df["cpu_s"].sum()) / 3600, 2),
+                     "CPU measured": "yes" if df["cpu_measured"].all() else "no (wall time)"})
+    rows.append({"task": "all", "agent": "all", "runs": len(last), "env steps per run (mean)": "",
+                 "training CPU s per run": "",
+                 "training CPU h, all runs": round(float(last["cpu_s"].sum()) / 3600, 2),
+                 "CPU measured": "yes" if last["cpu_measured"].all() else "partly"})
+    return pd.DataFrame(rows)
+
+
 def _kwta_vs(k: np.ndarray, v: np.ndarray) -> str:
     """Welch's t and Mann-Whitney p of kWTA's per-seed values against another agent's; "n/a" when
     neither group varies (every seed 1.0, say), where no test is defined."""
@@ -752,8 +777,8 @@ def learners_figure(out: str | Path, task: str = "acrobot", last: int = 5, min_s
 def report(out: str | Path) -> str:
     """Write a control study folder's progress figures, the paper's figures, ``progress.csv``,
     ``metrics_<task>_e<N>.csv`` (SARSA at fixed budgets), ``dqn_<task>.csv`` (DQN at the end of its
-    budget), ``learners_acrobot.csv`` and its figure; returns their tables (markdown) and the
-    figures' paths as text."""
+    budget), ``cost.csv`` (training CPU per agent), ``learners_acrobot.csv`` and its figure;
+    returns their tables (markdown) and the figures' paths as text."""
     from sb3_kwta.analysis.study import markdown_table
 
     out = Path(out)
@@ -772,6 +797,10 @@ def report(out: str | Path) -> str:
         if not dqn.empty:
             dqn.to_csv(out / f"dqn_{task}.csv", index=False)
             parts.append(f"{task}, DQN at the end of its budget (its last 5 tests):\n\n{markdown_table(dqn)}")
+    cost = cost_table(out)
+    if not cost.empty:
+        cost.to_csv(out / "cost.csv", index=False)
+        parts.append(f"training cost (each run's last test):\n\n{markdown_table(cost)}")
     learners = seeds_that_learn(out)
     if not learners.empty:
         learners.to_csv(out / "learners_acrobot.csv", index=False)
