@@ -321,6 +321,24 @@ def test_the_cost_table_sums_each_runs_last_measured_cpu_and_flags_wall_time_est
     assert cost.loc["all", "CPU measured"] == "partly"
 
 
+def test_kwta_against_an_agent_whose_seeds_all_score_the_same_is_tested_without_a_warning():
+    import warnings
+
+    from scipy import stats
+
+    from sb3_kwta.analysis.control import _kwta_vs
+
+    kwta, dqn = np.array([0.4, 0.6, 0.8, 0.6, 1.0]), np.ones(5)  # every DQN seed succeeds
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        text = _kwta_vs(kwta, dqn)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        welch = stats.ttest_ind(kwta, dqn, equal_var=False).pvalue
+    assert text == f"{welch:.2g} / {stats.mannwhitneyu(kwta, dqn).pvalue:.2g}"
+    assert _kwta_vs(np.ones(3), np.ones(3)) == "n/a"  # neither varies: no test is defined
+
+
 def test_a_figure_title_says_partial_only_while_some_of_its_runs_are_unfinished():
     from sb3_kwta.analysis.control import _partial
 

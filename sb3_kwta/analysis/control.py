@@ -33,6 +33,7 @@ import json
 import multiprocessing
 import os
 import re
+import warnings
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -564,7 +565,10 @@ def _kwta_vs(k: np.ndarray, v: np.ndarray) -> str:
 
     if np.ptp(k) == 0 and np.ptp(v) == 0:
         return "n/a"
-    return f"{stats.ttest_ind(k, v, equal_var=False).pvalue:.2g} / {stats.mannwhitneyu(k, v).pvalue:.2g}"
+    with warnings.catch_warnings():  # one constant group is fine for Welch; scipy warns all the same
+        warnings.filterwarnings("ignore", "Precision loss occurred", RuntimeWarning)
+        welch = stats.ttest_ind(k, v, equal_var=False).pvalue
+    return f"{welch:.2g} / {stats.mannwhitneyu(k, v).pvalue:.2g}"
 
 
 def _summarise(per_seed: "pd.DataFrame", first: dict[str, Any], kwta_of) -> "pd.DataFrame":
