@@ -33,7 +33,6 @@ import json
 import multiprocessing
 import os
 import re
-import warnings
 from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
@@ -563,12 +562,11 @@ def _kwta_vs(k: np.ndarray, v: np.ndarray) -> str:
     neither group varies (every seed 1.0, say), where no test is defined."""
     from scipy import stats
 
+    from sb3_kwta.analysis.stats import welch_ttest
+
     if np.ptp(k) == 0 and np.ptp(v) == 0:
         return "n/a"
-    with warnings.catch_warnings():  # one constant group is fine for Welch; scipy warns all the same
-        warnings.filterwarnings("ignore", "Precision loss occurred", RuntimeWarning)
-        welch = stats.ttest_ind(k, v, equal_var=False).pvalue
-    return f"{welch:.2g} / {stats.mannwhitneyu(k, v).pvalue:.2g}"
+    return f"{welch_ttest(k, v).p:.2g} / {stats.mannwhitneyu(k, v).pvalue:.2g}"
 
 
 def _summarise(per_seed: "pd.DataFrame", first: dict[str, Any], kwta_of) -> "pd.DataFrame":

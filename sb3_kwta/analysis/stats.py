@@ -8,6 +8,7 @@ df so that both can be set beside the paper's numbers.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -74,7 +75,9 @@ def welch_ttest(a, b) -> TTest:
         nan = float("nan")
         return TTest(nan, nan, nan, nan, int(a.size + b.size - 2), nan, int(a.size), int(b.size),
                      float(np.mean(a)) if a.size else nan, float(np.mean(b)) if b.size else nan)
-    with np.errstate(all="ignore"):
+    # a constant group (every seed at success 1.0, say) is well defined for both tests; scipy warns anyway
+    with np.errstate(all="ignore"), warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "Precision loss occurred", RuntimeWarning)
         welch = stats.ttest_ind(a, b, equal_var=False)
         student = stats.ttest_ind(a, b, equal_var=True)
     return TTest(
