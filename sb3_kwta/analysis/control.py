@@ -88,9 +88,12 @@ ACROBOT_TEST = {"starts": [[0.0, 0.0, 0.0, 0.0]], "grid_size": 0, "every_steps":
 _ALL = (*SARSA_AGENTS, *AUTHORS_AGENTS, *DQN_ZOO, *DQN_LONG)
 #: Acrobot leaves out DQN-kWTA at 5e5 steps: 35 CPU ms per env step while it learns (8400 hidden
 #: units, a gradient step of batch 128 per env step), 4.8 CPU hours per seed, 14 for 3 seeds
-#: (benchmarks/kwta_selection.py); its 5 seeds at the zoo's 1e5 steps stay.
+#: (benchmarks/kwta_selection.py; the 1e5-step runs then took 0.79-0.86 h, so about 12 for 3);
+#: its 5 seeds at the zoo's 1e5 steps stay.
 _ACROBOT = tuple(a for a in _ALL if a != "dqn-kwta-5e5")
 _SARSA_ALL = (*SARSA_AGENTS, *AUTHORS_AGENTS)
+#: A run's ``summary.json`` status once it has ended (a diverged run is a legitimate outcome).
+_FINISHED = ("ok", "diverged")
 
 CONTROL_BUDGET = Budget(
     "control",
@@ -316,7 +319,7 @@ def _partial(tests: "pd.DataFrame") -> str:
     if tests.empty:
         return ""
     status = tests.groupby(["agent", "seed"])["status"].last()
-    unfinished = int((~status.isin(["ok", "diverged"])).sum())
+    unfinished = int((~status.isin(_FINISHED)).sum())
     return f" -- PARTIAL: {unfinished} of {len(status)} runs unfinished" if unfinished else ""
 
 
@@ -657,7 +660,7 @@ def _finished_sarsa_tests(out: str | Path, task: str) -> "pd.DataFrame":
     tests = collect_tests(out)
     if tests.empty:
         return tests
-    finished = tests["status"].isin(["ok", "diverged"])
+    finished = tests["status"].isin(_FINISHED)
     return tests[(tests["task"] == task) & finished & ~tests["agent"].str.startswith("dqn")]
 
 
