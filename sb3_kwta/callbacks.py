@@ -25,6 +25,7 @@ from __future__ import annotations
 import copy
 import random
 import time
+from collections.abc import Iterable
 from typing import Any
 
 import gymnasium as gym
@@ -907,11 +908,16 @@ class GreedyStartsTestCallback(EpisodeStatsCallback):
     :param optimum: optional ``states -> V*(states)`` for ``value_rmse``
     :param eval_every_steps: test every this many environment steps instead (DQN, whose budget
         is in steps; the callback is then step-level)
+    :param probe: optional ``model -> dict`` measured in the first test phase at or after each of
+        ``probe_episodes`` (e.g. :func:`sb3_kwta.analysis.representation.interference_probe`);
+        each adds a row ``{episodes, timesteps, **probe(model)}`` to :attr:`probe_results`. It
+        must leave the weights as it found them; its CPU time is not training time either.
+    :param probe_episodes: training episode counts at which to probe
     :param verbose: 1 prints each test
     """
 
     uses_td_error = False
-    _NOT_STATE = EpisodeStatsCallback._NOT_STATE | {"test_env", "optimum", "_grid", "_optimal", "_cpu_mark"}
+    _NOT_STATE = EpisodeStatsCallback._NOT_STATE | {"test_env", "optimum", "_grid", "_optimal", "_cpu_mark", "probe"}
 
     def __init__(
         self,
@@ -921,9 +927,14 @@ class GreedyStartsTestCallback(EpisodeStatsCallback):
         grid_size: int = 0,
         optimum: Any = None,
         eval_every_steps: int | None = None,
+        probe: Any = None,
+        probe_episodes: Iterable[int] = (),
         verbose: int = 0,
     ):
         super().__init__(verbose=verbose)
+        self.probe = probe
+        self.probe_pending = sorted(int(e) for e in probe_episodes) if probe is not None else []
+        self.probe_results: list[dict[str, Any]] = []
         self.eval_every_steps = None if eval_every_steps is None else int(eval_every_steps)
         self.next_test_at_step = self.eval_every_steps
         if self.eval_every_steps is not None:
@@ -1054,6 +1065,11 @@ class GreedyStartsTestCallback(EpisodeStatsCallback):
                     if self._optimal is None:
                         self._optimal = self.optimum(self._grid)
                     row["value_rmse"] = float(np.sqrt(np.mean((q_grid.max(axis=1) - self._optimal) ** 2)))
+            if self.probe_pending and self.n_episodes >= self.probe_pending[0]:
+                while self.probe_pending and self.probe_pending[0] <= self.n_episodes:
+                    self.probe_pending.pop(0)
+                self.probe_results.append({"episodes": self.n_episodes, "timesteps": int(self.model.num_timesteps),
+                                           **self.probe(self.model)})
         finally:
             policy.set_training_mode(was_training)
             if self._cpu_mark is not None:

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import pandas as pd
 import torch as th
@@ -676,6 +677,8 @@ def train_run(
         if hasattr(test, "start_steps"):
             pd.DataFrame(test.start_steps, index=[r["episodes"] for r in test.results]).to_csv(
                 out / "test_starts.csv", index_label="episodes")
+        if getattr(test, "probe_results", None):
+            pd.DataFrame(test.probe_results).to_csv(out / "interference.csv", index=False, float_format="%.7g")
     summary = {
         "status": status,
         "error": error,
@@ -725,7 +728,17 @@ def fixed_starts_test(config: dict[str, Any]) -> BaseCallback:
     def make_test_env(n: int):
         return make_vec_env(config["env_id"], n_envs=n, seed=config["seed"] + 10_000, env_kwargs=env_kwargs)
 
+    probe, probe_episodes = None, ()
+    if spec.get("interference") and config["algo"] == "sarsa":
+        from sb3_kwta.analysis.representation import interference_probe, probe_grid
+
+        space = gym.make(config["env_id"], **env_kwargs).observation_space
+        grid = probe_grid(space.low, space.high, int(spec["interference"]["points"]))
+        probe = lambda model: interference_probe(model, grid)  # noqa: E731
+        probe_episodes = spec["interference"]["episodes"]
+
     return GreedyStartsTestCallback(make_test_env, np.asarray(spec["starts"], dtype=np.float64),
                                     eval_every_episodes=int(config["eval_every"]),
                                     grid_size=int(spec.get("grid_size", 0)), optimum=optimum,
-                                    eval_every_steps=spec.get("every_steps") if config["algo"] == "dqn" else None)
+                                    eval_every_steps=spec.get("every_steps") if config["algo"] == "dqn" else None,
+                                    probe=probe, probe_episodes=probe_episodes)

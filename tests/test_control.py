@@ -670,3 +670,34 @@ def test_a_stage_that_crashes_is_recorded_and_the_study_goes_on(tmp_path, monkey
     # the crashed run is tried again at its next stage (it resumes from its last checkpoint), the other is unaffected
     assert ("start", "sarsa-kwta", 0, None) in calls
     assert len(results) == 2
+
+
+def test_the_interference_probe_changes_no_training_step_and_survives_a_pause(tmp_path):
+    def config(probe):
+        c = resolve_config("sarsa", "mountain_car", "kwta", seed=3, n_episodes=12, eval_every=4,
+                           hyperparams={"policy_kwargs": SMALL, "env_kwargs": "dict(max_steps=150)"})
+        c["test"] = {"starts": mountain_car_test_starts(4).tolist(), "grid_size": 4}
+        if probe:
+            c["test"]["interference"] = {"episodes": [4, 12], "points": 5}
+        return c
+
+    train_run(config(False), tmp_path / "plain", checkpoint_every=500, resume=True)
+    train_run(config(True), tmp_path / "probed", checkpoint_every=500, resume=True, stop_at_episodes=5)
+    assert (tmp_path / "probed" / "interference.csv").exists()  # the paused run's probes so far
+    train_run(config(True), tmp_path / "probed", checkpoint_every=500, resume=True)
+    plain, probed = (pd.read_csv(tmp_path / d / "episodes.csv") for d in ("plain", "probed"))
+    pd.testing.assert_frame_equal(plain, probed)
+    rows = pd.read_csv(tmp_path / "probed" / "interference.csv")
+    assert rows["episodes"].tolist() == [4, 12]  # the first probe was saved in the checkpoint
+    assert (rows["probed"] == 25).all() and (rows["k"] == 4).all()
+    assert (rows["interference_near"] > 0).all() and (rows["shared_near"] >= rows["shared_far"]).all()
+
+
+def test_a_probe_grid_scales_each_variable_to_the_unit_cube():
+    from sb3_kwta.analysis.representation import probe_grid
+
+    grid = probe_grid(np.array([-1.2, -0.07]), np.array([0.5, 0.07]), 3)
+    assert grid.states.shape == (9, 2)
+    np.testing.assert_allclose(grid.states[[0, -1]], [[-1.2, -0.07], [0.5, 0.07]], rtol=1e-6)
+    assert grid.near == pytest.approx(0.5, rel=1e-2) and grid.far == pytest.approx(0.6)
+    assert probe_grid(np.zeros(4), np.ones(4), 4).far == pytest.approx(0.6 * math.sqrt(2))

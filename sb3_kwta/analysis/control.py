@@ -84,6 +84,12 @@ AUTHORS_VARIANT: dict[str, dict[str, Any]] = {
 #: DQN's budget is in steps: it is tested every ``every_steps`` environment steps instead.
 MOUNTAIN_CAR_TEST = {"starts": mountain_car_test_starts().tolist(), "grid_size": 41, "every_steps": 10_000}
 ACROBOT_TEST = {"starts": [[0.0, 0.0, 0.0, 0.0]], "grid_size": 0, "every_steps": 10_000}
+#: Issue 25: interference and shared winners on a fixed probe grid
+#: (:func:`~sb3_kwta.analysis.representation.interference_probe`) at these training episodes, in
+#: SARSA runs, during the test phase (``interference.csv``). Acrobot's seeds from 5 on have it
+#: (seeds 0-4 were trained before it existed); a run folder's config says whether it has.
+PROBE_EPISODES = [500, 1000, 1500, 3000, 5000]
+ACROBOT_PROBED_TEST = {**ACROBOT_TEST, "interference": {"episodes": PROBE_EPISODES, "points": 4}}
 
 _ALL = (*SARSA_AGENTS, *AUTHORS_AGENTS, *DQN_ZOO, *DQN_LONG)
 #: Acrobot leaves out DQN-kWTA at 5e5 steps: 35 CPU ms per env step while it learns (8400 hidden
@@ -115,7 +121,7 @@ CONTROL_BUDGET = Budget(
             agent_hyperparams={a: AUTHORS_VARIANT["acrobot"] for a in AUTHORS_AGENTS},
             agent_seeds={**{a: 3 for a in AUTHORS_AGENTS}, **{a: 3 for a in DQN_LONG}},
             agent_timesteps={a: 500_000 for a in DQN_LONG},
-            checkpoint_every=100_000, dqn_checkpoint_every=10_000, test=ACROBOT_TEST,
+            checkpoint_every=100_000, dqn_checkpoint_every=10_000, test=ACROBOT_PROBED_TEST,
         ),
     },
     rounds=[
@@ -159,6 +165,21 @@ def interleaved(specs: list[RunSpec]) -> list[RunSpec]:
     return sorted(specs, key=lambda s: (s.seed, order.get(s.agent, 99)))
 
 
+def record_call(path: Path, call: dict[str, Any]) -> None:
+    """Write ``study.json``; a later call on the same budget that runs other seeds, tasks or
+    agents (e.g. more acrobot seeds) is added to its ``"extended"`` list instead of replacing it."""
+    previous = json.loads(path.read_text()) if path.exists() else None
+    if previous is not None and previous.get("budget") == call["budget"]:
+        keys = ("seeds", "tasks", "agents", "engine")
+        if all(previous.get(k) == call[k] for k in keys):
+            return
+        extension = {k: call[k] for k in (*keys, "n_runs")}
+        if extension not in previous.setdefault("extended", []):
+            previous["extended"].append(extension)
+        call = previous
+    path.write_text(json.dumps(call, indent=2) + "\n")
+
+
 def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seeds: int | None = None,
                tasks: list[str] | None = None, agents: list[str] | None = None, progress: bool = True,
                executor: Executor | None = None, engine: str | None = None) -> list[dict]:
@@ -176,10 +197,9 @@ def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seed
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     specs = interleaved(plan(budget, seeds, tasks, agents, engine))
-    with open(out / "study.json", "w") as f:
-        json.dump({"budget": budget.name, "description": budget.description, "n_runs": len(specs),
-                   "seeds": seeds, "tasks": tasks, "agents": agents, "engine": engine,
-                   "rounds": budget.rounds}, f, indent=2)
+    record_call(out / "study.json", {"budget": budget.name, "description": budget.description, "n_runs": len(specs),
+                                     "seeds": seeds, "tasks": tasks, "agents": agents, "engine": engine,
+                                     "rounds": budget.rounds})
     n_done = sum(run_state(s, out)[0] for s in specs)
     print(f"{len(specs)} runs, {n_done} already finished, {len(specs) - n_done} to run, in {len(budget.rounds)} rounds",
           flush=True)

@@ -19,7 +19,7 @@ Two measures of a trained network, over the 441 grid states:
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import pandas as pd
@@ -132,13 +132,9 @@ def locality(model: Any, env_kwargs: dict[str, Any] | None = None, k: int | None
         ``k`` at more than half of the states), ``k``, ``n_units``
     """
     env, positions, dist = _grid(env_kwargs)
-    codes = hidden_activity(model, positions)
-    n, units = codes.shape
-    policy = model.policy
-    if k is None:
-        k = int(policy.k) if getattr(policy, "net", "kwta") != "linear" else max(1, round(0.1 * units))
-    top = np.zeros((n, units))
-    top[np.arange(n)[:, None], np.argsort(-codes, axis=1, kind="stable")[:, :k]] = 1.0
+    top = top_k_units(model, positions, k)
+    n, units = top.shape
+    k = int(top[0].sum())
     shared = (top @ top.T) / k
     off = ~np.eye(n, dtype=bool)
     table = _binned(shared[off], dist[off], "shared_top_k")
@@ -150,6 +146,85 @@ def locality(model: Any, env_kwargs: dict[str, Any] | None = None, k: int | None
         "n_units": int(units),
     }
     return table, summary
+
+
+# ------------------------------------------------------- over training, on the control tasks
+#: Points per state variable of the fixed probe grid of each control task (over its
+#: observation box): 21 x 21 = 441 states on mountain car (puddle world's count), 4^4 = 256 on
+#: acrobot (an acrobot probe costs 256 updates x 256 forward passes of the 8400-unit net).
+PROBE_POINTS = {"mountain_car": 21, "acrobot": 4}
+
+
+class ProbeGrid(NamedTuple):
+    """The states an interference probe updates and measures at, and how their distance is defined.
+
+    ``positions`` are the states scaled to the unit cube by the observation box (each variable
+    ``(s - low) / (high - low)``; the distance is Euclidean there, as the population code sees
+    it, with no wrap-around of acrobot's angles). ``near``: grid neighbours (one grid step in
+    one variable); ``far``: at least puddle world's share of the cube's diagonal, 0.6 / sqrt(2)
+    (0.6 on the unit square, 0.85 on acrobot's 4-D cube).
+    """
+
+    states: np.ndarray
+    positions: np.ndarray
+    near: float
+    far: float
+
+
+def probe_grid(low: np.ndarray, high: np.ndarray, points: int) -> ProbeGrid:
+    """A ``points``^d grid over the box ``[low, high]`` (see :class:`ProbeGrid`)."""
+    low, high = np.asarray(low, dtype=np.float64), np.asarray(high, dtype=np.float64)
+    axes = [np.linspace(0.0, 1.0, points)] * len(low)
+    positions = np.stack([a.ravel() for a in np.meshgrid(*axes, indexing="ij")], axis=1)
+    states = (low + positions * (high - low)).astype(np.float32)
+    step = 1.0 / (points - 1)
+    return ProbeGrid(states, positions, near=step * 1.001, far=0.6 / np.sqrt(2) * np.sqrt(len(low)))
+
+
+def interference_probe(model: Any, grid: ProbeGrid, delta: float = 1.0) -> dict[str, float]:
+    """:func:`interference` and :func:`locality`'s summaries on any task's :class:`ProbeGrid`.
+
+    :return: ``interference_near`` / ``_far`` / ``_mean`` (mean ``|dV(s')| / |dV(s)|`` over the
+        pairs of grid neighbours, of far pairs, of all pairs), ``shared_near`` / ``shared_far``
+        (mean fraction of the top-``k`` units two states share), ``majority_units`` (units in
+        the top ``k`` at more than half of the grid), ``k``, ``n_units``, ``probed`` (states
+        whose own ``V`` moved, the rows of the ratio)
+    """
+    dist = np.linalg.norm(grid.positions[:, None, :] - grid.positions[None, :, :], axis=-1)
+    ratios = interference_matrix(model, grid.states, delta)
+    n = len(grid.states)
+    off = ~np.eye(n, dtype=bool)
+    finite = off & np.isfinite(ratios)
+    near, far = dist <= grid.near, dist >= grid.far
+    summary = {
+        "interference_near": float(ratios[finite & near].mean()),
+        "interference_far": float(ratios[finite & far].mean()),
+        "interference_mean": float(ratios[finite].mean()),
+        "probed": int(np.isfinite(ratios).any(axis=1).sum()),
+    }
+    top = top_k_units(model, grid.states)
+    k = int(top[0].sum())
+    shared = (top @ top.T) / k
+    summary.update({
+        "shared_near": float(shared[off & near].mean()),
+        "shared_far": float(shared[off & far].mean()),
+        "majority_units": int((top.mean(axis=0) > 0.5).sum()),
+        "k": k,
+        "n_units": int(top.shape[1]),
+    })
+    return summary
+
+
+def top_k_units(model: Any, obs: np.ndarray, k: int | None = None) -> np.ndarray:
+    """``(n, units)`` 0/1 mask of the ``k`` most active hidden units (the input code's for Linear)
+    at each observation; ``k`` defaults to the policy's (10 % of the input code for Linear)."""
+    codes = hidden_activity(model, obs)
+    n, units = codes.shape
+    if k is None:
+        k = int(model.policy.k) if getattr(model.policy, "net", "kwta") != "linear" else max(1, round(0.1 * units))
+    top = np.zeros((n, units))
+    top[np.arange(n)[:, None], np.argsort(-codes, axis=1, kind="stable")[:, :k]] = 1.0
+    return top
 
 
 #: The SARSA agents of a study whose trained networks :func:`study_representation` measures.
