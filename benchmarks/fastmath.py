@@ -91,7 +91,7 @@ import sb3_kwta
 from sb3_kwta import SARSA
 from sb3_kwta.envs.vec_env import make_vec_env
 env_id, lr, kwargs, net, steps, mode = json.loads(sys.argv[1])
-model = SARSA("KWTAPolicy", make_vec_env(env_id, n_envs=1, seed=0), learning_rate=lr, exploration_rate=0.1,
+model = SARSA("KWTAPolicy", make_vec_env(env_id, n_envs=1, seed=0), learning_rate=lr, exploration_initial_eps=0.1, exploration_final_eps=0.1,
               seed=0, engine="compiled", policy_kwargs=dict(net=net, **kwargs))
 if mode == "speed":
     model.learn(500)  # compile or load the cache, warm up
