@@ -19,7 +19,12 @@ from stable_baselines3 import DQN  # noqa: E402
 from sb3_kwta.encoding import GaussianEncoder  # noqa: E402
 from sb3_kwta.envs import AcrobotEnv, MountainCarEnv, PuddleWorldEnv  # noqa: E402
 from sb3_kwta.kwta import KWTA, kwta  # noqa: E402
-from sb3_kwta.policies import KWTAExtractor, KWTAPolicy, LinearExtractor, RegularExtractor  # noqa: E402
+from sb3_kwta.policies import (  # noqa: E402
+    KWTAExtractor,
+    KWTAPolicy,
+    LinearExtractor,
+    RegularExtractor,
+)
 from sb3_kwta.sarsa import SARSA, DivergenceError, SpaceError  # noqa: E402
 
 __version__ = "0.1.0"

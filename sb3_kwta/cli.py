@@ -15,10 +15,30 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shlex
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+
+
+def _count(minimum: int, meaning: str = "") -> Callable[[str], int]:
+    """An argparse type: an integer >= ``minimum`` (``meaning`` says what the values below 1 mean)."""
+
+    def parse(text: str) -> int:
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}{meaning}, got {text!r}") from None
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}{meaning}, got {value}")
+        return value
+
+    parse.__name__ = "count"  # argparse names the type in its messages
+    return parse
+
+
+positive = _count(1)
 
 
 def _demo(args: argparse.Namespace) -> None:
@@ -28,7 +48,14 @@ def _demo(args: argparse.Namespace) -> None:
 
 
 def _train(args: argparse.Namespace) -> None:
-    from sb3_kwta.experiment import parse_overrides, resolve_config, train_run
+    from sb3_kwta.errors import ConfigError
+    from sb3_kwta.experiment import (
+        parse_overrides,
+        resolve_config,
+        run_folder_state,
+        train_run,
+    )
+    from sb3_kwta.strict_json import dumps
 
     config = resolve_config(
         args.algo, args.env, args.net, seed=args.seed, hyperparams=parse_overrides(args.hyperparams),
@@ -37,34 +64,50 @@ def _train(args: argparse.Namespace) -> None:
         hyperparams_dir=args.hyperparams_dir, preset=args.preset, differences=args.differences,
     )
     out = Path(args.out) if args.out else Path(args.log_folder) / args.algo / f"{config['task']}_{config['net']}_seed{args.seed}"
+    state, steps = run_folder_state(out)
+    if args.resume and state == "finished":
+        print(f"{out} is a finished run ({steps} env steps): nothing to resume, nothing changed")
+        return
+    if args.resume and state != "checkpoint":
+        why = "the run ended before its first checkpoint" if state == "unfinished" else (
+            "no such folder" if not out.exists() else "not a run folder")
+        raise ConfigError(f"--resume: {out} has no checkpoint.zip to resume from ({why}); "
+                          "run without --resume to start a new run")
+    if not args.resume and state != "new":
+        raise ConfigError(f"{out} already holds a run ({state}); pass --resume to continue it from its checkpoint, "
+                          "or choose another --out")
+    if args.resume:
+        print(f"resuming {out} from step {steps} (checkpoint.zip)")
     print(f"training {args.algo} ({config['net']}) on {config['env_id']}, seed {args.seed} -> {out}")
     summary = train_run(config, out, progress_bar=not args.no_progress,
                         checkpoint_every=args.checkpoint_every, resume=args.resume, tensorboard=args.tensorboard)
-    print(json.dumps(summary, indent=2))
+    print(dumps(summary))
     if summary["status"] == "ok" and not args.no_eval:
         _print_evaluation(out, config)
 
 
-def _print_evaluation(run_dir: Path, config: dict, scoring: str = "paper") -> None:
+def _print_evaluation(run_dir: Path, config: dict, scoring: str = "paper", trust_pickle: bool = False) -> None:
     from sb3_kwta.analysis.study import evaluate_run
+    from sb3_kwta.strict_json import dumps
 
-    result = evaluate_run(run_dir, config, scoring=scoring)
-    with open(run_dir / "evaluation.json", "w") as f:
-        json.dump(result, f, indent=2)
+    result = evaluate_run(run_dir, config, scoring=scoring, trust_pickle=trust_pickle)
+    text = dumps(result)
+    (run_dir / "evaluation.json").write_text(text + "\n")
     print("evaluation (frozen weights, no exploration):")
-    print(json.dumps(result, indent=2))
+    print(text)
 
 
 def _evaluate(args: argparse.Namespace) -> None:
+    from sb3_kwta.errors import ConfigError
     from sb3_kwta.experiment import load_config
 
     run = Path(args.run)
     if not (run / "model.zip").exists() or not (run / "config.yml").exists():
-        raise SystemExit(f"error: {run} is not a run folder (needs model.zip and config.yml from `train`)")
+        raise ConfigError(f"{run} is not a run folder (needs model.zip and config.yml from `train`)")
     config = load_config(run)
-    if args.n_test_episodes:
+    if args.n_test_episodes is not None:
         config["n_test_episodes"] = args.n_test_episodes
-    _print_evaluation(run, config, scoring=args.scoring)
+    _print_evaluation(run, config, scoring=args.scoring, trust_pickle=args.trust_pickle)
 
 
 def _ablation(args: argparse.Namespace) -> None:
@@ -88,24 +131,26 @@ def _ablation(args: argparse.Namespace) -> None:
 
 def _plot(args: argparse.Namespace) -> None:
     from sb3_kwta.analysis import figures
+    from sb3_kwta.errors import ConfigError
     from sb3_kwta.experiment import load_config
 
     runs = {}
     for item in args.runs:
         run = Path(item)
         if not (run / "config.yml").exists():
-            raise SystemExit(f"error: {run} is not a run folder (no config.yml)")
+            raise ConfigError(f"{run} is not a run folder (no config.yml)")
         runs[load_config(run)["net"]] = run
     tasks = {load_config(r)["task"] for r in runs.values()}
     if len(tasks) != 1:
-        raise SystemExit(f"error: the runs must be of one task, got {sorted(tasks)}")
+        raise ConfigError(f"the runs must be of one task, got {sorted(tasks)}")
     task = tasks.pop()
     out = Path(args.out)
     if task == "puddle_world":
-        paths = [figures.puddle_world_figure(runs, out / "puddle_world_3x3.png"),
-                 figures.representation_figure(runs, out / "puddle_world_representation.png")[0]]
+        paths = [figures.puddle_world_figure(runs, out / "puddle_world_3x3.png", trust_pickle=args.trust_pickle),
+                 figures.representation_figure(runs, out / "puddle_world_representation.png",
+                                               trust_pickle=args.trust_pickle)[0]]
     elif task == "mountain_car":
-        paths = [figures.mountain_car_figure(runs, out / "mountain_car_3x3.png")]
+        paths = [figures.mountain_car_figure(runs, out / "mountain_car_3x3.png", trust_pickle=args.trust_pickle)]
     else:
         paths = [figures.acrobot_figure(runs, out / "acrobot_2x3.png")]
     for path in paths:
@@ -139,10 +184,19 @@ def _reproduce(args: argparse.Namespace) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from sb3_kwta.analysis.ablation import SETTINGS
     from sb3_kwta.analysis.study import AGENTS, BUDGETS, SCORINGS
-    from sb3_kwta.experiment import ALGO_NETS, ALGOS, DIFFERENCES, ENV_TASK, PRESETS, TASKS
+    from sb3_kwta.experiment import (
+        ALGO_NETS,
+        ALGOS,
+        DIFFERENCES,
+        ENV_TASK,
+        PRESETS,
+        TASKS,
+    )
 
     envs = [*TASKS, *ENV_TASK]
     parser = argparse.ArgumentParser(prog="sb3-kwta", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--debug", action="store_true",
+                        help="show the traceback of an error instead of its one-line message (or set SB3_KWTA_DEBUG=1)")
     commands = parser.add_subparsers(dest="command", required=True)
 
     demo = commands.add_parser("demo", help="run each task with a hand-written policy and save a picture of it")
@@ -157,7 +211,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--net", choices=all_nets, default=None,
                        help="network: linear, regular, kwta (SARSA and DQN) or mlp (DQN only); "
                             "default: kwta for sarsa, mlp for dqn")
-    train.add_argument("--seed", type=int, default=0)
+    train.add_argument("--seed", type=_count(0), default=0)
     train.add_argument("--hyperparams", "-params", nargs="+", metavar="KEY:VALUE", default=None,
                        help='overrides as in the zoo, e.g. learning_rate:0.01 policy_kwargs:"dict(n_hidden=100)" '
                             "(policy_kwargs and env_kwargs are merged into the entry's)")
@@ -165,12 +219,12 @@ def build_parser() -> argparse.ArgumentParser:
                        help="the authors' 2015 Matlab code's choices at once (SARSA, puddle world; see README)")
     train.add_argument("--differences", nargs="+", choices=list(DIFFERENCES), default=None, metavar="NAME",
                        help=f"switch on single differences of the authors' code: {', '.join(DIFFERENCES)}")
-    train.add_argument("--n-episodes", type=int, default=None, help="cap on training episodes")
-    train.add_argument("--n-timesteps", "-n", type=int, default=None, help="environment steps (overrides the file)")
-    train.add_argument("--eval-every", type=int, default=-1,
+    train.add_argument("--n-episodes", type=positive, default=None, help="cap on training episodes")
+    train.add_argument("--n-timesteps", "-n", type=positive, default=None, help="environment steps (overrides the file)")
+    train.add_argument("--eval-every", type=_count(-1, " (0: no tests, -1: the task's default)"), default=-1,
                        help="frozen test every this many episodes (default: 1000 for mountain car and acrobot, "
                             "none for puddle world; 0: none)")
-    train.add_argument("--n-test-episodes", type=int, default=None, help="episodes per test phase")
+    train.add_argument("--n-test-episodes", type=positive, default=None, help="episodes per test phase")
     train.add_argument("--out", default=None, help="run folder (default: <log-folder>/<algo>/<task>_<net>_seed<seed>)")
     train.add_argument("--log-folder", "-f", default="runs", help="parent of the default run folder (default: runs)")
     train.add_argument("--hyperparams-dir", default=None, help="folder of sarsa.yml and dqn.yml (default: the ones installed with the package)")
@@ -178,7 +232,7 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.add_argument("--tensorboard", action="store_true",
                        help="also write TensorBoard logs to <out>/tensorboard (needs the tensorboard extra)")
-    train.add_argument("--checkpoint-every", type=int, default=10_000, metavar="STEPS",
+    train.add_argument("--checkpoint-every", type=_count(0, " (0: never)"), default=10_000, metavar="STEPS",
                        help="write <out>/checkpoint.zip every this many vectorised steps (DQN: at the next rollout start; 0: never; default 10000)")
     train.add_argument("--resume", action="store_true",
                        help="continue a killed run from <out>/checkpoint.zip, exactly as it would have run")
@@ -186,12 +240,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     evaluate = commands.add_parser("evaluate", help="the paper's frozen-weights evaluation of a saved run")
     evaluate.add_argument("run", help="a run folder written by `train`")
-    evaluate.add_argument("--n-test-episodes", type=int, default=None,
+    evaluate.add_argument("--n-test-episodes", type=positive, default=None,
                           help="test episodes (mountain car, acrobot; default: the run's)")
     evaluate.add_argument("--scoring", choices=list(SCORINGS), default="paper",
                           help="puddle world: the paper's text (default), the authors' Matlab code "
                                "(discounted returns, tabular-SARSA reference, 441 cells, 83 moves, their goal test), "
                                "or both")
+    evaluate.add_argument("--trust-pickle", action="store_true",
+                          help="load the model with SB3's loader, which unpickles (only for files you trust; "
+                               "by default only its tensors and plain entries are read)")
     evaluate.set_defaults(func=_evaluate)
 
     abl = commands.add_parser("ablation", help="issue 11: the authors' code's choices, one by one, on puddle world "
@@ -199,15 +256,15 @@ def build_parser() -> argparse.ArgumentParser:
     abl.add_argument("--stages", nargs="+", type=int, choices=[1, 2, 3], default=[1, 2, 3],
                      help="1: all settings at --n-episodes; 2: default, preset and best single change at "
                           "--paper-episodes; 3: 10 more kWTA seeds of the preset there (default: 1 2 3)")
-    abl.add_argument("--seeds", type=int, default=20, help="seeds per network and setting (default 20)")
-    abl.add_argument("--n-episodes", type=int, default=6000, help="stage 1's training episodes (default 6000)")
-    abl.add_argument("--paper-episodes", type=int, default=44_100,
+    abl.add_argument("--seeds", type=positive, default=20, help="seeds per network and setting (default 20)")
+    abl.add_argument("--n-episodes", type=positive, default=6000, help="stage 1's training episodes (default 6000)")
+    abl.add_argument("--paper-episodes", type=positive, default=44_100,
                      help="stages 2 and 3's training episodes (default: the paper's 44,100)")
     abl.add_argument("--best-single", choices=list(DIFFERENCES), default=None,
                      help="stage 2's single change (default: the one of stage 1 with the lowest kWTA - Regular MSE)")
     abl.add_argument("--settings", nargs="+", choices=list(SETTINGS), default=None, metavar="SETTING",
                      help=f"stage 1 only these settings (default: all): {', '.join(SETTINGS)}")
-    abl.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    abl.add_argument("--workers", type=positive, default=1, help="processes (default 1)")
     abl.add_argument("--out", default="results/ablation", help="study folder (default results/ablation)")
     abl.add_argument("--report-only", action="store_true", help="only rebuild the tables, figures and REPORT.md")
     abl.add_argument("--plan", action="store_true", help="only print the number of runs per stage")
@@ -217,6 +274,7 @@ def build_parser() -> argparse.ArgumentParser:
     plot = commands.add_parser("plot", help="the paper's figures from saved runs of one task (one run per network)")
     plot.add_argument("runs", nargs="+", help="run folders written by `train`")
     plot.add_argument("--out", default="figures", help="folder for the PNGs (default: figures)")
+    plot.add_argument("--trust-pickle", action="store_true", help="load the models with SB3's loader (see evaluate)")
     plot.set_defaults(func=_plot)
 
     reproduce = commands.add_parser(
@@ -226,8 +284,8 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_argument("--budget", choices=list(BUDGETS), default="full",
                            help="; ".join(f"{b.name}: {b.description}" for b in BUDGETS.values()).replace("%", "%%"))
     reproduce.add_argument("--out", default=None, help="output folder (default: results/<budget>)")
-    reproduce.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    reproduce.add_argument("--seeds", type=int, default=None, help="seeds per agent (default: the budget's)")
+    reproduce.add_argument("--workers", type=positive, default=None, help="processes (default: all cores)")
+    reproduce.add_argument("--seeds", type=positive, default=None, help="seeds per agent (default: the budget's)")
     reproduce.add_argument("--tasks", nargs="+", choices=list(TASKS), default=None, help="only these tasks")
     reproduce.add_argument("--agents", nargs="+", choices=list(AGENTS), default=None, help="only these agents")
     reproduce.add_argument("--report-only", action="store_true", help="only rebuild the tables, figures and report "
@@ -244,13 +302,17 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> None:
-    from sb3_kwta.experiment import ConfigError
+    from sb3_kwta.errors import UserError, one_line
 
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = argv
+    debug = args.debug or os.environ.get("SB3_KWTA_DEBUG", "") not in ("", "0")
     try:
         args.func(args)
-    except ConfigError as exc:  # a user mistake: a message, not a stack trace
-        parser.exit(2, f"{parser.prog}: error: {exc}\n")
+    except (UserError, FileNotFoundError, FileExistsError, NotADirectoryError, IsADirectoryError,
+            PermissionError) as exc:  # a user mistake: one line, not a stack trace
+        if debug:
+            raise
+        parser.exit(2, f"{parser.prog}: error: {one_line(exc)}\n")

@@ -16,7 +16,6 @@ from gymnasium import spaces
 from numba import njit
 from torch import nn
 
-
 #: Code values below this are set to 0 (beyond ~9.6 bin widths from a centre). Neither they
 #: nor their products with TD errors can change a float32 weight or net input of the
 #: network's scale, but those products would be float32 subnormals, on which x86

@@ -28,7 +28,11 @@ from typing import Any, NamedTuple
 import numba
 import numpy as np
 from numba import njit
-from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
+from stable_baselines3.common.utils import (
+    ConstantSchedule,
+    FloatSchedule,
+    LinearSchedule,
+)
 
 from sb3_kwta.envs.vec_env import ArrayVecEnv, step_env
 from sb3_kwta.policies import (

@@ -20,13 +20,15 @@ it, trains, and writes the run folder:
 
 from __future__ import annotations
 
-import ast
 import copy
 import importlib
 import importlib.util
 import inspect
 import json
+import shutil
 import time
+import warnings
+import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,11 +42,18 @@ from stable_baselines3 import DQN
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
 import sb3_kwta  # noqa: F401  (registers the environments and DQN's "KWTAPolicy")
-from sb3_kwta.callbacks import EpisodeStatsCallback, FrozenTestCallback, StopOnConvergence
+from sb3_kwta.callbacks import (
+    EpisodeStatsCallback,
+    FrozenTestCallback,
+    StopOnConvergence,
+)
 from sb3_kwta.envs.vec_env import VEC_ENVS, make_vec_env
+from sb3_kwta.errors import ConfigError, ExpressionError, ModelFileError, one_line
+from sb3_kwta.expressions import parse_expression
+from sb3_kwta.model_file import POLICY_ENTRY, check_model_file
 from sb3_kwta.policies import NETS
 from sb3_kwta.sarsa import SARSA
-
+from sb3_kwta.strict_json import write_json
 
 
 def hyperparams_dir() -> Path:
@@ -81,14 +90,11 @@ ZOO_KEYS = ("n_timesteps", "policy", "policy_kwargs", "n_envs", "env_kwargs", "c
 _RUN_KEYS = ("self", "env", "seed", "verbose", "tensorboard_log", "device", "_init_setup_model")
 
 #: Names a ``policy_kwargs`` string may use (the zoo evaluates it with torch imported).
-_EVAL_NAMESPACE = {"dict": dict, "th": th, "torch": th, "nn": th.nn, "list": list, "tuple": tuple}
 
 #: Test phase every this many training episodes (the paper: 1000) for these tasks.
 DEFAULT_EVAL_EVERY = {"puddle_world": None, "mountain_car": 1000, "acrobot": 1000}
 
 
-class ConfigError(ValueError):
-    """A user mistake in the run's configuration (unknown env, algo, net or key)."""
 
 
 # ------------------------------------------------- the authors' code, difference by difference
@@ -247,14 +253,10 @@ def read_hyperparams(algo: str, env: str, folder: str | Path | None = None) -> d
 
 
 def parse_value(text: str) -> Any:
-    """A command-line value: a Python literal or ``dict(...)`` expression, else the string itself."""
+    """A command-line value: an allowed expression (:mod:`sb3_kwta.expressions`), else the string itself."""
     try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        pass
-    try:
-        return eval(text, {"__builtins__": {}}, dict(_EVAL_NAMESPACE))  # noqa: S307 (as the zoo does)
-    except Exception:
+        return parse_expression(text)
+    except ExpressionError:
         return text
 
 
@@ -274,7 +276,10 @@ def eval_kwargs(value: str | dict[str, Any] | None) -> dict[str, Any]:
     if value is None:
         return {}
     if isinstance(value, str):
-        value = eval(value, {"__builtins__": {}}, dict(_EVAL_NAMESPACE))  # noqa: S307
+        try:
+            value = parse_expression(value)
+        except ExpressionError as exc:
+            raise ConfigError(f"policy_kwargs: {exc}") from None
     if not isinstance(value, dict):
         raise ConfigError(f"policy_kwargs must be a dict, got {value!r}")
     return dict(value)
@@ -566,10 +571,73 @@ def load_config(run_dir: str | Path) -> dict[str, Any]:
         return yaml.safe_load(f)
 
 
-def load_model(run_dir: str | Path):
-    """The trained model of a run folder (``model.zip``, algorithm from ``config.yml``)."""
+#: What :func:`run_folder_state` finds in a run folder.
+RUN_STATES = ("new", "checkpoint", "finished", "unfinished")
+
+
+def run_folder_state(out: str | Path) -> tuple[str, int | None]:
+    """What a run folder holds: ``("new", None)`` (no folder, or none of a run's files),
+    ``("checkpoint", steps)`` (a resumable ``checkpoint.zip`` at that step), ``("finished", steps)``
+    (``summary.json`` of an ended run, ``ok`` with its ``model.zip`` or ``diverged``) or
+    ``("unfinished", None)`` (a run's files but neither: killed before its first checkpoint).
+
+    :raises ConfigError: ``out`` exists and is not a folder
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ConfigError(f"{out} is a file, not a run folder")
+    if (out / "checkpoint.zip").is_file():
+        try:
+            with zipfile.ZipFile(out / "checkpoint.zip") as archive:
+                steps = json.loads(archive.read("data")).get("num_timesteps")
+        except (zipfile.BadZipFile, KeyError, ValueError, OSError):
+            steps = None  # resuming reports what is wrong with it
+        return "checkpoint", steps
+    summary = out / "summary.json"
+    if summary.is_file():
+        info = json.loads(summary.read_text())
+        if info.get("status") == "diverged" or (info.get("status") == "ok" and (out / "model.zip").is_file()):
+            return "finished", info.get("env_steps")
+    if any((out / name).exists() for name in ("config.yml", "model.zip", "summary.json", "episodes.csv")):
+        return "unfinished", None
+    return "new", None
+
+
+def load_model(run_dir: str | Path, trust_pickle: bool = False):
+    """The trained model of a run folder (``model.zip``, algorithm and settings from ``config.yml``).
+
+    By default nothing is unpickled, so a run folder from someone else cannot run code: the
+    model is built from ``config.yml`` (parsed, not evaluated) and gets the network's tensors of
+    ``model.zip`` (``torch.load(weights_only=True)``) and the plain JSON entries of its ``data``
+    (``num_timesteps``, ``exploration_rate``). With ``trust_pickle`` SB3's own ``load`` is used
+    (optimizer state and everything else it pickles; only for files you trust).
+
+    :raises ModelFileError: the file is missing, not a model, or cannot be read without unpickling
+    """
+    run_dir = Path(run_dir)
     config = load_config(run_dir)
-    return ALGOS[config["algo"]].load(Path(run_dir) / "model.zip", device="cpu")
+    path = check_model_file(run_dir / "model.zip")
+    if trust_pickle:
+        return ALGOS[config["algo"]].load(path, device="cpu")
+    with zipfile.ZipFile(path) as archive, warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # torch's warning about the pickle protocol of a refused file
+        try:
+            data = json.loads(archive.read("data"))
+            with archive.open(POLICY_ENTRY) as f:
+                weights = th.load(f, map_location="cpu", weights_only=True)
+        except Exception as exc:  # a pickle where tensors should be, or damaged JSON
+            raise ModelFileError(f"{path} cannot be read without unpickling ({type(exc).__name__}: "
+                                 f"{one_line(exc)}); if you trust the file, pass --trust-pickle") from None
+    model = build_model(config, make_env(config, n_envs=1))
+    try:
+        model.policy.load_state_dict(weights, strict=True)
+    except (RuntimeError, TypeError) as exc:
+        raise ModelFileError(f"the weights in {path} do not fit the network of {run_dir / 'config.yml'}: "
+                             f"{str(exc).splitlines()[0]}") from None
+    for key in ("num_timesteps", "exploration_rate"):
+        if isinstance(data.get(key), (int, float)):
+            setattr(model, key, data[key])
+    return model
 
 
 def train_run(
@@ -604,18 +672,29 @@ def train_run(
         # DQN can only stop cleanly between rollouts, and its budget is in steps
         raise ValueError(f"stop_at_episodes pauses SARSA runs only, got algo={config['algo']!r}")
     out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    state, _ = run_folder_state(out)
     checkpoint_path = out / "checkpoint.zip"
-    resuming = resume and checkpoint_path.exists()
+    resuming = resume and state == "checkpoint"
     if resuming and (out / "config.yml").exists() and load_config(out) != json.loads(json.dumps(config)):
         raise ConfigError(f"cannot resume {out}: its config.yml differs from this command's settings")
-    write_yaml(out / "config.yml", config)
+    if state == "finished":
+        if resume:  # nothing to continue: the run's files stay as they are
+            return json.loads((out / "summary.json").read_text())
+        raise ConfigError(f"{out} holds a finished run (model.zip, summary.json); it is not overwritten: "
+                          "choose another folder, or delete this one to train it again")
     entry = config["hyperparams"]
-
-    env = make_env(config, monitor_dir=str(out / "monitor"))
-    tb = str(out / "tensorboard") if tensorboard else None
-    model = build_model(config, env, tensorboard_log=tb)
-    callbacks = build_callbacks(entry)
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    try:  # every check of the settings, before the run writes anything
+        env = make_env(config, monitor_dir=str(out / "monitor"))
+        tb = str(out / "tensorboard") if tensorboard else None
+        model = build_model(config, env, tensorboard_log=tb)
+        callbacks = build_callbacks(entry)
+    except BaseException:
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+    write_yaml(out / "config.yml", config)
     stop = next((cb for cb in callbacks if isinstance(cb, StopOnConvergence)), None)
     log = EpisodeLogCallback(total_episodes=max_episodes_of(entry), progress_bar=progress_bar)
     test = None
@@ -690,8 +769,7 @@ def train_run(
         "tensorboard": tb is not None,
         "engine": getattr(model, "engine_used", None),  # SARSA: which engine ran
     }
-    with open(out / "summary.json", "w") as f:
-        json.dump(summary, f, indent=2)
+    write_json(out / "summary.json", summary)
     if status != "partial" and checkpoint_path.exists() and (out / "model.zip").exists():
         checkpoint_path.unlink()  # finished: the model and the logs are the result
     env.close()

@@ -1,6 +1,6 @@
 """Is a path a readable SB3 model file? One check shared by ``SARSA.load`` and :mod:`sb3_kwta.checkpoint`.
 
-It sits in its own module, importing nothing of the package, so that :mod:`sb3_kwta.sarsa`
+It sits in its own module, importing only :mod:`sb3_kwta.errors`, so that :mod:`sb3_kwta.sarsa`
 and :mod:`sb3_kwta.checkpoint` (which imports ``sarsa``) both use it without an import
 circle.
 """
@@ -10,6 +10,8 @@ from __future__ import annotations
 import os
 import zipfile
 from pathlib import Path
+
+from sb3_kwta.errors import ModelFileError
 
 __all__ = ["POLICY_ENTRY", "check_model_file"]
 
@@ -38,7 +40,7 @@ def check_model_file(path: str | os.PathLike) -> Path:
 
     :param path: the file (``.zip`` may be left off, as with SB3's ``load``)
     :raises FileNotFoundError: no such file
-    :raises ValueError: the file is not a zip archive, is truncated or damaged, or
+    :raises ModelFileError: (a ``ValueError``) the file is not a zip archive, is truncated or damaged, or
         lacks the entries of a model (``data``, ``policy.pth``)
     """
     path = Path(path)
@@ -47,8 +49,8 @@ def check_model_file(path: str | os.PathLike) -> Path:
     if not path.exists():
         raise FileNotFoundError(f"no model file at {str(path)!r}")
     if not path.is_file():
-        raise ValueError(f"{str(path)!r} is not a file (a model is one .zip file)")
-    truncated = ValueError(
+        raise ModelFileError(f"{str(path)!r} is not a file (a model is one .zip file)")
+    truncated = ModelFileError(
         f"{str(path)!r} is not a model file: truncated or damaged (the file does not end with a zip "
         "end-of-archive record)"
     )
@@ -59,15 +61,15 @@ def check_model_file(path: str | os.PathLike) -> Path:
     except (zipfile.BadZipFile, EOFError, OSError) as e:
         if _starts_like_a_zip(path) and not _ends_with_end_of_archive(path):
             raise truncated from e
-        raise ValueError(f"{str(path)!r} is not a model file: not a valid zip archive (truncated or damaged?): {e}") from e
+        raise ModelFileError(f"{str(path)!r} is not a model file: not a valid zip archive (truncated or damaged?): {e}") from e
     if bad is not None:
-        raise ValueError(f"{str(path)!r} is damaged: the entry {bad!r} fails its CRC check")
+        raise ModelFileError(f"{str(path)!r} is damaged: the entry {bad!r} fails its CRC check")
     missing = {"data", POLICY_ENTRY} - names
     if missing and not _ends_with_end_of_archive(path):
         # zipfile found the end record of a zip inside the file (torch's .pth files are zips)
         raise truncated
     if missing:
-        raise ValueError(
+        raise ModelFileError(
             f"{str(path)!r} is a zip archive but not a saved model: it lacks {sorted(missing)} "
             "(a model saved by SARSA.save / save_model / save_checkpoint has 'data' and 'policy.pth')"
         )

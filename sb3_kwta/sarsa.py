@@ -23,7 +23,11 @@ from stable_baselines3.common.callbacks import (
 )
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import LinearSchedule, safe_mean, update_learning_rate
+from stable_baselines3.common.utils import (
+    LinearSchedule,
+    safe_mean,
+    update_learning_rate,
+)
 
 from sb3_kwta.engine import CompiledRun, Step, schedule_params
 from sb3_kwta.envs.vec_env import VEC_ENVS, ArrayVecEnv, as_array_vec_env

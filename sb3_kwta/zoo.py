@@ -46,7 +46,6 @@ rl_zoo3 and optuna (and seaborn, for the plots) are the optional extra
 from __future__ import annotations
 
 import argparse
-import ast
 import importlib
 import importlib.util
 import runpy
@@ -63,7 +62,9 @@ from typing import Any
 import yaml
 
 import sb3_kwta  # noqa: F401  (registers the environments)
+from sb3_kwta.errors import ExpressionError
 from sb3_kwta.experiment import HYPERPARAMS_DIR
+from sb3_kwta.expressions import parse_expression
 from sb3_kwta.hyperparams_opt import convert_sarsa_params, sample_sarsa_params
 from sb3_kwta.sarsa import SARSA
 
@@ -182,10 +183,31 @@ def _as_dict(value: Any) -> dict[str, Any]:
     """``policy_kwargs``/``monitor_kwargs`` as rl_zoo3 reads them: a dict or a ``dict(...)`` string."""
     if value is None:
         return {}
-    if isinstance(value, str):  # the zoo evaluates these strings too (trusted YAML)
-        tree = ast.parse(value, mode="eval")
-        value = eval(compile(tree, "<policy_kwargs>", "eval"), {"__builtins__": {"dict": dict}})  # noqa: S307
+    if isinstance(value, str):  # parsed, not evaluated (rl_zoo3 evaluates them)
+        value = parse_expression(value)
     return dict(value)
+
+
+#: The entry's strings that rl_zoo3 2.9 passes to ``eval`` (``exp_manager.py``, ``utils.py``).
+ZOO_EVALUATED = ("policy_kwargs", "replay_buffer_kwargs", "monitor_kwargs", "normalize")
+
+
+def check_entry(entry: dict[str, Any] | None, where: str) -> None:
+    """Refuse, before rl_zoo3 evaluates them, entry strings that are not plain expressions.
+
+    rl_zoo3 runs ``eval`` on :data:`ZOO_EVALUATED` strings of a hyperparameter file; each must
+    parse with :func:`~sb3_kwta.expressions.parse_expression` (literals, ``dict(...)``, the
+    named activation and optimizer classes), whose evaluation cannot have side effects.
+
+    :raises SystemExit: one line naming the file, the key and what is not allowed
+    """
+    for key in ZOO_EVALUATED:
+        value = (entry or {}).get(key)
+        if isinstance(value, str):
+            try:
+                parse_expression(value)
+            except ExpressionError as exc:
+                raise SystemExit(f"sb3_kwta.zoo: error: {key} of {where}: {exc}") from None
 
 
 def _study_defaults(ns: argparse.Namespace, entry: dict[str, Any] | None) -> None:
@@ -234,6 +256,7 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
     user_params = dict(ns.hyperparams or {})
     params: dict[str, Any] = {}
     entry = _entry(ns.conf_file, ns.env)
+    check_entry(entry, f"the {ns.env} entry of {ns.conf_file}")
     if ns.env.startswith(OWN_ENV_PREFIX) and "monitor_kwargs" not in user_params and "monitor_kwargs" not in (entry or {}):
         params["monitor_kwargs"] = "dict(info_keywords=('is_success',))"  # as a zoo YAML writes it
 
@@ -248,7 +271,10 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
         base = _as_dict(user_params.get("policy_kwargs", (entry or {}).get("policy_kwargs")))
 
         def setup() -> None:
-            from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
+            from rl_zoo3.hyperparams_opt import (
+                HYPERPARAMS_CONVERTER,
+                HYPERPARAMS_SAMPLER,
+            )
 
             HYPERPARAMS_SAMPLER["sarsa"] = partial(sample_sarsa_params, policy_kwargs=base)
             HYPERPARAMS_CONVERTER["sarsa"] = partial(convert_sarsa_params, policy_kwargs=base)

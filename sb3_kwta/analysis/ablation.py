@@ -40,6 +40,7 @@ import numpy as np
 import pandas as pd
 
 from sb3_kwta.experiment import DIFFERENCES, PRESETS, ConfigError, effective_differences
+from sb3_kwta.strict_json import write_json
 
 NETS = ("regular", "kwta")
 SEEDS = 20
@@ -209,8 +210,8 @@ def run_one(run: AblationRun, out: str | Path) -> dict[str, Any]:
     import torch
 
     from sb3_kwta.analysis.evaluation import TabularReference
-    from sb3_kwta.analysis.study import _write_json
     from sb3_kwta.experiment import resolve_config, train_run
+    from sb3_kwta.strict_json import write_json
 
     torch.set_num_threads(1)
     out = Path(out)
@@ -224,7 +225,7 @@ def run_one(run: AblationRun, out: str | Path) -> dict[str, Any]:
         result.update(score_run(folder, config, TabularReference.load(reference_path(out))))
     else:
         result.update({"success_rate": 0.0, "authors_success_rate": 0.0})
-    _write_json(folder / "result.json", result)
+    write_json(folder / "result.json", result)
     return result
 
 
@@ -277,7 +278,7 @@ def _log_stage(out: Path, stage: int, n_runs: int, seconds: float, workers: int)
     log = json.loads(path.read_text()) if path.exists() else []
     log.append({"stage": stage, "runs": n_runs, "wall_time_s": seconds, "workers": workers,
                 "finished": time.strftime("%Y-%m-%d %H:%M")})
-    path.write_text(json.dumps(log, indent=2))
+    write_json(path, log)
 
 
 # ------------------------------------------------------------------------ analysis
@@ -321,9 +322,9 @@ def bootstrap_ci(a, b, n_resamples: int = 10_000, confidence: float = 0.95, seed
 def compare(kwta: pd.Series, regular: pd.Series) -> dict[str, float]:
     """kWTA minus Regular: difference of means, Welch's t, df and p, the 95 % bootstrap CI; the
     two medians and the Mann-Whitney U test's two-sided p (NaN with fewer than 2 runs a side)."""
-    from sb3_kwta.analysis.stats import welch_ttest
-
     from scipy import stats
+
+    from sb3_kwta.analysis.stats import welch_ttest
 
     t = welch_ttest(kwta, regular)
     low, high = bootstrap_ci(kwta, regular)

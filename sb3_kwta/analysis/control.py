@@ -33,7 +33,13 @@ import json
 import multiprocessing
 import os
 import re
-from concurrent.futures import FIRST_COMPLETED, Executor, Future, ProcessPoolExecutor, wait
+from concurrent.futures import (
+    FIRST_COMPLETED,
+    Executor,
+    Future,
+    ProcessPoolExecutor,
+    wait,
+)
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
@@ -53,6 +59,7 @@ from sb3_kwta.analysis.study import (
     workers_end_with_the_study,
 )
 from sb3_kwta.callbacks import mountain_car_test_starts
+from sb3_kwta.strict_json import write_json
 
 AUTHORS_AGENTS = ("sarsa-regular-authors", "sarsa-kwta-authors")
 DQN_ZOO = ("dqn-mlp", "dqn-kwta")
@@ -177,7 +184,7 @@ def record_call(path: Path, call: dict[str, Any]) -> None:
         if extension not in previous.setdefault("extended", []):
             previous["extended"].append(extension)
         call = previous
-    path.write_text(json.dumps(call, indent=2) + "\n")
+    write_json(path, call)
 
 
 def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seeds: int | None = None,

@@ -40,7 +40,10 @@ import pandas as pd
 import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_kwta.analysis.mountain_car_optimum import MountainCarOptimum, mountain_car_optimum
+from sb3_kwta.analysis.mountain_car_optimum import (
+    MountainCarOptimum,
+    mountain_car_optimum,
+)
 from sb3_kwta.analysis.optimum import PuddleOptimum, puddle_world_optimum
 from sb3_kwta.callbacks import one_step_td_error
 from sb3_kwta.envs.puddle_world import PuddleWorldEnv

@@ -86,7 +86,7 @@ def _td_and_steps(ax, episodes: pd.DataFrame, x: np.ndarray | None = None, td_co
 
 
 # ------------------------------------------------------------------- puddle world
-def puddle_world_figure(runs: dict[str, Path], path: str | Path) -> Path:
+def puddle_world_figure(runs: dict[str, Path], path: str | Path, trust_pickle: bool = False) -> Path:
     """3 x 3: value map, greedy policy and TD-error curve for each network (columns)."""
     nets = list(runs)
     fig, axes = plt.subplots(3, len(nets), figsize=(4.2 * len(nets), 11), squeeze=False)
@@ -97,7 +97,7 @@ def puddle_world_figure(runs: dict[str, Path], path: str | Path) -> Path:
         ax_v, ax_p, ax_t = axes[0, col], axes[1, col], axes[2, col]
         ax_v.set_title(f"{NET_LABELS.get(net, net)}: values max_a Q")
         if _has_model(run):
-            model = load_model(run)
+            model = load_model(run, trust_pickle=trust_pickle)
             q = q_values(model, env.grid_positions().astype(np.float32)).reshape(g, g, -1)
             im = ax_v.imshow(q.max(-1).T, origin="lower", extent=(0, 1, 0, 1), cmap="viridis")
             fig.colorbar(im, ax=ax_v, fraction=0.046)
@@ -151,7 +151,8 @@ def mse_bar_chart(table: pd.DataFrame, path: str | Path, paper: dict[str, float]
 
 
 # ------------------------------------------------------------------- mountain car, acrobot
-def mountain_car_figure(runs: dict[str, Path], path: str | Path, resolution: int = 61) -> Path:
+def mountain_car_figure(runs: dict[str, Path], path: str | Path, resolution: int = 61,
+                        trust_pickle: bool = False) -> Path:
     """3 x 3: value map max_a Q over (x, v); training TD error and steps; test TD error and steps."""
     nets = list(runs)
     fig, axes = plt.subplots(3, len(nets), figsize=(4.6 * len(nets), 11), squeeze=False, layout="constrained")
@@ -160,7 +161,7 @@ def mountain_car_figure(runs: dict[str, Path], path: str | Path, resolution: int
         ax = axes[0, col]
         ax.set_title(f"{NET_LABELS.get(net, net)}: values max_a Q")
         if _has_model(run):
-            model = load_model(run)
+            model = load_model(run, trust_pickle=trust_pickle)
             xs = np.linspace(-1.2, 0.5, resolution)
             vs = np.linspace(-0.07, 0.07, resolution)
             grid = np.stack(np.meshgrid(xs, vs, indexing="ij"), -1).reshape(-1, 2).astype(np.float32)
@@ -232,7 +233,8 @@ def code_overlap(codes: np.ndarray, positions: np.ndarray, k: int | None = None,
     return pd.DataFrame(rows)
 
 
-def representation_figure(runs: dict[str, Path], path: str | Path) -> tuple[Path, pd.DataFrame]:
+def representation_figure(runs: dict[str, Path], path: str | Path,
+                          trust_pickle: bool = False) -> tuple[Path, pd.DataFrame]:
     """Overlap of the codes of puddle-world grid states against their distance, per network.
 
     :return: the figure's path and its data (columns ``net``, ``distance``, ``cosine``,
@@ -246,7 +248,7 @@ def representation_figure(runs: dict[str, Path], path: str | Path) -> tuple[Path
             continue
         env = PuddleWorldEnv(**(load_config(run)["hyperparams"].get("env_kwargs") or {}))
         positions = env.grid_positions()
-        codes = hidden_codes(load_model(run), positions.astype(np.float32))
+        codes = hidden_codes(load_model(run, trust_pickle=trust_pickle), positions.astype(np.float32))
         df = code_overlap(codes, positions)
         df["net"] = net
         # fraction of units above sigmoid(-1) (the kWTA winners' floor) or 0.5 of the max

@@ -27,7 +27,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from sb3_kwta.analysis.optimum import value_iteration
-from sb3_kwta.envs.mountain_car import GOAL_POSITION, MAX_POSITION, MAX_SPEED, MIN_POSITION, mountain_car_step
+from sb3_kwta.envs.mountain_car import (
+    GOAL_POSITION,
+    MAX_POSITION,
+    MAX_SPEED,
+    MIN_POSITION,
+    mountain_car_step,
+)
 
 
 @dataclass

@@ -34,6 +34,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from sb3_kwta.strict_json import write_json
+
 #: agent name -> (algo, net)
 AGENTS: dict[str, tuple[str, str]] = {
     "sarsa-linear": ("sarsa", "linear"),
@@ -204,24 +206,18 @@ def plan(budget: Budget, seeds: int | None = None, tasks: list[str] | None = Non
     return specs
 
 
-def _write_json(path: Path, data: dict[str, Any]) -> None:
-    tmp = path.with_suffix(".tmp")
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=2, default=float)
-    os.replace(tmp, path)
-
-
 #: Puddle-world scorings of :func:`evaluate_run`: the paper's text, the authors' code, both.
 SCORINGS = ("paper", "authors", "both")
 
 
-def evaluate_run(run_dir: Path, config: dict[str, Any], scoring: str = "paper") -> dict[str, Any]:
+def evaluate_run(run_dir: Path, config: dict[str, Any], scoring: str = "paper", trust_pickle: bool = False) -> dict[str, Any]:
     """The paper's evaluation of a finished run folder (writes ``evaluation_episodes.csv``).
 
     :param scoring: puddle world only: ``"paper"`` (default; the paper's text,
         :func:`~sb3_kwta.analysis.evaluation.evaluate_puddle_world`), ``"authors"`` (the authors'
         code, :func:`~sb3_kwta.analysis.evaluation.authors_scoring`, with a tabular-SARSA
         reference trained here, seed 0; writes ``authors_cells.csv``) or ``"both"``
+    :param trust_pickle: load the model with SB3's loader (see :func:`sb3_kwta.experiment.load_model`)
     """
     import gymnasium as gym
 
@@ -236,7 +232,7 @@ def evaluate_run(run_dir: Path, config: dict[str, Any], scoring: str = "paper") 
 
     if scoring not in SCORINGS:
         raise ValueError(f"scoring must be one of {SCORINGS}, got {scoring!r}")
-    model = load_model(run_dir)
+    model = load_model(run_dir, trust_pickle=trust_pickle)
     env_kwargs = dict(config["hyperparams"].get("env_kwargs") or {})
     task = config["task"]
     if task == "puddle_world":
@@ -292,7 +288,7 @@ def run_one(spec: RunSpec, out: str | Path, stop_at_episodes: int | None = None)
         result.update(evaluate_run(folder, config))
     else:  # diverged: nothing to evaluate; it reached no goal
         result.update({"success_rate": 0.0, "test_success_rate": 0.0})
-    _write_json(folder / "result.json", result)
+    write_json(folder / "result.json", result)
     return result
 
 
@@ -343,9 +339,8 @@ def run_study(budget: Budget, out: str | Path, workers: int | None = None, seeds
     out.mkdir(parents=True, exist_ok=True)
     specs = plan(budget, seeds, tasks, agents, engine)
     todo = [s for s in specs if not (s.folder(out) / "result.json").exists()]
-    with open(out / "study.json", "w") as f:
-        json.dump({"budget": budget.name, "description": budget.description, "n_runs": len(specs),
-                   "seeds": seeds, "tasks": tasks, "agents": agents, "engine": engine}, f, indent=2)
+    write_json(out / "study.json", {"budget": budget.name, "description": budget.description, "n_runs": len(specs),
+                                    "seeds": seeds, "tasks": tasks, "agents": agents, "engine": engine})
     print(f"{len(specs)} runs, {len(specs) - len(todo)} already finished, {len(todo)} to run")
     results = []
     if not todo:

@@ -8,6 +8,11 @@ matplotlib.
 
 from sb3_kwta.envs.acrobot import AcrobotEnv
 from sb3_kwta.envs.mountain_car import MountainCarEnv
-from sb3_kwta.envs.puddle_world import PUDDLE_LAYOUTS, Puddle, PuddleLayout, PuddleWorldEnv
+from sb3_kwta.envs.puddle_world import (
+    PUDDLE_LAYOUTS,
+    Puddle,
+    PuddleLayout,
+    PuddleWorldEnv,
+)
 
 __all__ = ["PUDDLE_LAYOUTS", "AcrobotEnv", "MountainCarEnv", "Puddle", "PuddleLayout", "PuddleWorldEnv"]

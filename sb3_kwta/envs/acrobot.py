@@ -5,11 +5,10 @@ from __future__ import annotations
 import math
 from typing import Any
 
-import numpy as np
-from numba import njit
-
 import gymnasium as gym
+import numpy as np
 from gymnasium import spaces
+from numba import njit
 
 from sb3_kwta.envs._render import check_render_mode, figure_to_rgb, new_figure
 

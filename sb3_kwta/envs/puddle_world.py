@@ -7,9 +7,8 @@ import numbers
 from dataclasses import dataclass
 from typing import Any
 
-import numpy as np
-
 import gymnasium as gym
+import numpy as np
 from gymnasium import spaces
 
 from sb3_kwta.envs._render import check_render_mode, figure_to_rgb, new_figure

@@ -29,7 +29,10 @@ from numba import njit
 from stable_baselines3.common import env_util
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
-from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
+from stable_baselines3.common.vec_env.base_vec_env import (
+    VecEnvIndices,
+    VecEnvStepReturn,
+)
 
 from sb3_kwta.envs import acrobot, mountain_car
 from sb3_kwta.envs.acrobot import AcrobotEnv

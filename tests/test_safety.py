@@ -1,0 +1,196 @@
+"""Nothing a user saved is overwritten, no file from someone else runs code, every error is one line.
+
+Each test runs the real command (``python -m sb3_kwta ...``) in a subprocess, as the user would type it.
+"""
+
+from __future__ import annotations
+
+import base64
+import json
+import math
+import pickle
+import shutil
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+import yaml
+
+from sb3_kwta.errors import ExpressionError
+from sb3_kwta.expressions import parse_expression
+from sb3_kwta.strict_json import dumps
+
+ROOT = Path(__file__).resolve().parents[1]
+TRAIN = ["train", "--env", "puddle_world", "--net", "linear", "--n-episodes", "3", "--no-progress", "--no-eval"]
+#: a YAML / pickle gadget that creates a file if it is ever evaluated or unpickled
+GADGET = "[c for c in ().__class__.__base__.__subclasses__() if c.__name__ == 'Popen'][0](['touch', '{}'])"
+
+
+def sb3_kwta(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "sb3_kwta", *map(str, args)], cwd=cwd, capture_output=True,
+                          text=True, timeout=600)
+
+
+def one_line_error(result: subprocess.CompletedProcess) -> str:
+    """The error a command printed: exactly one line on stderr, exit status 2, no traceback."""
+    assert result.returncode == 2, (result.stdout, result.stderr)
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
+    return lines[0]
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory) -> Path:
+    """A finished puddle-world run folder (3 episodes of the Linear network)."""
+    folder = tmp_path_factory.mktemp("runs")
+    result = sb3_kwta(*TRAIN, "--out", folder / "run", cwd=folder)
+    assert result.returncode == 0, result.stderr
+    return folder / "run"
+
+
+def test_allowed_expressions_parse_to_their_values():
+    import torch as th
+
+    assert parse_expression("dict(n_hidden=220, k_ratio=0.1, net='kwta')") == {"n_hidden": 220, "k_ratio": 0.1,
+                                                                              "net": "kwta"}
+    assert parse_expression("dict(low=[-1.2, -0.07], activation_fn=nn.ReLU, optimizer_class=th.optim.Adam)") == {
+        "low": [-1.2, -0.07], "activation_fn": th.nn.ReLU, "optimizer_class": th.optim.Adam}
+    assert parse_expression("{'a': (1, -2), 'b': None}") == {"a": (1, -2), "b": None}
+
+
+@pytest.mark.parametrize("text, refused", [
+    (GADGET.format("x"), "calling [c for c in ().__class__"),
+    ("__import__('os').system('true')", "calling __import__('os').system is not allowed"),
+    ("dict(a=open('f'))", "calling open is not allowed"),
+    ("dict(a=nn.Module)", "the name nn.Module is not allowed"),
+    ("dict(a=1 + 2)", "1 + 2 (a BinOp) is not allowed"),
+    ("dict(**x)", "dict() with positional or '**' arguments"),
+    ("dict(a=1", "is not a valid expression"),
+])
+def test_other_expressions_are_refused_naming_what_is_not_allowed(text, refused):
+    with pytest.raises(ExpressionError, match="allowed: literals") as info:
+        parse_expression(text)
+    assert refused in str(info.value)
+
+
+def test_a_hyperparameter_file_cannot_run_code(tmp_path):
+    marker = tmp_path / "pwned"
+    entries = yaml.safe_load((ROOT / "hyperparams" / "sarsa.yml").read_text())
+    entries["sb3_kwta/PuddleWorld-v0"]["policy_kwargs"] = GADGET.format(marker)
+    (tmp_path / "hp").mkdir()
+    (tmp_path / "hp" / "sarsa.yml").write_text(yaml.safe_dump(entries))
+    result = sb3_kwta(*TRAIN, "--hyperparams-dir", tmp_path / "hp", "--out", tmp_path / "run", cwd=tmp_path)
+    assert "policy_kwargs" in one_line_error(result)
+    assert not marker.exists() and not (tmp_path / "run").exists()
+
+
+def test_evaluate_reads_a_model_without_unpickling_its_payload(trained, tmp_path):
+    marker = tmp_path / "pwned"
+    run = tmp_path / "run"
+    shutil.copytree(trained, run)
+
+    class Payload:
+        def __reduce__(self):
+            return (subprocess.call, (["touch", str(marker)],))
+
+    with zipfile.ZipFile(trained / "model.zip") as archive:
+        entries = {name: archive.read(name) for name in archive.namelist()}
+    data = json.loads(entries["data"])
+    data["policy_class"][":serialized:"] = base64.b64encode(pickle.dumps(Payload())).decode()  # as SB3 stores them
+    entries["data"] = json.dumps(data).encode()
+    with zipfile.ZipFile(run / "model.zip", "w") as archive:
+        for name, content in entries.items():
+            archive.writestr(name, content)
+    result = sb3_kwta("evaluate", run, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert not marker.exists()
+    assert json.loads((run / "evaluation.json").read_text())["success_rate"] >= 0
+    trusted = sb3_kwta("evaluate", run, "--trust-pickle", cwd=tmp_path)  # SB3's loader runs the payload
+    assert marker.exists() and trusted.returncode != 0
+
+
+def test_a_model_whose_tensors_need_unpickling_is_refused_naming_the_trust_option(trained, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(trained, run)
+    with zipfile.ZipFile(trained / "model.zip") as archive:
+        entries = {name: archive.read(name) for name in archive.namelist()}
+    entries["policy.pth"] = pickle.dumps({"weight": object()})
+    with zipfile.ZipFile(run / "model.zip", "w") as archive:
+        for name, content in entries.items():
+            archive.writestr(name, content)
+    assert "--trust-pickle" in one_line_error(sb3_kwta("evaluate", run, cwd=tmp_path))
+
+
+def test_a_truncated_model_is_one_line_naming_the_file(trained, tmp_path):
+    run = tmp_path / "run"
+    shutil.copytree(trained, run)
+    content = (run / "model.zip").read_bytes()
+    (run / "model.zip").write_bytes(content[: len(content) // 2])
+    line = one_line_error(sb3_kwta("evaluate", run, cwd=tmp_path))
+    assert "model.zip" in line and "truncated" in line
+
+
+def test_resume_without_a_checkpoint_refuses_and_a_finished_run_is_left_as_it_is(trained, tmp_path):
+    before = (trained / "model.zip").read_bytes()
+    done = sb3_kwta(*TRAIN, "--out", trained, "--resume", cwd=tmp_path)
+    assert done.returncode == 0 and "finished run" in done.stdout and "nothing changed" in done.stdout
+    again = sb3_kwta(*TRAIN, "--out", trained, cwd=tmp_path)
+    assert "already holds a run" in one_line_error(again)
+    assert (trained / "model.zip").read_bytes() == before
+    missing = sb3_kwta(*TRAIN, "--out", tmp_path / "typo", "--resume", cwd=tmp_path)
+    assert "no checkpoint.zip" in one_line_error(missing) and not (tmp_path / "typo").exists()
+
+
+def test_a_real_resume_says_from_which_step(tmp_path):
+    out = tmp_path / "run"
+    first = sb3_kwta("train", "--env", "puddle_world", "--net", "linear", "--n-episodes", "400", "--no-progress",
+                     "--no-eval", "--checkpoint-every", "500", "--out", out, cwd=tmp_path)
+    assert first.returncode == 0, first.stderr
+    # a run killed after a checkpoint: put one back as it was mid-run
+    shutil.rmtree(out)
+    from sb3_kwta.experiment import resolve_config, train_run
+
+    config = resolve_config("sarsa", "puddle_world", "linear", seed=0, n_episodes=400)
+    train_run(config, out, checkpoint_every=500, resume=True, stop_at_episodes=20)
+    assert (out / "checkpoint.zip").exists()
+    result = sb3_kwta("train", "--env", "puddle_world", "--net", "linear", "--n-episodes", "400", "--no-progress",
+                      "--no-eval", "--checkpoint-every", "500", "--out", out, "--resume", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    assert "resuming" in result.stdout and "from step" in result.stdout
+
+
+@pytest.mark.parametrize("args, names", [
+    (["evaluate", "RUN", "--n-test-episodes", "0"], "--n-test-episodes"),
+    (["evaluate", "RUN", "--n-test-episodes", "-3"], "--n-test-episodes"),
+    ([*TRAIN[:-4], "--n-episodes", "-5"], "--n-episodes"),
+    (["reproduce", "--seeds", "0"], "--seeds"),
+])
+def test_numeric_arguments_are_checked_by_name(args, names, trained, tmp_path):
+    result = sb3_kwta(*[str(trained) if a == "RUN" else a for a in args], cwd=tmp_path)
+    assert result.returncode == 2 and names in result.stderr and "expected an integer >= 1" in result.stderr
+
+
+def test_an_out_that_is_a_file_and_a_refused_setting_leave_no_trace(tmp_path):
+    (tmp_path / "file").write_text("mine")
+    assert "is a file" in one_line_error(sb3_kwta(*TRAIN, "--out", tmp_path / "file", cwd=tmp_path))
+    assert (tmp_path / "file").read_text() == "mine"
+    bad = sb3_kwta(*TRAIN, "--hyperparams", "learning_rate:-1", "--out", tmp_path / "neg", cwd=tmp_path)
+    assert "learning_rate" in one_line_error(bad)
+    assert not (tmp_path / "neg").exists()
+
+
+def test_debug_shows_the_traceback(tmp_path):
+    (tmp_path / "file").write_text("mine")
+    result = sb3_kwta("--debug", *TRAIN, "--out", tmp_path / "file", cwd=tmp_path)
+    assert result.returncode != 0 and "Traceback" in result.stderr and "ConfigError" in result.stderr
+
+
+def test_written_json_is_strict():
+    text = dumps({"mse": math.nan, "best": [math.inf, 1.0], "n": 3})
+
+    def refuse(constant):
+        raise ValueError(constant)
+
+    assert json.loads(text, parse_constant=refuse) == {"mse": None, "best": [None, 1.0], "n": 3}
