@@ -14,7 +14,7 @@ For each version: ``SARSA.learn()`` env steps per CPU second on the paper's thre
 three networks (epsilon 0.1, the paper's sizes; compiled engine, one thread), the versions
 measured round-robin for ``--reps`` repetitions (median reported), and a fingerprint of the
 weights after a fixed number of steps, computed twice: compiled for this CPU and compiled for
-``NUMBA_CPU_NAME=x86-64`` (the baseline x86-64 ISA: SSE2, no AVX, no FMA). A version whose two
+``NUMBA_CPU_NAME=generic`` (numba then also drops the host's CPU features: the baseline x86-64 ISA, SSE2, no AVX, no FMA). A version whose two
 fingerprints agree gives the same floats whatever vector width the machine has.
 
     python benchmarks/fastmath.py            # writes benchmarks/results/fastmath.json
@@ -153,9 +153,9 @@ def main(argv: list[str] | None = None) -> None:
                 for version, path in copies.items():
                     fp = [env_id, lr, kwargs, net, args.fingerprint_steps, "fingerprint"]
                     host = child(path, fp)["fingerprint"]
-                    baseline = child(path, fp, cpu_name="x86-64")["fingerprint"]
+                    baseline = child(path, fp, cpu_name="generic")["fingerprint"]
                     row[f"{version}_steps_per_cpu_s"] = statistics.median(speeds[version])
-                    row[f"{version}_same_floats_on_x86-64"] = host == baseline
+                    row[f"{version}_same_floats_on_generic_x86-64"] = host == baseline
                     row[f"{version}_fingerprint"] = host
                 for version in ("sequential", "lanes8"):
                     row[f"{version}_speed_ratio"] = row[f"{version}_steps_per_cpu_s"] / row["fastmath_steps_per_cpu_s"]

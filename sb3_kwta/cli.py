@@ -14,7 +14,6 @@ Commands, in the spirit of RL Baselines3 Zoo:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shlex
 import sys

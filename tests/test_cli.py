@@ -183,9 +183,10 @@ def test_evaluate_and_plot_commands_on_a_saved_run(tmp_path: Path, capsys):
     assert (tmp_path / "fig" / "puddle_world_3x3.png").exists()
 
 
-def test_evaluate_rejects_a_folder_that_is_not_a_run(tmp_path: Path):
-    with pytest.raises(SystemExit, match="not a run folder"):
+def test_evaluate_rejects_a_folder_that_is_not_a_run(tmp_path: Path, capsys):
+    with pytest.raises(SystemExit) as exc:
         main(["evaluate", str(tmp_path)])
+    assert exc.value.code == 2 and "not a run folder" in capsys.readouterr().err
 
 
 def test_train_with_the_authors2015_preset_and_evaluate_with_both_scorings(tmp_path: Path, capsys):

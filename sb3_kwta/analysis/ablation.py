@@ -322,16 +322,14 @@ def bootstrap_ci(a, b, n_resamples: int = 10_000, confidence: float = 0.95, seed
 def compare(kwta: pd.Series, regular: pd.Series) -> dict[str, float]:
     """kWTA minus Regular: difference of means, Welch's t, df and p, the 95 % bootstrap CI; the
     two medians and the Mann-Whitney U test's two-sided p (NaN with fewer than 2 runs a side)."""
-    from scipy import stats
-
-    from sb3_kwta.analysis.stats import welch_ttest
+    from sb3_kwta.analysis.stats import mann_whitney_p, welch_ttest
 
     t = welch_ttest(kwta, regular)
     low, high = bootstrap_ci(kwta, regular)
     k, r = (np.asarray(x, dtype=float) for x in (kwta, regular))
     k, r = k[np.isfinite(k)], r[np.isfinite(r)]
     # rank-based, so one outlying run cannot decide it (a mean difference can be one run's)
-    p_mw = float(stats.mannwhitneyu(k, r).pvalue) if k.size >= 2 and r.size >= 2 else float("nan")
+    p_mw = mann_whitney_p(k, r)
     return {"diff": t.mean_a - t.mean_b, "t": t.t, "df": t.df, "p": t.p, "ci_low": low, "ci_high": high,
             "n_kwta": t.n_a, "n_regular": t.n_b, "median_kwta": float(np.median(k)) if k.size else float("nan"),
             "median_regular": float(np.median(r)) if r.size else float("nan"), "p_mannwhitney": p_mw}

@@ -590,13 +590,11 @@ def cost_table(out: str | Path) -> "pd.DataFrame":
 def _kwta_vs(k: np.ndarray, v: np.ndarray) -> str:
     """Welch's t and Mann-Whitney p of kWTA's per-seed values against another agent's; "n/a" when
     neither group varies (every seed 1.0, say), where no test is defined."""
-    from scipy import stats
-
-    from sb3_kwta.analysis.stats import welch_ttest
+    from sb3_kwta.analysis.stats import mann_whitney_p, welch_ttest
 
     if np.ptp(k) == 0 and np.ptp(v) == 0:
         return "n/a"
-    return f"{welch_ttest(k, v).p:.2g} / {stats.mannwhitneyu(k, v).pvalue:.2g}"
+    return f"{welch_ttest(k, v).p:.2g} / {mann_whitney_p(k, v):.2g}"
 
 
 def _summarise(per_seed: "pd.DataFrame", first: dict[str, Any], kwta_of) -> "pd.DataFrame":
@@ -731,6 +729,8 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
     import pandas as pd
     from scipy import stats
 
+    from sb3_kwta.analysis.stats import mann_whitney_p
+
     tests = _finished_sarsa_tests(out, task)
     if tests.empty:
         return pd.DataFrame()
@@ -766,8 +766,7 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
             # exploratory (chosen after the runs were seen): the training shares, seed by seed
             kt, ot = shares[kwta][~np.isnan(shares[kwta])], shares[row["agent"]][~np.isnan(shares[row["agent"]])]
             if len(kt) and len(ot):
-                row[f"kWTA vs this, last {train_window} training episodes, Mann-Whitney p"] = float(
-                    stats.mannwhitneyu(kt, ot).pvalue)
+                row[f"kWTA vs this, last {train_window} training episodes, Mann-Whitney p"] = mann_whitney_p(kt, ot)
     return pd.DataFrame(rows)
 
 

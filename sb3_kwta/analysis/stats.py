@@ -1,4 +1,4 @@
-"""Statistics of the study: mean +- s.e.m. over seeds and Welch's t-test.
+"""Statistics of the studies: mean +- s.e.m. over seeds, Welch's t-test and the Mann-Whitney test.
 
 The paper reports Student's t with 38 degrees of freedom (20 runs per network,
 ``n1 + n2 - 2``). :func:`welch_ttest` gives Welch's test (unequal variances, the
@@ -85,3 +85,17 @@ def welch_ttest(a, b) -> TTest:
         t_student=float(student.statistic), df_student=int(a.size + b.size - 2), p_student=float(student.pvalue),
         n_a=int(a.size), n_b=int(b.size), mean_a=float(a.mean()), mean_b=float(b.mean()),
     )
+
+
+def mann_whitney_p(a, b) -> float:
+    """Two-sided Mann-Whitney U p-value of ``a`` against ``b`` (finite values; NaN below 2 per group).
+
+    Beside Welch's test wherever one policy can decide a mean: it compares ranks, so a few seeds
+    that fall into the same poor policy move it no more than any other seeds that do worse.
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if a.size < 2 or b.size < 2:
+        return float("nan")
+    return float(stats.mannwhitneyu(a, b, alternative="two-sided").pvalue)
