@@ -173,9 +173,7 @@ def _reproduce(args: argparse.Namespace) -> None:
 
         print(control_report(out))
         return
-    # the command that runs the study (a --report-only rebuild shows the study's own command)
-    command = "python -m sb3_kwta " + " ".join(shlex.quote(a) for a in (args.argv or []) if a != "--report-only")
-    report = summarize(out, command=command)
+    report = summarize(out)  # the report shows the study's own command (study.json)
     print(f"report: {report}")
     print(report.read_text().split("\n## ", 1)[-1][:3000])
 

@@ -52,6 +52,7 @@ from sb3_kwta.errors import ConfigError, ExpressionError, ModelFileError, one_li
 from sb3_kwta.expressions import parse_expression
 from sb3_kwta.model_file import POLICY_ENTRY, check_model_file
 from sb3_kwta.policies import NETS
+from sb3_kwta.provenance import code_provenance
 from sb3_kwta.sarsa import SARSA
 from sb3_kwta.strict_json import write_json
 
@@ -768,6 +769,8 @@ def train_run(
         "converged": None if stop is None else bool(stop.converged),
         "tensorboard": tb is not None,
         "engine": getattr(model, "engine_used", None),  # SARSA: which engine ran
+        "final_epsilon": float(getattr(model, "exploration_rate", float("nan"))),
+        "code": code_provenance(),
     }
     write_json(out / "summary.json", summary)
     if status != "partial" and checkpoint_path.exists() and (out / "model.zip").exists():

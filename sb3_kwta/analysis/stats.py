@@ -46,12 +46,13 @@ class TTest:
     def paper_style(self) -> str:
         """``t(38) = 4.692, p < 0.001 [Welch t(31.2) = 4.692]``-like text."""
         return (
-            f"t({self.df_student}) = {self.t_student:.3f}, p {_p_text(self.p_student)} "
-            f"[Welch: t({self.df:.1f}) = {self.t:.3f}, p {_p_text(self.p)}]"
+            f"t({self.df_student}) = {self.t_student:.3f}, p {p_text(self.p_student)} "
+            f"[Welch: t({self.df:.1f}) = {self.t:.3f}, p {p_text(self.p)}]"
         )
 
 
-def _p_text(p: float) -> str:
+def p_text(p: float) -> str:
+    """``= 0.042``, ``< 0.001`` or ``= n/a``: a p-value as the reports write it."""
     if not np.isfinite(p):
         return "= n/a"
     return "< 0.001" if p < 0.001 else f"= {p:.3f}"

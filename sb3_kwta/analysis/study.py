@@ -19,10 +19,8 @@ import contextlib
 import json
 import multiprocessing
 import os
-import platform
 import re
 import signal
-import time
 import traceback
 from collections.abc import Iterator
 from concurrent.futures import Executor, ProcessPoolExecutor, as_completed
@@ -34,7 +32,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sb3_kwta.strict_json import write_json
+from sb3_kwta.strict_json import plain, write_json
 
 #: agent name -> (algo, net)
 AGENTS: dict[str, tuple[str, str]] = {
@@ -67,11 +65,15 @@ PAIRS = [("sarsa-regular", "sarsa-linear"), ("sarsa-kwta", "sarsa-regular"), ("s
          ("dqn-kwta", "dqn-mlp")]
 
 METRICS = {
-    "puddle_world": ["success_rate", "mse", "rmse", "mse_discounted", "episodes", "env_steps", "wall_time_s"],
+    "puddle_world": ["success_rate", "mse", "rmse", "mse_discounted", "episodes", "env_steps"],
     "mountain_car": ["test_steps", "test_success_rate", "test_td_error", "value_rmse", "value_corr",
-                     "episodes", "env_steps", "wall_time_s"],
-    "acrobot": ["test_steps", "test_success_rate", "test_td_error", "episodes", "env_steps", "wall_time_s"],
+                     "episodes", "env_steps"],
+    "acrobot": ["test_steps", "test_success_rate", "test_td_error", "episodes", "env_steps"],
 }
+#: Columns of a run's ``result.json`` that differ between two runs of the same code and seed (its
+#: timing) or say which code made it, not what it computed: ``results.csv`` and the report leave
+#: them out (so a rerun regenerates them byte for byte), ``timing.csv`` keeps them.
+RUN_INFO = ("wall_time_s", "code")
 TEST_METRICS = {"puddle_world": ["mse", "success_rate"], "mountain_car": ["test_steps", "value_rmse"],
                 "acrobot": ["test_steps"]}
 
@@ -116,6 +118,12 @@ BUDGETS: dict[str, Budget] = {
     "tiny": Budget(
         "tiny", "smoke test: seconds",
         {"puddle_world": TaskBudget(("sarsa-linear", "sarsa-kwta"), seeds=2, n_episodes=5)},
+    ),
+    "main": Budget(
+        "main",
+        "the paper's puddle-world protocol: SARSA Linear/Regular/kWTA with the paper's settings, 20 seeds x "
+        "6000 episodes (the paper: 20 runs of up to 44,100 episodes with its stopping rule): a few minutes on 2 cores",
+        {"puddle_world": TaskBudget(SARSA_AGENTS, seeds=20, n_episodes=6000)},
     ),
     "quick": Budget(
         "quick",
@@ -262,11 +270,12 @@ def run_one(spec: RunSpec, out: str | Path, stop_at_episodes: int | None = None)
     A spec with ``checkpoint_every`` resumes from its folder's checkpoint; with
     ``stop_at_episodes`` it pauses there (status ``partial``, no ``result.json``). A run
     that finished after the queue was made (e.g. by another process on the same folder, with
-    ``--agents``) is not trained again: its ``result.json`` is returned.
+    ``--agents``) is not trained again: its ``result.json`` is returned; one whose training ended
+    but whose ``result.json`` is missing is evaluated again, not retrained.
     """
     import torch
 
-    from sb3_kwta.experiment import resolve_config, train_run
+    from sb3_kwta.experiment import resolve_config, run_folder_state, train_run
 
     folder = spec.folder(Path(out))
     if (folder / "result.json").exists():
@@ -277,8 +286,11 @@ def run_one(spec: RunSpec, out: str | Path, stop_at_episodes: int | None = None)
                             eval_every=spec.eval_every, n_test_episodes=spec.n_test_episodes)
     if spec.test is not None:
         config["test"] = json.loads(spec.test)
-    summary = train_run(config, folder, checkpoint_every=spec.checkpoint_every, resume=spec.checkpoint_every is not None,
-                        stop_at_episodes=stop_at_episodes)
+    if run_folder_state(folder)[0] == "finished":  # trained, but its result was lost: evaluate only
+        summary = json.loads((folder / "summary.json").read_text())
+    else:
+        summary = train_run(config, folder, checkpoint_every=spec.checkpoint_every,
+                            resume=spec.checkpoint_every is not None, stop_at_episodes=stop_at_episodes)
     if summary["status"] == "partial":
         return {**asdict(spec), **summary}
     result: dict[str, Any] = {**asdict(spec), "algo": spec.algo, "net": spec.net, **summary}
@@ -289,7 +301,7 @@ def run_one(spec: RunSpec, out: str | Path, stop_at_episodes: int | None = None)
     else:  # diverged: nothing to evaluate; it reached no goal
         result.update({"success_rate": 0.0, "test_success_rate": 0.0})
     write_json(folder / "result.json", result)
-    return result
+    return plain(result)  # as result.json holds it (undefined numbers as None)
 
 
 @contextmanager
@@ -392,14 +404,17 @@ def summary_table(results: pd.DataFrame, task: str) -> pd.DataFrame:
                                "diverged": int((sub["status"] == "diverged").sum()) if "status" in sub else 0}
         for metric in METRICS[task]:
             if metric in sub:
-                row[f"{metric}_mean"], row[f"{metric}_sem"] = mean_sem(sub[metric].astype(float))
+                values = sub[metric].astype(float)
+                row[f"{metric}_mean"], row[f"{metric}_sem"] = mean_sem(values)
+                row[f"{metric}_median"] = float(values.median())
         rows.append(row)
     return pd.DataFrame(rows)
 
 
 def ttest_table(results: pd.DataFrame, task: str) -> pd.DataFrame:
-    """Welch's (and Student's) t between the network pairs of :data:`PAIRS` for the task's metrics."""
-    from sb3_kwta.analysis.stats import welch_ttest
+    """Welch's (and Student's) t and the Mann-Whitney test between the network pairs of :data:`PAIRS`
+    for the task's metrics."""
+    from sb3_kwta.analysis.stats import mann_whitney_p, p_text, welch_ttest
 
     df = results[results["task"] == task]
     rows = []
@@ -415,8 +430,10 @@ def ttest_table(results: pd.DataFrame, task: str) -> pd.DataFrame:
             paper = None
             if task == "puddle_world":
                 paper = PAPER_PUDDLE["ttests"].get((metric, a, b), PAPER_PUDDLE["ttests"].get((metric, b, a)))
-            rows.append({"metric": metric, "a": a, "b": b, **t.as_dict(), "paper_t38": paper,
-                         "report": t.paper_style()})
+            p_mw = mann_whitney_p(xa, xb)
+            rows.append({"metric": metric, "a": a, "b": b, **t.as_dict(), "p_mannwhitney": p_mw,
+                         "median_a": float(xa.median()), "median_b": float(xb.median()), "paper_t38": paper,
+                         "report": f"{t.paper_style()} [Mann-Whitney: p {p_text(p_mw)}]"})
     return pd.DataFrame(rows)
 
 
@@ -457,6 +474,7 @@ def display_table(table: pd.DataFrame, task: str) -> pd.DataFrame:
             f"{100 * PAPER_PUDDLE['success_rate'][a]:.1f}" if a in PAPER_PUDDLE["success_rate"] else "-"
             for a in table["agent"]]
         out["MSE from optimal"] = _pm(table, "mse")
+        out["MSE median"] = [format(v, ".3g") for v in table["mse_median"]]
         out["RMSE"] = _pm(table, "rmse")
         out["MSE (discounted)"] = _pm(table, "mse_discounted")
     else:
@@ -468,7 +486,6 @@ def display_table(table: pd.DataFrame, task: str) -> pd.DataFrame:
             out["corr with optimum"] = _pm(table, "value_corr")
     out["training episodes"] = _pm(table, "episodes", fmt=".5g")
     out["env steps"] = _pm(table, "env_steps", fmt=".4g")
-    out["wall time (s)"] = _pm(table, "wall_time_s", fmt=".3g")
     out["diverged"] = table["diverged"]
     return out
 
@@ -518,23 +535,63 @@ def make_figures(out: str | Path, results: pd.DataFrame) -> dict[str, list[Path]
     return made
 
 
+def study_command(study: dict[str, Any]) -> str:
+    """The command that runs the study of a ``study.json``, with only what changes its results (no
+    ``--out``, ``--workers`` or progress options), so every copy of a study writes the same report."""
+    parts = ["python -m sb3_kwta reproduce", f"--budget {study.get('budget', '?')}"]
+    for key in ("seeds", "engine"):
+        if study.get(key) is not None:
+            parts.append(f"--{key} {study[key]}")
+    for key in ("tasks", "agents"):
+        if study.get(key):
+            parts.append(f"--{key} " + " ".join(study[key]))
+    return " ".join(parts)
+
+
+def poor_policy_section(out: Path) -> list[str]:
+    """The report's lines on the seeds whose greedy policy is far below the optimum from some starts
+    (:mod:`sb3_kwta.analysis.poor_policies`); writes ``poor_policies_puddle_world.csv`` and the figure."""
+    from sb3_kwta.analysis import poor_policies
+
+    runs = poor_policies.poor_runs(out)
+    if runs.empty:
+        return []
+    runs.to_csv(out / "poor_policies_puddle_world.csv", index=False, float_format="%.7g")
+    lines = [f"Seeds whose frozen greedy policy is at least {poor_policies.FAR_BELOW:g} reward points below the "
+             "optimum (or fails) from some start, and whether they are the seeds whose epsilon froze "
+             "(per run: `poor_policies_puddle_world.csv`):", "",
+             markdown_table(poor_policies.poor_policy_table(runs), floatfmt=".3g"), ""]
+    figure = poor_policies.poor_paths_figure(out, runs, out / "figures" / "puddle_world_poor_paths.png")
+    if figure is not None:
+        lines += [f"![{figure.stem}](figures/{figure.name})", ""]
+    return lines
+
+
 def summarize(out: str | Path, command: str | None = None) -> Path:
-    """Write the summary tables, t-tests, figures and ``REPORT.md`` of a study folder."""
+    """Write the summary tables, t-tests, figures and ``REPORT.md`` of a study folder (the report
+    shows ``command``, by default :func:`study_command` of its ``study.json``)."""
     out = Path(out)
     results = collect(out)
     if results.empty:
         raise ValueError(f"no finished runs under {out}/runs")
-    results.to_csv(out / "results.csv", index=False)
+    info = [c for c in RUN_INFO if c in results]
+    results.drop(columns=info).to_csv(out / "results.csv", index=False)
+    timing = results[["task", "agent", "seed"]].assign(wall_time_s=results.get("wall_time_s"))
+    code = results["code"] if "code" in results else pd.Series([None] * len(results))
+    for key in ("version", "commit", "dirty", "arithmetic"):  # runs made before result.json had "code": empty
+        timing[key] = [c.get(key) if isinstance(c, dict) else None for c in code]
+    timing.to_csv(out / "timing.csv", index=False)
     figs = make_figures(out, results)
     study = json.loads((out / "study.json").read_text()) if (out / "study.json").exists() else {}
+    if command is None and study:
+        command = study_command(study)
     lines = [f"# Study report: {study.get('budget', '?')}", ""]
     if command:
         lines += ["Command:", "", "```", command, "```", ""]
     if study.get("description"):
         lines += [f"Budget: {study['description']}.", ""]
-    lines += [f"Generated {time.strftime('%Y-%m-%d %H:%M')} on {platform.node() or 'this machine'} "
-              f"({os.cpu_count()} cores, Python {platform.python_version()}). "
-              f"{len(results)} finished runs. Tables: mean ± s.e.m. over seeds.", ""]
+    lines += [f"{len(results)} finished runs. Tables: mean ± s.e.m. over seeds, and the median where one policy "
+              "can decide a mean. Each run's wall time and the code that made it: `timing.csv`.", ""]
     for task in [t for t in METRICS if t in set(results["task"])]:
         table = summary_table(results, task)
         table.to_csv(out / f"summary_{task}.csv", index=False)
@@ -550,9 +607,12 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
             show = tt[["metric", "a", "b", "mean_a", "mean_b", "report", "paper_t38"]].copy()
             show["paper_t38"] = [("-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.3f}")
                                  for v in show["paper_t38"]]
-            lines += ["t-tests (a vs b; Student's t with the paper's df n_a + n_b - 2, Welch's t and df in brackets; "
-                      "ours is signed, positive when a has the larger mean; the paper gives magnitudes |t(38)|):", "",
+            lines += ["t-tests (a vs b; Student's t with the paper's df n_a + n_b - 2, Welch's t and df and the "
+                      "two-sided Mann-Whitney U test in brackets; ours is signed, positive when a has the larger "
+                      "mean; the paper gives magnitudes |t(38)|):", "",
                       markdown_table(show), ""]
+        if task == "puddle_world":
+            lines += poor_policy_section(out)
         for path in figs.get(task, []):
             lines += [f"![{path.stem}](figures/{path.name})", ""]
     report = out / "REPORT.md"
