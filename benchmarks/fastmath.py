@@ -103,7 +103,7 @@ else:
     digest = hashlib.sha256()
     for value in model.policy.state_dict().values():
         digest.update(value.numpy().tobytes())
-    print(json.dumps({"fingerprint": digest.hexdigest()[:16]}))
+    print(json.dumps({"fingerprint": digest.hexdigest()[:16], "package": sb3_kwta.__file__}))
 '''
 
 
@@ -126,7 +126,8 @@ def child(path: Path, args: list, cpu_name: str | None = None) -> dict:
     if cpu_name:
         env["NUMBA_CPU_NAME"] = cpu_name
         env["NUMBA_CACHE_DIR"] = str(path / f"cache-{cpu_name}")  # never share machine code across targets
-    out = subprocess.run([sys.executable, "-c", CHILD, json.dumps(args)], env=env, check=True,
+    # cwd = the copy: with ``-c`` the working directory comes first on sys.path, before PYTHONPATH
+    out = subprocess.run([sys.executable, "-c", CHILD, json.dumps(args)], env=env, cwd=path, check=True,
                          capture_output=True, text=True).stdout
     return json.loads(out.strip().splitlines()[-1])
 
@@ -152,7 +153,9 @@ def main(argv: list[str] | None = None) -> None:
                 row = {"task": task, "net": net}
                 for version, path in copies.items():
                     fp = [env_id, lr, kwargs, net, args.fingerprint_steps, "fingerprint"]
-                    host = child(path, fp)["fingerprint"]
+                    host_run = child(path, fp)
+                    assert host_run["package"].startswith(str(path)), host_run  # the copy, not the checkout
+                    host = host_run["fingerprint"]
                     baseline = child(path, fp, cpu_name="generic")["fingerprint"]
                     row[f"{version}_steps_per_cpu_s"] = statistics.median(speeds[version])
                     row[f"{version}_same_floats_on_generic_x86-64"] = host == baseline

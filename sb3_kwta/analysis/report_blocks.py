@@ -1,0 +1,107 @@
+"""Tables of ``results/REPORT.md`` written from the committed results, not typed (issue 28).
+
+A generated table sits between two comments that say where it comes from::
+
+    <!-- generated: study-table results/main puddle_world -->
+    | agent | seeds | ... |
+    <!-- end generated -->
+
+``python -m sb3_kwta.analysis.report_blocks results/REPORT.md`` rewrites every such block from the
+folders it names (paths relative to the repository root, the report's parent's parent);
+``--check`` changes nothing and exits with status 1, naming the blocks, if any differs (the test
+suite runs it). Kinds of block:
+
+- ``study-table <study folder> <task>``: the study's summary table (mean ± s.e.m., medians), as
+  the study's own ``REPORT.md`` shows it;
+- ``study-ttests <study folder> <task>``: its t-tests (Student's t(df), Welch's, Mann-Whitney)
+  beside the paper's;
+- ``poor-policies <study folder>``: the puddle-world seeds far below the optimum from some starts.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+BLOCK = re.compile(r"(<!-- generated: (?P<spec>[^>]*?) -->\n)(?P<body>.*?)(<!-- end generated -->)", re.S)
+
+
+def _study_table(root: Path, folder: str, task: str) -> str:
+    from sb3_kwta.analysis.study import collect, display_table, markdown_table, summary_table
+
+    return markdown_table(display_table(summary_table(collect(root / folder), task), task))
+
+
+def _study_ttests(root: Path, folder: str, task: str) -> str:
+    from sb3_kwta.analysis.study import collect, markdown_table, ttest_table
+
+    tests = ttest_table(collect(root / folder), task)
+    show = tests[["metric", "a", "b", "report", "paper_t38"]].copy()
+    show["paper_t38"] = ["-" if v is None or not np.isfinite(v) else f"{v:.3f}" for v in show["paper_t38"]]
+    return markdown_table(show)
+
+
+def _poor_policies(root: Path, folder: str) -> str:
+    from sb3_kwta.analysis.poor_policies import poor_policy_table, poor_runs
+    from sb3_kwta.analysis.study import markdown_table
+
+    return markdown_table(poor_policy_table(poor_runs(root / folder)), floatfmt=".3g")
+
+
+KINDS: dict[str, Callable[..., str]] = {
+    "study-table": _study_table,
+    "study-ttests": _study_ttests,
+    "poor-policies": _poor_policies,
+}
+
+
+def render(spec: str, root: Path) -> str:
+    """The text of one block: ``spec`` is ``<kind> <arguments...>``."""
+    kind, *args = spec.split()
+    if kind not in KINDS:
+        raise ValueError(f"unknown generated block {kind!r}; kinds: {', '.join(KINDS)}")
+    return KINDS[kind](root, *args).rstrip("\n") + "\n"
+
+
+def regenerate(report: str | Path, check: bool = False) -> list[str]:
+    """Rewrite (or with ``check`` only compare) every generated block of ``report``.
+
+    :return: the specs of the blocks whose text differed
+    """
+    report = Path(report)
+    root = report.resolve().parent.parent
+    text = report.read_text()
+    changed: list[str] = []
+
+    def fill(match: re.Match) -> str:
+        body = render(match["spec"], root)
+        if body != match["body"]:
+            changed.append(match["spec"])
+        return match.group(1) + body + match.group(4)
+
+    new = BLOCK.sub(fill, text)
+    if not check and new != text:
+        report.write_text(new)
+    return changed
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(prog="python -m sb3_kwta.analysis.report_blocks", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("report", nargs="?", default="results/REPORT.md")
+    parser.add_argument("--check", action="store_true", help="change nothing; exit 1 if a block differs")
+    args = parser.parse_args(argv)
+    changed = regenerate(args.report, check=args.check)
+    for spec in changed:
+        print(f"{'differs' if args.check else 'rewritten'}: {spec}")
+    if args.check and changed:
+        sys.exit(1)
+
+
+if __name__ == "__main__":
+    main()
