@@ -52,11 +52,23 @@ def compare(a: pd.DataFrame, b: pd.DataFrame) -> list[dict]:
             x, y = a.loc[a.agent == agent, metric].dropna(), b.loc[b.agent == agent, metric].dropna()
             welch = stats.ttest_ind(x, y, equal_var=False)
             mwu = stats.mannwhitneyu(x, y, alternative="two-sided")
-            rows.append(dict(
-                agent=agent, metric=metric, n_a=len(x), n_b=len(y), mean_a=x.mean(), mean_b=y.mean(),
-                median_a=x.median(), median_b=y.median(), welch_t=welch.statistic, welch_p=welch.pvalue,
-                mannwhitney_p=mwu.pvalue, identical_seeds=n_same, paired_seeds=n_paired,
-            ))
+            rows.append(
+                dict(
+                    agent=agent,
+                    metric=metric,
+                    n_a=len(x),
+                    n_b=len(y),
+                    mean_a=x.mean(),
+                    mean_b=y.mean(),
+                    median_a=x.median(),
+                    median_b=y.median(),
+                    welch_t=welch.statistic,
+                    welch_p=welch.pvalue,
+                    mannwhitney_p=mwu.pvalue,
+                    identical_seeds=n_same,
+                    paired_seeds=n_paired,
+                )
+            )
     return rows
 
 
@@ -70,13 +82,19 @@ def main(argv: list[str] | None = None) -> None:
     a, b = (df[df.task == "puddle_world"] for df in (a, b))
     rows = compare(a, b)
     args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps(dict(study_a=str(args.study_a), study_b=str(args.study_b), tests=rows), indent=1) + "\n")
-    print("| agent | metric | n | identical seeds | mean A | mean B | median A | median B | Welch t | p | Mann-Whitney p |")
+    args.out.write_text(
+        json.dumps(dict(study_a=str(args.study_a), study_b=str(args.study_b), tests=rows), indent=1) + "\n"
+    )
+    print(
+        "| agent | metric | n | identical seeds | mean A | mean B | median A | median B | Welch t | p | Mann-Whitney p |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in rows:
-        print(f"| {r['agent']} | {r['metric']} | {r['n_a']}/{r['n_b']} | {r['identical_seeds']}/{r['paired_seeds']} "
-              f"| {r['mean_a']:.4g} | {r['mean_b']:.4g} | {r['median_a']:.4g} | {r['median_b']:.4g} "
-              f"| {r['welch_t']:.2f} | {r['welch_p']:.3f} | {r['mannwhitney_p']:.3f} |")
+        print(
+            f"| {r['agent']} | {r['metric']} | {r['n_a']}/{r['n_b']} | {r['identical_seeds']}/{r['paired_seeds']} "
+            f"| {r['mean_a']:.4g} | {r['mean_b']:.4g} | {r['median_a']:.4g} | {r['median_b']:.4g} "
+            f"| {r['welch_t']:.2f} | {r['welch_p']:.3f} | {r['mannwhitney_p']:.3f} |"
+        )
     print(f"wrote {args.out}")
 
 

@@ -37,25 +37,25 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 
-ORIGINAL = '''@njit(cache=True, fastmath={"reassoc", "nsz", "contract"})
-def _affine_row(w: np.ndarray, b: np.ndarray, i: int, x: np.ndarray) -> np.float32:'''
+ORIGINAL = """@njit(cache=True, fastmath={"reassoc", "nsz", "contract"})
+def _affine_row(w: np.ndarray, b: np.ndarray, i: int, x: np.ndarray) -> np.float32:"""
 
 VERSIONS = {
-    "fastmath": '''@njit(cache=True, fastmath={"reassoc", "nsz", "contract"})
+    "fastmath": """@njit(cache=True, fastmath={"reassoc", "nsz", "contract"})
 def _affine_row(w, b, i, x):
     acc = np.float32(0.0)
     for j in range(x.shape[0]):
         acc += w[i, j] * x[j]
     return acc + b[i] if b.shape[0] > 0 else acc
-''',
-    "sequential": '''@njit(cache=True)
+""",
+    "sequential": """@njit(cache=True)
 def _affine_row(w, b, i, x):
     acc = np.float32(0.0)
     for j in range(x.shape[0]):
         acc += w[i, j] * x[j]
     return acc + b[i] if b.shape[0] > 0 else acc
-''',
-    "lanes8": '''@njit(cache=True)
+""",
+    "lanes8": """@njit(cache=True)
 def _affine_row(w, b, i, x):
     n = x.shape[0]
     a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = np.float32(0.0)
@@ -73,7 +73,7 @@ def _affine_row(w, b, i, x):
     for j in range(m, n):
         acc += w[i, j] * x[j]
     return acc + b[i] if b.shape[0] > 0 else acc
-''',
+""",
 }
 
 #: task -> (env id, learning rate, policy kwargs of the paper's kWTA/Regular networks)
@@ -84,7 +84,7 @@ TASKS = {
 }
 NETS = ("linear", "regular", "kwta")
 
-CHILD = r'''
+CHILD = r"""
 import hashlib, json, sys, time
 import numpy as np
 import sb3_kwta
@@ -104,7 +104,7 @@ else:
     for value in model.policy.state_dict().values():
         digest.update(value.numpy().tobytes())
     print(json.dumps({"fingerprint": digest.hexdigest()[:16], "package": sb3_kwta.__file__}))
-'''
+"""
 
 
 def package_copy(version: str, folder: Path) -> Path:
@@ -127,8 +127,9 @@ def child(path: Path, args: list, cpu_name: str | None = None) -> dict:
         env["NUMBA_CPU_NAME"] = cpu_name
         env["NUMBA_CACHE_DIR"] = str(path / f"cache-{cpu_name}")  # never share machine code across targets
     # cwd = the copy: with ``-c`` the working directory comes first on sys.path, before PYTHONPATH
-    out = subprocess.run([sys.executable, "-c", CHILD, json.dumps(args)], env=env, cwd=path, check=True,
-                         capture_output=True, text=True).stdout
+    out = subprocess.run(
+        [sys.executable, "-c", CHILD, json.dumps(args)], env=env, cwd=path, check=True, capture_output=True, text=True
+    ).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
@@ -144,7 +145,8 @@ def main(argv: list[str] | None = None) -> None:
         for task, (env_id, lr, kwargs) in TASKS.items():
             for net in NETS:
                 speed_steps = {"linear": 200_000, "regular": 20_000, "kwta": 20_000}[net] // (
-                    1 if task == "puddle_world" else (4 if task == "mountain_car" else 10))
+                    1 if task == "puddle_world" else (4 if task == "mountain_car" else 10)
+                )
                 speeds: dict[str, list[float]] = {v: [] for v in VERSIONS}
                 for _ in range(args.reps):  # round-robin: the versions share the machine's load
                     for version, path in copies.items():
@@ -164,9 +166,14 @@ def main(argv: list[str] | None = None) -> None:
                     row[f"{version}_speed_ratio"] = row[f"{version}_steps_per_cpu_s"] / row["fastmath_steps_per_cpu_s"]
                 print(json.dumps(row), flush=True)
                 rows.append(row)
-    result = {"command": "python benchmarks/fastmath.py " + " ".join(argv or sys.argv[1:]),
-              "machine": platform.platform(), "processor": platform.processor(), "reps": args.reps,
-              "fingerprint_steps": args.fingerprint_steps, "rows": rows}
+    result = {
+        "command": "python benchmarks/fastmath.py " + " ".join(argv or sys.argv[1:]),
+        "machine": platform.platform(),
+        "processor": platform.processor(),
+        "reps": args.reps,
+        "fingerprint_steps": args.fingerprint_steps,
+        "rows": rows,
+    }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps(result, indent=2) + "\n")
     print(args.out)

@@ -63,8 +63,16 @@ def selection(rounds: int) -> list[dict]:
             times["torch_topk"].append(cpu_seconds(lambda: topk_bias(eta, k), reps))
             times["compiled"].append(cpu_seconds(lambda: compiled_bias(eta, k), reps))
         med = {name: float(np.median(t)) for name, t in times.items()}
-        rows.append(dict(batch=batch, n_hidden=n, k=k, cpu_ms_torch_topk=med["torch_topk"] * 1e3,
-                         cpu_ms_compiled=med["compiled"] * 1e3, speedup=med["torch_topk"] / med["compiled"]))
+        rows.append(
+            dict(
+                batch=batch,
+                n_hidden=n,
+                k=k,
+                cpu_ms_torch_topk=med["torch_topk"] * 1e3,
+                cpu_ms_compiled=med["compiled"] * 1e3,
+                speedup=med["torch_topk"] / med["compiled"],
+            )
+        )
         print(rows[-1], flush=True)
     return rows
 
@@ -72,9 +80,19 @@ def selection(rounds: int) -> list[dict]:
 def dqn_gradient_step(rounds: int, gradient_steps: int) -> dict:
     """CPU seconds per gradient step of the study's mountain-car DQN-kWTA (its zoo settings)."""
     env = make_vec_env("sb3_kwta/MountainCar-v0", 1, seed=0)
-    model = DQN(KWTAPolicy, env, learning_rate=0.004, batch_size=128, buffer_size=10_000, learning_starts=1000,
-                gamma=0.98, train_freq=16, gradient_steps=8, seed=0,
-                policy_kwargs=dict(net="kwta", n_hidden=2604, k_ratio=0.1, n_bins=60, optimizer_class=th.optim.Adam))
+    model = DQN(
+        KWTAPolicy,
+        env,
+        learning_rate=0.004,
+        batch_size=128,
+        buffer_size=10_000,
+        learning_starts=1000,
+        gamma=0.98,
+        train_freq=16,
+        gradient_steps=8,
+        seed=0,
+        policy_kwargs=dict(net="kwta", n_hidden=2604, k_ratio=0.1, n_bins=60, optimizer_class=th.optim.Adam),
+    )
     model.learn(2000)  # fills the buffer past learning_starts
     times = {"torch_topk": [], "compiled": []}
     for _ in range(rounds):
@@ -84,21 +102,41 @@ def dqn_gradient_step(rounds: int, gradient_steps: int) -> dict:
                 model.train(gradient_steps=gradient_steps, batch_size=128)
                 times[name].append((time.process_time() - start) / gradient_steps)
     med = {name: float(np.median(t)) for name, t in times.items()}
-    return dict(task="sb3_kwta/MountainCar-v0", batch_size=128, n_hidden=2604, gradient_steps_per_round=gradient_steps,
-                cpu_ms_torch_topk=med["torch_topk"] * 1e3, cpu_ms_compiled=med["compiled"] * 1e3,
-                speedup=med["torch_topk"] / med["compiled"])
+    return dict(
+        task="sb3_kwta/MountainCar-v0",
+        batch_size=128,
+        n_hidden=2604,
+        gradient_steps_per_round=gradient_steps,
+        cpu_ms_torch_topk=med["torch_topk"] * 1e3,
+        cpu_ms_compiled=med["compiled"] * 1e3,
+        speedup=med["torch_topk"] / med["compiled"],
+    )
 
 
 #: The study's DQN-kWTA settings (hyperparams/dqn.yml with the paper's network, control.py's budgets).
 STUDY_DQN_KWTA = {
     "sb3_kwta/MountainCar-v0": dict(
-        learning_rate=0.004, batch_size=128, buffer_size=10_000, learning_starts=1000, gamma=0.98,
-        target_update_interval=600, train_freq=16, gradient_steps=8,
-        policy_kwargs=dict(net="kwta", n_hidden=2604, k_ratio=0.1, n_bins=60, optimizer_class=th.optim.Adam)),
+        learning_rate=0.004,
+        batch_size=128,
+        buffer_size=10_000,
+        learning_starts=1000,
+        gamma=0.98,
+        target_update_interval=600,
+        train_freq=16,
+        gradient_steps=8,
+        policy_kwargs=dict(net="kwta", n_hidden=2604, k_ratio=0.1, n_bins=60, optimizer_class=th.optim.Adam),
+    ),
     "sb3_kwta/Acrobot-v0": dict(
-        learning_rate=0.00063, batch_size=128, buffer_size=50_000, learning_starts=0, gamma=0.99,
-        target_update_interval=250, train_freq=4, gradient_steps=-1,
-        policy_kwargs=dict(net="kwta", n_hidden=8400, k_ratio=0.1, n_bins=20, optimizer_class=th.optim.Adam)),
+        learning_rate=0.00063,
+        batch_size=128,
+        buffer_size=50_000,
+        learning_starts=0,
+        gamma=0.99,
+        target_update_interval=250,
+        train_freq=4,
+        gradient_steps=-1,
+        policy_kwargs=dict(net="kwta", n_hidden=8400, k_ratio=0.1, n_bins=20, optimizer_class=th.optim.Adam),
+    ),
 }
 STUDY_BUDGETS = {"sb3_kwta/MountainCar-v0": (120_000, 500_000), "sb3_kwta/Acrobot-v0": (100_000, 500_000)}
 
@@ -114,8 +152,15 @@ def dqn_kwta_run_cost(steps: dict[str, int]) -> list[dict]:
         model.learn(steps[env_id], reset_num_timesteps=False)
         per_step = (time.process_time() - start) / steps[env_id]
         zoo, long = STUDY_BUDGETS[env_id]
-        rows.append(dict(env_id=env_id, steps_measured=steps[env_id], cpu_ms_per_env_step=per_step * 1e3,
-                         cpu_hours_zoo_budget=per_step * zoo / 3600, cpu_hours_5e5=per_step * long / 3600))
+        rows.append(
+            dict(
+                env_id=env_id,
+                steps_measured=steps[env_id],
+                cpu_ms_per_env_step=per_step * 1e3,
+                cpu_hours_zoo_budget=per_step * zoo / 3600,
+                cpu_hours_5e5=per_step * long / 3600,
+            )
+        )
         print(rows[-1], flush=True)
     return rows
 
@@ -129,8 +174,13 @@ def main(argv: list[str] | None = None) -> None:
     compiled_bias(th.zeros(2, 600), 60)  # compile (or load) the selection before any timing
     result = dict(
         command="python benchmarks/kwta_selection.py",
-        machine=dict(platform=platform.platform(), cpu_count=os.cpu_count(), load_average_at_start=os.getloadavg(),
-                     torch=th.__version__, torch_threads=th.get_num_threads()),
+        machine=dict(
+            platform=platform.platform(),
+            cpu_count=os.cpu_count(),
+            load_average_at_start=os.getloadavg(),
+            torch=th.__version__,
+            torch_threads=th.get_num_threads(),
+        ),
         selection=selection(args.rounds),
         dqn_kwta_gradient_step=dqn_gradient_step(args.rounds, gradient_steps=100),
         dqn_kwta_run_cost=dqn_kwta_run_cost({"sb3_kwta/MountainCar-v0": 3000, "sb3_kwta/Acrobot-v0": 800}),

@@ -34,7 +34,6 @@ Each finished run writes ``results/learning/runs/<task>/<agent>/seed<k>.json`` (
 from __future__ import annotations
 
 import argparse
-import contextlib
 import copy
 import json
 import math
@@ -66,7 +65,11 @@ PROJECT_DQN_YML = REPO / "hyperparams" / "dqn.yml"
 ZOO_DQN_SCORE = {"CartPole-v1": 500.0, "MountainCar-v0": -100.8, "Acrobot-v1": -76.6}
 ZOO_DQN_SCORE_STD = {"CartPole-v1": 0.0, "MountainCar-v0": 9.9, "Acrobot-v1": 11.8}
 #: The zoo's published PPO scores (same table: mean, std, training steps), for the PPO rows.
-ZOO_PPO_SCORE = {"CartPole-v1": (500.0, 0.0, "100k"), "MountainCar-v0": (-110.4, 19.5, "1M"), "Acrobot-v1": (-73.5, 18.2, "1M")}
+ZOO_PPO_SCORE = {
+    "CartPole-v1": (500.0, 0.0, "100k"),
+    "MountainCar-v0": (-110.4, 19.5, "1M"),
+    "Acrobot-v1": (-73.5, 18.2, "1M"),
+}
 
 GYM_TASKS = ("CartPole-v1", "MountainCar-v0", "Acrobot-v1")
 PAPER_TASKS = ("sb3_kwta/PuddleWorld-v0", "sb3_kwta/MountainCar-v0", "sb3_kwta/Acrobot-v0")
@@ -142,7 +145,7 @@ def tuned_file(task: str, out: Path = OUT) -> Path:
 
 def agent_config(task: str, agent: str, out: Path = OUT) -> dict[str, Any]:
     """The run's settings as plain data: algorithm, entry (zoo format), where it came from."""
-    from sb3_kwta.experiment import eval_kwargs, kwargs_to_str
+    from sb3_kwta.paper.experiment import eval_kwargs, kwargs_to_str
 
     algo, net, _ = AGENTS[agent]
     if algo == "sarsa":
@@ -173,8 +176,15 @@ def agent_config(task: str, agent: str, out: Path = OUT) -> dict[str, Any]:
             else:
                 entry["env_kwargs"] = copy.deepcopy(_load_yaml(PROJECT_DQN_YML)[task].get("env_kwargs") or {})
     entry.pop("n_timesteps", None)
-    return {"task": task, "agent": agent, "algo": algo, "net": net, "budget": budget_of(task),
-            "hyperparams": entry, "source": source}
+    return {
+        "task": task,
+        "agent": agent,
+        "algo": algo,
+        "net": net,
+        "budget": budget_of(task),
+        "hyperparams": entry,
+        "source": source,
+    }
 
 
 # --------------------------------------------------------------------------- one run
@@ -186,11 +196,13 @@ def _make_env(task: str, n_envs: int, seed: int, env_kwargs: dict[str, Any]):
 
     env_id: Any = task
     if task in GYM_TASKS:
+
         def env_id(**kwargs):  # GoalInfo under the Monitor, so Monitor records is_success
             return GoalInfo(gym.make(task, **kwargs), GOAL_END[task])
 
-    return make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs,
-                        monitor_kwargs={"info_keywords": ("is_success",)})
+    return make_vec_env(
+        env_id, n_envs=n_envs, seed=seed, env_kwargs=env_kwargs, monitor_kwargs={"info_keywords": ("is_success",)}
+    )
 
 
 def _timed_eval_callback_class():
@@ -224,22 +236,29 @@ def _timed_eval_callback_class():
             train_cpu = t0 - self.cpu_start - self.eval_cpu_s
             result = super()._on_step()
             self.eval_cpu_s += time.process_time() - t0
-            self.records.append({
-                "timesteps": int(self.num_timesteps),
-                "mean_return": float(np.mean(self.evaluations_results[-1])),
-                "std_return": float(np.std(self.evaluations_results[-1])),
-                "returns": [float(r) for r in self.evaluations_results[-1]],
-                "lengths": [int(n) for n in self.evaluations_length[-1]],
-                "train_cpu_s": round(train_cpu, 3),
-                "wall_s": round(w0 - self.wall_start, 3),
-            })
+            self.records.append(
+                {
+                    "timesteps": int(self.num_timesteps),
+                    "mean_return": float(np.mean(self.evaluations_results[-1])),
+                    "std_return": float(np.std(self.evaluations_results[-1])),
+                    "returns": [float(r) for r in self.evaluations_results[-1]],
+                    "lengths": [int(n) for n in self.evaluations_length[-1]],
+                    "train_cpu_s": round(train_cpu, 3),
+                    "wall_s": round(w0 - self.wall_start, 3),
+                }
+            )
             return result
 
     return TimedEvalCallback
 
 
-def train_and_evaluate(config: dict[str, Any], seed: int, budget: int | None = None,
-                       n_evaluations: int = N_EVALUATIONS, n_eval_episodes: int = N_EVAL_EPISODES) -> dict[str, Any]:
+def train_and_evaluate(
+    config: dict[str, Any],
+    seed: int,
+    budget: int | None = None,
+    n_evaluations: int = N_EVALUATIONS,
+    n_eval_episodes: int = N_EVAL_EPISODES,
+) -> dict[str, Any]:
     """One run: build env and model from ``config``, learn ``budget`` steps with the timed
     EvalCallback, return the run's record (plain data)."""
     import torch as th
@@ -249,7 +268,7 @@ def train_and_evaluate(config: dict[str, Any], seed: int, budget: int | None = N
 
     import sb3_kwta  # noqa: F401  (registers the paper's environments)
     from sb3_kwta import SARSA
-    from sb3_kwta.experiment import build_callbacks, eval_kwargs
+    from sb3_kwta.paper.experiment import build_callbacks, eval_kwargs
 
     th.set_num_threads(1)
     cpu_start, wall_start = time.process_time(), time.perf_counter()
@@ -291,8 +310,14 @@ def train_and_evaluate(config: dict[str, Any], seed: int, budget: int | None = N
     model = cls(policy, env, seed=seed, verbose=0, device="cpu", **hp)
     with tempfile.TemporaryDirectory() as tmp:
         evaluator = _timed_eval_callback_class()(
-            eval_env, n_eval_episodes=n_eval_episodes, eval_freq=max(budget // n_evaluations // n_envs, 1),
-            deterministic=True, log_path=tmp, verbose=0, warn=False)
+            eval_env,
+            n_eval_episodes=n_eval_episodes,
+            eval_freq=max(budget // n_evaluations // n_envs, 1),
+            deterministic=True,
+            log_path=tmp,
+            verbose=0,
+            warn=False,
+        )
         evaluator.cpu_start, evaluator.wall_start = cpu_start, wall_start
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", UserWarning)  # "eval env not of the same type" (SARSA's array VecEnv)
@@ -300,8 +325,12 @@ def train_and_evaluate(config: dict[str, Any], seed: int, budget: int | None = N
     cpu_total = time.process_time() - cpu_start
     records = evaluator.records
     return {
-        "task": task, "agent": config["agent"], "seed": int(seed), "budget": budget,
-        "env_steps": int(model.num_timesteps), "n_envs": n_envs,
+        "task": task,
+        "agent": config["agent"],
+        "seed": int(seed),
+        "budget": budget,
+        "env_steps": int(model.num_timesteps),
+        "n_envs": n_envs,
         "evaluations": records,
         "final_return": records[-1]["mean_return"] if records else None,
         "cpu_s_total": round(cpu_total, 3),
@@ -309,9 +338,13 @@ def train_and_evaluate(config: dict[str, Any], seed: int, budget: int | None = N
         "cpu_s_train": round(cpu_total - evaluator.eval_cpu_s, 3),
         "wall_s": round(time.perf_counter() - wall_start, 3),
         "config": config,
-        "eval_protocol": {"n_evaluations": n_evaluations, "n_eval_episodes": n_eval_episodes,
-                          "deterministic": True, "eval_env_seed": seed + EVAL_SEED_OFFSET,
-                          "eval_envs": eval_env.num_envs},
+        "eval_protocol": {
+            "n_evaluations": n_evaluations,
+            "n_eval_episodes": n_eval_episodes,
+            "deterministic": True,
+            "eval_env_seed": seed + EVAL_SEED_OFFSET,
+            "eval_envs": eval_env.num_envs,
+        },
         "engine": getattr(model, "engine_used", None),
         "machine": machine_info(),
     }
@@ -321,9 +354,17 @@ def machine_info() -> dict[str, Any]:
     import stable_baselines3
     import torch as th
 
-    return {"platform": platform.platform(), "python": platform.python_version(), "cpu_count": os.cpu_count(),
-            "torch": th.__version__, "torch_threads": th.get_num_threads(), "sb3": stable_baselines3.__version__,
-            "gymnasium": gym.__version__, "numpy": np.__version__, "load_average": [round(x, 2) for x in os.getloadavg()]}
+    return {
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "cpu_count": os.cpu_count(),
+        "torch": th.__version__,
+        "torch_threads": th.get_num_threads(),
+        "sb3": stable_baselines3.__version__,
+        "gymnasium": gym.__version__,
+        "numpy": np.__version__,
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+    }
 
 
 # ----------------------------------------------------------------------------- tuning
@@ -338,20 +379,51 @@ def tune(task: str, out: Path = OUT, n_trials: int = TUNE_TRIALS, budget: int | 
     storage = f"sqlite:///{(folder / f'{name}.db').resolve()}"
     study_name = f"sarsa_{name}"
     with tempfile.TemporaryDirectory() as logs:
-        args = ["train", "--algo", "sarsa", "--env", task, "-n", str(budget), "-optimize",
-                "--n-trials", str(n_trials), "--max-total-trials", str(n_trials), "--n-jobs", "1",
-                "--sampler", "tpe", "--pruner", "median", "--n-startup-trials", "5",
-                "--n-evaluations", str(TUNE_EVALUATIONS), "--eval-episodes", str(N_EVAL_EPISODES),
-                "--seed", str(TUNE_SEED), "-f", logs, "--storage", storage, "--study-name", study_name,
-                "--conf-file", str(SARSA_YML)]
+        args = [
+            "train",
+            "--algo",
+            "sarsa",
+            "--env",
+            task,
+            "-n",
+            str(budget),
+            "-optimize",
+            "--n-trials",
+            str(n_trials),
+            "--max-total-trials",
+            str(n_trials),
+            "--n-jobs",
+            "1",
+            "--sampler",
+            "tpe",
+            "--pruner",
+            "median",
+            "--n-startup-trials",
+            "5",
+            "--n-evaluations",
+            str(TUNE_EVALUATIONS),
+            "--eval-episodes",
+            str(N_EVAL_EPISODES),
+            "--seed",
+            str(TUNE_SEED),
+            "-f",
+            logs,
+            "--storage",
+            storage,
+            "--study-name",
+            study_name,
+            "--conf-file",
+            str(SARSA_YML),
+        ]
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        subprocess.run([sys.executable, str(Path(__file__).resolve()), "_zoo", task, *args], check=True,
-                       stdout=subprocess.DEVNULL)
+        subprocess.run(
+            [sys.executable, str(Path(__file__).resolve()), "_zoo", task, *args], check=True, stdout=subprocess.DEVNULL
+        )
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
     import optuna
 
-    from sb3_kwta.experiment import eval_kwargs, kwargs_to_str
     from sb3_kwta.hyperparams_opt import convert_sarsa_params
+    from sb3_kwta.paper.experiment import eval_kwargs, kwargs_to_str
 
     study = optuna.load_study(study_name=study_name, storage=storage)
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
@@ -360,14 +432,27 @@ def tune(task: str, out: Path = OUT, n_trials: int = TUNE_TRIALS, budget: int | 
     policy_kwargs = {**_range_kwargs(task), **hp.pop("policy_kwargs")}
     hp["policy_kwargs"] = kwargs_to_str(policy_kwargs)
     assert eval_kwargs(hp["policy_kwargs"]) == policy_kwargs
-    previous = json.loads(tuned_file(task, out).read_text()).get("cpu_s", 0.0) if tuned_file(task, out).is_file() else 0.0
+    previous = (
+        json.loads(tuned_file(task, out).read_text()).get("cpu_s", 0.0) if tuned_file(task, out).is_file() else 0.0
+    )
     result = {
-        "task": task, "agent": "sarsa-kwta-tuned", "n_trials": len(study.trials), "n_complete": len(complete),
-        "steps_per_trial": budget, "n_evaluations_per_trial": TUNE_EVALUATIONS, "eval_episodes": N_EVAL_EPISODES,
-        "sampler": "tpe (5 startup trials)", "pruner": "median", "seed": TUNE_SEED,
-        "best_trial": best.number, "best_value": best.value, "hyperparams": hp,
+        "task": task,
+        "agent": "sarsa-kwta-tuned",
+        "n_trials": len(study.trials),
+        "n_complete": len(complete),
+        "steps_per_trial": budget,
+        "n_evaluations_per_trial": TUNE_EVALUATIONS,
+        "eval_episodes": N_EVAL_EPISODES,
+        "sampler": "tpe (5 startup trials)",
+        "pruner": "median",
+        "seed": TUNE_SEED,
+        "best_trial": best.number,
+        "best_value": best.value,
+        "hyperparams": hp,
         "cpu_s": round(previous + (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime), 1),
-        "trials": [{"number": t.number, "state": t.state.name, "value": t.value, "params": t.params} for t in study.trials],
+        "trials": [
+            {"number": t.number, "state": t.state.name, "value": t.value, "params": t.params} for t in study.trials
+        ],
         "command": "python -m sb3_kwta.zoo " + " ".join(_display(a, logs) for a in args),
     }
     _write_json(tuned_file(task, out), result)
@@ -380,7 +465,7 @@ def _display(arg: str, logs: str) -> str:
 
 
 def _range_kwargs(task: str) -> dict[str, Any]:
-    from sb3_kwta.experiment import eval_kwargs
+    from sb3_kwta.paper.experiment import eval_kwargs
 
     pk = eval_kwargs(_load_yaml(SARSA_YML)[task].get("policy_kwargs"))
     return {k: pk[k] for k in ("low", "high") if k in pk}
@@ -453,17 +538,29 @@ def _git_commit(paths: list[Path], message: str) -> None:
     for attempt in range(5):  # another git process may hold the index lock
         add = subprocess.run(["git", "-C", str(REPO), "add", "--", *map(str, paths)], capture_output=True, text=True)
         if add.returncode == 0:
-            done = subprocess.run(["git", "-C", str(REPO), "commit", "-q", "-m", message, "--", *map(str, paths)],
-                                  capture_output=True, text=True)
+            done = subprocess.run(
+                ["git", "-C", str(REPO), "commit", "-q", "-m", message, "--", *map(str, paths)],
+                capture_output=True,
+                text=True,
+            )
             if done.returncode == 0 or "nothing to commit" in done.stdout + done.stderr:
                 return
         time.sleep(2 + 3 * attempt)
     print(f"warning: could not commit {paths}", file=sys.stderr)
 
 
-def run_queue(out: Path = OUT, tasks=TASKS, agents=tuple(AGENTS), max_runs: int | None = None,
-              max_seed: int | None = None, budget: int | None = None, commit: bool = False,
-              n_evaluations: int = N_EVALUATIONS, n_eval_episodes: int = N_EVAL_EPISODES, tune_trials: int = TUNE_TRIALS) -> list[tuple]:
+def run_queue(
+    out: Path = OUT,
+    tasks=TASKS,
+    agents=tuple(AGENTS),
+    max_runs: int | None = None,
+    max_seed: int | None = None,
+    budget: int | None = None,
+    commit: bool = False,
+    n_evaluations: int = N_EVALUATIONS,
+    n_eval_episodes: int = N_EVAL_EPISODES,
+    tune_trials: int = TUNE_TRIALS,
+) -> list[tuple]:
     """Run the queue's unfinished jobs in order (skipping finished ones); returns the jobs run.
     A tuned run whose tuning has not finished is left for a later pass."""
     done_now = []
@@ -478,7 +575,10 @@ def run_queue(out: Path = OUT, tasks=TASKS, agents=tuple(AGENTS), max_runs: int 
             path = tuned_file(task, out)
             if path.is_file() and json.loads(path.read_text())["n_trials"] >= tune_trials:
                 continue
-            print(f"[{time.strftime('%H:%M:%S')}] tune {task}: {tune_trials} trials x {budget or budget_of(task)} steps", flush=True)
+            print(
+                f"[{time.strftime('%H:%M:%S')}] tune {task}: {tune_trials} trials x {budget or budget_of(task)} steps",
+                flush=True,
+            )
             tune(task, out, tune_trials, budget)
             done_now.append(job)
             if commit:
@@ -502,10 +602,15 @@ def run_queue(out: Path = OUT, tasks=TASKS, agents=tuple(AGENTS), max_runs: int 
         record["command"] = "python benchmarks/learning.py run"
         _write_json(path, record)
         done_now.append(job)
-        print(f"    final {record['final_return']:.1f}, cpu {record['cpu_s_total']:.0f} s "
-              f"(train {record['cpu_s_train']:.0f}), wall {record['wall_s']:.0f} s", flush=True)
+        print(
+            f"    final {record['final_return']:.1f}, cpu {record['cpu_s_total']:.0f} s "
+            f"(train {record['cpu_s_train']:.0f}), wall {record['wall_s']:.0f} s",
+            flush=True,
+        )
         if commit:
-            _git_commit([path], f"learning benchmark: {task} {agent} seed {seed} (final return {record['final_return']:.1f})")
+            _git_commit(
+                [path], f"learning benchmark: {task} {agent} seed {seed} (final return {record['final_return']:.1f})"
+            )
     return done_now
 
 
@@ -553,8 +658,9 @@ def optimality_gap(x: np.ndarray, gamma: float = 1.0) -> float:
     return float(gamma - np.mean(np.minimum(np.asarray(x, dtype=float).ravel(), gamma)))
 
 
-def stratified_bootstrap_ci(scores: list[np.ndarray], statistic, n_boot: int = N_BOOT, seed: int = 0,
-                            level: float = 0.95) -> tuple[float, float, float]:
+def stratified_bootstrap_ci(
+    scores: list[np.ndarray], statistic, n_boot: int = N_BOOT, seed: int = 0, level: float = 0.95
+) -> tuple[float, float, float]:
     """Point estimate and percentile CI of ``statistic(concatenated scores)`` when each task's
     runs (``scores[i]``, one array per task) are resampled with replacement independently
     (rliable's StratifiedBootstrap)."""
@@ -572,12 +678,21 @@ def difference_ci(a: np.ndarray, b: np.ndarray, n_boot: int = N_BOOT, seed: int 
     from scipy.stats import ttest_ind
 
     rng = np.random.default_rng(seed)
-    boots = [a[rng.integers(len(a), size=len(a))].mean() - b[rng.integers(len(b), size=len(b))].mean() for _ in range(n_boot)]
+    boots = [
+        a[rng.integers(len(a), size=len(a))].mean() - b[rng.integers(len(b), size=len(b))].mean() for _ in range(n_boot)
+    ]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # scipy: near-identical samples (e.g. all 500)
-        p = float(ttest_ind(a, b, equal_var=False).pvalue) if len(a) > 1 and len(b) > 1 and (a.std() > 0 or b.std() > 0) else float("nan")
-    return {"difference": float(a.mean() - b.mean()), "ci": [float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))],
-            "welch_p": p}
+        p = (
+            float(ttest_ind(a, b, equal_var=False).pvalue)
+            if len(a) > 1 and len(b) > 1 and (a.std() > 0 or b.std() > 0)
+            else float("nan")
+        )
+    return {
+        "difference": float(a.mean() - b.mean()),
+        "ci": [float(np.percentile(boots, 2.5)), float(np.percentile(boots, 97.5))],
+        "welch_p": p,
+    }
 
 
 def first_reach(run: dict[str, Any], threshold: float) -> tuple[int | None, float | None]:
@@ -599,52 +714,80 @@ def summarize(runs: list[dict[str, Any]], rand: dict[str, float]) -> dict[str, A
                 continue
             final = np.array([r["final_return"] for r in group])
             mean, lo, hi = stratified_bootstrap_ci([final], np.mean, seed=1)
-            row = {"task": task, "agent": agent, "n": len(group), "seeds": [r["seed"] for r in group],
-                   "final_mean": mean, "final_ci": [lo, hi], "final_iqm": iqm(final),
-                   "final_std": float(np.std(final, ddof=1)) if len(final) > 1 else float("nan"),
-                   "budget": group[0]["budget"],
-                   "cpu_s_train_median": float(np.median([r["cpu_s_train"] for r in group])),
-                   "cpu_s_total_median": float(np.median([r["cpu_s_total"] for r in group])),
-                   "train_steps_per_cpu_s": float(np.median([r["env_steps"] / r["cpu_s_train"] for r in group]))}
+            row = {
+                "task": task,
+                "agent": agent,
+                "n": len(group),
+                "seeds": [r["seed"] for r in group],
+                "final_mean": mean,
+                "final_ci": [lo, hi],
+                "final_iqm": iqm(final),
+                "final_std": float(np.std(final, ddof=1)) if len(final) > 1 else float("nan"),
+                "budget": group[0]["budget"],
+                "cpu_s_train_median": float(np.median([r["cpu_s_train"] for r in group])),
+                "cpu_s_total_median": float(np.median([r["cpu_s_total"] for r in group])),
+                "train_steps_per_cpu_s": float(np.median([r["env_steps"] / r["cpu_s_train"] for r in group])),
+            }
             if task in ZOO_DQN_SCORE:
                 reach = [first_reach(r, ZOO_DQN_SCORE[task]) for r in group]
                 hit = [(s, c) for s, c in reach if s is not None]
-                row.update(n_reached=len(hit),
-                           steps_to_score_median=float(np.median([s for s, _ in hit])) if hit else None,
-                           cpu_s_to_score_median=float(np.median([c for _, c in hit])) if hit else None,
-                           final_normalized=[normalized(task, v, rand) for v in final])
+                row.update(
+                    n_reached=len(hit),
+                    steps_to_score_median=float(np.median([s for s, _ in hit])) if hit else None,
+                    cpu_s_to_score_median=float(np.median([c for _, c in hit])) if hit else None,
+                    final_normalized=[normalized(task, v, rand) for v in final],
+                )
             rows.append(row)
     # aggregates over the Gymnasium tasks, for agents with runs on all three
     aggregates = []
     for agent in AGENTS:
-        per_task = [np.array([normalized(t, r["final_return"], rand) for r in cells.get((t, agent), [])]) for t in GYM_TASKS]
+        per_task = [
+            np.array([normalized(t, r["final_return"], rand) for r in cells.get((t, agent), [])]) for t in GYM_TASKS
+        ]
         if any(len(s) == 0 for s in per_task):
             continue
-        aggregates.append({
-            "agent": agent, "n_per_task": [len(s) for s in per_task],
-            "iqm": stratified_bootstrap_ci(per_task, iqm, seed=2),
-            "mean": stratified_bootstrap_ci(per_task, lambda x: float(np.mean(x)), seed=3),
-            "optimality_gap": stratified_bootstrap_ci(per_task, optimality_gap, seed=4),
-        })
-    return {"cells": rows, "aggregates": aggregates, "random_scores": rand,
-            "zoo_dqn_score": ZOO_DQN_SCORE, "n_boot": N_BOOT}
+        aggregates.append(
+            {
+                "agent": agent,
+                "n_per_task": [len(s) for s in per_task],
+                "iqm": stratified_bootstrap_ci(per_task, iqm, seed=2),
+                "mean": stratified_bootstrap_ci(per_task, lambda x: float(np.mean(x)), seed=3),
+                "optimality_gap": stratified_bootstrap_ci(per_task, optimality_gap, seed=4),
+            }
+        )
+    return {
+        "cells": rows,
+        "aggregates": aggregates,
+        "random_scores": rand,
+        "zoo_dqn_score": ZOO_DQN_SCORE,
+        "n_boot": N_BOOT,
+    }
 
 
 def performance_profile(per_task: list[np.ndarray], taus: np.ndarray, n_boot: int = N_BOOT, seed: int = 5):
     """Fraction of runs with normalised score > tau (rliable's run-score distribution), with a
     stratified-bootstrap 95 % band."""
+
     def prof(x):
         return np.array([(x > t).mean() for t in taus])
 
     rng = np.random.default_rng(seed)
     point = prof(np.concatenate(per_task))
-    boots = np.stack([prof(np.concatenate([s[rng.integers(len(s), size=len(s))] for s in per_task])) for _ in range(n_boot)])
+    boots = np.stack(
+        [prof(np.concatenate([s[rng.integers(len(s), size=len(s))] for s in per_task])) for _ in range(n_boot)]
+    )
     return point, np.percentile(boots, 2.5, axis=0), np.percentile(boots, 97.5, axis=0)
 
 
 # ----------------------------------------------------------------------------- figures
-COLORS = {"sarsa-kwta": "tab:red", "sarsa-kwta-tuned": "tab:purple", "sarsa-regular": "tab:orange",
-          "sarsa-linear": "tab:olive", "dqn": "tab:blue", "ppo": "tab:green"}
+COLORS = {
+    "sarsa-kwta": "tab:red",
+    "sarsa-kwta-tuned": "tab:purple",
+    "sarsa-regular": "tab:orange",
+    "sarsa-linear": "tab:olive",
+    "dqn": "tab:blue",
+    "ppo": "tab:green",
+}
 
 
 def _curve(group: list[dict[str, Any]], x_key: str):
@@ -677,9 +820,13 @@ def make_figures(runs: list[dict[str, Any]], summary: dict[str, Any], out: Path 
         present = [t for t in tasks if any((t, a) in cells for a in AGENTS)]
         if not present:
             continue
-        fig, axes = plt.subplots(2, len(present), figsize=(5.2 * len(present), 7.5), squeeze=False, layout="constrained")
+        fig, axes = plt.subplots(
+            2, len(present), figsize=(5.2 * len(present), 7.5), squeeze=False, layout="constrained"
+        )
         for j, task in enumerate(present):
-            for i, (x_key, x_label) in enumerate((("timesteps", "env steps"), ("train_cpu_s", "CPU seconds of training (log)"))):
+            for i, (x_key, x_label) in enumerate(
+                (("timesteps", "env steps"), ("train_cpu_s", "CPU seconds of training (log)"))
+            ):
                 ax = axes[i, j]
                 for agent in AGENTS:
                     group = cells.get((task, agent))
@@ -708,7 +855,9 @@ def make_figures(runs: list[dict[str, Any]], summary: dict[str, Any], out: Path 
     if aggs:
         fig, axes = plt.subplots(1, 3, figsize=(15, 0.6 * len(aggs) + 2.2), layout="constrained")
         labels = [f"{a['agent']} (n={'/'.join(map(str, a['n_per_task']))})" for a in aggs]
-        for ax, key, title in zip(axes[:2], ("iqm", "optimality_gap"), ("IQM (higher is better)", "Optimality gap (lower is better)")):
+        for ax, key, title in zip(
+            axes[:2], ("iqm", "optimality_gap"), ("IQM (higher is better)", "Optimality gap (lower is better)")
+        ):
             for k, a in enumerate(aggs):
                 point, lo, hi = a[key]
                 ax.barh(k, hi - lo, left=lo, color=COLORS[a["agent"]], alpha=0.6, height=0.6)
@@ -724,7 +873,9 @@ def make_figures(runs: list[dict[str, Any]], summary: dict[str, Any], out: Path 
         ax = axes[2]
         rand = summary["random_scores"]
         for a in aggs:
-            per_task = [np.array([normalized(t, r["final_return"], rand) for r in cells[(t, a["agent"])]]) for t in GYM_TASKS]
+            per_task = [
+                np.array([normalized(t, r["final_return"], rand) for r in cells[(t, a["agent"])]]) for t in GYM_TASKS
+            ]
             point, lo, hi = performance_profile(per_task, taus)
             ax.plot(taus, point, color=COLORS[a["agent"]], label=a["agent"])
             ax.fill_between(taus, lo, hi, color=COLORS[a["agent"]], alpha=0.2, linewidth=0)
@@ -782,8 +933,9 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
         "`touch benchmarks/results/learning/STOP` stops the runner after the run under way (delete the file to continue). Needs the `zoo` extra "
         "(rl_zoo3, optuna), which `./run` installs; nothing else.",
         "",
-        f"**Complete**: all {total_wanted} planned runs are finished." if len(runs) >= total_wanted else
-        f"**Partial**: {len(runs)} of {total_wanted} planned runs are finished (n per cell below); "
+        f"**Complete**: all {total_wanted} planned runs are finished."
+        if len(runs) >= total_wanted
+        else f"**Partial**: {len(runs)} of {total_wanted} planned runs are finished (n per cell below); "
         "`python benchmarks/learning.py run` continues the queue.",
         "",
         "Protocol: each run trains one seed for the zoo's DQN step budget (from rl_zoo3's `dqn.yml`: "
@@ -807,7 +959,11 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
     ]
     for row in cells:
         zoo = ZOO_DQN_SCORE.get(row["task"])
-        zoo_txt = f"DQN {zoo:g} ± {ZOO_DQN_SCORE_STD[row['task']]:g} (its {row['budget'] // 1000}k steps)" if zoo is not None else "–"
+        zoo_txt = (
+            f"DQN {zoo:g} ± {ZOO_DQN_SCORE_STD[row['task']]:g} (its {row['budget'] // 1000}k steps)"
+            if zoo is not None
+            else "–"
+        )
         if zoo is not None and row["agent"] == "ppo":
             mean, std, steps = ZOO_PPO_SCORE[row["task"]]
             zoo_txt = f"PPO {mean:g} ± {std:g} (its {steps} steps)"
@@ -816,11 +972,16 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
             f"| {row['task']} | {row['agent']} | {row['n']} | {_fmt(row['final_mean'])} "
             f"({_fmt(row['final_ci'][0])}, {_fmt(row['final_ci'][1])}) | {zoo_txt} | {reached} "
             f"| {_fmt(row.get('steps_to_score_median'), 0)} | {_fmt(row.get('cpu_s_to_score_median'))} "
-            f"| {_fmt(row['cpu_s_train_median'])} / {_fmt(row['cpu_s_total_median'])} | {_fmt(row['train_steps_per_cpu_s'], 0)} |")
-    lines += ["", "SARSA-kWTA against DQN per task (final return, difference of means with a 95 % bootstrap CI, runs "
-              "resampled within each agent; Welch's t-test p; CPU = median training CPU seconds per run):", "",
-              "| task | SARSA agent | n SARSA / DQN | SARSA − DQN final return (95 % CI) | Welch p | CPU s per run SARSA / DQN |",
-              "|---|---|---|---|---|---|"]
+            f"| {_fmt(row['cpu_s_train_median'])} / {_fmt(row['cpu_s_total_median'])} | {_fmt(row['train_steps_per_cpu_s'], 0)} |"
+        )
+    lines += [
+        "",
+        "SARSA-kWTA against DQN per task (final return, difference of means with a 95 % bootstrap CI, runs "
+        "resampled within each agent; Welch's t-test p; CPU = median training CPU seconds per run):",
+        "",
+        "| task | SARSA agent | n SARSA / DQN | SARSA − DQN final return (95 % CI) | Welch p | CPU s per run SARSA / DQN |",
+        "|---|---|---|---|---|---|",
+    ]
     by_cell = {(r["task"], r["agent"]): r for r in cells}
     finals: dict[tuple[str, str], np.ndarray] = {}
     for run in runs:
@@ -830,9 +991,11 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
             if (task, agent) not in by_cell or (task, "dqn") not in by_cell:
                 continue
             d = difference_ci(np.array(finals[(task, agent)]), np.array(finals[(task, "dqn")]))
-            lines.append(f"| {task} | {agent} | {by_cell[(task, agent)]['n']} / {by_cell[(task, 'dqn')]['n']} "
-                         f"| {_fmt(d['difference'])} ({_fmt(d['ci'][0])}, {_fmt(d['ci'][1])}) | {_fmt(d['welch_p'], 3)} "
-                         f"| {_fmt(by_cell[(task, agent)]['cpu_s_train_median'])} / {_fmt(by_cell[(task, 'dqn')]['cpu_s_train_median'])} |")
+            lines.append(
+                f"| {task} | {agent} | {by_cell[(task, agent)]['n']} / {by_cell[(task, 'dqn')]['n']} "
+                f"| {_fmt(d['difference'])} ({_fmt(d['ci'][0])}, {_fmt(d['ci'][1])}) | {_fmt(d['welch_p'], 3)} "
+                f"| {_fmt(by_cell[(task, agent)]['cpu_s_train_median'])} / {_fmt(by_cell[(task, 'dqn')]['cpu_s_train_median'])} |"
+            )
     verdicts = []
     for task in TASKS:
         for agent in ("sarsa-kwta", "sarsa-kwta-tuned"):
@@ -845,42 +1008,68 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
             if min(len(a), len(b)) < 3:
                 word = "too few seeds to compare with"
             cpu = by_cell[(task, agent)]["cpu_s_train_median"] / by_cell[(task, "dqn")]["cpu_s_train_median"]
-            verdicts.append(f"- {task}, {agent} (n = {len(a)} vs {len(b)}): final return {a.mean():.1f} vs DQN's {b.mean():.1f}, "
-                            f"{word} DQN's (difference {d['difference']:+.1f}, 95 % CI {lo:+.1f} to {hi:+.1f}{note}), "
-                            f"at {cpu:.2g}x DQN's training CPU seconds per run.")
+            verdicts.append(
+                f"- {task}, {agent} (n = {len(a)} vs {len(b)}): final return {a.mean():.1f} vs DQN's {b.mean():.1f}, "
+                f"{word} DQN's (difference {d['difference']:+.1f}, 95 % CI {lo:+.1f} to {hi:+.1f}{note}), "
+                f"at {cpu:.2g}x DQN's training CPU seconds per run."
+            )
     if verdicts:
         caveat = "" if len(runs) >= total_wanted else "; with n < 10 per cell these are provisional"
         lines += ["", f"In words (generated from the table above{caveat}):", "", *verdicts]
-    lines += ["", "SARSA's untuned settings (from `hyperparams/sarsa.yml`; CartPole-v1 has no counterpart in the paper):", ""]
+    lines += [
+        "",
+        "SARSA's untuned settings (from `hyperparams/sarsa.yml`; CartPole-v1 has no counterpart in the paper):",
+        "",
+    ]
     sarsa_yml = _load_yaml(SARSA_YML)
     for task in GYM_TASKS:
         entry = sarsa_yml[task]
-        rules = ", ".join(next(iter(c)).rsplit(".", 1)[-1] + str(dict(next(iter(c.values())))) for c in entry.get("callback") or [])
-        lines.append(f"- {task}: `{entry['policy_kwargs']}`, alpha {entry['learning_rate']}, gamma {entry['gamma']}, epsilon {rules}")
-    lines += ["", "Aggregates over the three Gymnasium tasks (final return normalised per task: 0 = uniform-random "
-              "policy, " + ", ".join(f"{t} {v:.1f}" for t, v in summary["random_scores"].items())
-              + "; 1 = the zoo's published DQN score). Stratified bootstrap (runs resampled within each task, "
-              f"{summary['n_boot']} resamples, percentile 95 % CI), the estimators of rliable (IQM = 25 % trimmed "
-              "mean, optimality gap = mean shortfall below 1) written with numpy/scipy, because rliable 1.2 does not "
-              "import with pandas 3 (its pin arch<8 breaks there, and arch 9 breaks its bootstrap).", ""]
+        rules = ", ".join(
+            next(iter(c)).rsplit(".", 1)[-1] + str(dict(next(iter(c.values())))) for c in entry.get("callback") or []
+        )
+        lines.append(
+            f"- {task}: `{entry['policy_kwargs']}`, alpha {entry['learning_rate']}, gamma {entry['gamma']}, epsilon {rules}"
+        )
+    lines += [
+        "",
+        "Aggregates over the three Gymnasium tasks (final return normalised per task: 0 = uniform-random "
+        "policy, "
+        + ", ".join(f"{t} {v:.1f}" for t, v in summary["random_scores"].items())
+        + "; 1 = the zoo's published DQN score). Stratified bootstrap (runs resampled within each task, "
+        f"{summary['n_boot']} resamples, percentile 95 % CI), the estimators of rliable (IQM = 25 % trimmed "
+        "mean, optimality gap = mean shortfall below 1) written with numpy/scipy, because rliable 1.2 does not "
+        "import with pandas 3 (its pin arch<8 breaks there, and arch 9 breaks its bootstrap).",
+        "",
+    ]
     if summary["aggregates"]:
-        lines += ["| agent | n per task (CartPole / MountainCar / Acrobot) | IQM (95 % CI) | mean (95 % CI) | optimality gap (95 % CI) |",
-                  "|---|---|---|---|---|"]
+        lines += [
+            "| agent | n per task (CartPole / MountainCar / Acrobot) | IQM (95 % CI) | mean (95 % CI) | optimality gap (95 % CI) |",
+            "|---|---|---|---|---|",
+        ]
         for a in summary["aggregates"]:
+
             def ci(t):
                 return f"{t[0]:.2f} ({t[1]:.2f}, {t[2]:.2f})"
-            lines.append(f"| {a['agent']} | {' / '.join(map(str, a['n_per_task']))} | {ci(a['iqm'])} | {ci(a['mean'])} | {ci(a['optimality_gap'])} |")
+
+            lines.append(
+                f"| {a['agent']} | {' / '.join(map(str, a['n_per_task']))} | {ci(a['iqm'])} | {ci(a['mean'])} | {ci(a['optimality_gap'])} |"
+            )
     else:
         lines.append("(no agent has runs on all three Gymnasium tasks yet)")
     tuning = sorted((out / "tuning").glob("*.json"))
-    lines += ["", "Tuning (`sarsa-kwta-tuned`, kept apart from the paper's settings): the project's Optuna bridge "
-              f"(`python -m sb3_kwta.zoo train --algo sarsa -optimize`, TPE, median pruner), {TUNE_TRIALS} trials x the "
-              "task's full budget, SARSA-kWTA only; DQN and PPO keep the zoo's tuned values (the zoo does not state "
-              "its tuning budget)."]
+    lines += [
+        "",
+        "Tuning (`sarsa-kwta-tuned`, kept apart from the paper's settings): the project's Optuna bridge "
+        f"(`python -m sb3_kwta.zoo train --algo sarsa -optimize`, TPE, median pruner), {TUNE_TRIALS} trials x the "
+        "task's full budget, SARSA-kWTA only; DQN and PPO keep the zoo's tuned values (the zoo does not state "
+        "its tuning budget).",
+    ]
     for path in tuning:
         t = json.loads(path.read_text())
-        lines.append(f"- {t['task']}: {t['n_trials']} trials ({t['n_complete']} complete) x {t['steps_per_trial']} steps, "
-                     f"{t['cpu_s']:.0f} CPU s; best trial {t['best_trial']} (value {t['best_value']:.1f}): `{t['hyperparams']}`")
+        lines.append(
+            f"- {t['task']}: {t['n_trials']} trials ({t['n_complete']} complete) x {t['steps_per_trial']} steps, "
+            f"{t['cpu_s']:.0f} CPU s; best trial {t['best_trial']} (value {t['best_value']:.1f}): `{t['hyperparams']}`"
+        )
     if not tuning:
         lines.append("- no tuning study has finished yet (queued after seed 2).")
     figs = sorted((out / "figures").glob("*.png"))
@@ -896,7 +1085,7 @@ def write_readme_section(text: str, readme: Path) -> None:
     old = readme.read_text() if readme.is_file() else ""
     block = f"{BEGIN}\n{text}{END}\n"
     if BEGIN in old and END in old:
-        new = old[: old.index(BEGIN)] + block + old[old.index(END) + len(END):].lstrip("\n")
+        new = old[: old.index(BEGIN)] + block + old[old.index(END) + len(END) :].lstrip("\n")
     else:
         new = old.rstrip("\n") + "\n\n" + block
     readme.write_text(new)
@@ -941,8 +1130,18 @@ def main(argv: list[str] | None = None) -> None:
     rep.add_argument("--readme", type=Path, default=HERE / "README.md")
     args = parser.parse_args(argv)
     if args.command == "run":
-        run_queue(args.out, args.tasks, args.agents, args.max_runs, args.max_seed, args.budget, args.commit,
-                  args.n_evaluations, args.n_eval_episodes, args.tune_trials)
+        run_queue(
+            args.out,
+            args.tasks,
+            args.agents,
+            args.max_runs,
+            args.max_seed,
+            args.budget,
+            args.commit,
+            args.n_evaluations,
+            args.n_eval_episodes,
+            args.tune_trials,
+        )
     elif args.command == "queue":
         left = [job for job in queue(args.tasks, args.agents, args.max_seed) if not job_done(args.out, job)]
         cost: dict[tuple[str, str], list[float]] = {}

@@ -62,13 +62,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from scipy.linalg.blas import sger
 import torch as th
 import yaml
+from numba import njit
+from scipy.linalg.blas import sger
 
 import sb3_kwta  # noqa: F401  (registers the envs)
-from numba import njit
-
 from sb3_kwta import SARSA, DivergenceError
 from sb3_kwta.engine import DIVERGED, run_steps
 from sb3_kwta.envs.vec_env import MOUNTAIN_CAR, PUDDLE_WORLD, make_vec_env
@@ -88,14 +87,30 @@ NETS = ("linear", "regular", "kwta")
 #: Used only if hyperparams/dqn.yml is missing: RL-Zoo's tuned DQN settings
 #: (rl-baselines3-zoo hyperparams/dqn.yml, MountainCar-v0 and Acrobot-v1).
 _ZOO_MOUNTAIN_CAR = dict(
-    learning_rate=4e-3, batch_size=128, buffer_size=10000, learning_starts=1000, gamma=0.98,
-    target_update_interval=600, train_freq=16, gradient_steps=8, exploration_fraction=0.2,
-    exploration_final_eps=0.07, policy_kwargs=dict(net_arch=[256, 256]),
+    learning_rate=4e-3,
+    batch_size=128,
+    buffer_size=10000,
+    learning_starts=1000,
+    gamma=0.98,
+    target_update_interval=600,
+    train_freq=16,
+    gradient_steps=8,
+    exploration_fraction=0.2,
+    exploration_final_eps=0.07,
+    policy_kwargs=dict(net_arch=[256, 256]),
 )
 _ZOO_ACROBOT = dict(
-    learning_rate=6.3e-4, batch_size=128, buffer_size=50000, learning_starts=0, gamma=0.99,
-    target_update_interval=250, train_freq=4, gradient_steps=-1, exploration_fraction=0.12,
-    exploration_final_eps=0.1, policy_kwargs=dict(net_arch=[256, 256]),
+    learning_rate=6.3e-4,
+    batch_size=128,
+    buffer_size=50000,
+    learning_starts=0,
+    gamma=0.99,
+    target_update_interval=250,
+    train_freq=4,
+    gradient_steps=-1,
+    exploration_fraction=0.12,
+    exploration_final_eps=0.1,
+    policy_kwargs=dict(net_arch=[256, 256]),
 )
 _DQN_FALLBACK = {
     "sb3_kwta/PuddleWorld-v0": _ZOO_MOUNTAIN_CAR,
@@ -103,8 +118,17 @@ _DQN_FALLBACK = {
     "sb3_kwta/Acrobot-v0": _ZOO_ACROBOT,
 }
 _DQN_KEYS = (
-    "learning_rate", "batch_size", "buffer_size", "learning_starts", "gamma", "target_update_interval",
-    "train_freq", "gradient_steps", "exploration_fraction", "exploration_final_eps", "policy_kwargs",
+    "learning_rate",
+    "batch_size",
+    "buffer_size",
+    "learning_starts",
+    "gamma",
+    "target_update_interval",
+    "train_freq",
+    "gradient_steps",
+    "exploration_fraction",
+    "exploration_final_eps",
+    "policy_kwargs",
 )
 
 
@@ -261,7 +285,7 @@ def _bare_compiled(env, episodes, net, encoder, buffers, rng, settings, counters
                 state[i, :] = 0.0
                 b.obs[i, :] = 0.0
             elapsed[i], returns[i] = 0, 0.0
-            q_values_into(net, encoder, b.obs[i:i + 1], b.x[:1], b.h[:1], b.q[:1])
+            q_values_into(net, encoder, b.obs[i : i + 1], b.x[:1], b.h[:1], b.q[:1])
             b.actions[i] = np.argmax(b.q[0]) if rng.random() >= epsilon else rng.integers(0, b.q.shape[1])
         counters[2] = 0.0
     return done_steps, episodes_ended
@@ -270,7 +294,7 @@ def _bare_compiled(env, episodes, net, encoder, buffers, rng, settings, counters
 def bare_compiled_loop(env_id: str, net: str, n_steps: int, warm_up_steps: int, seed: int = 0) -> tuple[float, float]:
     """(env steps per CPU second, steps per episode) of SARSA entirely in compiled code (one env,
     epsilon 0.1), from the network of a model trained ``warm_up_steps`` as the engine's is."""
-    from sb3_kwta.engine import Buffers, _NO_SCHEDULE
+    from sb3_kwta.engine import _NO_SCHEDULE, Buffers
 
     model = make_model("sarsa_compiled", env_id, net, 1, seed=seed)
     warm_up(model, "sarsa_compiled", warm_up_steps)
@@ -326,8 +350,14 @@ def measure_baseline(configs: list[dict[str, Any]], folder: Path, threads: int) 
     """(CPU, wall) steps/s of the baseline's ``learn()`` for each config, in one subprocess."""
     spec = [dict(env_id=c["env_id"], net=c["net"], n_steps=c["n_steps"], **TASKS[c["env_id"]]) for c in configs]
     env = {**os.environ, "PYTHONPATH": str(folder)}
-    out = subprocess.run([sys.executable, "-c", _BASELINE_CHILD, str(folder), json.dumps(spec), str(threads)],
-                         capture_output=True, text=True, env=env, check=True, cwd=folder)
+    out = subprocess.run(
+        [sys.executable, "-c", _BASELINE_CHILD, str(folder), json.dumps(spec), str(threads)],
+        capture_output=True,
+        text=True,
+        env=env,
+        check=True,
+        cwd=folder,
+    )
     return [tuple(v) for v in json.loads(out.stdout.strip().splitlines()[-1])]
 
 
@@ -340,8 +370,13 @@ def make_model(algo: str, env_id: str, net: str | None, n_envs: int, seed: int =
         # one update sums the errors of all envs (Algorithm 1 with n_envs > 1): alpha / n_envs keeps
         # the step of the paper's alpha (with alpha itself the Regular net diverges at n_envs 16)
         return SARSA(
-            "KWTAPolicy", venv, learning_rate=cfg["learning_rate"] / n_envs, seed=seed,
-            engine=algo.split("_")[1], exploration_initial_eps=0.1, exploration_final_eps=0.1,
+            "KWTAPolicy",
+            venv,
+            learning_rate=cfg["learning_rate"] / n_envs,
+            seed=seed,
+            engine=algo.split("_")[1],
+            exploration_initial_eps=0.1,
+            exploration_final_eps=0.1,
             policy_kwargs=dict(net=net, n_bins=cfg["n_bins"], n_hidden=cfg["n_hidden"], k=cfg["k"]),
         )
     from stable_baselines3 import DQN
@@ -432,8 +467,11 @@ def measure_speeds(configs, args) -> None:
             config.setdefault("steps_per_s_reps", []).append(speed)
             config.setdefault("wall_steps_per_s_reps", []).append(wall)
         for config in configs:
-            print(f"rep {rep} {config['kind']:14s} {config['env_id']:24s} {config['net']:7s} "
-                  f"n_envs={config['n_envs']:2d} {config['steps_per_s_reps'][-1]:11.0f} steps/CPU-s", flush=True)
+            print(
+                f"rep {rep} {config['kind']:14s} {config['env_id']:24s} {config['net']:7s} "
+                f"n_envs={config['n_envs']:2d} {config['steps_per_s_reps'][-1]:11.0f} steps/CPU-s",
+                flush=True,
+            )
     for config in configs:
         for key in ("steps_per_s", "wall_steps_per_s", "steps_per_episode"):
             finite = [v for v in config.get(f"{key}_reps", []) if v == v]
@@ -472,26 +510,40 @@ def measure_memory(configs, args) -> None:
             continue
         spec = json.dumps({k: config[k] for k in ("kind", "env_id", "net", "n_envs")})
         out = subprocess.run(
-            [sys.executable, __file__, "--_memory-child", spec, "--memory-steps", str(args.memory_steps),
-             "--torch-threads", str(args.torch_threads)],
-            capture_output=True, text=True, check=True,
+            [
+                sys.executable,
+                __file__,
+                "--_memory-child",
+                spec,
+                "--memory-steps",
+                str(args.memory_steps),
+                "--torch-threads",
+                str(args.torch_threads),
+            ],
+            capture_output=True,
+            text=True,
+            check=True,
         )
         config.update(json.loads(out.stdout.strip().splitlines()[-1]))
-        print(f"memory {config['kind']:11s} {config['env_id']:24s} {config['net']:7s} n_envs={config['n_envs']:2d} "
-              f"+{config['peak_rss_increase_mib']:.1f} MiB", flush=True)
+        print(
+            f"memory {config['kind']:11s} {config['env_id']:24s} {config['net']:7s} n_envs={config['n_envs']:2d} "
+            f"+{config['peak_rss_increase_mib']:.1f} MiB",
+            flush=True,
+        )
 
 
 # ----------------------------------------------------------------------- time to solve
 def time_to_solve(algo: str, seed: int, max_episodes: int, max_seconds: float, check_every: int) -> dict[str, Any]:
     from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 
-    from sb3_kwta.analysis.evaluation import evaluate_puddle_world
-    from sb3_kwta.analysis.optimum import puddle_world_optimum
     from sb3_kwta.callbacks import PuddleWorldEpsilon
+    from sb3_kwta.paper.evaluation import evaluate_puddle_world
+    from sb3_kwta.paper.optimum import puddle_world_optimum
 
     env_id = "sb3_kwta/PuddleWorld-v0"
-    model = make_model("sarsa_compiled" if algo == "sarsa" else algo, env_id, "kwta" if algo == "sarsa" else None, 1,
-                       seed=seed)
+    model = make_model(
+        "sarsa_compiled" if algo == "sarsa" else algo, env_id, "kwta" if algo == "sarsa" else None, 1, seed=seed
+    )
     optimum = puddle_world_optimum(gamma=model.gamma)
 
     class Solved(BaseCallback):
@@ -511,8 +563,9 @@ def time_to_solve(algo: str, seed: int, max_episodes: int, max_seconds: float, c
                 train_seconds = time.process_time() - self.t0 - self.eval_seconds
                 self.history.append((self.episodes, self.num_timesteps, round(train_seconds, 2), success))
                 if success >= 0.99:
-                    self.result = dict(episodes=self.episodes, env_steps=self.num_timesteps,
-                                       train_seconds=train_seconds)
+                    self.result = dict(
+                        episodes=self.episodes, env_steps=self.num_timesteps, train_seconds=train_seconds
+                    )
                     return False
             return self.episodes < max_episodes and time.process_time() - self.t0 - self.eval_seconds < max_seconds
 
@@ -523,8 +576,13 @@ def time_to_solve(algo: str, seed: int, max_episodes: int, max_seconds: float, c
     solved.history = []
     callbacks = [solved] + ([PuddleWorldEpsilon()] if algo == "sarsa" else [])
     model.learn(10**9, callback=CallbackList(callbacks))
-    return dict(seed=seed, reached=solved.result is not None, **(solved.result or {}),
-                checks=solved.history, episodes_run=solved.episodes)
+    return dict(
+        seed=seed,
+        reached=solved.result is not None,
+        **(solved.result or {}),
+        checks=solved.history,
+        episodes_run=solved.episodes,
+    )
 
 
 def measure_time_to_solve(args) -> dict[str, Any]:
@@ -533,8 +591,11 @@ def measure_time_to_solve(args) -> dict[str, Any]:
         runs = []
         for seed in range(args.solve_seeds):
             run = time_to_solve(algo, seed, args.solve_max_episodes, args.solve_max_seconds, 1000)
-            print(f"solve {algo} seed {seed}: {'reached' if run['reached'] else 'not reached'} "
-                  f"{run.get('env_steps', '')} steps {run.get('train_seconds', '')} s", flush=True)
+            print(
+                f"solve {algo} seed {seed}: {'reached' if run['reached'] else 'not reached'} "
+                f"{run.get('env_steps', '')} steps {run.get('train_seconds', '')} s",
+                flush=True,
+            )
             runs.append(run)
         reached = [r for r in runs if r["reached"]]
         summary: dict[str, Any] = dict(runs=runs, n_reached=len(reached), n_seeds=len(runs))
@@ -545,32 +606,42 @@ def measure_time_to_solve(args) -> dict[str, Any]:
         else:
             summary["median_env_steps"] = summary["median_train_seconds"] = "not reached within budget"
         results[algo] = summary
-    results["budget"] = dict(max_episodes=args.solve_max_episodes, max_train_seconds=args.solve_max_seconds,
-                             check_every_episodes=1000, success_threshold=0.99)
+    results["budget"] = dict(
+        max_episodes=args.solve_max_episodes,
+        max_train_seconds=args.solve_max_seconds,
+        check_every_episodes=1000,
+        success_threshold=0.99,
+    )
     return results
 
 
 # ------------------------------------------------------------------------------ report
 def ratios(configs) -> list[dict[str, Any]]:
     def get(kind, env_id, net, n_envs=1):
-        return next(c["steps_per_s"] for c in configs
-                    if (c["kind"], c["env_id"], c["net"], c["n_envs"]) == (kind, env_id, net, n_envs))
+        return next(
+            c["steps_per_s"]
+            for c in configs
+            if (c["kind"], c["env_id"], c["net"], c["n_envs"]) == (kind, env_id, net, n_envs)
+        )
 
     rows = []
     for env_id in dict.fromkeys(c["env_id"] for c in configs):
         dqn = get("dqn", env_id, "mlp")
         for net in NETS:
             compiled, python = get("sarsa_compiled", env_id, net), get("sarsa_python", env_id, net)
-            rows.append(dict(
-                env_id=env_id, net=net,
-                compiled_over_baseline=compiled / get("baseline", env_id, net),
-                compiled_over_python=compiled / python,
-                compiled_over_bare_compiled=compiled / get("bare_compiled", env_id, net),
-                compiled_over_dqn=compiled / dqn,
-                python_over_baseline=python / get("baseline", env_id, net),
-                # steps/s of n_envs 16 count the steps of all envs
-                agent_steps_16_over_1=get("sarsa_compiled", env_id, net, 16) / compiled,
-            ))
+            rows.append(
+                dict(
+                    env_id=env_id,
+                    net=net,
+                    compiled_over_baseline=compiled / get("baseline", env_id, net),
+                    compiled_over_python=compiled / python,
+                    compiled_over_bare_compiled=compiled / get("bare_compiled", env_id, net),
+                    compiled_over_dqn=compiled / dqn,
+                    python_over_baseline=python / get("baseline", env_id, net),
+                    # steps/s of n_envs 16 count the steps of all envs
+                    agent_steps_16_over_1=get("sarsa_compiled", env_id, net, 16) / compiled,
+                )
+            )
     return rows
 
 
@@ -578,10 +649,20 @@ _LINEAR_PUDDLE = (("sb3_kwta/PuddleWorld-v0",), ("linear",))
 TARGETS = (
     # (ratio key, threshold, tasks, nets it applies to (None: all), what it says)
     ("compiled_over_baseline", 20.0, *_LINEAR_PUDDLE, "compiled engine >= 20x today's learn()"),
-    ("compiled_over_baseline", 5.0, ("sb3_kwta/PuddleWorld-v0",), ("regular", "kwta"),
-     "compiled engine >= 5x today's learn()"),
-    ("compiled_over_baseline", 1.6, ("sb3_kwta/MountainCar-v0", "sb3_kwta/Acrobot-v0"), ("regular", "kwta"),
-     "compiled engine >= 1.6x today's learn()"),
+    (
+        "compiled_over_baseline",
+        5.0,
+        ("sb3_kwta/PuddleWorld-v0",),
+        ("regular", "kwta"),
+        "compiled engine >= 5x today's learn()",
+    ),
+    (
+        "compiled_over_baseline",
+        1.6,
+        ("sb3_kwta/MountainCar-v0", "sb3_kwta/Acrobot-v0"),
+        ("regular", "kwta"),
+        "compiled engine >= 1.6x today's learn()",
+    ),
     ("compiled_over_bare_compiled", 0.8, None, None, "compiled engine >= 0.8x the bare compiled loop"),
     ("compiled_over_dqn", 5.0, None, None, "SARSA (compiled, n_envs=1) >= 5x DQN's steps/s"),
 )
@@ -605,8 +686,16 @@ def check_targets(ratio_rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     for key, threshold, tasks, nets, text in TARGETS:
         for r in ratio_rows:
             if (tasks is None or r["env_id"] in tasks) and (nets is None or r["net"] in nets):
-                rows.append(dict(target=text, env_id=r["env_id"], net=r["net"], ratio=r[key],
-                                 threshold=threshold, met=bool(r[key] >= threshold)))
+                rows.append(
+                    dict(
+                        target=text,
+                        env_id=r["env_id"],
+                        net=r["net"],
+                        ratio=r[key],
+                        threshold=threshold,
+                        met=bool(r[key] >= threshold),
+                    )
+                )
     return rows
 
 
@@ -634,8 +723,12 @@ def split_learn(model, n_steps: int) -> dict[str, float]:
     episodes = model._episode_num - episodes
     if episodes == 0:
         raise ValueError(f"--profile-steps {n_steps} ended no episode: give more steps")
-    return dict(kernel_us_per_step=1e6 * inside[0] / n_steps, python_us_per_episode=1e6 * (total - inside[0]) / episodes,
-                python_share=(total - inside[0]) / total, mean_episode_steps=n_steps / episodes)
+    return dict(
+        kernel_us_per_step=1e6 * inside[0] / n_steps,
+        python_us_per_episode=1e6 * (total - inside[0]) / episodes,
+        python_share=(total - inside[0]) / total,
+        mean_episode_steps=n_steps / episodes,
+    )
 
 
 def profile_learn(env_id: str, net: str, n_steps: int) -> dict[str, Any]:
@@ -663,21 +756,29 @@ def profile_learn(env_id: str, net: str, n_steps: int) -> dict[str, Any]:
     first = next(iter(PROFILE_PARTS))
     parts[first] -= parts["the last step's VecEnv part (infos, resets)"]  # run() calls complete_step
     parts["learn()'s own Python (state in and out of the engine, episode ends)"] = 1.0 - sum(parts.values())
-    return dict(env_id=env_id, net=net, n_steps=n_steps, profiled_seconds=learn, split=split,
-                shares={k: round(v, 3) for k, v in parts.items()},
-                note="cProfile adds a similar cost to every Python call, so shares are indicative")
+    return dict(
+        env_id=env_id,
+        net=net,
+        n_steps=n_steps,
+        profiled_seconds=learn,
+        split=split,
+        shares={k: round(v, 3) for k, v in parts.items()},
+        note="cProfile adds a similar cost to every Python call, so shares are indicative",
+    )
 
 
 def explain(profile: dict[str, Any], bare_us_per_step: float | None = None) -> str:
     shares = profile["shares"]
     compiled = next(v for k, v in shares.items() if k.startswith("compiled"))
     others = ", ".join(f"{k.split(' (')[0]} {v:.0%}" for k, v in shares.items() if not k.startswith("compiled"))
-    text = (f"cProfile: compiled stretches {compiled:.0%} of learn(); Python once per episode: {others}")
+    text = f"cProfile: compiled stretches {compiled:.0%} of learn(); Python once per episode: {others}"
     split = profile.get("split")
     if split:
-        text += (f". Unprofiled: {split['python_us_per_episode']:.0f} us of Python per episode of "
-                 f"{split['mean_episode_steps']:.0f} steps ({split['python_share']:.0%} of learn()), and "
-                 f"{split['kernel_us_per_step']:.1f} us per step in the kernel")
+        text += (
+            f". Unprofiled: {split['python_us_per_episode']:.0f} us of Python per episode of "
+            f"{split['mean_episode_steps']:.0f} steps ({split['python_share']:.0%} of learn()), and "
+            f"{split['kernel_us_per_step']:.1f} us per step in the kernel"
+        )
         if bare_us_per_step:
             text += f" against the bare loop's {bare_us_per_step:.1f}"
     return text + ". The bare compiled loop pays none of the Python part"
@@ -686,11 +787,19 @@ def explain(profile: dict[str, Any], bare_us_per_step: float | None = None) -> s
 def add_targets_and_profiles(result: dict[str, Any], profile_steps: int) -> None:
     result["targets"] = check_targets(result["ratios"])
     missed = [t for t in result["targets"] if not t["met"] and "bare" in t["target"]]
-    missed += [t for t in result["targets"] if not t["met"] and "today" in t["target"]
-               and (t["env_id"], t["net"]) not in {(m["env_id"], m["net"]) for m in missed}]
+    missed += [
+        t
+        for t in result["targets"]
+        if not t["met"]
+        and "today" in t["target"]
+        and (t["env_id"], t["net"]) not in {(m["env_id"], m["net"]) for m in missed}
+    ]
     result["profiles"] = []
-    bare = {(m["env_id"], m["net"]): 1e6 / m["steps_per_s"] for m in result.get("measurements", [])
-            if m["kind"] == "bare_compiled" and m.get("n_envs", 1) == 1 and m.get("steps_per_s")}
+    bare = {
+        (m["env_id"], m["net"]): 1e6 / m["steps_per_s"]
+        for m in result.get("measurements", [])
+        if m["kind"] == "bare_compiled" and m.get("n_envs", 1) == 1 and m.get("steps_per_s")
+    }
     for t in missed:
         prof = profile_learn(t["env_id"], t["net"], profile_steps)
         prof["explanation"] = explain(prof, bare.get((t["env_id"], t["net"])))
@@ -705,10 +814,15 @@ def add_targets_and_profiles(result: dict[str, Any], profile_steps: int) -> None
 
 def machine(threads: int) -> dict[str, Any]:
     return dict(
-        platform=platform.platform(), processor=platform.processor() or platform.machine(),
-        python=platform.python_version(), cpu_count=os.cpu_count(),
-        load_average_at_start=os.getloadavg(), torch=th.__version__, numpy=np.__version__,
-        torch_threads=threads, blas_threads=os.environ.get("OPENBLAS_NUM_THREADS"),
+        platform=platform.platform(),
+        processor=platform.processor() or platform.machine(),
+        python=platform.python_version(),
+        cpu_count=os.cpu_count(),
+        load_average_at_start=os.getloadavg(),
+        torch=th.__version__,
+        numpy=np.__version__,
+        torch_threads=threads,
+        blas_threads=os.environ.get("OPENBLAS_NUM_THREADS"),
     )
 
 
@@ -725,16 +839,21 @@ def write_readme(result: dict[str, Any], path: Path) -> None:
     m = result["machine"]
     lines = [
         README_START,
-        "## Throughput", "",
-        "Generated by `benchmarks/throughput.py` from `results/throughput.json`; do not edit by hand.", "",
-        f"Command: `{result['command']}`  ", f"Machine: {m['platform']}, {m['cpu_count']} CPUs, torch {m['torch']} "
+        "## Throughput",
+        "",
+        "Generated by `benchmarks/throughput.py` from `results/throughput.json`; do not edit by hand.",
+        "",
+        f"Command: `{result['command']}`  ",
+        f"Machine: {m['platform']}, {m['cpu_count']} CPUs, torch {m['torch']} "
         f"({m['torch_threads']} threads), numpy {m['numpy']}, BLAS threads {m.get('blas_threads', '?')}, load average "
         f"{tuple(round(x, 1) for x in m['load_average_at_start'])} at the start, "
         f"{tuple(round(x, 1) for x in m.get('load_average_at_end', ()))} at the end. "
-        f"Baseline (\"today's learn()\"): the package at `{result.get('baseline_ref', '?')}`.", "",
+        f'Baseline ("today\'s learn()"): the package at `{result.get("baseline_ref", "?")}`.',
+        "",
         "Env steps per CPU second of the process (median of repetitions, measured round-robin in one run; "
         "n_envs 16 counts the steps of all envs; epsilon 0.1; the paper's network sizes). Wall-clock steps/s "
-        "are in the JSON.", "",
+        "are in the JSON.",
+        "",
         "| task | net | compiled | compiled n=16 | python engine | baseline | bare compiled | bare numpy "
         "| bare torch | DQN | compiled / baseline | compiled / bare compiled | compiled / DQN | peak MiB compiled / DQN |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
@@ -753,34 +872,58 @@ def write_readme(result: dict[str, Any], path: Path) -> None:
             f"| {row['compiled_over_dqn']:.1f} | {mem} |"
         )
     if result.get("compile_seconds"):
-        lines += ["", "First call of the compiled engine in a fresh process with an empty numba cache (compile "
-                  "time, once per machine; later processes load the cache): "
-                  + ", ".join(f"{k} {v:.1f} s" for k, v in result["compile_seconds"].items()) + "."]
+        lines += [
+            "",
+            "First call of the compiled engine in a fresh process with an empty numba cache (compile "
+            "time, once per machine; later processes load the cache): "
+            + ", ".join(f"{k} {v:.1f} s" for k, v in result["compile_seconds"].items())
+            + ".",
+        ]
     if result.get("targets"):
-        lines += ["", "Targets (ratios measured in this one run):", "",
-                  "| target | task | net | ratio | met | where the time goes (cProfile of learn(), n_envs=1) |",
-                  "|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "Targets (ratios measured in this one run):",
+            "",
+            "| target | task | net | ratio | met | where the time goes (cProfile of learn(), n_envs=1) |",
+            "|---|---|---|---|---|---|",
+        ]
         for t in result["targets"]:
-            lines.append(f"| {t['target']} | {t['env_id'].split('/')[1]} | {t['net']} | {t['ratio']:.2f} "
-                         f"| {'yes' if t['met'] else '**no**'} | {t.get('explanation', '')} |")
+            lines.append(
+                f"| {t['target']} | {t['env_id'].split('/')[1]} | {t['net']} | {t['ratio']:.2f} "
+                f"| {'yes' if t['met'] else '**no**'} | {t.get('explanation', '')} |"
+            )
     if result.get("study_times"):
-        lines += ["", "Studies timed end to end (`--studies`, with `--study-seeds N` in place of the study's own 20 "
-                  "(medium) or 10 (paper budget) seeds per network: the seeds each row ran are in its arguments; "
-                  "each run on the engine named, the study's worker processes included; wall time depends on the "
-                  "machine's load, CPU time much less):", "",
-                  "| study | engine | wall s | CPU s | load average |", "|---|---|---|---|---|"]
+        lines += [
+            "",
+            "Studies timed end to end (`--studies`, with `--study-seeds N` in place of the study's own 20 "
+            "(medium) or 10 (paper budget) seeds per network: the seeds each row ran are in its arguments; "
+            "each run on the engine named, the study's worker processes included; wall time depends on the "
+            "machine's load, CPU time much less):",
+            "",
+            "| study | engine | wall s | CPU s | load average |",
+            "|---|---|---|---|---|",
+        ]
         for r in result["study_times"]:
-            lines.append(f"| {r['study']} (`{' '.join(r['args'])}`) | {r['engine']} | {r['wall_seconds']:.0f} "
-                         f"| {r['cpu_seconds']:.0f} | {r['load_average'][0]:.1f} |")
+            lines.append(
+                f"| {r['study']} (`{' '.join(r['args'])}`) | {r['engine']} | {r['wall_seconds']:.0f} "
+                f"| {r['cpu_seconds']:.0f} | {r['load_average'][0]:.1f} |"
+            )
     solve = result.get("time_to_solve")
     if solve:
-        lines += ["", "Time to solve puddle world (greedy success >= 99 % of the non-puddle grid starts, "
-                  "checked every 1000 episodes; median over seeds; training CPU time excludes the checks):", "",
-                  "| agent | reached | median env steps | median training CPU seconds |", "|---|---|---|---|"]
+        lines += [
+            "",
+            "Time to solve puddle world (greedy success >= 99 % of the non-puddle grid starts, "
+            "checked every 1000 episodes; median over seeds; training CPU time excludes the checks):",
+            "",
+            "| agent | reached | median env steps | median training CPU seconds |",
+            "|---|---|---|---|",
+        ]
         for algo, name in (("sarsa", "SARSA-kWTA (compiled)"), ("dqn", "DQN MlpPolicy")):
             s_ = solve[algo]
-            lines.append(f"| {name} | {s_['n_reached']}/{s_['n_seeds']} | {fmt(s_['median_env_steps'])} "
-                         f"| {s_['median_train_seconds'] if isinstance(s_['median_train_seconds'], str) else round(s_['median_train_seconds'], 1)} |")
+            lines.append(
+                f"| {name} | {s_['n_reached']}/{s_['n_seeds']} | {fmt(s_['median_env_steps'])} "
+                f"| {s_['median_train_seconds'] if isinstance(s_['median_train_seconds'], str) else round(s_['median_train_seconds'], 1)} |"
+            )
         b = solve["budget"]
         lines.append(f"\nBudget per run: {b['max_episodes']} episodes or {b['max_train_seconds']} s of training.")
     lines.append(README_END)
@@ -797,10 +940,30 @@ def write_readme(result: dict[str, Any], path: Path) -> None:
 #: The studies timed by ``--studies``: (name, arguments of ``sb3-kwta reproduce``).
 STUDIES = {
     "main job (./run: reproduce --quick)": ["--quick"],
-    "medium puddle study": ["--budget", "medium", "--tasks", "puddle_world", "--agents", "sarsa-linear",
-                            "sarsa-regular", "sarsa-kwta", "--seeds", "20"],
-    "paper-budget puddle study": ["--budget", "full", "--tasks", "puddle_world", "--agents", "sarsa-linear",
-                                  "sarsa-regular", "sarsa-kwta", "--seeds", "10"],
+    "medium puddle study": [
+        "--budget",
+        "medium",
+        "--tasks",
+        "puddle_world",
+        "--agents",
+        "sarsa-linear",
+        "sarsa-regular",
+        "sarsa-kwta",
+        "--seeds",
+        "20",
+    ],
+    "paper-budget puddle study": [
+        "--budget",
+        "full",
+        "--tasks",
+        "puddle_world",
+        "--agents",
+        "sarsa-linear",
+        "sarsa-regular",
+        "sarsa-kwta",
+        "--seeds",
+        "10",
+    ],
 }
 
 
@@ -820,14 +983,39 @@ def time_studies(names: list[str], engines: list[str], seeds: int | None, folder
             shutil.rmtree(out, ignore_errors=True)
             before = resource.getrusage(resource.RUSAGE_CHILDREN)
             wall = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "sb3_kwta", "reproduce", *argv, "--engine", engine, "--out", str(out),
-                            "--no-progress"], check=True, capture_output=True, cwd=ROOT)
+            subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "sb3_kwta",
+                    "reproduce",
+                    *argv,
+                    "--engine",
+                    engine,
+                    "--out",
+                    str(out),
+                    "--no-progress",
+                ],
+                check=True,
+                capture_output=True,
+                cwd=ROOT,
+            )
             after = resource.getrusage(resource.RUSAGE_CHILDREN)
-            rows.append(dict(study=name, engine=engine, args=argv, wall_seconds=time.perf_counter() - wall,
-                             cpu_seconds=(after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime),
-                             load_average=os.getloadavg()))
-            print(f"study {name} engine={engine}: {rows[-1]['wall_seconds']:.0f} s wall, "
-                  f"{rows[-1]['cpu_seconds']:.0f} s CPU", flush=True)
+            rows.append(
+                dict(
+                    study=name,
+                    engine=engine,
+                    args=argv,
+                    wall_seconds=time.perf_counter() - wall,
+                    cpu_seconds=(after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime),
+                    load_average=os.getloadavg(),
+                )
+            )
+            print(
+                f"study {name} engine={engine}: {rows[-1]['wall_seconds']:.0f} s wall, "
+                f"{rows[-1]['cpu_seconds']:.0f} s CPU",
+                flush=True,
+            )
     return rows
 
 
@@ -837,11 +1025,18 @@ def compile_seconds(tasks: list[str]) -> dict[str, float]:
 
     out = {}
     for env_id in tasks:
-        code = ("import time, sb3_kwta; from sb3_kwta import SARSA; t = time.perf_counter(); "
-                f"SARSA('KWTAPolicy', {env_id!r}, engine='compiled').learn(10); print(time.perf_counter() - t)")
+        code = (
+            "import time, sb3_kwta; from sb3_kwta import SARSA; t = time.perf_counter(); "
+            f"SARSA('KWTAPolicy', {env_id!r}, engine='compiled').learn(10); print(time.perf_counter() - t)"
+        )
         with tempfile.TemporaryDirectory() as cache:
-            run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
-                                 env={**os.environ, "NUMBA_CACHE_DIR": cache})
+            run = subprocess.run(
+                [sys.executable, "-c", code],
+                capture_output=True,
+                text=True,
+                check=True,
+                env={**os.environ, "NUMBA_CACHE_DIR": cache},
+            )
         out[env_id.split("/")[1]] = float(run.stdout.strip().splitlines()[-1])
     return out
 
@@ -863,13 +1058,25 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=HERE / "results" / "throughput.json")
     parser.add_argument("--readme", type=Path, default=HERE / "README.md")
     parser.add_argument("--profile-steps", type=int, default=20000, help="steps of each profiled learn()")
-    parser.add_argument("--baseline-ref", default="666f9c8",
-                        help="git ref of today's learn() (default: the last commit before the compiled engine)")
+    parser.add_argument(
+        "--baseline-ref",
+        default="666f9c8",
+        help="git ref of today's learn() (default: the last commit before the compiled engine)",
+    )
     parser.add_argument("--baseline-dir", default="/tmp/sb3_kwta_baseline", help="where the baseline is exported")
-    parser.add_argument("--targets-only", action="store_true",
-                        help="keep the measurements of --out; only recheck the targets and re-profile the misses")
-    parser.add_argument("--studies", nargs="*", default=None, choices=list(STUDIES), metavar="STUDY",
-                        help="only time these studies on each engine (all if none named), into --out's study_times")
+    parser.add_argument(
+        "--targets-only",
+        action="store_true",
+        help="keep the measurements of --out; only recheck the targets and re-profile the misses",
+    )
+    parser.add_argument(
+        "--studies",
+        nargs="*",
+        default=None,
+        choices=list(STUDIES),
+        metavar="STUDY",
+        help="only time these studies on each engine (all if none named), into --out's study_times",
+    )
     parser.add_argument("--study-engines", nargs="+", default=["python", "compiled"], choices=["python", "compiled"])
     parser.add_argument("--study-seeds", type=int, default=None, help="seeds per agent of the timed studies")
     parser.add_argument("--_memory-child", dest="memory_child", default=None, help=argparse.SUPPRESS)
@@ -885,10 +1092,16 @@ def main(argv: list[str] | None = None) -> None:
     th.set_num_threads(args.torch_threads)
     if args.studies is not None:
         result = json.loads(args.out.read_text()) if args.out.exists() else {}
-        rows = time_studies(args.studies or list(STUDIES), args.study_engines, args.study_seeds,
-                            Path(args.baseline_dir).with_name("sb3_kwta_study_times"))
+        rows = time_studies(
+            args.studies or list(STUDIES),
+            args.study_engines,
+            args.study_seeds,
+            Path(args.baseline_dir).with_name("sb3_kwta_study_times"),
+        )
         done = {(r["study"], r["engine"]) for r in rows}
-        result["study_times"] = [r for r in result.get("study_times", []) if (r["study"], r["engine"]) not in done] + rows
+        result["study_times"] = [
+            r for r in result.get("study_times", []) if (r["study"], r["engine"]) not in done
+        ] + rows
         args.out.write_text(json.dumps(result, indent=1, default=str) + "\n")
         if "measurements" in result:
             write_readme(result, args.readme)
@@ -903,8 +1116,12 @@ def main(argv: list[str] | None = None) -> None:
         print(f"wrote {args.out} and {args.readme}")
         return
     command = "python benchmarks/throughput.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    result: dict[str, Any] = dict(command=command.strip(), machine=machine(args.torch_threads),
-                                  baseline_ref=args.baseline_ref, dqn_settings={e: dqn_settings(e) for e in args.tasks})
+    result: dict[str, Any] = dict(
+        command=command.strip(),
+        machine=machine(args.torch_threads),
+        baseline_ref=args.baseline_ref,
+        dqn_settings={e: dqn_settings(e) for e in args.tasks},
+    )
     result["compile_seconds"] = compile_seconds(args.tasks)
     configs = configurations(args.tasks)
     measure_speeds(configs, args)

@@ -1,6 +1,6 @@
-"""``python -m sb3_kwta ...``: see :mod:`sb3_kwta.cli`."""
+"""``python -m sb3_kwta ...``: see :mod:`sb3_kwta.paper.cli`."""
 
-from sb3_kwta.cli import main
+from sb3_kwta.paper.cli import main
 
 if __name__ == "__main__":
     main()

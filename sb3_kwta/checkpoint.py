@@ -140,7 +140,10 @@ def get_env_state(env: VecEnv | gym.Env) -> dict[str, Any]:
     :raises ValueError: for a VecEnv whose envs live in other processes
     """
     if isinstance(env, gym.Env):
-        return {"kind": "gym", "layers": [(type(e).__name__, _pickled_attributes(e, _ENV_LINKS)) for e in _gym_layers(env)]}
+        return {
+            "kind": "gym",
+            "layers": [(type(e).__name__, _pickled_attributes(e, _ENV_LINKS)) for e in _gym_layers(env)],
+        }
     layers = _vec_layers(env)
     base = layers[-1]
     envs = getattr(base, "envs", None)
@@ -168,12 +171,16 @@ def set_env_state(env: VecEnv | gym.Env, state: dict[str, Any]) -> None:
     saved_names = [name for name, _ in state["layers"]]
     names = [type(e).__name__ for e in layers]
     if names != saved_names:
-        raise ValueError(f"the checkpoint's environment is {' > '.join(saved_names)} but the given one is {' > '.join(names) or type(env).__name__}")
+        raise ValueError(
+            f"the checkpoint's environment is {' > '.join(saved_names)} but the given one is {' > '.join(names) or type(env).__name__}"
+        )
     if state["kind"] == "vec":
         envs = getattr(layers[-1], "envs", None)
         if (envs is None) != (state["envs"] is None) or (envs is not None and len(envs) != len(state["envs"])):
             n_saved = None if state["envs"] is None else len(state["envs"])
-            raise ValueError(f"the checkpoint has {n_saved} envs, the given VecEnv has {None if envs is None else len(envs)}")
+            raise ValueError(
+                f"the checkpoint has {n_saved} envs, the given VecEnv has {None if envs is None else len(envs)}"
+            )
         for sub_env, sub_state in zip(envs or [], state["envs"] or []):
             set_env_state(sub_env, sub_state)
     for layer, (_, blob) in zip(layers, state["layers"]):
@@ -201,7 +208,9 @@ def _callback_state(cb: BaseCallback) -> dict[str, Any]:
 
 def _restore_callback(cb: BaseCallback, saved: dict[str, Any]) -> None:
     if saved["class"] != type(cb).__name__:
-        raise ValueError(f"the checkpoint holds a {saved['class']} where the given callbacks have a {type(cb).__name__}")
+        raise ValueError(
+            f"the checkpoint holds a {saved['class']} where the given callbacks have a {type(cb).__name__}"
+        )
     if hasattr(cb, "load_state_dict"):
         cb.load_state_dict(saved["state"])
     else:
@@ -212,8 +221,13 @@ def _restore_callback(cb: BaseCallback, saved: dict[str, Any]) -> None:
 
 def _space_to_json(space: spaces.Space) -> dict[str, Any]:
     if isinstance(space, spaces.Box):
-        return {"type": "Box", "low": space.low.tolist(), "high": space.high.tolist(), "shape": list(space.shape),
-                "dtype": str(space.dtype)}
+        return {
+            "type": "Box",
+            "low": space.low.tolist(),
+            "high": space.high.tolist(),
+            "shape": list(space.shape),
+            "dtype": str(space.dtype),
+        }
     if isinstance(space, spaces.Discrete):
         return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
     raise ValueError(f"cannot describe a {type(space).__name__} space in JSON (only Box and Discrete)")
@@ -229,8 +243,11 @@ def _space_from_json(d: dict[str, Any]) -> spaces.Space:
 
 def _metadata(model: SARSA) -> dict[str, Any]:
     """Everything :func:`load_weights` needs, as plain JSON."""
-    policy_kwargs = {k: v for k, v in model.policy._get_constructor_parameters().items()
-                     if k not in ("observation_space", "action_space", "lr_schedule")}
+    policy_kwargs = {
+        k: v
+        for k, v in model.policy._get_constructor_parameters().items()
+        if k not in ("observation_space", "action_space", "lr_schedule")
+    }
     optimizer = policy_kwargs.pop("optimizer_class")
     if optimizer.__name__ not in _OPTIMIZERS:
         raise ValueError(f"cannot describe optimizer {optimizer!r} in JSON (only {sorted(_OPTIMIZERS)})")
@@ -391,7 +408,9 @@ def load_checkpoint(
             )
         state = pickle.loads(archive.read(RESUME_ENTRY))
     if state.get("format_version") != FORMAT_VERSION:
-        raise ValueError(f"{str(path)!r} has checkpoint format {state.get('format_version')}, expected {FORMAT_VERSION}")
+        raise ValueError(
+            f"{str(path)!r} has checkpoint format {state.get('format_version')}, expected {FORMAT_VERSION}"
+        )
     if env is not None and not isinstance(env, VecEnv):
         env = SARSA._wrap_env(env)
     algorithm = state.get("algorithm", "SARSA")
@@ -440,12 +459,14 @@ def _restore_globals_env_and_callbacks(model: Any, state: dict[str, Any], callba
         _restore_callback(cb, saved)
 
 
-def _load_dqn_checkpoint(path: Path, state: dict[str, Any], env: VecEnv | None, callbacks: Any,
-                         device: th.device | str) -> DQN:
+def _load_dqn_checkpoint(
+    path: Path, state: dict[str, Any], env: VecEnv | None, callbacks: Any, device: th.device | str
+) -> DQN:
     """:func:`load_checkpoint` of SB3's DQN."""
     if state["algorithm"] != "DQN":
         raise ValueError(
-            f"{str(path)!r} is a checkpoint of {state['algorithm']}; load_checkpoint reads SARSA's and DQN's")
+            f"{str(path)!r} is a checkpoint of {state['algorithm']}; load_checkpoint reads SARSA's and DQN's"
+        )
     # force_reset=False keeps the saved _last_obs (SB3's save has it); the env's state is put back below
     model = DQN.load(path, env=env, device=device, force_reset=False)
     model.replay_buffer = state["replay_buffer"]
@@ -508,7 +529,9 @@ def load_weights(
             )
         kwargs = policy_kwargs if policy_kwargs is not None else plain("policy_kwargs")
         if kwargs is None:
-            raise ValueError(f"{str(path)!r} stores its policy_kwargs as a pickle: pass `policy_kwargs` to load its weights safely")
+            raise ValueError(
+                f"{str(path)!r} stores its policy_kwargs as a pickle: pass `policy_kwargs` to load its weights safely"
+            )
         obs_space = act_space = None
         algo = {k: plain(k) for k in ("gamma", "gradient") if plain(k) is not None}
         lr, eps, n_timesteps = plain("learning_rate"), plain("exploration_rate"), plain("num_timesteps") or 0
@@ -525,8 +548,9 @@ def load_weights(
                 f"{obs_space}, {act_space}"
             )
     else:
-        model = SARSA("KWTAPolicy", None, learning_rate=lr, policy_kwargs=kwargs, device=device,
-                      _init_setup_model=False, **algo)
+        model = SARSA(
+            "KWTAPolicy", None, learning_rate=lr, policy_kwargs=kwargs, device=device, _init_setup_model=False, **algo
+        )
         model.observation_space, model.action_space, model.n_envs = obs_space, act_space, 1
         model._setup_model()
     try:
@@ -608,8 +632,13 @@ class ResumableCheckpointCallback(CallbackList):
         return self.save_freq - self.n_calls % self.save_freq
 
     def state_dict(self) -> dict[str, Any]:
-        return {"n_calls": self.n_calls, "num_timesteps": self.num_timesteps, "n_saves": self.n_saves,
-                "saved_at_call": self.saved_at_call, "wall_time_s": self.wall_time_s}
+        return {
+            "n_calls": self.n_calls,
+            "num_timesteps": self.num_timesteps,
+            "n_saves": self.n_saves,
+            "saved_at_call": self.saved_at_call,
+            "wall_time_s": self.wall_time_s,
+        }
 
     def load_state_dict(self, state: dict[str, Any]) -> None:
         self.n_calls, self.num_timesteps, self.n_saves = state["n_calls"], state["num_timesteps"], state["n_saves"]

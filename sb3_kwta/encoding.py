@@ -24,8 +24,9 @@ CODE_CUTOFF = np.float32(1e-20)
 
 
 @njit(cache=True)
-def encode_into(obs: np.ndarray, var_index: np.ndarray, centres: np.ndarray, inv_two_sigma2: np.ndarray,
-                out: np.ndarray) -> None:
+def encode_into(
+    obs: np.ndarray, var_index: np.ndarray, centres: np.ndarray, inv_two_sigma2: np.ndarray, out: np.ndarray
+) -> None:
     """The population code of one observation into the float32 row ``out`` (compiled).
 
     ``out[j] = exp(-(obs[var_index[j]] - centres[j])^2 * inv_two_sigma2[j])``, zeroed below
@@ -96,7 +97,9 @@ class GaussianEncoder(nn.Module):
                 "kwargs / policy_kwargs `low=[...]`, `high=[...]`)"
             )
         if np.shape(low) != observation_space.shape or np.shape(high) != observation_space.shape:
-            raise ValueError(f"low and high must have shape {observation_space.shape}, got {np.shape(low)}, {np.shape(high)}")
+            raise ValueError(
+                f"low and high must have shape {observation_space.shape}, got {np.shape(low)}, {np.shape(high)}"
+            )
         return cls(low, high, n_bins)
 
     def forward(self, obs: th.Tensor) -> th.Tensor:

@@ -177,7 +177,7 @@ def run_steps(env, episodes, net, encoder, buffers, rng, settings, counters, max
     b = buffers
     n = b.obs.shape[0]
     all_rows = np.arange(n)
-    abs_td, td_sum, td_steps = counters[3:3 + n], counters[3 + n:3 + 2 * n], counters[3 + 2 * n:3 + 3 * n]
+    abs_td, td_sum, td_steps = counters[3 : 3 + n], counters[3 + n : 3 + 2 * n], counters[3 + 2 * n : 3 + 3 * n]
     s_ready = False  # the pass on s was made with the update of the step before (fused)
     for t in range(max_steps):
         any_done = False
@@ -288,7 +288,7 @@ class CompiledRun:
             b.carried_q[:], b.carried_x[:] = q, cache.x
             if cache.h is not None:
                 b.carried_h[:] = cache.h
-        c[3:3 + n], c[3 + n:3 + 2 * n], c[3 + 2 * n:] = model._ep_abs_td_sum, model._ep_td_sum, model._ep_steps
+        c[3 : 3 + n], c[3 + n : 3 + 2 * n], c[3 + 2 * n :] = model._ep_abs_td_sum, model._ep_td_sum, model._ep_steps
 
     def _call_arguments(self, model: Any, total_timesteps: int, max_steps: int | None) -> tuple:
         """:func:`run_steps`'s arguments (their types do not depend on the model's state, so
@@ -311,7 +311,14 @@ class CompiledRun:
         )
         episodes = (self.env.elapsed_steps, self.max_steps, self.env.episode_returns)
         return (
-            self.env.engine_arrays(), episodes, self.net.arrays, self.net.encoder, b, model._rng, settings, c,
+            self.env.engine_arrays(),
+            episodes,
+            self.net.arrays,
+            self.net.encoder,
+            b,
+            model._rng,
+            settings,
+            c,
             _UNLIMITED if max_steps is None else max_steps,
         )
 
@@ -329,8 +336,8 @@ class CompiledRun:
         model.num_timesteps = int(c[0])
         model._update_current_progress_remaining(model.num_timesteps, model._total_timesteps)
         model.exploration_rate = float(c[1])
-        model._ep_abs_td_sum[:], model._ep_td_sum[:] = c[3:3 + n], c[3 + n:3 + 2 * n]
-        model._ep_steps[:] = c[3 + 2 * n:]
+        model._ep_abs_td_sum[:], model._ep_td_sum[:] = c[3 : 3 + n], c[3 + n : 3 + 2 * n]
+        model._ep_steps[:] = c[3 + 2 * n :]
         model._n_updates += n_steps - (why == DIVERGED)
         if why == DIVERGED:
             model._raise_divergence(b.td_errors, b.q, model.lr_schedule(model._current_progress_remaining))
@@ -344,6 +351,15 @@ class CompiledRun:
             q_next, x_next, h_next = q_next.copy(), x_next.copy(), h_next.copy()
         cache = HiddenCache(x_next, None if self.net.kind == LINEAR_NET else h_next)
         return Step(
-            b.obs.copy(), b.actions.copy(), new_obs, rewards, dones, infos, b.td_errors.copy(),
-            b.next_actions.copy(), q_next, cache, n_steps,
+            b.obs.copy(),
+            b.actions.copy(),
+            new_obs,
+            rewards,
+            dones,
+            infos,
+            b.td_errors.copy(),
+            b.next_actions.copy(),
+            q_next,
+            cache,
+            n_steps,
         )

@@ -44,8 +44,10 @@ def _classes() -> dict[str, type]:
 #: The dotted class names an expression may use, and the classes they stand for.
 ALLOWED: dict[str, type] = _classes()
 _CONSTRUCTORS = {"dict": dict, "list": list, "tuple": tuple}
-_HELP = ("allowed: literals (numbers, strings, True/False/None, lists, tuples, dicts), dict(...), "
-         "list(...), tuple(...), nn.<activation> such as nn.ReLU, th.optim.<SGD|Adam|AdamW|RMSprop|Adagrad>")
+_HELP = (
+    "allowed: literals (numbers, strings, True/False/None, lists, tuples, dicts), dict(...), "
+    "list(...), tuple(...), nn.<activation> such as nn.ReLU, th.optim.<SGD|Adam|AdamW|RMSprop|Adagrad>"
+)
 
 
 def _dotted(node: ast.expr) -> str | None:

@@ -31,7 +31,11 @@ __all__ = ["convert_sarsa_params", "sample_sarsa_params"]
 
 
 #: The tuned network arguments of each net (the Gaussian code's bins for all).
-TUNED_NET_ARGS = {"linear": ("n_bins",), "regular": ("n_hidden", "n_bins"), "kwta": ("n_hidden", "k_ratio", "q", "n_bins")}
+TUNED_NET_ARGS = {
+    "linear": ("n_bins",),
+    "regular": ("n_hidden", "n_bins"),
+    "kwta": ("n_hidden", "k_ratio", "q", "n_bins"),
+}
 
 
 def _net(sampled_params: dict[str, Any], policy_kwargs: dict[str, Any] | None) -> str:

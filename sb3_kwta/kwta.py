@@ -214,9 +214,7 @@ def kwta_into(eta: np.ndarray, k: int, q: np.float32, shunt: np.float32, zero_lo
                 eta[j] = 0.0
 
 
-def kwta_numpy(
-    eta: np.ndarray, k: int, q: float = 0.25, shunt: float = 1.0, zero_losers: bool = False
-) -> np.ndarray:
+def kwta_numpy(eta: np.ndarray, k: int, q: float = 0.25, shunt: float = 1.0, zero_losers: bool = False) -> np.ndarray:
     """:func:`kwta` for a float32 numpy array of shape ``(batch, n_hidden)``, in place (:func:`kwta_into`)."""
     for row in eta:
         kwta_into(row, k, np.float32(q), np.float32(shunt), zero_losers)

@@ -61,7 +61,9 @@ def check_model_file(path: str | os.PathLike) -> Path:
     except (zipfile.BadZipFile, EOFError, OSError) as e:
         if _starts_like_a_zip(path) and not _ends_with_end_of_archive(path):
             raise truncated from e
-        raise ModelFileError(f"{str(path)!r} is not a model file: not a valid zip archive (truncated or damaged?): {e}") from e
+        raise ModelFileError(
+            f"{str(path)!r} is not a model file: not a valid zip archive (truncated or damaged?): {e}"
+        ) from e
     if bad is not None:
         raise ModelFileError(f"{str(path)!r} is damaged: the entry {bad!r} fails its CRC check")
     missing = {"data", POLICY_ENTRY} - names

@@ -139,6 +139,10 @@ class KWTAPolicy(DQNPolicy):
     :param bias: whether the hidden layer and the Q head have biases (default ``True``; the
         authors' code zeroes the hidden and output biases of the Regular and kWTA networks
         after every update, i.e. ``bias=False``, while its Linear network learns its output bias)
+    :param strict_arithmetic: the compiled forward pass adds in the source's order (no fastmath), so
+        the same seed gives the same floats on any x86-64 CPU; the default lets the compiler
+        vectorise the dot products (faster, but the sums' rounding then depends on the CPU's vector
+        width). ``benchmarks/fastmath.py`` measures both
     :param optimizer_class: optimizer; plain SGD (default) is the paper's
         ``w += alpha delta grad q`` and lets SARSA use its closed-form update
     :param optimizer_kwargs: extra optimizer arguments, excluding the learning rate
@@ -162,6 +166,7 @@ class KWTAPolicy(DQNPolicy):
         high: Sequence[float] | None = None,
         init_range: float = 0.05,
         bias: bool = True,
+        strict_arithmetic: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.SGD,
         optimizer_kwargs: dict[str, Any] | None = None,
         normalize_images: bool = False,
@@ -180,6 +185,9 @@ class KWTAPolicy(DQNPolicy):
             raise ValueError(f"init_range must be > 0, got {init_range!r}")
         if not isinstance(bias, (bool, np.bool_)):
             raise ValueError(f"bias must be True or False, got {bias!r}")
+        if not isinstance(strict_arithmetic, (bool, np.bool_)):
+            raise ValueError(f"strict_arithmetic must be True or False, got {strict_arithmetic!r}")
+        self.strict_arithmetic = bool(strict_arithmetic)
         self.net, self.n_hidden, self.k, self.k_ratio = net, n_hidden, k, k_ratio
         self.n_bins, self.q, self.shunt, self.zero_losers = n_bins, q, shunt, zero_losers
         self.low = None if low is None else [float(v) for v in low]
@@ -234,7 +242,7 @@ class KWTAPolicy(DQNPolicy):
         if self.q_net_target is self.q_net:
             state_dict = dict(state_dict)
             for key in [k for k in state_dict if k.startswith("q_net.")]:
-                state_dict["q_net_target." + key[len("q_net."):]] = state_dict[key]
+                state_dict["q_net_target." + key[len("q_net.") :]] = state_dict[key]
         return super().load_state_dict(state_dict, strict=strict, assign=assign)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
@@ -254,6 +262,7 @@ class KWTAPolicy(DQNPolicy):
             high=self.high,
             init_range=self.init_range,
             bias=self.bias,
+            strict_arithmetic=self.strict_arithmetic,
         )
         return data
 
@@ -449,7 +458,11 @@ class ClosedFormNet:
         self.w1, self.b1 = (None, None) if hidden is None else (w1, b1)
         #: the kernels' view of the network and of the input code (shared memory)
         self.arrays = (
-            self.kind, w1, b1, w2, b2,
+            self.kind,
+            w1,
+            b1,
+            w2,
+            b2,
             0 if kwta is None else kwta.k,
             np.float32(0.0 if kwta is None else kwta.q),
             np.float32(0.0 if kwta is None else kwta.shunt),

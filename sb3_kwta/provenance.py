@@ -36,5 +36,9 @@ def code_provenance() -> dict[str, Any]:
 
     commit = git("rev-parse", "HEAD")
     status = git("status", "--porcelain", "--", ".") if commit else None
-    return {"version": __version__, "commit": commit, "dirty": bool(status) if commit else None,
-            "arithmetic": ARITHMETIC}
+    return {
+        "version": __version__,
+        "commit": commit,
+        "dirty": bool(status) if commit else None,
+        "arithmetic": ARITHMETIC,
+    }

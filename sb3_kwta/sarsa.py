@@ -135,7 +135,9 @@ class SARSA(BaseAlgorithm):
         device: th.device | str = "cpu",
         _init_setup_model: bool = True,
     ) -> None:
-        _check_args(learning_rate, gamma, exploration_initial_eps, exploration_final_eps, exploration_fraction, gradient)
+        _check_args(
+            learning_rate, gamma, exploration_initial_eps, exploration_final_eps, exploration_fraction, gradient
+        )
         if engine not in ENGINES:
             raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
         super().__init__(
@@ -276,9 +278,7 @@ class SARSA(BaseAlgorithm):
         if reset_num_timesteps or not hasattr(self, "_ep_abs_td_sum"):
             self._reset_episode_stats(keep_td_window=not reset_num_timesteps)
         assert self.env is not None
-        use_closed_form = self.gradient == "closed_form" or (
-            self.gradient == "auto" and self._closed_form_available()
-        )
+        use_closed_form = self.gradient == "closed_form" or (self.gradient == "auto" and self._closed_form_available())
         # the network as compiled-kernel views of the parameters: the closed-form step without torch
         net = self.policy.closed_form_net() if use_closed_form else None
         # SB3's convention (DQN's train()): training mode while learning, whatever predict() left
@@ -388,7 +388,9 @@ class SARSA(BaseAlgorithm):
         self._ep_steps += 1
         return Step(obs, actions, new_obs, rewards, dones, infos, td_errors, next_actions, q_next, next_cache)
 
-    def _finish_step(self, step: Step, net: ClosedFormNet | None, callback: BaseCallback, log_interval: int | None) -> bool:
+    def _finish_step(
+        self, step: Step, net: ClosedFormNet | None, callback: BaseCallback, log_interval: int | None
+    ) -> bool:
         """The rest of a step, after its update: episode ends, epsilon schedule, callbacks, logs.
 
         :return: whether training goes on
@@ -411,7 +413,9 @@ class SARSA(BaseAlgorithm):
             for i in done_idx:
                 n_td = self._ep_steps[i]
                 mean_abs_td = float(self._ep_abs_td_sum[i] / n_td)
-                infos[i].update(td_error=mean_abs_td, td_error_signed=float(self._ep_td_sum[i] / n_td), td_error_steps=int(n_td))
+                infos[i].update(
+                    td_error=mean_abs_td, td_error_signed=float(self._ep_td_sum[i] / n_td), td_error_steps=int(n_td)
+                )
                 self.ep_td_error_buffer.append(mean_abs_td)
                 self._ep_abs_td_sum[i] = self._ep_td_sum[i] = 0.0
                 self._ep_steps[i] = 0
@@ -436,8 +440,13 @@ class SARSA(BaseAlgorithm):
                     self.dump_logs()
         return True
 
-    def _compiled_run(self, net: ClosedFormNet | None, callback: BaseCallback, built: CompiledRun | None = None,
-                      refuse_quietly: bool = False) -> CompiledRun | None:
+    def _compiled_run(
+        self,
+        net: ClosedFormNet | None,
+        callback: BaseCallback,
+        built: CompiledRun | None = None,
+        refuse_quietly: bool = False,
+    ) -> CompiledRun | None:
         """The compiled engine for this ``learn()``, or ``None`` for the Python loop.
 
         ``engine="auto"`` takes it when it can run: one of the paper's tasks stepped by its
@@ -589,7 +598,9 @@ def _step_level_callback(callback: BaseCallback) -> BaseCallback | None:
         if type(callback) is not CallbackList and not getattr(callback, "episode_level", False):
             return callback
         return next((cb for cb in map(_step_level_callback, callback.callbacks) if cb is not None), None)
-    if isinstance(callback, (ProgressBarCallback, StopTrainingOnMaxEpisodes)) or getattr(callback, "episode_level", False):
+    if isinstance(callback, (ProgressBarCallback, StopTrainingOnMaxEpisodes)) or getattr(
+        callback, "episode_level", False
+    ):
         return None
     if isinstance(callback, ConvertCallback) and callback.callback is None:  # learn(callback=None)
         return None

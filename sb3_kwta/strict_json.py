@@ -22,8 +22,10 @@ __all__ = ["dumps", "plain", "write_json"]
 def plain(value: Any) -> Any:
     """``value`` with non-finite floats as ``None`` and numpy types as Python's, recursively."""
     if isinstance(value, dict):
-        return {str(k) if not isinstance(k, (str, int, float, bool)) and k is not None else k: plain(v)
-                for k, v in value.items()}
+        return {
+            str(k) if not isinstance(k, (str, int, float, bool)) and k is not None else k: plain(v)
+            for k, v in value.items()
+        }
     if isinstance(value, (list, tuple)):
         return [plain(v) for v in value]
     if isinstance(value, np.ndarray):

@@ -63,12 +63,27 @@ import yaml
 
 import sb3_kwta  # noqa: F401  (registers the environments)
 from sb3_kwta.errors import ExpressionError
-from sb3_kwta.experiment import HYPERPARAMS_DIR
 from sb3_kwta.expressions import parse_expression
 from sb3_kwta.hyperparams_opt import convert_sarsa_params, sample_sarsa_params
 from sb3_kwta.sarsa import SARSA
 
 __all__ = ["COMMANDS", "HYPERPARAMS_DIR", "main", "register", "zoo_arguments", "zoo_parser"]
+
+
+def hyperparams_dir() -> Path:
+    """The folder of the zoo-format files ``sarsa.yml`` and ``dqn.yml``.
+
+    An installed package (``pip install sb3-kwta``) carries them as package data,
+    ``sb3_kwta/hyperparams/``; a source checkout or an editable install reads the
+    repository's ``hyperparams/``, the files the package data is built from.
+    """
+    package = Path(__file__).resolve().parent
+    packaged = package / "hyperparams"
+    return packaged if (packaged / "sarsa.yml").is_file() else package.parent / "hyperparams"
+
+
+#: Folder of the zoo-format files (see :func:`hyperparams_dir`).
+HYPERPARAMS_DIR = hyperparams_dir()
 
 #: rl_zoo3's scripts: (module, function), or (module, None) for a module run as ``__main__``.
 COMMANDS: dict[str, tuple[str, str | None]] = {
@@ -257,7 +272,11 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
     params: dict[str, Any] = {}
     entry = _entry(ns.conf_file, ns.env)
     check_entry(entry, f"the {ns.env} entry of {ns.conf_file}")
-    if ns.env.startswith(OWN_ENV_PREFIX) and "monitor_kwargs" not in user_params and "monitor_kwargs" not in (entry or {}):
+    if (
+        ns.env.startswith(OWN_ENV_PREFIX)
+        and "monitor_kwargs" not in user_params
+        and "monitor_kwargs" not in (entry or {})
+    ):
         params["monitor_kwargs"] = "dict(info_keywords=('is_success',))"  # as a zoo YAML writes it
 
     tuning, replaying = ns.optimize_hyperparameters, ns.trial_id is not None

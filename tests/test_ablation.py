@@ -1,4 +1,4 @@
-"""The ablation study's plan, statistics and run-selection analysis (sb3_kwta.analysis.ablation)."""
+"""The ablation study's plan, statistics and run-selection analysis (sb3_kwta.paper.ablation)."""
 
 from __future__ import annotations
 
@@ -9,14 +9,16 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from sb3_kwta.analysis import ablation
-from sb3_kwta.experiment import ConfigError, difference_hyperparams, resolve_config
+from sb3_kwta.paper import ablation
+from sb3_kwta.paper.experiment import ConfigError, difference_hyperparams, resolve_config
 
 
 def test_a_difference_that_does_not_change_regular_reuses_its_default_runs():
     assert ablation.run_of("q_code", "regular", 0, 6000) == ablation.run_of("default", "regular", 0, 6000)
     assert ablation.run_of("q_code", "kwta", 0, 6000) != ablation.run_of("default", "kwta", 0, 6000)
-    assert ablation.run_of("authors2015+zero_losers", "regular", 3, 10) == ablation.run_of("authors2015", "regular", 3, 10)
+    assert ablation.run_of("authors2015+zero_losers", "regular", 3, 10) == ablation.run_of(
+        "authors2015", "regular", 3, 10
+    )
 
 
 def test_stage_1_has_13_settings_and_22_distinct_cells():
@@ -38,11 +40,15 @@ def test_preset_switches_on_the_codes_choices_and_keeps_the_paper_values_otherwi
     entry = config["hyperparams"]
     assert "q=0.75" in entry["policy_kwargs"] and "zero_losers" not in entry["policy_kwargs"]
     assert entry["carry_forward"] is True
-    assert list(entry["callback"][0]) == ["sb3_kwta.callbacks.AuthorsPuddleWorldEpsilon"]
+    assert list(entry["callback"][0]) == ["sb3_kwta.paper.callbacks.AuthorsPuddleWorldEpsilon"]
     assert entry["callback"][1]["sb3_kwta.callbacks.StopOnConvergence"]["max_episodes"] == 7
     # q only changes kWTA
-    assert "q=" not in resolve_config("sarsa", "puddle_world", "regular",
-                                      hyperparams=difference_hyperparams(("q_code",), "regular"))["hyperparams"]["policy_kwargs"]
+    assert (
+        "q="
+        not in resolve_config(
+            "sarsa", "puddle_world", "regular", hyperparams=difference_hyperparams(("q_code",), "regular")
+        )["hyperparams"]["policy_kwargs"]
+    )
 
 
 def test_the_two_epsilon_rules_cannot_be_combined():
@@ -92,13 +98,14 @@ def test_run_selection_drops_the_authors_ten_runs_by_their_1_based_numbers():
     assert table.loc["first 20", "mean_kwta"] == pytest.approx(9.5)
     assert table.loc["best 20", "mean_kwta"] == pytest.approx(9.5)  # the 20 lowest are seeds 0-19 here
     assert table.loc["all", "t_student"] == pytest.approx(
-        stats.ttest_ind(np.arange(30.0), np.linspace(10.0, 20.0, 20)).statistic)
+        stats.ttest_ind(np.arange(30.0), np.linspace(10.0, 20.0, 20)).statistic
+    )
     assert len(out["random_t"]) == 200 and table.loc["all", "df_student"] == 48
 
 
 def test_one_run_keeps_its_model_and_both_scorings_and_the_report_builds(tmp_path):
-    from sb3_kwta.analysis.study import evaluate_run
-    from sb3_kwta.experiment import load_config
+    from sb3_kwta.paper.experiment import load_config
+    from sb3_kwta.paper.study import evaluate_run
 
     ablation.ensure_reference(tmp_path)
     run = ablation.run_of("epsilon_authors", "kwta", 0, 3)
@@ -106,8 +113,17 @@ def test_one_run_keeps_its_model_and_both_scorings_and_the_report_builds(tmp_pat
     folder = run.folder(tmp_path)
     assert folder == tmp_path / "runs" / "e3" / "epsilon_authors" / "kwta" / "seed0"
     assert (folder / "model.zip").exists() and (folder / "authors_cells.csv").exists()
-    for key in ("success_rate", "mse", "authors_success_rate", "authors_mse", "authors_mse_optimum",
-                "interference_far", "shared_far", "majority_units", "first_episode_eps_floor"):
+    for key in (
+        "success_rate",
+        "mse",
+        "authors_success_rate",
+        "authors_mse",
+        "authors_mse_optimum",
+        "interference_far",
+        "shared_far",
+        "majority_units",
+        "first_episode_eps_floor",
+    ):
         assert key in result
     assert result["authors_n_starts"] == 368 and result["episodes"] == 3
     # a saved run can be re-scored by the authors' scoring alone
@@ -119,7 +135,7 @@ def test_one_run_keeps_its_model_and_both_scorings_and_the_report_builds(tmp_pat
 
 
 def test_evaluate_run_rejects_an_unknown_scoring(tmp_path):
-    from sb3_kwta.analysis.study import evaluate_run
+    from sb3_kwta.paper.study import evaluate_run
 
     with pytest.raises(ValueError, match="scoring"):
         evaluate_run(tmp_path, {}, scoring="matlab")
@@ -134,12 +150,27 @@ def test_the_report_has_the_claims_and_the_run_selection_of_a_finished_study(tmp
         run = ablation.run_of(setting, net, seed, n_episodes)
         folder = run.folder(tmp_path)
         folder.mkdir(parents=True)
-        result = {"differences": list(run.differences), "combo": ablation.combo_name(run.differences), "net": net,
-                  "seed": seed, "n_episodes": n_episodes, "status": "ok", "wall_time_s": 1.0,
-                  "success_rate": 1.0, "authors_success_rate": 1.0, "mse": mse, "authors_mse": mse / 2,
-                  "authors_mse_optimum": mse / 3, "first_episode_eps_floor": 3000.0 if net == "kwta" else float("nan"),
-                  "decay_onset_episode": 700.0 if net == "kwta" else 3800.0, "interference_near": 0.8,
-                  "interference_far": 0.2, "shared_near": 0.9, "shared_far": 0.5, "majority_units": 18}
+        result = {
+            "differences": list(run.differences),
+            "combo": ablation.combo_name(run.differences),
+            "net": net,
+            "seed": seed,
+            "n_episodes": n_episodes,
+            "status": "ok",
+            "wall_time_s": 1.0,
+            "success_rate": 1.0,
+            "authors_success_rate": 1.0,
+            "mse": mse,
+            "authors_mse": mse / 2,
+            "authors_mse_optimum": mse / 3,
+            "first_episode_eps_floor": 3000.0 if net == "kwta" else float("nan"),
+            "decay_onset_episode": 700.0 if net == "kwta" else 3800.0,
+            "interference_near": 0.8,
+            "interference_far": 0.2,
+            "shared_near": 0.9,
+            "shared_far": 0.5,
+            "majority_units": 18,
+        }
         (folder / "result.json").write_text(json.dumps(result))
 
     for setting in ("default", "authors2015"):

@@ -23,10 +23,12 @@ def accelerations(s, tau, book=False):
     """
     th1, th2, w1, w2 = s
     c2, s2 = math.cos(th2), math.sin(th2)
-    mass = np.array([
-        [M1 * LC1**2 + M2 * (L1**2 + LC2**2 + 2 * L1 * LC2 * c2) + I1 + I2, M2 * (LC2**2 + L1 * LC2 * c2) + I2],
-        [M2 * (LC2**2 + L1 * LC2 * c2) + I2, M2 * LC2**2 + I2],
-    ])
+    mass = np.array(
+        [
+            [M1 * LC1**2 + M2 * (L1**2 + LC2**2 + 2 * L1 * LC2 * c2) + I1 + I2, M2 * (LC2**2 + L1 * LC2 * c2) + I2],
+            [M2 * (LC2**2 + L1 * LC2 * c2) + I2, M2 * LC2**2 + I2],
+        ]
+    )
     h1 = -M2 * L1 * LC2 * s2 * (w2**2 + 2 * w1 * w2)
     h2 = M2 * L1 * LC2 * s2 * w1**2 if book else 0.0
     g1 = (M1 * LC1 + M2 * L1) * G * math.sin(th1) + M2 * LC2 * G * math.sin(th1 + th2)
@@ -70,8 +72,12 @@ def test_accelerations_match_the_equations_of_motion(dynamics):
     env = AcrobotEnv(dynamics=dynamics)
     for state in random_states(50):
         for tau in (-1.0, 0.0, 1.0):
-            np.testing.assert_allclose(env.accelerations(state, tau),
-                                       accelerations(state, tau, book=dynamics == "book"), rtol=1e-10, atol=1e-10)
+            np.testing.assert_allclose(
+                env.accelerations(state, tau),
+                accelerations(state, tau, book=dynamics == "book"),
+                rtol=1e-10,
+                atol=1e-10,
+            )
 
 
 @pytest.mark.parametrize("dynamics", ["sutton1996", "book"])
@@ -104,8 +110,9 @@ def test_rk4_matches_a_high_accuracy_solution_of_the_equations():
     env = AcrobotEnv(integrator="rk4")
     for state in random_states(10, seed=2, speed=0.2):
         step_from(env, state, 2)
-        ref = solve_ivp(lambda t, s: [s[2], s[3], *accelerations(s, 1.0)], (0, 0.2), state,
-                        rtol=1e-11, atol=1e-11).y[:, -1]
+        ref = solve_ivp(lambda t, s: [s[2], s[3], *accelerations(s, 1.0)], (0, 0.2), state, rtol=1e-11, atol=1e-11).y[
+            :, -1
+        ]
         ref[:2] = [wrap(a) for a in ref[:2]]
         np.testing.assert_allclose(env.state, ref, atol=1e-4)
 

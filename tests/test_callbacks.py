@@ -21,7 +21,6 @@ from sb3_kwta.callbacks import (
     PAPER_EPSILON,
     PAPER_STOPPING,
     AcrobotEpsilon,
-    AuthorsPuddleWorldEpsilon,
     EpisodeStatsCallback,
     FrozenTestCallback,
     MountainCarEpsilon,
@@ -30,6 +29,7 @@ from sb3_kwta.callbacks import (
     one_step_td_error,
     set_exploration_rate,
 )
+from sb3_kwta.paper.callbacks import AuthorsPuddleWorldEpsilon
 
 
 class Corridor(gym.Env):
@@ -67,7 +67,9 @@ class CarelessCorridor(Corridor):
 
 
 def small_dqn(**kwargs) -> DQN:
-    defaults = dict(learning_starts=20, train_freq=4, target_update_interval=50, policy_kwargs=dict(net_arch=[16]), seed=0)
+    defaults = dict(
+        learning_starts=20, train_freq=4, target_update_interval=50, policy_kwargs=dict(net_arch=[16]), seed=0
+    )
     return DQN("MlpPolicy", Corridor(), **{**defaults, **kwargs})
 
 
@@ -150,7 +152,7 @@ def test_episode_stats_are_kept_per_env_and_restart_after_each_episode():
 def test_episode_stats_with_sarsa_need_only_the_steps_that_end_episodes():
     """SARSA's compiled engine calls episode-level callbacks only when an episode ends."""
     recorder = Recorder()
-    model = start(recorder)
+    start(recorder)
     info = {"is_success": True, "td_error": 0.7, "td_error_signed": -0.1, "td_error_steps": 9}
     recorder.update_locals({"dones": np.array([True]), "infos": [info], "td_errors": np.array([0.3])})
     recorder.on_step()
@@ -517,8 +519,14 @@ def test_authors_epsilon_sums_the_signed_errors_itself_with_dqn():
 
 @pytest.mark.parametrize(
     "kwargs, name",
-    [({"floor": 0.2, "ceiling": 0.1}, "floor"), ({"decay": 1.5}, "decay"), ({"growth": 0.9}, "growth"),
-     ({"start_after": -1}, "start_after"), ({"ceiling": 2.0}, "ceiling"), ({"td_threshold": 0.0}, "td_threshold")],
+    [
+        ({"floor": 0.2, "ceiling": 0.1}, "floor"),
+        ({"decay": 1.5}, "decay"),
+        ({"growth": 0.9}, "growth"),
+        ({"start_after": -1}, "start_after"),
+        ({"ceiling": 2.0}, "ceiling"),
+        ({"td_threshold": 0.0}, "td_threshold"),
+    ],
 )
 def test_authors_epsilon_rejects_bad_arguments_naming_them(kwargs, name):
     with pytest.raises(ValueError, match=name):
@@ -552,8 +560,9 @@ def test_authors_epsilon_running_mean_is_the_mean_of_every_training_steps_delta_
             return True
 
     capture, schedule = Capture(), AuthorsPuddleWorldEpsilon()
-    model = SARSA("KWTAPolicy", gym.make("sb3_kwta/PuddleWorld-v0"), policy_kwargs=dict(net="kwta", n_hidden=20),
-                  seed=0)
+    model = SARSA(
+        "KWTAPolicy", gym.make("sb3_kwta/PuddleWorld-v0"), policy_kwargs=dict(net="kwta", n_hidden=20), seed=0
+    )
     model.learn(1500, callback=[capture, schedule])
     assert schedule.n_td_steps == len(capture.finished) > 0
     assert schedule.signed_td_sum == pytest.approx(sum(capture.finished), rel=1e-6)

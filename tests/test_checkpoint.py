@@ -22,7 +22,6 @@ from _resume_run import build_callbacks, build_env, build_model, fingerprint, tr
 from stable_baselines3.common.callbacks import BaseCallback
 
 from sb3_kwta import SARSA, DivergenceError, checkpoint
-from sb3_kwta.cli import main
 from sb3_kwta.checkpoint import (
     META_ENTRY,
     RESUME_ENTRY,
@@ -32,6 +31,7 @@ from sb3_kwta.checkpoint import (
     save_checkpoint,
     save_model,
 )
+from sb3_kwta.paper.cli import main
 
 DRIVER = Path(__file__).with_name("_resume_run.py")
 TOTAL, SAVE_FREQ = 480, 20  # SAVE_FREQ in vectorised steps (calls of on_step)
@@ -84,7 +84,10 @@ def test_plain_sb3_load_does_not_resume_exactly(tmp_path):
     model.save(tmp_path / "plain.zip")
     loaded = SARSA.load(tmp_path / "plain.zip", env=build_env(1))
     loaded.learn(TOTAL - loaded.num_timesteps, callback=build_callbacks(), reset_num_timesteps=False)
-    assert fingerprint(loaded, build_callbacks())["weights_sha256"] != fingerprint(reference, build_callbacks())["weights_sha256"]
+    assert (
+        fingerprint(loaded, build_callbacks())["weights_sha256"]
+        != fingerprint(reference, build_callbacks())["weights_sha256"]
+    )
 
 
 def run_driver(*args, **popen_kwargs) -> subprocess.Popen:
@@ -202,7 +205,9 @@ def test_a_checkpoint_with_non_finite_weights_is_refused_and_the_old_one_kept(tm
     before = file_hash(path)
     with th.no_grad():
         model.policy.head.weight[0, 0] = math.inf
-    with pytest.raises(DivergenceError, match=r"timestep 20: the weights 'q_net\.q_net\.0\.weight' hold inf .*learning rate"):
+    with pytest.raises(
+        DivergenceError, match=r"timestep 20: the weights 'q_net\.q_net\.0\.weight' hold inf .*learning rate"
+    ):
         save_checkpoint(model, path)
     assert file_hash(path) == before
 
@@ -302,8 +307,25 @@ def test_load_weights_refuses_a_policy_file_holding_objects(tmp_path):
 # --- the command line ---------------------------------------------------------------------
 
 
-CLI_ARGS = ["train", "--env", "puddle_world", "--net", "kwta", "-n", "4000", "--hyperparams", "n_envs:2",
-            "--eval-every", "10", "--n-test-episodes", "2", "--checkpoint-every", "100", "--no-eval", "--no-progress"]
+CLI_ARGS = [
+    "train",
+    "--env",
+    "puddle_world",
+    "--net",
+    "kwta",
+    "-n",
+    "4000",
+    "--hyperparams",
+    "n_envs:2",
+    "--eval-every",
+    "10",
+    "--n-test-episodes",
+    "2",
+    "--checkpoint-every",
+    "100",
+    "--no-eval",
+    "--no-progress",
+]
 
 
 def cli_train(out: Path, *extra: str) -> subprocess.Popen:
@@ -363,7 +385,7 @@ def test_a_dqn_checkpoint_with_non_finite_weights_is_skipped_and_training_goes_o
 
 
 def test_a_dqn_run_cannot_be_paused_at_an_episode_count(tmp_path):
-    from sb3_kwta.experiment import resolve_config, train_run
+    from sb3_kwta.paper.experiment import resolve_config, train_run
 
     config = resolve_config("dqn", "puddle_world", "mlp", seed=0, n_timesteps=100)
     with pytest.raises(ValueError, match="stop_at_episodes pauses SARSA runs only, got algo='dqn'"):

@@ -9,11 +9,11 @@ import pandas as pd
 import pytest
 import yaml
 
-from sb3_kwta.cli import main
-from sb3_kwta.experiment import (
-    ConfigError,
+from sb3_kwta.paper.cli import main
+from sb3_kwta.paper.experiment import (
     HYPERPARAMS_DIR,
     TASKS,
+    ConfigError,
     algorithm_kwargs,
     build_callbacks,
     build_model,
@@ -64,13 +64,19 @@ def test_sarsa_entries_carry_the_papers_settings():
     assert eval_kwargs(mc["policy_kwargs"])["n_hidden"] == 2604 and mc["learning_rate"] == 0.001
     ac = read_hyperparams("sarsa", "acrobot")
     assert eval_kwargs(ac["policy_kwargs"])["n_hidden"] == 8400 and ac["env_kwargs"]["max_steps"] == 2000
-    caps = {t: dict(_zoo_callback_names(read_hyperparams("sarsa", t)))["sb3_kwta.callbacks.StopOnConvergence"]["max_episodes"]
-            for t in TASKS}
+    caps = {
+        t: dict(_zoo_callback_names(read_hyperparams("sarsa", t)))["sb3_kwta.callbacks.StopOnConvergence"][
+            "max_episodes"
+        ]
+        for t in TASKS
+    }
     assert caps == {"puddle_world": 44100, "mountain_car": 200000, "acrobot": 200000}
 
 
 @pytest.mark.parametrize("task", list(TASKS))
-@pytest.mark.parametrize("algo,net", [("sarsa", "linear"), ("sarsa", "regular"), ("sarsa", "kwta"), ("dqn", "mlp"), ("dqn", "kwta")])
+@pytest.mark.parametrize(
+    "algo,net", [("sarsa", "linear"), ("sarsa", "regular"), ("sarsa", "kwta"), ("dqn", "mlp"), ("dqn", "kwta")]
+)
 def test_every_entry_builds_a_model(algo, net, task):
     small = {"policy_kwargs": {"n_hidden": 20}} if net in ("regular", "kwta") else {}
     config = resolve_config(algo, task, net, hyperparams=small)
@@ -143,8 +149,24 @@ def test_cli_user_mistakes_exit_with_a_message_not_a_traceback(argv, capsys):
 
 def test_train_writes_model_config_and_curves(tmp_path: Path):
     out = tmp_path / "run"
-    main(["train", "--env", "puddle_world", "--net", "linear", "--seed", "3", "--n-episodes", "5",
-          "--hyperparams", "learning_rate:0.01", "--out", str(out), "--no-progress"])
+    main(
+        [
+            "train",
+            "--env",
+            "puddle_world",
+            "--net",
+            "linear",
+            "--seed",
+            "3",
+            "--n-episodes",
+            "5",
+            "--hyperparams",
+            "learning_rate:0.01",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
     for name in ("model.zip", "config.yml", "episodes.csv", "summary.json", "evaluation.json"):
         assert (out / name).exists(), name
     assert len(pd.read_csv(out / "episodes.csv")) == 5
@@ -164,8 +186,22 @@ def test_train_writes_tensorboard_logs_when_asked(tmp_path: Path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     out = tmp_path / "run"
-    main(["train", "--env", "puddle_world", "--net", "linear", "--n-episodes", "250", "--out", str(out),
-          "--no-progress", "--no-eval", "--tensorboard"])  # the logs are written every 100 episodes
+    main(
+        [
+            "train",
+            "--env",
+            "puddle_world",
+            "--net",
+            "linear",
+            "--n-episodes",
+            "250",
+            "--out",
+            str(out),
+            "--no-progress",
+            "--no-eval",
+            "--tensorboard",
+        ]
+    )  # the logs are written every 100 episodes
     (run,) = (out / "tensorboard").iterdir()
     events = EventAccumulator(str(run))
     events.Reload()
@@ -175,8 +211,19 @@ def test_train_writes_tensorboard_logs_when_asked(tmp_path: Path):
 
 def test_evaluate_and_plot_commands_on_a_saved_run(tmp_path: Path, capsys):
     out = tmp_path / "run"
-    main(["train", "--n-episodes", "3", "--out", str(out), "--no-progress", "--no-eval",
-          "--hyperparams", "policy_kwargs:dict(n_hidden=30)"])
+    main(
+        [
+            "train",
+            "--n-episodes",
+            "3",
+            "--out",
+            str(out),
+            "--no-progress",
+            "--no-eval",
+            "--hyperparams",
+            "policy_kwargs:dict(n_hidden=30)",
+        ]
+    )
     main(["evaluate", str(out)])
     assert "success_rate" in capsys.readouterr().out
     main(["plot", str(out), "--out", str(tmp_path / "fig")])
@@ -191,8 +238,23 @@ def test_evaluate_rejects_a_folder_that_is_not_a_run(tmp_path: Path, capsys):
 
 def test_train_with_the_authors2015_preset_and_evaluate_with_both_scorings(tmp_path: Path, capsys):
     out = tmp_path / "run"
-    main(["train", "--net", "kwta", "--preset", "authors2015", "--n-episodes", "3", "--out", str(out),
-          "--no-progress", "--no-eval", "--hyperparams", "policy_kwargs:dict(n_hidden=30)"])
+    main(
+        [
+            "train",
+            "--net",
+            "kwta",
+            "--preset",
+            "authors2015",
+            "--n-episodes",
+            "3",
+            "--out",
+            str(out),
+            "--no-progress",
+            "--no-eval",
+            "--hyperparams",
+            "policy_kwargs:dict(n_hidden=30)",
+        ]
+    )
     entry = load_config(out)["hyperparams"]
     assert "bias=False" in entry["policy_kwargs"] and "q=0.75" in entry["policy_kwargs"]
     assert "n_hidden=30" in entry["policy_kwargs"] and entry["carry_forward"] is True
@@ -212,7 +274,7 @@ def test_ablation_plan_counts_the_runs_per_stage(capsys):
 def _commands():
     import argparse
 
-    from sb3_kwta.cli import build_parser
+    from sb3_kwta.paper.cli import build_parser
 
     (sub,) = [a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction)]
     return list(sub.choices)

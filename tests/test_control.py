@@ -11,17 +11,12 @@ import pandas as pd
 import pytest
 
 from sb3_kwta import SARSA
-from sb3_kwta.callbacks import (
-    AuthorsAdaptiveRates,
-    GreedyStartsTestCallback,
-    MountainCarEpsilon,
-    mountain_car_test_starts,
-    set_learning_rate,
-)
+from sb3_kwta.callbacks import MountainCarEpsilon, set_learning_rate
 from sb3_kwta.envs import MountainCarEnv
 from sb3_kwta.envs.mountain_car import mountain_car_step
 from sb3_kwta.envs.vec_env import make_vec_env
-from sb3_kwta.experiment import resolve_config, train_run
+from sb3_kwta.paper.callbacks import AuthorsAdaptiveRates, GreedyStartsTestCallback, mountain_car_test_starts
+from sb3_kwta.paper.experiment import resolve_config, train_run
 
 MC = "sb3_kwta/MountainCar-v0"
 SMALL = "dict(n_hidden=40, n_bins=8)"
@@ -113,11 +108,14 @@ def _greedy_steps_by_predict(model, starts, max_steps):
 
 def test_greedy_starts_test_plays_what_predict_plays():
     env = make_vec_env(MC, n_envs=1, seed=0, env_kwargs=dict(max_steps=150))
-    model = SARSA("KWTAPolicy", env, learning_rate=1e-3, seed=0, policy_kwargs=dict(net="regular", n_hidden=40, n_bins=8))
+    model = SARSA(
+        "KWTAPolicy", env, learning_rate=1e-3, seed=0, policy_kwargs=dict(net="regular", n_hidden=40, n_bins=8)
+    )
     model.learn(3000)
     starts = mountain_car_test_starts(10)
-    test = GreedyStartsTestCallback(lambda n: make_vec_env(MC, n_envs=n, seed=1, env_kwargs=dict(max_steps=150)),
-                                    starts, grid_size=5)
+    test = GreedyStartsTestCallback(
+        lambda n: make_vec_env(MC, n_envs=n, seed=1, env_kwargs=dict(max_steps=150)), starts, grid_size=5
+    )
     test.model = model
     row = test.run_test_phase()
     assert test.run_test_phase()["train_cpu_s"] == row["train_cpu_s"] == 0.0  # no training between or before
@@ -129,13 +127,22 @@ def test_greedy_starts_test_plays_what_predict_plays():
 def test_the_test_does_not_change_training():
     def run(with_test):
         env = make_vec_env(MC, n_envs=1, seed=0, env_kwargs=dict(max_steps=100))
-        model = SARSA("KWTAPolicy", env, learning_rate=1e-3, seed=0, policy_kwargs=dict(net="kwta", n_hidden=40, n_bins=8))
+        model = SARSA(
+            "KWTAPolicy", env, learning_rate=1e-3, seed=0, policy_kwargs=dict(net="kwta", n_hidden=40, n_bins=8)
+        )
         cbs = [MountainCarEpsilon()]
         if with_test:
-            cbs.append(GreedyStartsTestCallback(lambda n: make_vec_env(MC, n_envs=n, seed=1, env_kwargs=dict(max_steps=100)),
-                                                mountain_car_test_starts(5), eval_every_episodes=3, grid_size=4))
+            cbs.append(
+                GreedyStartsTestCallback(
+                    lambda n: make_vec_env(MC, n_envs=n, seed=1, env_kwargs=dict(max_steps=100)),
+                    mountain_car_test_starts(5),
+                    eval_every_episodes=3,
+                    grid_size=4,
+                )
+            )
         model.learn(3000, callback=cbs)
         return model.policy.head.weight.detach().numpy().copy(), cbs
+
     plain, _ = run(False)
     tested, cbs = run(True)
     np.testing.assert_array_equal(plain, tested)
@@ -144,8 +151,15 @@ def test_the_test_does_not_change_training():
 
 def test_a_paused_and_resumed_run_ends_where_the_uninterrupted_run_ends(tmp_path):
     def config():
-        c = resolve_config("sarsa", "mountain_car", "kwta", seed=3, n_episodes=12, eval_every=4,
-                           hyperparams={"policy_kwargs": SMALL, "env_kwargs": "dict(max_steps=150)"})
+        c = resolve_config(
+            "sarsa",
+            "mountain_car",
+            "kwta",
+            seed=3,
+            n_episodes=12,
+            eval_every=4,
+            hyperparams={"policy_kwargs": SMALL, "env_kwargs": "dict(max_steps=150)"},
+        )
         c["test"] = {"starts": mountain_car_test_starts(4).tolist(), "grid_size": 4}
         return c
 
@@ -159,8 +173,9 @@ def test_a_paused_and_resumed_run_ends_where_the_uninterrupted_run_ends(tmp_path
     for name in ("episodes.csv", "test.csv", "test_starts.csv"):
         a, b = pd.read_csv(tmp_path / "whole" / name), pd.read_csv(tmp_path / "staged" / name)
         # CPU time is measured, not replayed: the one column a resumed run cannot repeat
-        pd.testing.assert_frame_equal(a.drop(columns="train_cpu_s", errors="ignore"),
-                                      b.drop(columns="train_cpu_s", errors="ignore"))
+        pd.testing.assert_frame_equal(
+            a.drop(columns="train_cpu_s", errors="ignore"), b.drop(columns="train_cpu_s", errors="ignore")
+        )
     staged = pd.read_csv(tmp_path / "staged" / "test.csv")
     cpu = staged["train_cpu_s"]
     assert cpu.is_monotonic_increasing and cpu.iloc[-1] > 0
@@ -168,20 +183,31 @@ def test_a_paused_and_resumed_run_ends_where_the_uninterrupted_run_ends(tmp_path
     paused_at = staged["episodes"] > 5
     assert cpu[paused_at].iloc[0] >= cpu[~paused_at].iloc[-1]
     assert not (tmp_path / "staged" / "checkpoint.zip").exists()  # a finished run keeps its model only
-    from sb3_kwta.experiment import load_model
+    from sb3_kwta.paper.experiment import load_model
 
-    np.testing.assert_array_equal(load_model(tmp_path / "whole").policy.head.weight.detach().numpy(),
-                                  load_model(tmp_path / "staged").policy.head.weight.detach().numpy())
+    np.testing.assert_array_equal(
+        load_model(tmp_path / "whole").policy.head.weight.detach().numpy(),
+        load_model(tmp_path / "staged").policy.head.weight.detach().numpy(),
+    )
 
 
 def test_both_engines_step_the_authors_range_alike():
     """The compiled engine reads the range from the VecEnv's params (the one definition of the
     dynamics), so it gives the Python loop's run on [-1.5, 0.6] with grid starts too."""
+
     def run(engine):
-        env = make_vec_env(MC, n_envs=2, seed=4, env_kwargs=dict(max_steps=200, min_position=-1.5, max_position=0.6,
-                                                                 start="grid"))
-        model = SARSA("KWTAPolicy", env, learning_rate=1e-3, seed=4, engine=engine, carry_forward=True,
-                      policy_kwargs=dict(net="kwta", n_hidden=30, n_bins=8, bias=False))
+        env = make_vec_env(
+            MC, n_envs=2, seed=4, env_kwargs=dict(max_steps=200, min_position=-1.5, max_position=0.6, start="grid")
+        )
+        model = SARSA(
+            "KWTAPolicy",
+            env,
+            learning_rate=1e-3,
+            seed=4,
+            engine=engine,
+            carry_forward=True,
+            policy_kwargs=dict(net="kwta", n_hidden=30, n_bins=8, bias=False),
+        )
         model.learn(3000, callback=[AuthorsAdaptiveRates(warmup=1)])
         assert model.engine_used == engine
         return model.policy.head.weight.detach().numpy().copy(), env.state.copy()
@@ -193,9 +219,19 @@ def test_both_engines_step_the_authors_range_alike():
 
 
 def test_dqn_runs_are_tested_every_n_steps(tmp_path):
-    c = resolve_config("dqn", "mountain_car", "mlp", seed=0, n_timesteps=1200, eval_every=100,
-                       hyperparams={"env_kwargs": "dict(max_steps=200)", "learning_starts": 100,
-                                    "policy_kwargs": "dict(net_arch=[16])"})
+    c = resolve_config(
+        "dqn",
+        "mountain_car",
+        "mlp",
+        seed=0,
+        n_timesteps=1200,
+        eval_every=100,
+        hyperparams={
+            "env_kwargs": "dict(max_steps=200)",
+            "learning_starts": 100,
+            "policy_kwargs": "dict(net_arch=[16])",
+        },
+    )
     c["test"] = {"starts": mountain_car_test_starts(3).tolist(), "grid_size": 4, "every_steps": 500}
     summary = train_run(c, tmp_path / "dqn")
     assert summary["status"] == "ok"
@@ -205,11 +241,17 @@ def test_dqn_runs_are_tested_every_n_steps(tmp_path):
 
 
 def test_the_authors_range_is_scored_against_its_own_optimum():
-    from sb3_kwta.analysis.mountain_car_optimum import mountain_car_optimum
-    from sb3_kwta.experiment import fixed_starts_test
+    from sb3_kwta.paper.experiment import fixed_starts_test
+    from sb3_kwta.paper.mountain_car_optimum import mountain_car_optimum
 
-    c = resolve_config("sarsa", "mountain_car", "linear", seed=0, n_episodes=2,
-                       hyperparams={"env_kwargs": "dict(min_position=-1.5, max_position=0.6)"})
+    c = resolve_config(
+        "sarsa",
+        "mountain_car",
+        "linear",
+        seed=0,
+        n_episodes=2,
+        hyperparams={"env_kwargs": "dict(min_position=-1.5, max_position=0.6)"},
+    )
     c["test"] = {"starts": mountain_car_test_starts(3).tolist(), "grid_size": 4}
     optimum = fixed_starts_test(c).optimum
     states = np.array([[-1.4, 0.0], [-0.5, 0.01], [0.55, 0.0]])
@@ -224,16 +266,21 @@ def test_the_figures_bands_stay_in_the_values_range_and_cover_only_what_every_se
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sb3_kwta.analysis.control import _band, bootstrap_mean_ci
+    from sb3_kwta.paper.control import _band, bootstrap_mean_ci
 
     rates = np.array([0.0, 1.0, 1.0, 1.0, 0.0])
     low, high = bootstrap_mean_ci(rates)
     assert 0.0 <= low < rates.mean() < high <= 1.0  # a t-interval here would be [-0.08, 1.28]
     assert bootstrap_mean_ci(np.array([0.3])) == (0.3, 0.3)
     # seed 1 is tested only up to 300 episodes / 3000 steps: nothing is drawn past them
-    df = pd.DataFrame({"seed": [0, 0, 0, 0, 1, 1, 1], "episodes": [100, 200, 300, 400, 100, 200, 300],
-                       "timesteps": [1000, 2000, 3000, 4000, 1000, 2000, 3000],
-                       "test_success_rate": [0.0, 0.5, 1.0, 1.0, 0.2, 0.4, 0.6]})
+    df = pd.DataFrame(
+        {
+            "seed": [0, 0, 0, 0, 1, 1, 1],
+            "episodes": [100, 200, 300, 400, 100, 200, 300],
+            "timesteps": [1000, 2000, 3000, 4000, 1000, 2000, 3000],
+            "test_success_rate": [0.0, 0.5, 1.0, 1.0, 0.2, 0.4, 0.6],
+        }
+    )
     fig, axes = plt.subplots(1, 2)
     _band(axes[0], df, "episodes", "test_success_rate", "a")
     _band(axes[1], df, "timesteps", "test_success_rate", "a")
@@ -245,29 +292,45 @@ def test_the_figures_bands_stay_in_the_values_range_and_cover_only_what_every_se
 
 
 def test_dqn_runs_of_the_control_study_train_the_zoos_step_budget_not_an_episode_cap():
-    from sb3_kwta.analysis.control import CONTROL_BUDGET
-    from sb3_kwta.analysis.study import plan
+    from sb3_kwta.paper.control import CONTROL_BUDGET
+    from sb3_kwta.paper.study import plan
 
-    expected = {("mountain_car", "dqn-mlp"): 120_000, ("acrobot", "dqn-mlp"): 100_000,
-                ("mountain_car", "dqn-kwta"): 120_000, ("mountain_car", "dqn-mlp-5e5"): 500_000}
+    expected = {
+        ("mountain_car", "dqn-mlp"): 120_000,
+        ("acrobot", "dqn-mlp"): 100_000,
+        ("mountain_car", "dqn-kwta"): 120_000,
+        ("mountain_car", "dqn-mlp-5e5"): 500_000,
+    }
     seen = {}
     for spec in plan(CONTROL_BUDGET):
         if (spec.task, spec.agent) in expected and spec.seed == 0:
-            config = resolve_config(spec.algo, spec.task, spec.net, seed=0, hyperparams=dict(spec.hyperparams),
-                                    n_episodes=spec.n_episodes, n_timesteps=spec.n_timesteps)
+            config = resolve_config(
+                spec.algo,
+                spec.task,
+                spec.net,
+                seed=0,
+                hyperparams=dict(spec.hyperparams),
+                n_episodes=spec.n_episodes,
+                n_timesteps=spec.n_timesteps,
+            )
             seen[(spec.task, spec.agent)] = config["hyperparams"]["n_timesteps"]
             assert spec.checkpoint_every == 10_000  # resumable too: a session's end loses at most 10,000 steps
     assert seen == expected
 
 
 def test_training_curves_are_binned_per_seed_and_keep_only_complete_bins(tmp_path):
-    from sb3_kwta.analysis.control import episode_curves
+    from sb3_kwta.paper.control import episode_curves
 
     for seed, n in ((0, 250), (1, 120)):
         folder = tmp_path / "runs" / "mountain_car" / "sarsa-kwta" / f"seed{seed}"
         folder.mkdir(parents=True)
-        pd.DataFrame({"episode": np.arange(1, n + 1), "td_error": np.arange(n, dtype=float),
-                      "steps": np.full(n, 10 * (seed + 1))}).to_csv(folder / "episodes.csv", index=False)
+        pd.DataFrame(
+            {
+                "episode": np.arange(1, n + 1),
+                "td_error": np.arange(n, dtype=float),
+                "steps": np.full(n, 10 * (seed + 1)),
+            }
+        ).to_csv(folder / "episodes.csv", index=False)
     curves = episode_curves(tmp_path, "mountain_car", "sarsa-kwta", bin_size=100)
     assert curves.query("seed == 0")["episodes"].tolist() == [100, 200]  # episodes 201-250: no full bin
     assert curves.query("seed == 0")["td_error"].tolist() == [49.5, 149.5]
@@ -275,16 +338,30 @@ def test_training_curves_are_binned_per_seed_and_keep_only_complete_bins(tmp_pat
 
 
 def test_the_paper_figure_of_a_study_folder_is_drawn_from_every_seed(tmp_path):
-    from sb3_kwta.analysis.control import paper_figures
+    from sb3_kwta.paper.control import paper_figures
 
     for agent, net in (("sarsa-linear", "linear"), ("sarsa-kwta", "kwta")):
         for seed in (0, 1):
-            c = resolve_config("sarsa", "mountain_car", net, seed=seed, n_episodes=4, eval_every=2,
-                               hyperparams={"policy_kwargs": SMALL, "env_kwargs": "dict(max_steps=100)"})
+            c = resolve_config(
+                "sarsa",
+                "mountain_car",
+                net,
+                seed=seed,
+                n_episodes=4,
+                eval_every=2,
+                hyperparams={"policy_kwargs": SMALL, "env_kwargs": "dict(max_steps=100)"},
+            )
             c["test"] = {"starts": mountain_car_test_starts(3).tolist(), "grid_size": 4}
             train_run(c, tmp_path / "runs" / "mountain_car" / agent / f"seed{seed}")
-    c = resolve_config("sarsa", "acrobot", "linear", seed=0, n_episodes=2, eval_every=1,
-                       hyperparams={"policy_kwargs": "dict(n_bins=6)", "env_kwargs": "dict(max_steps=50)"})
+    c = resolve_config(
+        "sarsa",
+        "acrobot",
+        "linear",
+        seed=0,
+        n_episodes=2,
+        eval_every=1,
+        hyperparams={"policy_kwargs": "dict(n_bins=6)", "env_kwargs": "dict(max_steps=50)"},
+    )
     c["test"] = {"starts": [[0.0, 0.0, 0.0, 0.0]]}
     train_run(c, tmp_path / "runs" / "acrobot" / "sarsa-linear" / "seed0")
     paths = paper_figures(tmp_path, resolution=11)
@@ -295,7 +372,7 @@ def test_the_paper_figure_of_a_study_folder_is_drawn_from_every_seed(tmp_path):
 def test_the_cost_table_sums_each_runs_last_measured_cpu_and_flags_wall_time_estimates(tmp_path):
     import json
 
-    from sb3_kwta.analysis.control import cost_table
+    from sb3_kwta.paper.control import cost_table
 
     def run(agent, seed, cpu, steps=(100, 200)):
         folder = tmp_path / "runs" / "acrobot" / agent / f"seed{seed}"
@@ -304,8 +381,7 @@ def test_the_cost_table_sums_each_runs_last_measured_cpu_and_flags_wall_time_est
         if cpu is not None:
             df["train_cpu_s"] = cpu
         df.to_csv(folder / "test.csv", index=False)
-        (folder / "summary.json").write_text(json.dumps({"status": "ok", "env_steps": steps[-1],
-                                                        "wall_time_s": 36.0}))
+        (folder / "summary.json").write_text(json.dumps({"status": "ok", "env_steps": steps[-1], "wall_time_s": 36.0}))
 
     run("dqn-mlp", 0, [1800.0, 3600.0])
     run("dqn-mlp", 1, [900.0, 1800.0])
@@ -326,7 +402,7 @@ def test_kwta_against_an_agent_whose_seeds_all_score_the_same_is_tested_without_
 
     from scipy import stats
 
-    from sb3_kwta.analysis.control import _kwta_vs
+    from sb3_kwta.paper.control import _kwta_vs
 
     kwta, dqn = np.array([0.4, 0.6, 0.8, 0.6, 1.0]), np.ones(5)  # every DQN seed succeeds
     with warnings.catch_warnings():
@@ -340,11 +416,16 @@ def test_kwta_against_an_agent_whose_seeds_all_score_the_same_is_tested_without_
 
 
 def test_a_figure_title_says_partial_only_while_some_of_its_runs_are_unfinished():
-    from sb3_kwta.analysis.control import _partial
+    from sb3_kwta.paper.control import _partial
 
     # two tests per run; a run's status is that of its summary.json (None while it trains)
-    tests = pd.DataFrame({"agent": ["sarsa-kwta"] * 4 + ["dqn-mlp"] * 2, "seed": [0, 0, 1, 1, 0, 0],
-                          "status": ["ok", "ok", "diverged", "diverged", None, None]})
+    tests = pd.DataFrame(
+        {
+            "agent": ["sarsa-kwta"] * 4 + ["dqn-mlp"] * 2,
+            "seed": [0, 0, 1, 1, 0, 0],
+            "status": ["ok", "ok", "diverged", "diverged", None, None],
+        }
+    )
     assert _partial(tests) == " -- PARTIAL: 1 of 3 runs unfinished"
     assert _partial(tests[tests["agent"] == "sarsa-kwta"]) == ""
     assert _partial(pd.DataFrame()) == ""
@@ -356,16 +437,23 @@ def test_dqn_seeds_tested_at_different_episode_counts_are_interpolated_onto_one_
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sb3_kwta.analysis.control import _band
+    from sb3_kwta.paper.control import _band
 
     # DQN tests every N steps: its seeds have done different numbers of episodes at each test
-    df = pd.DataFrame({"seed": [0, 0, 0, 1, 1, 1], "episodes": [10, 50, 90, 20, 60, 120],
-                       "test_steps": [3000.0, 1000.0, 200.0, 3000.0, 800.0, 150.0]})
+    df = pd.DataFrame(
+        {
+            "seed": [0, 0, 0, 1, 1, 1],
+            "episodes": [10, 50, 90, 20, 60, 120],
+            "test_steps": [3000.0, 1000.0, 200.0, 3000.0, 800.0, 150.0],
+        }
+    )
     fig, ax = plt.subplots()
     _band(ax, df, "episodes", "test_steps", "dqn")
     episodes, mean = ax.lines[0].get_data()
     assert episodes.min() >= 20 and episodes.max() <= 90  # where both seeds have data
-    expected = (np.interp(episodes, [10, 50, 90], [3000, 1000, 200]) + np.interp(episodes, [20, 60, 120], [3000, 800, 150])) / 2
+    expected = (
+        np.interp(episodes, [10, 50, 90], [3000, 1000, 200]) + np.interp(episodes, [20, 60, 120], [3000, 800, 150])
+    ) / 2
     np.testing.assert_allclose(mean, expected)
     plt.close(fig)
 
@@ -373,13 +461,20 @@ def test_dqn_seeds_tested_at_different_episode_counts_are_interpolated_onto_one_
 def test_metrics_at_a_budget_average_each_seeds_last_tests_and_leave_out_seeds_not_there_yet(tmp_path):
     import json
 
-    from sb3_kwta.analysis.control import metrics_at
+    from sb3_kwta.paper.control import metrics_at
 
     def write(agent, seed, episodes, rmse):
         folder = tmp_path / "runs" / "mountain_car" / agent / f"seed{seed}"
         folder.mkdir(parents=True)
-        pd.DataFrame({"episodes": episodes, "timesteps": np.array(episodes) * 100, "test_steps": 100.0 + np.array(rmse),
-                      "test_success_rate": 0.5 + 0.01 * np.array(rmse), "value_rmse": rmse}).to_csv(folder / "test.csv", index=False)
+        pd.DataFrame(
+            {
+                "episodes": episodes,
+                "timesteps": np.array(episodes) * 100,
+                "test_steps": 100.0 + np.array(rmse),
+                "test_success_rate": 0.5 + 0.01 * np.array(rmse),
+                "value_rmse": rmse,
+            }
+        ).to_csv(folder / "test.csv", index=False)
         (folder / "summary.json").write_text(json.dumps({"status": "partial", "env_steps": 1, "wall_time_s": 1.0}))
 
     write("sarsa-kwta", 0, [400, 500, 600, 1000], [9.0, 1.0, 3.0, 5.0])  # tests in (500, 1000]: 3.0, 5.0
@@ -397,7 +492,7 @@ def test_metrics_at_a_budget_average_each_seeds_last_tests_and_leave_out_seeds_n
 def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path):
     from scipy import stats
 
-    from sb3_kwta.analysis.control import _finished_sarsa_tests, learners_figure, learning_by_rule, seeds_that_learn
+    from sb3_kwta.paper.control import _finished_sarsa_tests, learners_figure, learning_by_rule, seeds_that_learn
 
     def write(agent, seed, successes, status="ok", training=0.5):
         folder = tmp_path / "runs" / "acrobot" / agent / f"seed{seed}"
@@ -405,8 +500,14 @@ def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path
         reached = np.r_[np.zeros(300), np.arange(100) < 100 * training]  # the last 100: `training` at the goal
         pd.DataFrame({"episode": np.arange(400), "success": reached}).to_csv(folder / "episodes.csv", index=False)
         episodes = 100 * np.arange(1, len(successes) + 1)
-        pd.DataFrame({"episodes": episodes, "timesteps": episodes * 1000, "test_steps": 500.0,
-                      "test_success_rate": np.array(successes, dtype=float)}).to_csv(folder / "test.csv", index=False)
+        pd.DataFrame(
+            {
+                "episodes": episodes,
+                "timesteps": episodes * 1000,
+                "test_steps": 500.0,
+                "test_success_rate": np.array(successes, dtype=float),
+            }
+        ).to_csv(folder / "test.csv", index=False)
         (folder / "summary.json").write_text(json.dumps({"status": status, "env_steps": 1, "wall_time_s": 1.0}))
 
     for seed in range(4):
@@ -425,36 +526,50 @@ def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path
     assert "dqn-mlp" not in table.index
     # in training, two Regular seeds reach the goal in >= 90 % of their last 100 episodes
     assert table.loc["sarsa-regular", "learn in training (>= 90%)"] == 2
-    assert table.loc["sarsa-regular", "training: last 100 episodes at the goal (per seed)"] == "0.95 0.95 0.30 0.30 0.30"
+    assert (
+        table.loc["sarsa-regular", "training: last 100 episodes at the goal (per seed)"] == "0.95 0.95 0.30 0.30 0.30"
+    )
     assert table.loc["sarsa-regular", "training: episodes 301-400 at the goal (per seed)"] == "0.95 0.95 0.30 0.30 0.30"
     earlier = seeds_that_learn(tmp_path, early=(100, 300)).set_index("agent")
-    assert earlier.loc["sarsa-regular", "training: episodes 101-300 at the goal (per seed)"] == "0.00 0.00 0.00 0.00 0.00"
+    assert (
+        earlier.loc["sarsa-regular", "training: episodes 101-300 at the goal (per seed)"] == "0.00 0.00 0.00 0.00 0.00"
+    )
     assert table.loc["sarsa-kwta", "first successful test (median episode, over seeds with one)"] == 300
     assert table.loc["sarsa-regular", "kWTA vs this, Fisher p"] == pytest.approx(0.0476, abs=1e-4)  # 4/5 vs 0/5
     # kWTA's training shares (0.5 in every seed) against Regular's (0.95 0.95 0.3 0.3 0.3)
     assert table.loc["sarsa-regular", "kWTA vs this, last 100 training episodes, Mann-Whitney p"] == pytest.approx(
-        stats.mannwhitneyu([0.5] * 5, [0.95, 0.95, 0.3, 0.3, 0.3]).pvalue)
+        stats.mannwhitneyu([0.5] * 5, [0.95, 0.95, 0.3, 0.3, 0.3]).pvalue
+    )
     # the same rule after every test: the seed that forgot learns from its 3rd test to its 5th
     over_training = learning_by_rule(_finished_sarsa_tests(tmp_path, "acrobot"))
     forgot = over_training[(over_training["agent"] == "sarsa-kwta") & (over_training["seed"] == 4)]
     assert forgot["learns"].tolist() == [False, False, True, True, True, False, False]
     assert "sarsa-regular" in set(over_training["agent"]) and 5 not in set(
-        over_training.loc[over_training["agent"] == "sarsa-regular", "seed"])  # unfinished: left out
+        over_training.loc[over_training["agent"] == "sarsa-regular", "seed"]
+    )  # unfinished: left out
     assert learners_figure(tmp_path).exists()
 
 
 def test_dqn_with_the_kwta_network_is_compared_with_dqn_mlp_at_the_end_of_its_budget(tmp_path):
     from scipy import stats
 
-    from sb3_kwta.analysis.control import dqn_metrics
+    from sb3_kwta.paper.control import dqn_metrics
 
     def write(agent, seed, rmse, status="ok"):
         folder = tmp_path / "runs" / "mountain_car" / agent / f"seed{seed}"
         folder.mkdir(parents=True)
         steps = 10_000 * np.arange(1, 13)
         values = np.r_[np.full(7, 50.0), np.full(5, rmse)]  # only the last 5 tests count
-        pd.DataFrame({"episodes": steps // 100, "timesteps": steps, "test_steps": 100.0, "test_success_rate": 1.0,
-                      "value_rmse": values, "max_q": values - 10}).to_csv(folder / "test.csv", index=False)
+        pd.DataFrame(
+            {
+                "episodes": steps // 100,
+                "timesteps": steps,
+                "test_steps": 100.0,
+                "test_success_rate": 1.0,
+                "value_rmse": values,
+                "max_q": values - 10,
+            }
+        ).to_csv(folder / "test.csv", index=False)
         (folder / "summary.json").write_text(json.dumps({"status": status, "env_steps": 120_000, "wall_time_s": 1.0}))
 
     for seed, rmse in enumerate([4.0, 4.2, 3.9]):
@@ -467,21 +582,40 @@ def test_dqn_with_the_kwta_network_is_compared_with_dqn_mlp_at_the_end_of_its_bu
     assert list(table.index) == ["dqn-mlp", "dqn-kwta"]
     assert table.loc["dqn-kwta", "seeds"] == 3 and table.loc["dqn-kwta", "value_rmse"].startswith("3.5 ")
     assert table.loc["dqn-mlp", "max_q"].startswith("-5.97 ")  # the largest value on the grid, averaged alike
-    expected = (f"{stats.ttest_ind([3.5, 3.6, 3.4], [4.0, 4.2, 3.9], equal_var=False).pvalue:.2g} / "
-                f"{stats.mannwhitneyu([3.5, 3.6, 3.4], [4.0, 4.2, 3.9]).pvalue:.2g}")
+    expected = (
+        f"{stats.ttest_ind([3.5, 3.6, 3.4], [4.0, 4.2, 3.9], equal_var=False).pvalue:.2g} / "
+        f"{stats.mannwhitneyu([3.5, 3.6, 3.4], [4.0, 4.2, 3.9]).pvalue:.2g}"
+    )
     assert table.loc["dqn-mlp", "value_rmse: kWTA vs this, Welch p / MW p"] == expected
 
 
 def test_the_control_studys_report_reads_its_own_test_logs(tmp_path, capsys):
-    from sb3_kwta.cli import main
+    from sb3_kwta.paper.cli import main
 
-    c = resolve_config("sarsa", "mountain_car", "kwta", seed=0, n_episodes=4, eval_every=2,
-                       hyperparams={"policy_kwargs": SMALL, "env_kwargs": "dict(max_steps=100)"})
+    c = resolve_config(
+        "sarsa",
+        "mountain_car",
+        "kwta",
+        seed=0,
+        n_episodes=4,
+        eval_every=2,
+        hyperparams={"policy_kwargs": SMALL, "env_kwargs": "dict(max_steps=100)"},
+    )
     c["test"] = {"starts": mountain_car_test_starts(3).tolist(), "grid_size": 4}
     train_run(c, tmp_path / "runs" / "mountain_car" / "sarsa-kwta" / "seed0")
-    c = resolve_config("dqn", "mountain_car", "mlp", seed=0, n_timesteps=600, eval_every=100,
-                       hyperparams={"env_kwargs": "dict(max_steps=200)", "learning_starts": 100,
-                                    "policy_kwargs": "dict(net_arch=[16])"})
+    c = resolve_config(
+        "dqn",
+        "mountain_car",
+        "mlp",
+        seed=0,
+        n_timesteps=600,
+        eval_every=100,
+        hyperparams={
+            "env_kwargs": "dict(max_steps=200)",
+            "learning_starts": 100,
+            "policy_kwargs": "dict(net_arch=[16])",
+        },
+    )
     c["test"] = {"starts": mountain_car_test_starts(3).tolist(), "grid_size": 4, "every_steps": 300}
     train_run(c, tmp_path / "runs" / "mountain_car" / "dqn-mlp" / "seed0")
     main(["reproduce", "--budget", "control", "--out", str(tmp_path), "--report-only"])
@@ -496,13 +630,27 @@ def test_a_dqn_run_killed_after_a_checkpoint_resumes_exactly(tmp_path, monkeypat
     """DQN runs of the study are checkpointed with their replay buffer between rollouts; a run
     that dies resumes from the last checkpoint and ends as the uninterrupted run ends."""
     from sb3_kwta.checkpoint import ResumableCheckpointCallback
-    from sb3_kwta.experiment import load_model
+    from sb3_kwta.paper.experiment import load_model
 
     def config():
-        c = resolve_config("dqn", "mountain_car", "mlp", seed=4, n_timesteps=1500, eval_every=100,
-                           hyperparams={"env_kwargs": "dict(max_steps=200)", "learning_starts": 100, "buffer_size": 800,
-                                        "batch_size": 16, "train_freq": 8, "gradient_steps": 2,
-                                        "target_update_interval": 50, "policy_kwargs": "dict(net_arch=[16])"})
+        c = resolve_config(
+            "dqn",
+            "mountain_car",
+            "mlp",
+            seed=4,
+            n_timesteps=1500,
+            eval_every=100,
+            hyperparams={
+                "env_kwargs": "dict(max_steps=200)",
+                "learning_starts": 100,
+                "buffer_size": 800,
+                "batch_size": 16,
+                "train_freq": 8,
+                "gradient_steps": 2,
+                "target_update_interval": 50,
+                "policy_kwargs": "dict(net_arch=[16])",
+            },
+        )
         c["test"] = {"starts": mountain_car_test_starts(3).tolist(), "grid_size": 4, "every_steps": 250}
         return c
 
@@ -533,8 +681,9 @@ def test_a_dqn_run_killed_after_a_checkpoint_resumes_exactly(tmp_path, monkeypat
     assert whole["episodes"] == resumed["episodes"]
     for name in ("episodes.csv", "test.csv", "test_starts.csv"):
         a, b = pd.read_csv(tmp_path / "whole" / name), pd.read_csv(tmp_path / "run" / name)
-        pd.testing.assert_frame_equal(a.drop(columns="train_cpu_s", errors="ignore"),
-                                      b.drop(columns="train_cpu_s", errors="ignore"))
+        pd.testing.assert_frame_equal(
+            a.drop(columns="train_cpu_s", errors="ignore"), b.drop(columns="train_cpu_s", errors="ignore")
+        )
     assert not (tmp_path / "run" / "checkpoint.zip").exists()
     a, b = (load_model(tmp_path / d).policy.state_dict() for d in ("whole", "run"))
     assert all(np.array_equal(a[k].numpy(), b[k].numpy()) for k in a)
@@ -548,7 +697,7 @@ def _fake_study(monkeypatch, behaviour):
     from concurrent.futures import ThreadPoolExecutor
     from pathlib import Path
 
-    from sb3_kwta.analysis import control
+    from sb3_kwta.paper import control
 
     calls, overlaps, busy, lock = [], [], set(), threading.Lock()
 
@@ -577,7 +726,7 @@ def _fake_study(monkeypatch, behaviour):
 
 
 def _budget(rounds, seeds=3):
-    from sb3_kwta.analysis.study import Budget, TaskBudget
+    from sb3_kwta.paper.study import Budget, TaskBudget
 
     agents = ("sarsa-linear", "sarsa-kwta")
     return Budget("t", "t", {"mountain_car": TaskBudget(agents, seeds=seeds, n_episodes=300)}, rounds=rounds)
@@ -586,7 +735,7 @@ def _budget(rounds, seeds=3):
 def test_a_worker_free_at_a_rounds_end_starts_the_next_round(tmp_path, monkeypatch):
     import threading
 
-    from sb3_kwta.analysis.control import run_rounds
+    from sb3_kwta.paper.control import run_rounds
 
     next_round_started = threading.Event()
 
@@ -610,7 +759,7 @@ def test_a_worker_free_at_a_rounds_end_starts_the_next_round(tmp_path, monkeypat
 def test_a_runs_next_stage_waits_for_its_previous_one_while_other_runs_go_ahead(tmp_path, monkeypatch):
     import threading
 
-    from sb3_kwta.analysis.control import run_rounds
+    from sb3_kwta.paper.control import run_rounds
 
     other_run_finished = threading.Event()
 
@@ -633,11 +782,13 @@ def test_a_runs_next_stage_waits_for_its_previous_one_while_other_runs_go_ahead(
 def test_a_runs_stages_go_in_round_order_and_finished_runs_are_skipped(tmp_path, monkeypatch):
     from concurrent.futures import ThreadPoolExecutor
 
-    from sb3_kwta.analysis.control import run_rounds
+    from sb3_kwta.paper.control import run_rounds
 
     calls, overlaps = _fake_study(monkeypatch, lambda spec, stop: None)
-    budget = _budget([("mountain_car", ("sarsa-linear", "sarsa-kwta"), 100),
-                      ("mountain_car", ("sarsa-linear", "sarsa-kwta"), None)], seeds=2)
+    budget = _budget(
+        [("mountain_car", ("sarsa-linear", "sarsa-kwta"), 100), ("mountain_car", ("sarsa-linear", "sarsa-kwta"), None)],
+        seeds=2,
+    )
     done = tmp_path / "runs" / "mountain_car" / "sarsa-kwta" / "seed1"
     done.mkdir(parents=True)
     (done / "result.json").write_text("{}")
@@ -656,7 +807,7 @@ def test_a_runs_stages_go_in_round_order_and_finished_runs_are_skipped(tmp_path,
 
 
 def test_a_stage_that_crashes_is_recorded_and_the_study_goes_on(tmp_path, monkeypatch):
-    from sb3_kwta.analysis.control import run_rounds
+    from sb3_kwta.paper.control import run_rounds
 
     def behaviour(spec, stop):
         if spec.seed == 0 and stop == 100:
@@ -674,8 +825,15 @@ def test_a_stage_that_crashes_is_recorded_and_the_study_goes_on(tmp_path, monkey
 
 def test_the_interference_probe_changes_no_training_step_and_survives_a_pause(tmp_path):
     def config(probe):
-        c = resolve_config("sarsa", "mountain_car", "kwta", seed=3, n_episodes=12, eval_every=4,
-                           hyperparams={"policy_kwargs": SMALL, "env_kwargs": "dict(max_steps=150)"})
+        c = resolve_config(
+            "sarsa",
+            "mountain_car",
+            "kwta",
+            seed=3,
+            n_episodes=12,
+            eval_every=4,
+            hyperparams={"policy_kwargs": SMALL, "env_kwargs": "dict(max_steps=150)"},
+        )
         c["test"] = {"starts": mountain_car_test_starts(4).tolist(), "grid_size": 4}
         if probe:
             c["test"]["interference"] = {"episodes": [4, 12], "points": 5}
@@ -694,7 +852,7 @@ def test_the_interference_probe_changes_no_training_step_and_survives_a_pause(tm
 
 
 def test_a_probe_grid_scales_each_variable_to_the_unit_cube():
-    from sb3_kwta.analysis.representation import probe_grid
+    from sb3_kwta.paper.representation import probe_grid
 
     grid = probe_grid(np.array([-1.2, -0.07]), np.array([0.5, 0.07]), 3)
     assert grid.states.shape == (9, 2)

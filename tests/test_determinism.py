@@ -36,7 +36,10 @@ def run(seed: int, net: str, n_envs: int, env_id: str = "sb3_kwta/PuddleWorld-v0
 
 
 def bitwise_equal(a: list[th.Tensor], b: list[th.Tensor]) -> bool:
-    return all(x.dtype == y.dtype and np.array_equal(x.detach().numpy().view(np.uint8), y.detach().numpy().view(np.uint8)) for x, y in zip(a, b))
+    return all(
+        x.dtype == y.dtype and np.array_equal(x.detach().numpy().view(np.uint8), y.detach().numpy().view(np.uint8))
+        for x, y in zip(a, b)
+    )
 
 
 @pytest.mark.parametrize("n_envs", [1, 4])
@@ -79,8 +82,14 @@ def test_predict_and_global_random_state_do_not_shift_the_training_draws():
     """Calling predict (global numpy RNG) between learn calls leaves the training run unchanged."""
     _, _, _, reference = run(3, "kwta", 1)
     env = make_vec_env("sb3_kwta/PuddleWorld-v0", n_envs=1, env_kwargs=ENVS["sb3_kwta/PuddleWorld-v0"])
-    model = SARSA("KWTAPolicy", env, learning_rate=0.02, exploration_initial_eps=0.3, seed=3,
-                  policy_kwargs=dict(net="kwta", n_hidden=24, n_bins=6))
+    model = SARSA(
+        "KWTAPolicy",
+        env,
+        learning_rate=0.02,
+        exploration_initial_eps=0.3,
+        seed=3,
+        policy_kwargs=dict(net="kwta", n_hidden=24, n_bins=6),
+    )
     callback = PuddleWorldEpsilon(initial_epsilon=0.3, td_threshold=100.0, decay=0.9)
     model.learn(N_STEPS // 2, callback=callback)
     np.random.seed(999)

@@ -10,8 +10,8 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from sb3_kwta.analysis.study import BUDGETS, Budget, RunSpec, TaskBudget, plan, run_study  # noqa: E402
-from sb3_kwta.distributed import RayExecutor, make_executor  # noqa: E402
+from sb3_kwta.paper.distributed import RayExecutor, make_executor  # noqa: E402
+from sb3_kwta.paper.study import BUDGETS, Budget, RunSpec, TaskBudget, plan, run_study  # noqa: E402
 
 TINY = BUDGETS["tiny"]  # puddle world, SARSA Linear and kWTA, 2 seeds x 5 episodes
 KWTA_ONLY = ["sarsa-kwta"]  # 2 runs: enough to compare, short enough for CI
@@ -72,9 +72,13 @@ def test_tiny_study_on_local_ray_gives_the_local_pool_s_per_run_results_and_resu
 
 
 def test_a_run_that_raises_is_retried_then_reported_failed_with_its_error(local_ray, tmp_path, capsys):
-    bad = Budget("bad", "gamma out of range", {
-        "puddle_world": TaskBudget(("sarsa-kwta",), seeds=1, n_episodes=2, hyperparams={"gamma": 2.0}),
-    })
+    bad = Budget(
+        "bad",
+        "gamma out of range",
+        {
+            "puddle_world": TaskBudget(("sarsa-kwta",), seeds=1, n_episodes=2, hyperparams={"gamma": 2.0}),
+        },
+    )
     executor = RayExecutor(max_retries=1)
     run_study(bad, tmp_path, progress=False, executor=executor)
     (spec,) = plan(bad)
@@ -94,9 +98,14 @@ def test_a_run_that_raises_is_retried_then_reported_failed_with_its_error(local_
 def test_a_staged_study_on_ray_pauses_resumes_and_ends_like_the_local_pool(local_ray, tmp_path, capsys):
     # two rounds: both runs to 3 episodes, then to their end; on Ray every run's folder takes the
     # path of another node, so its checkpoint must travel to the worker and back
-    staged = Budget("staged", "two rounds", {
-        "puddle_world": TaskBudget(("sarsa-kwta",), seeds=2, n_episodes=6, checkpoint_every=200),
-    }, rounds=[("puddle_world", ("sarsa-kwta",), 3), ("puddle_world", ("sarsa-kwta",), None)])
+    staged = Budget(
+        "staged",
+        "two rounds",
+        {
+            "puddle_world": TaskBudget(("sarsa-kwta",), seeds=2, n_episodes=6, checkpoint_every=200),
+        },
+        rounds=[("puddle_world", ("sarsa-kwta",), 3), ("puddle_world", ("sarsa-kwta",), None)],
+    )
     run_study(staged, tmp_path / "local", workers=2, progress=False)
     capsys.readouterr()
     run_study(staged, tmp_path / "ray", progress=True, executor=RayExecutor(max_retries=0, ship_files=True))

@@ -40,8 +40,18 @@ class EpisodeRecorder(BaseCallback):
     def _on_step(self) -> bool:
         for i in np.flatnonzero(self.locals["dones"]):
             info = self.locals["infos"][i]
-            self.episodes.append((int(i), info["episode"]["r"], info["episode"]["l"], info["is_success"],
-                                  info["td_error"], info["td_error_signed"], self.n_calls, self.num_timesteps))
+            self.episodes.append(
+                (
+                    int(i),
+                    info["episode"]["r"],
+                    info["episode"]["l"],
+                    info["is_success"],
+                    info["td_error"],
+                    info["td_error_signed"],
+                    self.n_calls,
+                    self.num_timesteps,
+                )
+            )
         return True
 
 
@@ -52,13 +62,28 @@ def weights_hash(model: SARSA) -> str:
     return digest.hexdigest()
 
 
-def trained(engine: str, env_id: str, net: str, n_steps: int, n_envs: int = 1, carry_forward: bool = False,
-            callbacks=(), **kwargs):
+def trained(
+    engine: str,
+    env_id: str,
+    net: str,
+    n_steps: int,
+    n_envs: int = 1,
+    carry_forward: bool = False,
+    callbacks=(),
+    **kwargs,
+):
     cfg = TASKS[env_id]
     model = SARSA(
-        "KWTAPolicy", make_vec_env(env_id, n_envs, seed=11), learning_rate=cfg["learning_rate"], seed=5,
-        engine=engine, carry_forward=carry_forward, exploration_initial_eps=0.2, exploration_final_eps=0.02,
-        policy_kwargs=dict(net=net, n_hidden=cfg["n_hidden"], n_bins=cfg["n_bins"]), **kwargs,
+        "KWTAPolicy",
+        make_vec_env(env_id, n_envs, seed=11),
+        learning_rate=cfg["learning_rate"],
+        seed=5,
+        engine=engine,
+        carry_forward=carry_forward,
+        exploration_initial_eps=0.2,
+        exploration_final_eps=0.02,
+        policy_kwargs=dict(net=net, n_hidden=cfg["n_hidden"], n_bins=cfg["n_bins"]),
+        **kwargs,
     )
     recorder = EpisodeRecorder()
     model.learn(n_steps, callback=[recorder, *callbacks])
@@ -103,8 +128,11 @@ def test_compiled_engine_matches_under_the_papers_episode_callbacks():
     env_id = "sb3_kwta/PuddleWorld-v0"
 
     def callbacks():
-        return [PuddleWorldEpsilon(td_threshold=0.6), StopOnConvergence(td_threshold=1e-9, window=5, max_episodes=150),
-                FrozenTestCallback(make_vec_env(env_id, 1, seed=3), eval_every_episodes=40)]
+        return [
+            PuddleWorldEpsilon(td_threshold=0.6),
+            StopOnConvergence(td_threshold=1e-9, window=5, max_episodes=150),
+            FrozenTestCallback(make_vec_env(env_id, 1, seed=3), eval_every_episodes=40),
+        ]
 
     py_cbs, c_cbs = callbacks(), callbacks()
     python = trained("python", env_id, "kwta", 50_000, callbacks=py_cbs)
@@ -130,10 +158,11 @@ def test_auto_takes_the_compiled_engine_only_where_it_can_run():
 def test_a_callback_that_sets_a_constant_learning_rate_at_training_start_gets_the_compiled_engine(engine):
     """The engine is chosen after on_training_start (the authors' adaptive rates replace the
     schedule there), though its kernel is made ready before."""
-    from sb3_kwta.callbacks import AuthorsAdaptiveRates
+    from sb3_kwta.paper.callbacks import AuthorsAdaptiveRates
 
-    model = SARSA("KWTAPolicy", make_vec_env("sb3_kwta/PuddleWorld-v0", 1), engine=engine,
-                  learning_rate=lambda p: 0.001 * p)
+    model = SARSA(
+        "KWTAPolicy", make_vec_env("sb3_kwta/PuddleWorld-v0", 1), engine=engine, learning_rate=lambda p: 0.001 * p
+    )
     model.learn(100, callback=AuthorsAdaptiveRates())
     assert model.engine_used == "compiled" and model.engine_kernel is not None
 
@@ -143,8 +172,11 @@ def test_a_callback_that_sets_a_constant_learning_rate_at_training_start_gets_th
     [
         (dict(gradient="autograd"), [], "the update is not the closed form"),
         (dict(learning_rate=lambda p: 0.001 * p), [], "the learning-rate schedule"),
-        (dict(), [EvalCallback(make_vec_env("sb3_kwta/PuddleWorld-v0", 1), eval_freq=10**9)],
-         "callback EvalCallback is not episode-level"),
+        (
+            dict(),
+            [EvalCallback(make_vec_env("sb3_kwta/PuddleWorld-v0", 1), eval_freq=10**9)],
+            "callback EvalCallback is not episode-level",
+        ),
     ],
 )
 def test_compiled_refuses_with_the_reason(kwargs, callbacks, reason):
@@ -168,8 +200,14 @@ def test_engine_must_be_a_known_name():
 
 def test_compiled_engine_raises_divergence_like_the_python_loop():
     for engine in ("python", "compiled"):
-        model = SARSA("KWTAPolicy", make_vec_env("sb3_kwta/MountainCar-v0", 1, seed=0), learning_rate=5.0, seed=0,
-                      engine=engine, policy_kwargs=dict(net="regular", n_hidden=300, n_bins=60))
+        model = SARSA(
+            "KWTAPolicy",
+            make_vec_env("sb3_kwta/MountainCar-v0", 1, seed=0),
+            learning_rate=5.0,
+            seed=0,
+            engine=engine,
+            policy_kwargs=dict(net="regular", n_hidden=300, n_bins=60),
+        )
         with pytest.raises(DivergenceError, match="SARSA diverged at timestep"):
             model.learn(5000)
         assert model.engine_used == engine
@@ -191,11 +229,19 @@ def test_checkpoint_resume_on_the_compiled_engine_equals_the_uninterrupted_run(t
 
     def run(path, n_steps, model=None, callback=None):
         callback = callback or ResumableCheckpointCallback(
-            save_freq, path, [MountainCarEpsilon(initial_epsilon=0.3, decay=0.97, floor=0.01)],
-            save_on_training_end=False)
+            save_freq,
+            path,
+            [MountainCarEpsilon(initial_epsilon=0.3, decay=0.97, floor=0.01)],
+            save_on_training_end=False,
+        )
         if model is None:
-            model = SARSA("KWTAPolicy", make_vec_env(env_id, 2, seed=4), seed=9, policy_kwargs=dict(n_hidden=40),
-                          carry_forward=carry_forward)
+            model = SARSA(
+                "KWTAPolicy",
+                make_vec_env(env_id, 2, seed=4),
+                seed=9,
+                policy_kwargs=dict(n_hidden=40),
+                carry_forward=carry_forward,
+            )
         model.learn(n_steps - model.num_timesteps, callback=callback, reset_num_timesteps=model.num_timesteps == 0)
         return model, callback
 
@@ -203,8 +249,9 @@ def test_checkpoint_resume_on_the_compiled_engine_equals_the_uninterrupted_run(t
     assert reference.engine_used == "compiled"
     path = tmp_path / "run.zip"
     run(path, 2 * save_freq * 2 + 130)  # "killed" 65 steps after its second checkpoint
-    callback = ResumableCheckpointCallback(save_freq, path, [MountainCarEpsilon(initial_epsilon=0.3, decay=0.97,
-                                                                                floor=0.01)])
+    callback = ResumableCheckpointCallback(
+        save_freq, path, [MountainCarEpsilon(initial_epsilon=0.3, decay=0.97, floor=0.01)]
+    )
     resumed = load_checkpoint(path, make_vec_env(env_id, 2, seed=4), callbacks=callback)
     assert resumed.num_timesteps == 2 * save_freq * 2
     resumed, _ = run(path, total, resumed, callback)
@@ -264,7 +311,11 @@ def test_compiled_sigmoid_is_within_two_ulp_and_never_overflows():
 def test_schedule_params_reads_sb3_schedules_and_nothing_else():
     assert schedule_params(LinearSchedule(0.1, 0.01, 0.5)) == (1, 0.1, 0.01, 0.5)
     assert schedule_params(SARSA("KWTAPolicy", "sb3_kwta/PuddleWorld-v0", learning_rate=0.003).lr_schedule) == (
-        0, 0.003, 0.003, 1.0)
+        0,
+        0.003,
+        0.003,
+        1.0,
+    )
     assert schedule_params(lambda progress: 0.1) is None
     json.dumps(schedule_params(LinearSchedule(0.1, 0.01, 0.5)))
 

@@ -181,7 +181,7 @@ def test_invalid_action_raises_value_error(env_cls):
 
 
 def test_demo_runs_each_task_and_saves_one_png_per_task(tmp_path, capsys):
-    from sb3_kwta.demo import main
+    from sb3_kwta.paper.demo import main
 
     paths = main(out_dir=tmp_path / "demo")
     assert [p.name for p in paths] == ["puddle_world.png", "mountain_car.png", "acrobot.png"]

@@ -7,26 +7,28 @@ import numpy as np
 import pytest
 
 from sb3_kwta import SARSA
-from sb3_kwta.analysis.evaluation import (
-    compare_mountain_car_values,
-    evaluate_frozen,
-    evaluate_puddle_world,
+from sb3_kwta.envs import MountainCarEnv, PuddleWorldEnv
+from sb3_kwta.paper.evaluation import (
     TabularReference,
     authors_puddle_cells,
     authors_rollouts,
     authors_scoring,
+    compare_mountain_car_values,
+    evaluate_frozen,
+    evaluate_puddle_world,
     optimal_puddle_agent,
     puddle_world_starts,
     tabular_sarsa_reference,
 )
-from sb3_kwta.analysis.mountain_car_optimum import mountain_car_optimum, step_states
-from sb3_kwta.analysis.optimum import puddle_world_optimum
-from sb3_kwta.envs import MountainCarEnv, PuddleWorldEnv
+from sb3_kwta.paper.mountain_car_optimum import mountain_car_optimum, step_states
+from sb3_kwta.paper.optimum import puddle_world_optimum
 
 
 @pytest.fixture(scope="module")
 def tiny_puddle_model():
-    model = SARSA("KWTAPolicy", gym.make("sb3_kwta/PuddleWorld-v0"), policy_kwargs=dict(net="kwta", n_hidden=20), seed=0)
+    model = SARSA(
+        "KWTAPolicy", gym.make("sb3_kwta/PuddleWorld-v0"), policy_kwargs=dict(net="kwta", n_hidden=20), seed=0
+    )
     return model.learn(300)
 
 
@@ -123,7 +125,8 @@ def test_mountain_car_optimum_on_the_authors_range_covers_it_and_differs_from_th
     assert (authors.V[authors.xs >= 0.5] == 0.0).all()  # at or past the goal: terminal
     # the valley floor at rest is the same task on both ranges (the left wall is rarely reached)
     assert float(authors.value(np.array(-0.5), np.array(0.0))) == pytest.approx(
-        float(paper.value(np.array(-0.5), np.array(0.0))), abs=2.0)
+        float(paper.value(np.array(-0.5), np.array(0.0))), abs=2.0
+    )
     # near the far-left wall the ranges differ: x = -1.4 exists only on the authors' range
     assert float(authors.value(np.array(-1.4), np.array(0.0))) > -100.0
     with pytest.raises(ValueError, match="max_position"):
@@ -131,7 +134,9 @@ def test_mountain_car_optimum_on_the_authors_range_covers_it_and_differs_from_th
 
 
 def test_value_comparison_reports_errors_on_the_grid():
-    model = SARSA("KWTAPolicy", gym.make("sb3_kwta/MountainCar-v0"), policy_kwargs=dict(net="linear", n_bins=10), seed=0)
+    model = SARSA(
+        "KWTAPolicy", gym.make("sb3_kwta/MountainCar-v0"), policy_kwargs=dict(net="linear", n_bins=10), seed=0
+    )
     opt = mountain_car_optimum(n_x=41, n_v=41)
     result = compare_mountain_car_values(model, opt)
     assert result["learned"].shape == opt.V.shape
@@ -179,8 +184,9 @@ def test_authors_episode_is_capped_at_83_moves_with_discounted_returns():
 
 
 def test_authors_mse_averages_over_all_441_cells_with_0_for_failed_and_puddle_starts():
-    reference = TabularReference(Q=np.tile([0.0, 0.0, 1.0, 0.0], (441, 1)), episodes=0, converged=False, seed=0,
-                                 epsilon=0.1)  # always East
+    reference = TabularReference(
+        Q=np.tile([0.0, 0.0, 1.0, 0.0], (441, 1)), episodes=0, converged=False, seed=0, epsilon=0.1
+    )  # always East
     result = authors_scoring(always(0), reference=reference)  # agent: always North
     cells = result["authors_cells"]
     assert result["authors_n_starts"] == 368 and len(cells) == 441

@@ -5,8 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from sb3_kwta.analysis import figures
-from sb3_kwta.experiment import resolve_config, train_run
+from sb3_kwta.paper import figures
+from sb3_kwta.paper.experiment import resolve_config, train_run
 
 
 @pytest.fixture(scope="module")
@@ -14,7 +14,9 @@ def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("runs")
     out = {}
     for net in ("linear", "kwta"):
-        config = resolve_config("sarsa", "puddle_world", net, n_episodes=3, hyperparams={"policy_kwargs": {"n_hidden": 40}})
+        config = resolve_config(
+            "sarsa", "puddle_world", net, n_episodes=3, hyperparams={"policy_kwargs": {"n_hidden": 40}}
+        )
         train_run(config, root / net)
         out[net] = root / net
     return out
@@ -28,8 +30,15 @@ def test_puddle_world_and_representation_figures(runs, tmp_path):
 
 def test_mountain_car_and_acrobot_figures(tmp_path):
     for task, fn in (("mountain_car", figures.mountain_car_figure), ("acrobot", figures.acrobot_figure)):
-        config = resolve_config("sarsa", task, "kwta", n_episodes=1, eval_every=1, n_test_episodes=1,
-                                hyperparams={"policy_kwargs": {"n_hidden": 20, "n_bins": 5}, "env_kwargs": {"max_steps": 20}})
+        config = resolve_config(
+            "sarsa",
+            task,
+            "kwta",
+            n_episodes=1,
+            eval_every=1,
+            n_test_episodes=1,
+            hyperparams={"policy_kwargs": {"n_hidden": 20, "n_bins": 5}, "env_kwargs": {"max_steps": 20}},
+        )
         train_run(config, tmp_path / task)
         assert fn({"kwta": tmp_path / task}, tmp_path / f"{task}.png").exists()
 

@@ -7,7 +7,6 @@ import json
 import sys
 from pathlib import Path
 
-import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -23,8 +22,15 @@ _spec.loader.exec_module(learning)
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory):
     out = tmp_path_factory.mktemp("learning")
-    jobs = learning.run_queue(out, tasks=["CartPole-v1"], agents=["sarsa-kwta", "dqn"], max_seed=1,
-                              budget=1000, n_evaluations=2, n_eval_episodes=2)
+    jobs = learning.run_queue(
+        out,
+        tasks=["CartPole-v1"],
+        agents=["sarsa-kwta", "dqn"],
+        max_seed=1,
+        budget=1000,
+        n_evaluations=2,
+        n_eval_episodes=2,
+    )
     return out, jobs
 
 
@@ -54,14 +60,23 @@ def test_a_second_pass_skips_finished_runs(tiny):
     out, _ = tiny
     path = out / "runs" / "CartPole-v1" / "dqn" / "seed0.json"
     before = path.stat().st_mtime_ns
-    again = learning.run_queue(out, tasks=["CartPole-v1"], agents=["sarsa-kwta", "dqn"], max_seed=1,
-                               budget=1000, n_evaluations=2, n_eval_episodes=2)
+    again = learning.run_queue(
+        out,
+        tasks=["CartPole-v1"],
+        agents=["sarsa-kwta", "dqn"],
+        max_seed=1,
+        budget=1000,
+        n_evaluations=2,
+        n_eval_episodes=2,
+    )
     assert again == [] and path.stat().st_mtime_ns == before
 
 
 def test_report_writes_tables_figures_and_one_readme_section(tiny, tmp_path):
     out, _ = tiny
-    (out / "random_scores.json").write_text(json.dumps({"scores": {"CartPole-v1": 20.0, "MountainCar-v0": -200.0, "Acrobot-v1": -500.0}}))
+    (out / "random_scores.json").write_text(
+        json.dumps({"scores": {"CartPole-v1": 20.0, "MountainCar-v0": -200.0, "Acrobot-v1": -500.0}})
+    )
     readme = tmp_path / "README.md"
     readme.write_text("# Benchmarks\n\nthroughput table\n")
     for _ in range(2):
@@ -70,7 +85,10 @@ def test_report_writes_tables_figures_and_one_readme_section(tiny, tmp_path):
     assert text.startswith("# Benchmarks\n\nthroughput table\n")
     assert text.count(learning.BEGIN) == 1 and text.count(learning.END) == 1
     assert "| CartPole-v1 | sarsa-kwta | 1 |" in text and "**Partial**: 2 of" in text
-    assert {(c["task"], c["agent"], c["n"]) for c in summary["cells"]} == {("CartPole-v1", "sarsa-kwta", 1), ("CartPole-v1", "dqn", 1)}
+    assert {(c["task"], c["agent"], c["n"]) for c in summary["cells"]} == {
+        ("CartPole-v1", "sarsa-kwta", 1),
+        ("CartPole-v1", "dqn", 1),
+    }
     assert summary["aggregates"] == []  # no agent has all three Gymnasium tasks
     assert (out / "figures" / "curves_gymnasium.png").is_file()
 
@@ -79,9 +97,15 @@ def test_the_queue_interleaves_seeds_across_agents_and_tasks():
     jobs = learning.queue()
     first = jobs[: 3 * 5]  # seed 0 of the five untuned agents on the three Gymnasium tasks
     assert {j[3] for j in first} == {0} and {j[1] for j in first} == set(learning.GYM_TASKS)
-    assert jobs.index(("tune", "CartPole-v1", "sarsa-kwta-tuned", None)) < jobs.index(("run", "CartPole-v1", "sarsa-kwta", 3))
-    assert jobs.index(("run", "Acrobot-v1", "sarsa-linear", 2)) < jobs.index(("tune", "CartPole-v1", "sarsa-kwta-tuned", None))
-    assert jobs.index(("run", "CartPole-v1", "sarsa-kwta", 3)) < jobs.index(("run", "sb3_kwta/PuddleWorld-v0", "sarsa-kwta", 0))
+    assert jobs.index(("tune", "CartPole-v1", "sarsa-kwta-tuned", None)) < jobs.index(
+        ("run", "CartPole-v1", "sarsa-kwta", 3)
+    )
+    assert jobs.index(("run", "Acrobot-v1", "sarsa-linear", 2)) < jobs.index(
+        ("tune", "CartPole-v1", "sarsa-kwta-tuned", None)
+    )
+    assert jobs.index(("run", "CartPole-v1", "sarsa-kwta", 3)) < jobs.index(
+        ("run", "sb3_kwta/PuddleWorld-v0", "sarsa-kwta", 0)
+    )
     runs = [j for j in jobs if j[0] == "run"]
     assert len(runs) == len(set(runs))
     assert sum(1 for j in runs if j[1] == "Acrobot-v1" and j[2] == "sarsa-kwta") == 10
@@ -117,9 +141,15 @@ def test_the_benchmark_wraps_gymnasium_tasks_itself_and_keeps_the_entrys_setting
 def test_the_tuned_agent_takes_the_studys_best_trial_and_no_epsilon_callback(tmp_path):
     with pytest.raises(FileNotFoundError):
         learning.agent_config("CartPole-v1", "sarsa-kwta-tuned", tmp_path)
-    best = {"learning_rate": 0.01, "gamma": 0.98, "exploration_initial_eps": 0.2, "exploration_final_eps": 0.001,
-            "exploration_fraction": 0.5, "policy_kwargs": "dict(low=[-2.4, -3.0, -0.2095, -3.5], high=[2.4, 3.0, 0.2095, 3.5], "
-            "net='kwta', n_hidden=64, k_ratio=0.1, q=0.3, n_bins=10)"}
+    best = {
+        "learning_rate": 0.01,
+        "gamma": 0.98,
+        "exploration_initial_eps": 0.2,
+        "exploration_final_eps": 0.001,
+        "exploration_fraction": 0.5,
+        "policy_kwargs": "dict(low=[-2.4, -3.0, -0.2095, -3.5], high=[2.4, 3.0, 0.2095, 3.5], "
+        "net='kwta', n_hidden=64, k_ratio=0.1, q=0.3, n_bins=10)",
+    }
     learning._write_json(learning.tuned_file("CartPole-v1", tmp_path), {"n_trials": 20, "hyperparams": best})
     config = learning.agent_config("CartPole-v1", "sarsa-kwta-tuned", tmp_path)
     assert config["hyperparams"] == {"policy": "KWTAPolicy", "n_envs": 1, **best}
@@ -138,7 +168,10 @@ def test_sarsa_on_a_paper_task_keeps_the_compiled_engine_and_evaluates_at_the_sa
     compiled, python = records["compiled"], records["python"]
     assert compiled["engine"] == "compiled" and python["engine"] == "python"
     assert compiled["eval_protocol"]["eval_envs"] == 3  # the paper's tasks: one eval episode per env
-    assert [e["timesteps"] for e in compiled["evaluations"]] == [e["timesteps"] for e in python["evaluations"]] == [
-        200, 400, 600]
+    assert (
+        [e["timesteps"] for e in compiled["evaluations"]]
+        == [e["timesteps"] for e in python["evaluations"]]
+        == [200, 400, 600]
+    )
     # the same seed, the same learning: the evaluations see the same policies
     assert [e["returns"] for e in compiled["evaluations"]] == [e["returns"] for e in python["evaluations"]]

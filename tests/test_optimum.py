@@ -6,8 +6,8 @@ import itertools
 import numpy as np
 import pytest
 
-from sb3_kwta.analysis import puddle_world_optimum
 from sb3_kwta.envs import PuddleWorldEnv
+from sb3_kwta.paper.optimum import puddle_world_optimum
 
 
 def mdp(env):

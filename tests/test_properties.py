@@ -129,7 +129,9 @@ def encoders(draw):
 def test_encoder_output_has_one_unit_per_centre_and_lies_in_0_1(enc, data):
     encoder, low, high = enc
     batch = data.draw(st.integers(1, 5))
-    obs = data.draw(arrays(np.float32, (batch, len(low)), elements=st.floats(width=32, allow_nan=False, allow_infinity=False)))
+    obs = data.draw(
+        arrays(np.float32, (batch, len(low)), elements=st.floats(width=32, allow_nan=False, allow_infinity=False))
+    )
     x = encoder(th.as_tensor(obs))
     assert x.shape == (batch, sum(b + 1 for b in encoder.n_bins)) == (batch, encoder.n_inputs)
     assert bool(th.isfinite(x).all()) and bool((x >= 0).all()) and bool((x <= 1).all())
@@ -195,9 +197,16 @@ def puddle_reward_ok(r):
 
 
 @SETTINGS
-@given(st.integers(0, 2**31), ACTIONS, st.sampled_from(["rafati2015", "sutton1996"]),
-       st.sampled_from([0.0, 0.01, 0.2]), st.integers(1, 80))
-def test_puddle_world_observations_stay_in_the_space_and_rewards_are_documented(seed, actions, layout, noise, max_steps):
+@given(
+    st.integers(0, 2**31),
+    ACTIONS,
+    st.sampled_from(["rafati2015", "sutton1996"]),
+    st.sampled_from([0.0, 0.01, 0.2]),
+    st.integers(1, 80),
+)
+def test_puddle_world_observations_stay_in_the_space_and_rewards_are_documented(
+    seed, actions, layout, noise, max_steps
+):
     env = PuddleWorldEnv(layout=layout, noise_std=noise, max_steps=max_steps)
     check_episode(env, seed, actions, puddle_reward_ok)
 
@@ -209,9 +218,16 @@ def test_mountain_car_observations_stay_in_the_space_and_rewards_are_0_or_minus_
 
 
 @SETTINGS
-@given(st.integers(0, 2**31), ACTIONS, st.sampled_from(["sutton1996", "book"]), st.sampled_from(["euler", "rk4"]),
-       st.sampled_from(["rest", "gymnasium"]))
-def test_acrobot_observations_stay_in_the_space_and_rewards_are_0_or_minus_1(seed, actions, dynamics, integrator, start):
+@given(
+    st.integers(0, 2**31),
+    ACTIONS,
+    st.sampled_from(["sutton1996", "book"]),
+    st.sampled_from(["euler", "rk4"]),
+    st.sampled_from(["rest", "gymnasium"]),
+)
+def test_acrobot_observations_stay_in_the_space_and_rewards_are_0_or_minus_1(
+    seed, actions, dynamics, integrator, start
+):
     env = AcrobotEnv(dynamics=dynamics, integrator=integrator, start=start, max_steps=60)
     check_episode(env, seed, actions, lambda r: r in (0.0, -1.0))
 

@@ -32,8 +32,9 @@ def test_ordinary_step_costs_one(env):
     assert step_from(env, (0.1, 0.1), NORTH)[1] == -1.0
 
 
-@pytest.mark.parametrize(("start", "action"), [((0.0, 0.0), SOUTH), ((0.0, 0.0), WEST), ((1.0, 0.5), EAST),
-                                               ((0.3, 1.0), NORTH)])
+@pytest.mark.parametrize(
+    ("start", "action"), [((0.0, 0.0), SOUTH), ((0.0, 0.0), WEST), ((1.0, 0.5), EAST), ((0.3, 1.0), NORTH)]
+)
 def test_move_out_of_the_square_costs_two_and_stays_put(env, start, action):
     obs, reward, terminated, truncated, info = step_from(env, start, action)
     np.testing.assert_array_equal(obs, np.array(start, dtype=np.float32))

@@ -1,4 +1,4 @@
-"""Interference and locality of trained networks (sb3_kwta.analysis.representation)."""
+"""Interference and locality of trained networks (sb3_kwta.paper.representation)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import pytest
 import torch as th
 
 from sb3_kwta import SARSA
-from sb3_kwta.analysis.representation import interference, interference_matrix, locality
+from sb3_kwta.paper.representation import interference, interference_matrix, locality
 
 
 def model_of(net: str, **policy_kwargs) -> SARSA:
@@ -64,13 +64,19 @@ def test_locality_of_the_input_code_has_no_majority_units():
 
 
 def test_a_study_folders_saved_models_are_all_measured(tmp_path):
-    from sb3_kwta.analysis.representation import representation_report
-    from sb3_kwta.experiment import resolve_config, train_run
+    from sb3_kwta.paper.experiment import resolve_config, train_run
+    from sb3_kwta.paper.representation import representation_report
 
     for agent, net in (("sarsa-linear", "linear"), ("sarsa-kwta", "kwta")):
         for seed in (0, 1):
-            config = resolve_config("sarsa", "puddle_world", net, seed=seed, n_episodes=3,
-                                    hyperparams={"policy_kwargs": "dict(n_hidden=20)"} if net == "kwta" else None)
+            config = resolve_config(
+                "sarsa",
+                "puddle_world",
+                net,
+                seed=seed,
+                n_episodes=3,
+                hyperparams={"policy_kwargs": "dict(n_hidden=20)"} if net == "kwta" else None,
+            )
             train_run(config, tmp_path / "runs" / "puddle_world" / agent / f"seed{seed}")
     (tmp_path / "runs" / "puddle_world" / "sarsa-kwta" / "seed1" / "model.zip").unlink()  # a run without a model
     figure = representation_report(tmp_path)

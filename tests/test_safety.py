@@ -29,8 +29,9 @@ GADGET = "[c for c in ().__class__.__base__.__subclasses__() if c.__name__ == 'P
 
 
 def sb3_kwta(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "sb3_kwta", *map(str, args)], cwd=cwd, capture_output=True,
-                          text=True, timeout=600)
+    return subprocess.run(
+        [sys.executable, "-m", "sb3_kwta", *map(str, args)], cwd=cwd, capture_output=True, text=True, timeout=600
+    )
 
 
 def one_line_error(result: subprocess.CompletedProcess) -> str:
@@ -53,22 +54,31 @@ def trained(tmp_path_factory) -> Path:
 def test_allowed_expressions_parse_to_their_values():
     import torch as th
 
-    assert parse_expression("dict(n_hidden=220, k_ratio=0.1, net='kwta')") == {"n_hidden": 220, "k_ratio": 0.1,
-                                                                              "net": "kwta"}
+    assert parse_expression("dict(n_hidden=220, k_ratio=0.1, net='kwta')") == {
+        "n_hidden": 220,
+        "k_ratio": 0.1,
+        "net": "kwta",
+    }
     assert parse_expression("dict(low=[-1.2, -0.07], activation_fn=nn.ReLU, optimizer_class=th.optim.Adam)") == {
-        "low": [-1.2, -0.07], "activation_fn": th.nn.ReLU, "optimizer_class": th.optim.Adam}
+        "low": [-1.2, -0.07],
+        "activation_fn": th.nn.ReLU,
+        "optimizer_class": th.optim.Adam,
+    }
     assert parse_expression("{'a': (1, -2), 'b': None}") == {"a": (1, -2), "b": None}
 
 
-@pytest.mark.parametrize("text, refused", [
-    (GADGET.format("x"), "calling [c for c in ().__class__"),
-    ("__import__('os').system('true')", "calling __import__('os').system is not allowed"),
-    ("dict(a=open('f'))", "calling open is not allowed"),
-    ("dict(a=nn.Module)", "the name nn.Module is not allowed"),
-    ("dict(a=1 + 2)", "1 + 2 (a BinOp) is not allowed"),
-    ("dict(**x)", "dict() with positional or '**' arguments"),
-    ("dict(a=1", "is not a valid expression"),
-])
+@pytest.mark.parametrize(
+    "text, refused",
+    [
+        (GADGET.format("x"), "calling [c for c in ().__class__"),
+        ("__import__('os').system('true')", "calling __import__('os').system is not allowed"),
+        ("dict(a=open('f'))", "calling open is not allowed"),
+        ("dict(a=nn.Module)", "the name nn.Module is not allowed"),
+        ("dict(a=1 + 2)", "1 + 2 (a BinOp) is not allowed"),
+        ("dict(**x)", "dict() with positional or '**' arguments"),
+        ("dict(a=1", "is not a valid expression"),
+    ],
+)
 def test_other_expressions_are_refused_naming_what_is_not_allowed(text, refused):
     with pytest.raises(ExpressionError, match="allowed: literals") as info:
         parse_expression(text)
@@ -145,28 +155,60 @@ def test_resume_without_a_checkpoint_refuses_and_a_finished_run_is_left_as_it_is
 
 def test_a_real_resume_says_from_which_step(tmp_path):
     out = tmp_path / "run"
-    first = sb3_kwta("train", "--env", "puddle_world", "--net", "linear", "--n-episodes", "400", "--no-progress",
-                     "--no-eval", "--checkpoint-every", "500", "--out", out, cwd=tmp_path)
+    first = sb3_kwta(
+        "train",
+        "--env",
+        "puddle_world",
+        "--net",
+        "linear",
+        "--n-episodes",
+        "400",
+        "--no-progress",
+        "--no-eval",
+        "--checkpoint-every",
+        "500",
+        "--out",
+        out,
+        cwd=tmp_path,
+    )
     assert first.returncode == 0, first.stderr
     # a run killed after a checkpoint: put one back as it was mid-run
     shutil.rmtree(out)
-    from sb3_kwta.experiment import resolve_config, train_run
+    from sb3_kwta.paper.experiment import resolve_config, train_run
 
     config = resolve_config("sarsa", "puddle_world", "linear", seed=0, n_episodes=400)
     train_run(config, out, checkpoint_every=500, resume=True, stop_at_episodes=20)
     assert (out / "checkpoint.zip").exists()
-    result = sb3_kwta("train", "--env", "puddle_world", "--net", "linear", "--n-episodes", "400", "--no-progress",
-                      "--no-eval", "--checkpoint-every", "500", "--out", out, "--resume", cwd=tmp_path)
+    result = sb3_kwta(
+        "train",
+        "--env",
+        "puddle_world",
+        "--net",
+        "linear",
+        "--n-episodes",
+        "400",
+        "--no-progress",
+        "--no-eval",
+        "--checkpoint-every",
+        "500",
+        "--out",
+        out,
+        "--resume",
+        cwd=tmp_path,
+    )
     assert result.returncode == 0, result.stderr
     assert "resuming" in result.stdout and "from step" in result.stdout
 
 
-@pytest.mark.parametrize("args, names", [
-    (["evaluate", "RUN", "--n-test-episodes", "0"], "--n-test-episodes"),
-    (["evaluate", "RUN", "--n-test-episodes", "-3"], "--n-test-episodes"),
-    ([*TRAIN[:-4], "--n-episodes", "-5"], "--n-episodes"),
-    (["reproduce", "--seeds", "0"], "--seeds"),
-])
+@pytest.mark.parametrize(
+    "args, names",
+    [
+        (["evaluate", "RUN", "--n-test-episodes", "0"], "--n-test-episodes"),
+        (["evaluate", "RUN", "--n-test-episodes", "-3"], "--n-test-episodes"),
+        ([*TRAIN[:-4], "--n-episodes", "-5"], "--n-episodes"),
+        (["reproduce", "--seeds", "0"], "--seeds"),
+    ],
+)
 def test_numeric_arguments_are_checked_by_name(args, names, trained, tmp_path):
     result = sb3_kwta(*[str(trained) if a == "RUN" else a for a in args], cwd=tmp_path)
     assert result.returncode == 2 and names in result.stderr and "expected an integer >= 1" in result.stderr

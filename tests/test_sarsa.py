@@ -19,9 +19,7 @@ GAMMA, ALPHA = 0.9, 0.1
 def linear_sarsa(env, **kwargs) -> SARSA:
     """Linear network over a 2-unit code (centres 0 and 1, sigma 1), greedy, no schedule."""
     kwargs.setdefault("policy_kwargs", dict(net="linear", n_bins=1))
-    model = SARSA(
-        "KWTAPolicy", env, learning_rate=ALPHA, gamma=GAMMA, exploration_initial_eps=0.0, seed=0, **kwargs
-    )
+    model = SARSA("KWTAPolicy", env, learning_rate=ALPHA, gamma=GAMMA, exploration_initial_eps=0.0, seed=0, **kwargs)
     model.exploration_schedule = None  # keep epsilon at 0
     model.exploration_rate = 0.0
     return model
@@ -217,7 +215,9 @@ def test_logs_the_sb3_keys_and_td_error(tmp_path):
 
 def test_dqn_learns_with_kwta_policy_by_name_and_class():
     for policy in ("KWTAPolicy", KWTAPolicy):
-        model = DQN(policy, ChainEnv(start=None), learning_starts=50, policy_kwargs=dict(net="kwta", n_hidden=30), seed=0)
+        model = DQN(
+            policy, ChainEnv(start=None), learning_starts=50, policy_kwargs=dict(net="kwta", n_hidden=30), seed=0
+        )
         model.learn(300)
         assert isinstance(model.policy, KWTAPolicy)
 
@@ -307,8 +307,12 @@ def test_a_task_env_from_gymnasium_make_is_stepped_by_its_array_vec_env_with_ide
 
     from sb3_kwta.envs.vec_env import ArrayVecEnv
 
-    fast = SARSA("KWTAPolicy", gym.make("sb3_kwta/MountainCar-v0", max_steps=50), seed=4,
-                 policy_kwargs=dict(net="kwta", n_hidden=40, n_bins=10))
+    fast = SARSA(
+        "KWTAPolicy",
+        gym.make("sb3_kwta/MountainCar-v0", max_steps=50),
+        seed=4,
+        policy_kwargs=dict(net="kwta", n_hidden=40, n_bins=10),
+    )
     sb3_stack = DummyVecEnv([lambda: Monitor(gym.make("sb3_kwta/MountainCar-v0", max_steps=50))])
     reference = SARSA("KWTAPolicy", sb3_stack, seed=4, policy_kwargs=dict(net="kwta", n_hidden=40, n_bins=10))
     assert isinstance(fast.env, ArrayVecEnv) and not isinstance(reference.env, ArrayVecEnv)
@@ -355,8 +359,14 @@ def test_carry_forward_uses_the_pass_before_the_last_update_as_the_authors_loop(
 @pytest.mark.parametrize("net", ["regular", "kwta"])
 def test_carry_forward_learns_and_survives_episode_ends_and_save_load(net, tmp_path):
     venv = DummyVecEnv([lambda: ChainEnv(n=6, start=None, max_steps=8)] * 3)
-    model = SARSA("KWTAPolicy", venv, carry_forward=True, seed=0, learning_rate=0.05,
-                  policy_kwargs=dict(net=net, n_hidden=30, n_bins=5))
+    model = SARSA(
+        "KWTAPolicy",
+        venv,
+        carry_forward=True,
+        seed=0,
+        learning_rate=0.05,
+        policy_kwargs=dict(net=net, n_hidden=30, n_bins=5),
+    )
     model.learn(600)
     assert model._carried is not None and model._episode_num > 10
     model.save(tmp_path / "m.zip")

@@ -296,7 +296,9 @@ def dropout_model(model_class):
     env = ChainEnv(n=4, max_steps=6)
     if model_class is DQN:
         policy_kwargs = dict(net_arch=[8], features_extractor_class=DropoutFeatures)
-        return DQN("MlpPolicy", env, learning_starts=0, buffer_size=500, train_freq=1, seed=0, policy_kwargs=policy_kwargs)
+        return DQN(
+            "MlpPolicy", env, learning_starts=0, buffer_size=500, train_freq=1, seed=0, policy_kwargs=policy_kwargs
+        )
     return SARSA(DropoutKWTAPolicy, env, gradient="autograd", seed=0, policy_kwargs=dict(net="regular", n_hidden=8))
 
 
@@ -377,7 +379,9 @@ def imported_modules(path: Path) -> set[str]:
 
 def test_sarsa_and_checkpoint_import_no_circle():
     assert "sb3_kwta.checkpoint" not in imported_modules(PACKAGE / "sarsa.py")
-    assert not {m for m in imported_modules(PACKAGE / "model_file.py") if m.startswith("sb3_kwta")}
+    # model_file imports only the package's errors, which import nothing of it
+    assert {m for m in imported_modules(PACKAGE / "model_file.py") if m.startswith("sb3_kwta")} == {"sb3_kwta.errors"}
+    assert not {m for m in imported_modules(PACKAGE / "errors.py") if m.startswith("sb3_kwta")}
     # a fresh interpreter that starts with checkpoint imports it and sarsa without a partial module
     result = subprocess.run([sys.executable, "-c", "import sb3_kwta.checkpoint"], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr

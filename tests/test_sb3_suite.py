@@ -39,8 +39,15 @@ CARTPOLE_RANGE = dict(low=[-2.4, -3.0, -0.21, -3.5], high=[2.4, 3.0, 0.21, 3.5])
 def small_model(model_class, env_id: str, **kwargs):
     """A fast model of either algorithm on the env ``env_id``."""
     if model_class is DQN:
-        return DQN("MlpPolicy", env_id, seed=0, learning_starts=50, buffer_size=1000,
-                   policy_kwargs=dict(net_arch=[16]), **kwargs)
+        return DQN(
+            "MlpPolicy",
+            env_id,
+            seed=0,
+            learning_starts=50,
+            buffer_size=1000,
+            policy_kwargs=dict(net_arch=[16]),
+            **kwargs,
+        )
     net = dict(net="kwta", n_hidden=20, k=2, n_bins=4)
     if env_id == "CartPole-v1":
         net.update(CARTPOLE_RANGE)
@@ -57,9 +64,16 @@ def test_sb3_standard_callbacks(tmp_path, model_class, env_id):
     checkpoint = CheckpointCallback(save_freq=100, save_path=tmp_path)
     stop_on_reward = StopTrainingOnRewardThreshold(reward_threshold=1e9)  # never reached
     no_improvement = StopTrainingOnNoModelImprovement(max_no_improvement_evals=100, min_evals=1)
-    evaluation = EvalCallback(gym.make(env_id), callback_on_new_best=stop_on_reward, callback_after_eval=no_improvement,
-                              best_model_save_path=tmp_path, log_path=tmp_path, eval_freq=100, n_eval_episodes=2,
-                              warn=False)
+    evaluation = EvalCallback(
+        gym.make(env_id),
+        callback_on_new_best=stop_on_reward,
+        callback_after_eval=no_improvement,
+        best_model_save_path=tmp_path,
+        log_path=tmp_path,
+        eval_freq=100,
+        n_eval_episodes=2,
+        warn=False,
+    )
     on_event = CheckpointCallback(save_freq=1, save_path=tmp_path, name_prefix="event")
     every = EveryNTimesteps(n_steps=200, callback=on_event)
     max_episodes = StopTrainingOnMaxEpisodes(max_episodes=10**6)
@@ -105,8 +119,14 @@ def test_stop_training_on_max_episodes_counts_the_episodes_of_every_env():
     (40-step episodes of a random policy on puddle world)."""
     stop = StopTrainingOnMaxEpisodes(max_episodes=1)
     env = make_vec_env("sb3_kwta/PuddleWorld-v0", n_envs=2, seed=0, env_kwargs=dict(max_steps=40))
-    model = SARSA("KWTAPolicy", env, seed=0, exploration_initial_eps=1.0, exploration_final_eps=1.0,
-                  policy_kwargs=dict(net="linear", n_bins=4))
+    model = SARSA(
+        "KWTAPolicy",
+        env,
+        seed=0,
+        exploration_initial_eps=1.0,
+        exploration_final_eps=1.0,
+        policy_kwargs=dict(net="linear", n_bins=4),
+    )
     model.learn(10**6, callback=stop)
     assert stop.n_episodes // 2 == 1
     assert model.num_timesteps // 2 <= 40
@@ -176,8 +196,9 @@ def test_kwta_policy_saves_and_loads_on_its_own(tmp_path):
     policy = KWTAPolicy.load(tmp_path / "policy.pkl")
     assert (policy.net, policy.n_hidden, policy.k) == ("kwta", 20, 2)
     observations = np.random.default_rng(0).uniform(0, 1, (30, 2)).astype(np.float32)
-    np.testing.assert_array_equal(policy.predict(observations, deterministic=True)[0],
-                                  model.predict(observations, deterministic=True)[0])
+    np.testing.assert_array_equal(
+        policy.predict(observations, deterministic=True)[0], model.predict(observations, deterministic=True)[0]
+    )
 
 
 # --- SB3's tests/test_predict.py -----------------------------------------------------------

@@ -27,7 +27,7 @@ def test_bare_numpy_and_bare_torch_take_the_same_sarsa_steps(net):
     states = np.random.default_rng(1).uniform([-1, -2], [1, 2], (30, 2)).astype(np.float32)
     a = 0
     for t in range(0, 28):
-        s2 = states[t:t + 2]
+        s2 = states[t : t + 2]
         (x, h, q), (x_t, h_t, q_t) = numpy_ref.forward(s2), torch_ref.forward(s2)
         np.testing.assert_allclose(q, q_t, rtol=1e-5, atol=1e-6)
         a_next = int(q[1].argmax())

@@ -20,8 +20,8 @@ pytest.importorskip("rl_zoo3")
 optuna = pytest.importorskip("optuna")
 
 from sb3_kwta import SARSA  # noqa: E402
-from sb3_kwta.experiment import eval_kwargs  # noqa: E402
 from sb3_kwta.hyperparams_opt import convert_sarsa_params  # noqa: E402
+from sb3_kwta.paper.experiment import eval_kwargs  # noqa: E402
 from sb3_kwta.zoo import HYPERPARAMS_DIR, main, register, zoo_arguments  # noqa: E402
 
 ENV = "sb3_kwta/PuddleWorld-v0"
@@ -123,7 +123,9 @@ def test_one_torch_thread_by_default_and_the_users_choice_otherwise():
 
 
 def test_our_envs_log_success_in_the_monitor_files():
-    assert parsed("--algo", "sarsa", "--env", ENV).hyperparams["monitor_kwargs"] == "dict(info_keywords=('is_success',))"
+    assert (
+        parsed("--algo", "sarsa", "--env", ENV).hyperparams["monitor_kwargs"] == "dict(info_keywords=('is_success',))"
+    )
     assert parsed("--algo", "dqn", "--env", "CartPole-v1").hyperparams is None
 
 
@@ -319,9 +321,10 @@ def test_replaying_a_trial_trains_with_its_parameters_and_exploration_schedule(s
     assert model.exploration_initial_eps == trial.params["exploration_initial_eps"]
     assert model.exploration_final_eps == trial.params["exploration_final_eps"]
     # the tuned linear schedule ran, not the YAML's PuddleWorldEpsilon (which holds 0.1)
-    assert model.exploration_rate == pytest.approx(
-        model.exploration_schedule(model._current_progress_remaining)
-    ) and model.exploration_rate != 0.1
+    assert (
+        model.exploration_rate == pytest.approx(model.exploration_schedule(model._current_progress_remaining))
+        and model.exploration_rate != 0.1
+    )
     config = yaml.unsafe_load((run / RUN / "config.yml").read_text())
     assert dict(config)["callback"] is None
 
@@ -391,7 +394,9 @@ def test_tuning_keeps_the_entrys_policy_kwargs_low_high_and_net(tmp_path):
     run_zoo("train", "--algo", "sarsa", "--env", "CartPole-v1", "-conf", str(conf), "-n", "300", "-f", "logs",
             "-optimize", "--n-trials", "1", "--n-evaluations", "1", "--eval-episodes", "1", "--no-optim-plots",
             "--seed", "0", cwd=tmp_path)  # fmt: skip
-    study = optuna.load_study(study_name="sarsa_CartPole-v1_300steps", storage=f"sqlite:///{tmp_path / 'logs/sarsa/optuna.db'}")
+    study = optuna.load_study(
+        study_name="sarsa_CartPole-v1_300steps", storage=f"sqlite:///{tmp_path / 'logs/sarsa/optuna.db'}"
+    )
     trial = study.trials[0]
     assert trial.state == optuna.trial.TrialState.COMPLETE
     assert "k_ratio" not in trial.params and "n_hidden" in trial.params  # the Regular network's arguments

@@ -18,8 +18,8 @@ import torch as th
 
 import sb3_kwta  # noqa: F401  (registers the environments)
 from sb3_kwta import SARSA
-from sb3_kwta.analysis.figures import code_overlap
 from sb3_kwta.envs import PuddleWorldEnv
+from sb3_kwta.paper.figures import code_overlap
 
 HERE = Path(__file__).resolve().parents[1]
 POSITIONS = PuddleWorldEnv().grid_positions().astype(np.float32)

@@ -35,7 +35,6 @@ def figure_to_rgb(fig: Figure) -> np.ndarray:
     return np.ascontiguousarray(rgba[..., :3], dtype=np.uint8)
 
 
-
 def check_render_mode(render_mode: str | None, allowed: list[str]) -> str | None:
     """Validate an environment's ``render_mode`` constructor argument."""
     if render_mode is not None and render_mode not in allowed:

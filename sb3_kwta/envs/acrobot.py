@@ -322,10 +322,11 @@ class AcrobotEnv(gym.Env):
         if self.state is not None:
             th1, th2 = float(self.state[0]), float(self.state[1])
             elbow = (self.LINK_LENGTH_1 * math.sin(th1), -self.LINK_LENGTH_1 * math.cos(th1))
-            tip = (elbow[0] + self.LINK_LENGTH_2 * math.sin(th1 + th2),
-                   elbow[1] - self.LINK_LENGTH_2 * math.cos(th1 + th2))
-            ax.plot([0, elbow[0], tip[0]], [0, elbow[1], tip[1]], "-", color="tab:blue", lw=6,
-                    solid_capstyle="round")
+            tip = (
+                elbow[0] + self.LINK_LENGTH_2 * math.sin(th1 + th2),
+                elbow[1] - self.LINK_LENGTH_2 * math.cos(th1 + th2),
+            )
+            ax.plot([0, elbow[0], tip[0]], [0, elbow[1], tip[1]], "-", color="tab:blue", lw=6, solid_capstyle="round")
             ax.scatter([0, elbow[0]], [0, elbow[1]], s=60, c="gold", edgecolors="k", zorder=3)
             ax.set_title(f"Acrobot  tip height = {self.tip_height(self.state):+.2f}", fontsize=9)
         ax.set_xlim(-reach, reach)

@@ -25,8 +25,12 @@ GOAL_REWARD = 0.0
 
 @njit(cache=True)
 def mountain_car_step(
-    x: float, v: float, action: int, force: float,
-    min_position: float = MIN_POSITION, max_position: float = MAX_POSITION,
+    x: float,
+    v: float,
+    action: int,
+    force: float,
+    min_position: float = MIN_POSITION,
+    max_position: float = MAX_POSITION,
 ) -> tuple[float, float, bool]:
     """The paper's equations for one action ``a = action - 1`` from ``(x, v)``: ``(x', v', at goal)``.
 
@@ -160,8 +164,11 @@ class MountainCarEnv(gym.Env):
             raise ValueError(f"force must be a finite number > 0, got {force!r}")
         if start not in self.START_DISTRIBUTIONS:
             raise ValueError(f"start must be one of {list(self.START_DISTRIBUTIONS)}, got {start!r}")
-        if not (isinstance(min_position, numbers.Real) and isinstance(max_position, numbers.Real)
-                and min_position < -0.5 < self.GOAL_POSITION <= max_position):
+        if not (
+            isinstance(min_position, numbers.Real)
+            and isinstance(max_position, numbers.Real)
+            and min_position < -0.5 < self.GOAL_POSITION <= max_position
+        ):
             raise ValueError(
                 f"need min_position < -0.5 < goal {self.GOAL_POSITION} <= max_position, got {min_position!r}, {max_position!r}"
             )
@@ -190,9 +197,7 @@ class MountainCarEnv(gym.Env):
         if state is not None:
             x, v = float(state[0]), float(state[1])
             if not (self.min_position <= x < self.GOAL_POSITION and abs(v) <= self.MAX_SPEED):
-                raise ValueError(
-                    f"state must satisfy {self.min_position} <= x < 0.5 and |v| <= 0.07, got {state!r}"
-                )
+                raise ValueError(f"state must satisfy {self.min_position} <= x < 0.5 and |v| <= 0.07, got {state!r}")
         elif self.start == "uniform":
             x = self.np_random.uniform(self.min_position, min(self.max_position, self.GOAL_POSITION))
             v = self.np_random.uniform(-self.MAX_SPEED, self.MAX_SPEED)
@@ -240,8 +245,11 @@ class MountainCarEnv(gym.Env):
         ax.plot(xs, self.height(xs), "k-", lw=1.5)
         goal_y = float(self.height(self.GOAL_POSITION))
         ax.plot([self.GOAL_POSITION] * 2, [goal_y, goal_y + 0.35], "k-", lw=1)
-        ax.fill([self.GOAL_POSITION, self.GOAL_POSITION, self.GOAL_POSITION - 0.12],
-                [goal_y + 0.35, goal_y + 0.22, goal_y + 0.285], color="gold")
+        ax.fill(
+            [self.GOAL_POSITION, self.GOAL_POSITION, self.GOAL_POSITION - 0.12],
+            [goal_y + 0.35, goal_y + 0.22, goal_y + 0.285],
+            color="gold",
+        )
         if self.state is not None:
             x = float(self.state[0])
             ax.scatter([x], [float(self.height(x)) + 0.06], s=160, c="tab:red", edgecolors="k", zorder=3)

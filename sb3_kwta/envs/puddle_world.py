@@ -89,7 +89,7 @@ class PuddleWorldEnv(gym.Env):
     environment holds the integer grid indices of the agent, so positions stay exact
     however many steps are taken. The moves are deterministic, which makes the task a
     finite MDP of 441 states; :meth:`transition` gives its transition and reward
-    function and `sb3_kwta.analysis.optimum` solves it exactly.
+    function and `sb3_kwta.paper.optimum` solves it exactly.
 
     ## Action Space
 
@@ -231,9 +231,10 @@ class PuddleWorldEnv(gym.Env):
     def cell_of(self, x: float, y: float) -> Cell:
         """The grid cell at (x, y); raises ValueError if (x, y) is not a grid position."""
         i, j = round(x * self._n), round(y * self._n)
-        if not (0 <= i < self.grid_size and 0 <= j < self.grid_size) or max(
-            abs(x * self._n - i), abs(y * self._n - j)
-        ) > 1e-6:
+        if (
+            not (0 <= i < self.grid_size and 0 <= j < self.grid_size)
+            or max(abs(x * self._n - i), abs(y * self._n - j)) > 1e-6
+        ):
             raise ValueError(f"({x}, {y}) is not a grid position (step_size={self.step_size})")
         return (i, j)
 
@@ -351,8 +352,16 @@ class PuddleWorldEnv(gym.Env):
             self._map_cache = self.puddle_map()
         ax.imshow(self._map_cache, origin="lower", extent=(0, 1, 0, 1), cmap="Blues_r", vmin=-40, vmax=0)
         goal = [(c, self.position_of(c)) for c in self.grid_cells() if self.is_goal_cell(c)]
-        ax.scatter([p[0] for _, p in goal], [p[1] for _, p in goal], marker="*", s=220, c="gold",
-                   edgecolors="k", zorder=3, label="goal")
+        ax.scatter(
+            [p[0] for _, p in goal],
+            [p[1] for _, p in goal],
+            marker="*",
+            s=220,
+            c="gold",
+            edgecolors="k",
+            zorder=3,
+            label="goal",
+        )
         if trajectory:
             xs, ys = zip(*trajectory)
             ax.plot(xs, ys, "-", color="tab:red", lw=1.5, zorder=4)

@@ -9,6 +9,7 @@ much one update at s moves q at other states. Writes one CSV row per probe.
 
     python results/control/scripts/diagnose_mountain_car.py --net kwta --episodes 1500 --out diag.csv
 """
+
 from __future__ import annotations
 
 import argparse
@@ -37,13 +38,15 @@ def gradients(net, obs, actions):
     rows = []
     if cache.h is None:
         for i, a in enumerate(actions):
-            g = np.zeros((net.n_actions, x.shape[1])); g[a] = x[i]
+            g = np.zeros((net.n_actions, x.shape[1]))
+            g[a] = x[i]
             rows.append(np.concatenate([g.ravel(), np.eye(net.n_actions)[a] if net.b2.size else []]))
         return q, np.array(rows)
     h = cache.h.astype(np.float64)
     w2 = net.w2.astype(np.float64)
     for i, a in enumerate(actions):
-        g2 = np.zeros((net.n_actions, h.shape[1])); g2[a] = h[i]
+        g2 = np.zeros((net.n_actions, h.shape[1]))
+        g2[a] = h[i]
         e = w2[a] * h[i] * (1 - h[i])
         parts = [g2.ravel(), np.outer(e, x[i]).ravel()]
         if net.b1.size:
@@ -64,7 +67,9 @@ class Probe(EpisodeStatsCallback):
         self.lengths, self.success, self.td = [], [], []
 
     def _on_episode_end(self, env_index, mean_abs_td, reached_goal, length):
-        self.lengths.append(length); self.success.append(reached_goal); self.td.append(mean_abs_td)
+        self.lengths.append(length)
+        self.success.append(reached_goal)
+        self.td.append(mean_abs_td)
         if self.n_episodes % self.every:
             return
         from sb3_kwta.policies import ClosedFormNet
@@ -79,26 +84,38 @@ class Probe(EpisodeStatsCallback):
         gram = g @ g.T
         reach = (gram / norms[None, :])[~np.eye(len(sub), dtype=bool)]
         # activity: fraction of the hidden layer's squared norm held by the k winners
-        self.rows.append({
-            "episode": self.n_episodes, "timesteps": self.model.num_timesteps,
-            "wall_s": time.perf_counter() - self.t0, "epsilon": self.model.exploration_rate, "alpha": alpha,
-            "max_Q": float(q.max()), "mean_maxQ": float(q.max(1).mean()), "frac_Q_above_0": float((q.max(1) > 0).mean()),
-            "frac_forward": float((greedy == 2).mean()), "frac_backward": float((greedy == 0).mean()),
-            "eff_step_mean": float(alpha * norms.mean()), "eff_step_max": float(alpha * norms.max()),
-            "reach_mean": float(reach.mean()), "reach_min": float(reach.min()),
-            "train_steps_mean100": float(np.mean(self.lengths[-100:])),
-            "train_success100": float(np.mean(self.success[-100:])),
-            "train_td100": float(np.mean(self.td[-100:])),
-        })
+        self.rows.append(
+            {
+                "episode": self.n_episodes,
+                "timesteps": self.model.num_timesteps,
+                "wall_s": time.perf_counter() - self.t0,
+                "epsilon": self.model.exploration_rate,
+                "alpha": alpha,
+                "max_Q": float(q.max()),
+                "mean_maxQ": float(q.max(1).mean()),
+                "frac_Q_above_0": float((q.max(1) > 0).mean()),
+                "frac_forward": float((greedy == 2).mean()),
+                "frac_backward": float((greedy == 0).mean()),
+                "eff_step_mean": float(alpha * norms.mean()),
+                "eff_step_max": float(alpha * norms.max()),
+                "reach_mean": float(reach.mean()),
+                "reach_min": float(reach.min()),
+                "train_steps_mean100": float(np.mean(self.lengths[-100:])),
+                "train_success100": float(np.mean(self.success[-100:])),
+                "train_td100": float(np.mean(self.td[-100:])),
+            }
+        )
         print(self.rows[-1], flush=True)
 
 
 class AuthorsAlpha(EpisodeStatsCallback):
     """The authors' adaptive alpha (for the diagnosis only; the study's version is in callbacks)."""
+
     uses_td_error = False
 
     def __init__(self, lo=2e-4, hi=1e-3, start=1e-3):
-        super().__init__(); self.alpha, self.lo, self.hi = start, lo, hi
+        super().__init__()
+        self.alpha, self.lo, self.hi = start, lo, hi
 
     def _on_episode_end(self, env_index, mean_abs_td, reached_goal, length):
         if self.n_episodes > 50:
@@ -120,8 +137,14 @@ def main():
     p.add_argument("--save", default=None, help="save the final model here (for visitation.py)")
     a = p.parse_args()
     env = make_vec_env("sb3_kwta/MountainCar-v0", n_envs=a.n_envs, seed=a.seed)
-    model = SARSA("KWTAPolicy", env, learning_rate=a.alpha, gamma=0.99, seed=a.seed,
-                  policy_kwargs=dict(net=a.net, n_hidden=2604, k_ratio=0.1, n_bins=60))
+    model = SARSA(
+        "KWTAPolicy",
+        env,
+        learning_rate=a.alpha,
+        gamma=0.99,
+        seed=a.seed,
+        policy_kwargs=dict(net=a.net, n_hidden=2604, k_ratio=0.1, n_bins=60),
+    )
     probe = Probe(a.every, grid(), np.random.default_rng(0))
     cbs = [MountainCarEpsilon(floor=a.floor), probe]
     if a.adaptive:
@@ -129,6 +152,7 @@ def main():
 
     class Stop(EpisodeStatsCallback):
         uses_td_error = False
+
         def _on_episode_end(self, *args):
             return self.n_episodes < a.episodes
 

@@ -19,6 +19,7 @@ Frozen against learning separates the in-episode updates from the random actions
     done
     python results/control/scripts/frozen_vs_learning_table.py results/control/diagnosis/greedy_frozen_vs_learning
 """
+
 import argparse
 import json
 from pathlib import Path
@@ -27,7 +28,7 @@ import numpy as np
 import pandas as pd
 from stable_baselines3.common.utils import ConstantSchedule
 
-from sb3_kwta.experiment import EpisodeLogCallback, load_config, make_env
+from sb3_kwta.paper.experiment import EpisodeLogCallback, load_config, make_env
 from sb3_kwta.sarsa import SARSA
 
 p = argparse.ArgumentParser()
@@ -75,13 +76,19 @@ def learning(eps: float, seed: int) -> tuple[bool, int]:
 def summary(results: list[tuple[bool, int]]) -> dict:
     success = np.array([r[0] for r in results])
     steps = np.array([r[1] for r in results])
-    return {"episodes": len(results), "success_rate": float(success.mean()), "mean_steps": float(steps.mean()),
-            "steps": steps.tolist()}
+    return {
+        "episodes": len(results),
+        "success_rate": float(success.mean()),
+        "mean_steps": float(steps.mean()),
+        "steps": steps.tolist(),
+    }
 
 
 seeds = range(a.episodes)
 report = {
-    "run": str(run), "last_training_epsilon": epsilon, "max_steps": max_steps,
+    "run": str(run),
+    "last_training_epsilon": epsilon,
+    "max_steps": max_steps,
     "last_100_training_episodes_at_goal": float(episodes["success"].tail(100).mean()),
     "frozen_greedy": summary([frozen(0.0, 0)]),
     "learning_greedy": summary([learning(0.0, 0)]),
@@ -91,5 +98,12 @@ if a.episodes > 0:
     report["learning_epsilon_greedy"] = summary([learning(epsilon, s) for s in seeds])
 Path(a.out).parent.mkdir(parents=True, exist_ok=True)
 Path(a.out).write_text(json.dumps(report, indent=1))
-print(json.dumps({k: (v if not isinstance(v, dict) else {kk: vv for kk, vv in v.items() if kk != "steps"})
-                  for k, v in report.items()}, indent=1))
+print(
+    json.dumps(
+        {
+            k: (v if not isinstance(v, dict) else {kk: vv for kk, vv in v.items() if kk != "steps"})
+            for k, v in report.items()
+        },
+        indent=1,
+    )
+)

@@ -4,12 +4,11 @@ these numbers are for the machine as it was, not an idle one.
 
     python results/control/scripts/speed.py --out results/control/speed.json
 """
+
 import argparse
 import json
 import os
 import time
-
-import numpy as np
 
 from sb3_kwta import SARSA
 from sb3_kwta.envs.vec_env import make_vec_env
@@ -26,16 +25,27 @@ p.add_argument("--cases", nargs="*", default=None, help="task:net:n_envs:n_hidde
 a = p.parse_args()
 rows = []
 cases = [(t, n, 1, None) for t in TASKS for n in ("linear", "regular", "kwta")]
-cases += [("mountain_car", "kwta", 8, None), ("mountain_car", "regular", 8, None),
-          ("acrobot", "kwta", 1, 16_800), ("acrobot", "kwta", 8, None)]
+cases += [
+    ("mountain_car", "kwta", 8, None),
+    ("mountain_car", "regular", 8, None),
+    ("acrobot", "kwta", 1, 16_800),
+    ("acrobot", "kwta", 8, None),
+]
 if a.cases:
     cases = [(c.split(":")[0], c.split(":")[1], int(c.split(":")[2]), int(c.split(":")[3]) or None) for c in a.cases]
 for task, net, n_envs, n_hidden in cases:
     env_id, kwargs, alpha, steps = TASKS[task]
     kwargs = {**kwargs, **({"n_hidden": n_hidden} if n_hidden else {})}
     env = make_vec_env(env_id, n_envs=n_envs, seed=0)
-    model = SARSA("KWTAPolicy", env, learning_rate=alpha, seed=0, exploration_initial_eps=0.05,
-                  exploration_final_eps=0.05, policy_kwargs=dict(net=net, **kwargs))
+    model = SARSA(
+        "KWTAPolicy",
+        env,
+        learning_rate=alpha,
+        seed=0,
+        exploration_initial_eps=0.05,
+        exploration_final_eps=0.05,
+        policy_kwargs=dict(net=net, **kwargs),
+    )
     try:
         model.learn(500 * n_envs)  # compile
     except Exception as exc:  # e.g. DivergenceError: the summed update of n envs at this alpha
@@ -47,9 +57,19 @@ for task, net, n_envs, n_hidden in cases:
     t0, c0 = time.perf_counter(), time.process_time()
     model.learn(n, reset_num_timesteps=False)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    row = dict(task=task, net=net, n_envs=n_envs, n_hidden=kwargs["n_hidden"] if net != "linear" else 0,
-               env_steps=n, wall_s=wall, cpu_s=cpu, steps_per_s_wall=n / wall, steps_per_s_cpu=n / cpu,
-               load_avg_1min=load0, engine=model.engine_used)
+    row = dict(
+        task=task,
+        net=net,
+        n_envs=n_envs,
+        n_hidden=kwargs["n_hidden"] if net != "linear" else 0,
+        env_steps=n,
+        wall_s=wall,
+        cpu_s=cpu,
+        steps_per_s_wall=n / wall,
+        steps_per_s_cpu=n / cpu,
+        load_avg_1min=load0,
+        engine=model.engine_used,
+    )
     print(row, flush=True)
     rows.append(row)
 json.dump({"cores": os.cpu_count(), "rows": rows}, open(a.out, "w"), indent=1)

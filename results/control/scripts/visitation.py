@@ -7,6 +7,7 @@ outputs SARSA updates).
 
     python results/control/scripts/visitation.py model.zip --out visitation.json
 """
+
 import argparse
 import json
 
@@ -59,15 +60,21 @@ q = net.q_values_with_cache(grid)[0]
 maxq = q.max(1).reshape(n, n)
 visited, pos = visits > 0, maxq > 0
 res = {
-    "greedy_success_rate": float(success.mean()), "greedy_steps_mean": float(steps.mean()),
+    "greedy_success_rate": float(success.mean()),
+    "greedy_steps_mean": float(steps.mean()),
     "frac_cells_visited_by_greedy_paths": float(visited.mean()),
     "frac_cells_maxQ_above_0": float(pos.mean()),
     "frac_of_positive_cells_never_visited": float((pos & ~visited).sum() / max(pos.sum(), 1)),
     "max_Q_visited_cells": float(maxq[visited].max()),
     "max_Q_unvisited_cells": float(maxq[~visited].max()) if (~visited).any() else None,
-    "mean_maxQ_visited": float(maxq[visited].mean()), "mean_maxQ_unvisited": float(maxq[~visited].mean()),
-    "positive_cells_x_range": [float(grid[pos.ravel(), 0].min()), float(grid[pos.ravel(), 0].max())] if pos.any() else None,
-    "positive_cells_v_range": [float(grid[pos.ravel(), 1].min()), float(grid[pos.ravel(), 1].max())] if pos.any() else None,
+    "mean_maxQ_visited": float(maxq[visited].mean()),
+    "mean_maxQ_unvisited": float(maxq[~visited].mean()),
+    "positive_cells_x_range": [float(grid[pos.ravel(), 0].min()), float(grid[pos.ravel(), 0].max())]
+    if pos.any()
+    else None,
+    "positive_cells_v_range": [float(grid[pos.ravel(), 1].min()), float(grid[pos.ravel(), 1].max())]
+    if pos.any()
+    else None,
     "action_fractions_on_greedy_paths": (action_counts / action_counts.sum()).tolist(),
     "grid_frac_greedy_forward": float((q.argmax(1) == 2).mean()),
     "grid_mean_gap_forward_minus_best_other": float((q[:, 2] - q[:, :2].max(1)).mean()),

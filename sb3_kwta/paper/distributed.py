@@ -1,7 +1,7 @@
 """The study's runs as Ray tasks: on an embedded local Ray, or on a Ray cluster.
 
 :class:`RayExecutor` is a :class:`concurrent.futures.Executor` that
-:func:`sb3_kwta.analysis.study.run_study` uses in place of its local process pool
+:func:`sb3_kwta.paper.study.run_study` uses in place of its local process pool
 (``run_study(..., executor=RayExecutor(...))``; on the command line
 ``python -m sb3_kwta reproduce --backend ray [--ray-address ADDRESS]``). Everything
 else is the study's: which runs are still to do, the run folders
@@ -53,8 +53,9 @@ def ray_available() -> bool:
     return True
 
 
-def make_executor(backend: str = "local", address: str | None = None, workers: int | None = None,
-                  max_retries: int = 2) -> Executor | None:
+def make_executor(
+    backend: str = "local", address: str | None = None, workers: int | None = None, max_retries: int = 2
+) -> Executor | None:
     """
     The executor of ``--backend``/``--ray-address``; ``None`` means the study's local pool.
 
@@ -105,8 +106,9 @@ def _unpack(archive: bytes, folder: Path) -> None:
             (folder / "checkpoint.zip").unlink(missing_ok=True)
 
 
-def _run_task(fn: RunFunction, spec: Any, out: str, driver_node: str, ship_files: bool | None,
-              inbound: bytes | None, *args: Any):
+def _run_task(
+    fn: RunFunction, spec: Any, out: str, driver_node: str, ship_files: bool | None, inbound: bytes | None, *args: Any
+):
     """One run inside a Ray worker: ``(result, None)`` in place, or ``(result, archive)``.
 
     ``inbound`` is the run folder of a paused run (its checkpoint), for a worker that runs in a
@@ -135,8 +137,13 @@ class RayExecutor(Executor):
         tasks on other nodes, True always (tests the cluster path on one machine)
     """
 
-    def __init__(self, address: str | None = None, num_cpus: int | None = None, max_retries: int = 2,
-                 ship_files: bool | None = None) -> None:
+    def __init__(
+        self,
+        address: str | None = None,
+        num_cpus: int | None = None,
+        max_retries: int = 2,
+        ship_files: bool | None = None,
+    ) -> None:
         self.address, self.num_cpus, self.max_retries, self.ship_files = address, num_cpus, max_retries, ship_files
         self._started_ray = False
         self._task = None
@@ -159,7 +166,7 @@ class RayExecutor(Executor):
         """
         Start one run; the future's result is ``fn``'s, once its folder is in place.
 
-        :param fn: the run, e.g. :func:`sb3_kwta.analysis.study.run_one`
+        :param fn: the run, e.g. :func:`sb3_kwta.paper.study.run_one`
         :param args: ``(spec, out, *rest)``: the run's spec (with ``folder(out)``), the study
             folder, and what else ``fn`` takes (``run_one``: the episode count to pause at)
         :return: a future of the run's result

@@ -2,7 +2,7 @@
 
 Agents: SARSA with the paper's Linear, Regular and kWTA networks, and SB3's DQN with
 the zoo's MlpPolicy and with the paper's kWTA network (``KWTAPolicy``). Every run is
-one :func:`sb3_kwta.experiment.train_run` in a worker process followed by the paper's
+one :func:`sb3_kwta.paper.experiment.train_run` in a worker process followed by the paper's
 evaluation; its folder ``<out>/runs/<task>/<agent>/seed<k>/`` gets ``result.json``
 (written last, atomically) when it finishes, so a crash loses at most the runs in
 flight and a rerun skips every run that has one. A run whose network diverges is a
@@ -41,7 +41,7 @@ AGENTS: dict[str, tuple[str, str]] = {
     "sarsa-kwta": ("sarsa", "kwta"),
     "dqn-mlp": ("dqn", "mlp"),
     "dqn-kwta": ("dqn", "kwta"),
-    # the authors' code's settings (sb3_kwta.analysis.control.AUTHORS_VARIANT) and DQN at 5e5 steps
+    # the authors' code's settings (sb3_kwta.paper.control.AUTHORS_VARIANT) and DQN at 5e5 steps
     "sarsa-regular-authors": ("sarsa", "regular"),
     "sarsa-kwta-authors": ("sarsa", "kwta"),
     "dqn-mlp-5e5": ("dqn", "mlp"),
@@ -61,21 +61,35 @@ PAPER_PUDDLE = {
 }
 
 #: Pairs compared by t-tests (the paper's: Regular vs Linear, kWTA vs Regular).
-PAIRS = [("sarsa-regular", "sarsa-linear"), ("sarsa-kwta", "sarsa-regular"), ("sarsa-kwta", "sarsa-linear"),
-         ("dqn-kwta", "dqn-mlp")]
+PAIRS = [
+    ("sarsa-regular", "sarsa-linear"),
+    ("sarsa-kwta", "sarsa-regular"),
+    ("sarsa-kwta", "sarsa-linear"),
+    ("dqn-kwta", "dqn-mlp"),
+]
 
 METRICS = {
     "puddle_world": ["success_rate", "mse", "rmse", "mse_discounted", "episodes", "env_steps"],
-    "mountain_car": ["test_steps", "test_success_rate", "test_td_error", "value_rmse", "value_corr",
-                     "episodes", "env_steps"],
+    "mountain_car": [
+        "test_steps",
+        "test_success_rate",
+        "test_td_error",
+        "value_rmse",
+        "value_corr",
+        "episodes",
+        "env_steps",
+    ],
     "acrobot": ["test_steps", "test_success_rate", "test_td_error", "episodes", "env_steps"],
 }
 #: Columns of a run's ``result.json`` that differ between two runs of the same code and seed (its
 #: timing) or say which code made it, not what it computed: ``results.csv`` and the report leave
 #: them out (so a rerun regenerates them byte for byte), ``timing.csv`` keeps them.
 RUN_INFO = ("wall_time_s", "code")
-TEST_METRICS = {"puddle_world": ["mse", "success_rate"], "mountain_car": ["test_steps", "value_rmse"],
-                "acrobot": ["test_steps"]}
+TEST_METRICS = {
+    "puddle_world": ["mse", "success_rate"],
+    "mountain_car": ["test_steps", "value_rmse"],
+    "acrobot": ["test_steps"],
+}
 
 
 @dataclass
@@ -116,7 +130,8 @@ class Budget:
 
 BUDGETS: dict[str, Budget] = {
     "tiny": Budget(
-        "tiny", "smoke test: seconds",
+        "tiny",
+        "smoke test: seconds",
         {"puddle_world": TaskBudget(("sarsa-linear", "sarsa-kwta"), seeds=2, n_episodes=5)},
     ),
     "main": Budget(
@@ -182,8 +197,13 @@ class RunSpec:
         return Path(out) / "runs" / self.task / self.agent / f"seed{self.seed}"
 
 
-def plan(budget: Budget, seeds: int | None = None, tasks: list[str] | None = None,
-         agents: list[str] | None = None, engine: str | None = None) -> list[RunSpec]:
+def plan(
+    budget: Budget,
+    seeds: int | None = None,
+    tasks: list[str] | None = None,
+    agents: list[str] | None = None,
+    engine: str | None = None,
+) -> list[RunSpec]:
     """Every run of a budget (optionally fewer seeds, a subset of tasks or agents; ``engine``
     sets SARSA's ``engine`` argument, see :class:`sb3_kwta.SARSA`)."""
     specs = []
@@ -200,17 +220,22 @@ def plan(budget: Budget, seeds: int | None = None, tasks: list[str] | None = Non
             dqn_timesteps = tb.agent_timesteps.get(agent, tb.dqn_timesteps)
             n_seeds = min(seeds, tb.agent_seeds.get(agent, seeds)) if seeds else tb.agent_seeds.get(agent, tb.seeds)
             for seed in range(n_seeds):
-                specs.append(RunSpec(
-                    task=task, agent=agent, seed=seed,
-                    # DQN's budget is in steps: the given ones, else the zoo's n_timesteps of
-                    # hyperparams/dqn.yml (an episode cap would turn into n_episodes x T steps)
-                    n_episodes=None if is_dqn else tb.n_episodes,
-                    n_timesteps=dqn_timesteps if is_dqn else None,
-                    eval_every=tb.eval_every, n_test_episodes=tb.n_test_episodes,
-                    hyperparams=tuple(sorted(hyperparams.items())),
-                    checkpoint_every=tb.dqn_checkpoint_every if is_dqn else tb.checkpoint_every,
-                    test=None if tb.test is None else json.dumps(tb.test),
-                ))
+                specs.append(
+                    RunSpec(
+                        task=task,
+                        agent=agent,
+                        seed=seed,
+                        # DQN's budget is in steps: the given ones, else the zoo's n_timesteps of
+                        # hyperparams/dqn.yml (an episode cap would turn into n_episodes x T steps)
+                        n_episodes=None if is_dqn else tb.n_episodes,
+                        n_timesteps=dqn_timesteps if is_dqn else None,
+                        eval_every=tb.eval_every,
+                        n_test_episodes=tb.n_test_episodes,
+                        hyperparams=tuple(sorted(hyperparams.items())),
+                        checkpoint_every=tb.dqn_checkpoint_every if is_dqn else tb.checkpoint_every,
+                        test=None if tb.test is None else json.dumps(tb.test),
+                    )
+                )
     return specs
 
 
@@ -218,25 +243,27 @@ def plan(budget: Budget, seeds: int | None = None, tasks: list[str] | None = Non
 SCORINGS = ("paper", "authors", "both")
 
 
-def evaluate_run(run_dir: Path, config: dict[str, Any], scoring: str = "paper", trust_pickle: bool = False) -> dict[str, Any]:
+def evaluate_run(
+    run_dir: Path, config: dict[str, Any], scoring: str = "paper", trust_pickle: bool = False
+) -> dict[str, Any]:
     """The paper's evaluation of a finished run folder (writes ``evaluation_episodes.csv``).
 
     :param scoring: puddle world only: ``"paper"`` (default; the paper's text,
-        :func:`~sb3_kwta.analysis.evaluation.evaluate_puddle_world`), ``"authors"`` (the authors'
-        code, :func:`~sb3_kwta.analysis.evaluation.authors_scoring`, with a tabular-SARSA
+        :func:`~sb3_kwta.paper.evaluation.evaluate_puddle_world`), ``"authors"`` (the authors'
+        code, :func:`~sb3_kwta.paper.evaluation.authors_scoring`, with a tabular-SARSA
         reference trained here, seed 0; writes ``authors_cells.csv``) or ``"both"``
-    :param trust_pickle: load the model with SB3's loader (see :func:`sb3_kwta.experiment.load_model`)
+    :param trust_pickle: load the model with SB3's loader (see :func:`sb3_kwta.paper.experiment.load_model`)
     """
     import gymnasium as gym
 
-    from sb3_kwta.analysis.evaluation import (
+    from sb3_kwta.paper.evaluation import (
         authors_scoring,
         compare_mountain_car_values,
         evaluate_frozen,
         evaluate_puddle_world,
     )
-    from sb3_kwta.analysis.mountain_car_optimum import optimum_for
-    from sb3_kwta.experiment import load_model
+    from sb3_kwta.paper.experiment import load_model
+    from sb3_kwta.paper.mountain_car_optimum import optimum_for
 
     if scoring not in SCORINGS:
         raise ValueError(f"scoring must be one of {SCORINGS}, got {scoring!r}")
@@ -255,8 +282,12 @@ def evaluate_run(run_dir: Path, config: dict[str, Any], scoring: str = "paper", 
     elif scoring != "paper":
         raise ValueError(f"scoring {scoring!r} is defined for puddle_world only, not {task}")
     else:
-        result = evaluate_frozen(model, lambda: gym.make(config["env_id"], **env_kwargs),
-                                 n_episodes=int(config["n_test_episodes"]), seed=config["seed"] + 20_000)
+        result = evaluate_frozen(
+            model,
+            lambda: gym.make(config["env_id"], **env_kwargs),
+            n_episodes=int(config["n_test_episodes"]),
+            seed=config["seed"] + 20_000,
+        )
         if task == "mountain_car":
             values = compare_mountain_car_values(model, optimum_for(env_kwargs, float(model.gamma)))
             result.update({k: values[k] for k in ("value_rmse", "value_mae", "value_corr")})
@@ -275,22 +306,35 @@ def run_one(spec: RunSpec, out: str | Path, stop_at_episodes: int | None = None)
     """
     import torch
 
-    from sb3_kwta.experiment import resolve_config, run_folder_state, train_run
+    from sb3_kwta.paper.experiment import resolve_config, run_folder_state, train_run
 
     folder = spec.folder(Path(out))
     if (folder / "result.json").exists():
         return json.loads((folder / "result.json").read_text())
     torch.set_num_threads(1)
-    config = resolve_config(spec.algo, spec.task, spec.net, seed=spec.seed, hyperparams=dict(spec.hyperparams),
-                            n_episodes=spec.n_episodes, n_timesteps=spec.n_timesteps,
-                            eval_every=spec.eval_every, n_test_episodes=spec.n_test_episodes)
+    config = resolve_config(
+        spec.algo,
+        spec.task,
+        spec.net,
+        seed=spec.seed,
+        hyperparams=dict(spec.hyperparams),
+        n_episodes=spec.n_episodes,
+        n_timesteps=spec.n_timesteps,
+        eval_every=spec.eval_every,
+        n_test_episodes=spec.n_test_episodes,
+    )
     if spec.test is not None:
         config["test"] = json.loads(spec.test)
     if run_folder_state(folder)[0] == "finished":  # trained, but its result was lost: evaluate only
         summary = json.loads((folder / "summary.json").read_text())
     else:
-        summary = train_run(config, folder, checkpoint_every=spec.checkpoint_every,
-                            resume=spec.checkpoint_every is not None, stop_at_episodes=stop_at_episodes)
+        summary = train_run(
+            config,
+            folder,
+            checkpoint_every=spec.checkpoint_every,
+            resume=spec.checkpoint_every is not None,
+            stop_at_episodes=stop_at_episodes,
+        )
     if summary["status"] == "partial":
         return {**asdict(spec), **summary}
     result: dict[str, Any] = {**asdict(spec), "algo": spec.algo, "net": spec.net, **summary}
@@ -332,27 +376,54 @@ def record_failure(folder: Path, exc: BaseException) -> None:
     print(f"run {folder} failed: {exc!r}")
 
 
-def run_study(budget: Budget, out: str | Path, workers: int | None = None, seeds: int | None = None,
-              tasks: list[str] | None = None, agents: list[str] | None = None, progress: bool = True,
-              executor: Executor | None = None, engine: str | None = None) -> list[dict]:
+def run_study(
+    budget: Budget,
+    out: str | Path,
+    workers: int | None = None,
+    seeds: int | None = None,
+    tasks: list[str] | None = None,
+    agents: list[str] | None = None,
+    progress: bool = True,
+    executor: Executor | None = None,
+    engine: str | None = None,
+) -> list[dict]:
     """Run every not yet finished run of ``budget`` on ``workers`` processes (default: all cores).
 
-    ``executor`` replaces the local process pool (e.g. :class:`sb3_kwta.distributed.RayExecutor`):
+    ``executor`` replaces the local process pool (e.g. :class:`sb3_kwta.paper.distributed.RayExecutor`):
     it gets ``submit(run_one, spec, out[, stop_at_episodes])`` per run (per stage of a budget
     with rounds) and is shut down at the end.
     """
     if budget.rounds is not None:
-        from sb3_kwta.analysis.control import run_rounds
+        from sb3_kwta.paper.control import run_rounds
 
         with executor if executor is not None else contextlib.nullcontext():
-            return run_rounds(budget, out, workers=workers, seeds=seeds, tasks=tasks, agents=agents,
-                              progress=progress, executor=executor, engine=engine)
+            return run_rounds(
+                budget,
+                out,
+                workers=workers,
+                seeds=seeds,
+                tasks=tasks,
+                agents=agents,
+                progress=progress,
+                executor=executor,
+                engine=engine,
+            )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     specs = plan(budget, seeds, tasks, agents, engine)
     todo = [s for s in specs if not (s.folder(out) / "result.json").exists()]
-    write_json(out / "study.json", {"budget": budget.name, "description": budget.description, "n_runs": len(specs),
-                                    "seeds": seeds, "tasks": tasks, "agents": agents, "engine": engine})
+    write_json(
+        out / "study.json",
+        {
+            "budget": budget.name,
+            "description": budget.description,
+            "n_runs": len(specs),
+            "seeds": seeds,
+            "tasks": tasks,
+            "agents": agents,
+            "engine": engine,
+        },
+    )
     print(f"{len(specs)} runs, {len(specs) - len(todo)} already finished, {len(todo)} to run")
     results = []
     if not todo:
@@ -394,14 +465,17 @@ def collect(out: str | Path) -> pd.DataFrame:
 
 def summary_table(results: pd.DataFrame, task: str) -> pd.DataFrame:
     """Mean and s.e.m. over seeds of each metric, one row per agent (in AGENTS order)."""
-    from sb3_kwta.analysis.stats import mean_sem
+    from sb3_kwta.paper.stats import mean_sem
 
     df = results[results["task"] == task]
     rows = []
     for agent in [a for a in AGENTS if a in set(df["agent"])]:
         sub = df[df["agent"] == agent]
-        row: dict[str, Any] = {"agent": agent, "seeds": len(sub),
-                               "diverged": int((sub["status"] == "diverged").sum()) if "status" in sub else 0}
+        row: dict[str, Any] = {
+            "agent": agent,
+            "seeds": len(sub),
+            "diverged": int((sub["status"] == "diverged").sum()) if "status" in sub else 0,
+        }
         for metric in METRICS[task]:
             if metric in sub:
                 values = sub[metric].astype(float)
@@ -414,7 +488,7 @@ def summary_table(results: pd.DataFrame, task: str) -> pd.DataFrame:
 def ttest_table(results: pd.DataFrame, task: str) -> pd.DataFrame:
     """Welch's (and Student's) t and the Mann-Whitney test between the network pairs of :data:`PAIRS`
     for the task's metrics."""
-    from sb3_kwta.analysis.stats import mann_whitney_p, p_text, welch_ttest
+    from sb3_kwta.paper.stats import mann_whitney_p, p_text, welch_ttest
 
     df = results[results["task"] == task]
     rows = []
@@ -431,14 +505,25 @@ def ttest_table(results: pd.DataFrame, task: str) -> pd.DataFrame:
             if task == "puddle_world":
                 paper = PAPER_PUDDLE["ttests"].get((metric, a, b), PAPER_PUDDLE["ttests"].get((metric, b, a)))
             p_mw = mann_whitney_p(xa, xb)
-            rows.append({"metric": metric, "a": a, "b": b, **t.as_dict(), "p_mannwhitney": p_mw,
-                         "median_a": float(xa.median()), "median_b": float(xb.median()), "paper_t38": paper,
-                         "report": f"{t.paper_style()} [Mann-Whitney: p {p_text(p_mw)}]"})
+            rows.append(
+                {
+                    "metric": metric,
+                    "a": a,
+                    "b": b,
+                    **t.as_dict(),
+                    "p_mannwhitney": p_mw,
+                    "median_a": float(xa.median()),
+                    "median_b": float(xb.median()),
+                    "paper_t38": paper,
+                    "report": f"{t.paper_style()} [Mann-Whitney: p {p_text(p_mw)}]",
+                }
+            )
     return pd.DataFrame(rows)
 
 
 def markdown_table(df: pd.DataFrame, floatfmt: str = ".4g") -> str:
     """A DataFrame as a GitHub markdown table (no tabulate dependency)."""
+
     def cell(v: Any) -> str:
         if isinstance(v, (float, np.floating)):
             return "n/a" if not np.isfinite(v) else format(v, floatfmt)
@@ -472,7 +557,8 @@ def display_table(table: pd.DataFrame, task: str) -> pd.DataFrame:
         out["success % (ours)"] = _pm(table, "success_rate", 100)
         out["success % (paper)"] = [
             f"{100 * PAPER_PUDDLE['success_rate'][a]:.1f}" if a in PAPER_PUDDLE["success_rate"] else "-"
-            for a in table["agent"]]
+            for a in table["agent"]
+        ]
         out["MSE from optimal"] = _pm(table, "mse")
         out["MSE median"] = [format(v, ".3g") for v in table["mse_median"]]
         out["RMSE"] = _pm(table, "rmse")
@@ -509,7 +595,7 @@ def representative_runs(out: Path, task: str, agents=SARSA_AGENTS) -> dict[str, 
 
 
 def make_figures(out: str | Path, results: pd.DataFrame) -> dict[str, list[Path]]:
-    from sb3_kwta.analysis import figures
+    from sb3_kwta.paper import figures
 
     out = Path(out)
     fig_dir = out / "figures"
@@ -550,17 +636,21 @@ def study_command(study: dict[str, Any]) -> str:
 
 def poor_policy_section(out: Path) -> list[str]:
     """The report's lines on the seeds whose greedy policy is far below the optimum from some starts
-    (:mod:`sb3_kwta.analysis.poor_policies`); writes ``poor_policies_puddle_world.csv`` and the figure."""
-    from sb3_kwta.analysis import poor_policies
+    (:mod:`sb3_kwta.paper.poor_policies`); writes ``poor_policies_puddle_world.csv`` and the figure."""
+    from sb3_kwta.paper import poor_policies
 
     runs = poor_policies.poor_runs(out)
     if runs.empty:
         return []
     runs.to_csv(out / "poor_policies_puddle_world.csv", index=False, float_format="%.7g")
-    lines = [f"Seeds whose frozen greedy policy is at least {poor_policies.FAR_BELOW:g} reward points below the "
-             "optimum (or fails) from some start, and whether they are the seeds whose epsilon froze "
-             "(per run: `poor_policies_puddle_world.csv`):", "",
-             markdown_table(poor_policies.poor_policy_table(runs), floatfmt=".3g"), ""]
+    lines = [
+        f"Seeds whose frozen greedy policy is at least {poor_policies.FAR_BELOW:g} reward points below the "
+        "optimum (or fails) from some start, and whether they are the seeds whose epsilon froze "
+        "(per run: `poor_policies_puddle_world.csv`):",
+        "",
+        markdown_table(poor_policies.poor_policy_table(runs), floatfmt=".3g"),
+        "",
+    ]
     figure = poor_policies.poor_paths_figure(out, runs, out / "figures" / "puddle_world_poor_paths.png")
     if figure is not None:
         lines += [f"![{figure.stem}](figures/{figure.name})", ""]
@@ -590,8 +680,11 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
         lines += ["Command:", "", "```", command, "```", ""]
     if study.get("description"):
         lines += [f"Budget: {study['description']}.", ""]
-    lines += [f"{len(results)} finished runs. Tables: mean ± s.e.m. over seeds, and the median where one policy "
-              "can decide a mean. Each run's wall time and the code that made it: `timing.csv`.", ""]
+    lines += [
+        f"{len(results)} finished runs. Tables: mean ± s.e.m. over seeds, and the median where one policy "
+        "can decide a mean. Each run's wall time and the code that made it: `timing.csv`.",
+        "",
+    ]
     for task in [t for t in METRICS if t in set(results["task"])]:
         table = summary_table(results, task)
         table.to_csv(out / f"summary_{task}.csv", index=False)
@@ -599,18 +692,27 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
         tt.to_csv(out / f"ttests_{task}.csv", index=False)
         lines += [f"## {task.replace('_', ' ').title()}", "", markdown_table(display_table(table, task)), ""]
         if task == "puddle_world":
-            lines += ["Success: greedy episodes with frozen weights from all non-puddle grid starts that reach the "
-                      "goal within T. MSE: mean over successful starts of (G - G*)^2 with G the undiscounted return "
-                      "and G* the exact optimal agent's (value iteration); the paper's values are published only "
-                      "as a bar chart (kWTA: less than one reward point from optimal).", ""]
+            lines += [
+                "Success: greedy episodes with frozen weights from all non-puddle grid starts that reach the "
+                "goal within T. MSE: mean over successful starts of (G - G*)^2 with G the undiscounted return "
+                "and G* the exact optimal agent's (value iteration); the paper's values are published only "
+                "as a bar chart (kWTA: less than one reward point from optimal).",
+                "",
+            ]
         if not tt.empty:
             show = tt[["metric", "a", "b", "mean_a", "mean_b", "report", "paper_t38"]].copy()
-            show["paper_t38"] = [("-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.3f}")
-                                 for v in show["paper_t38"]]
-            lines += ["t-tests (a vs b; Student's t with the paper's df n_a + n_b - 2, Welch's t and df and the "
-                      "two-sided Mann-Whitney U test in brackets; ours is signed, positive when a has the larger "
-                      "mean; the paper gives magnitudes |t(38)|):", "",
-                      markdown_table(show), ""]
+            show["paper_t38"] = [
+                ("-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else f"{v:.3f}")
+                for v in show["paper_t38"]
+            ]
+            lines += [
+                "t-tests (a vs b; Student's t with the paper's df n_a + n_b - 2, Welch's t and df and the "
+                "two-sided Mann-Whitney U test in brackets; ours is signed, positive when a has the larger "
+                "mean; the paper gives magnitudes |t(38)|):",
+                "",
+                markdown_table(show),
+                "",
+            ]
         if task == "puddle_world":
             lines += poor_policy_section(out)
         for path in figs.get(task, []):
@@ -623,10 +725,10 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
 def _register_control_budget() -> None:
     import sys
 
-    control = sys.modules.get("sb3_kwta.analysis.control")
+    control = sys.modules.get("sb3_kwta.paper.control")
     if control is not None and not hasattr(control, "CONTROL_BUDGET"):
         return  # the control module is importing this one; it registers its budget itself
-    from sb3_kwta.analysis.control import CONTROL_BUDGET
+    from sb3_kwta.paper.control import CONTROL_BUDGET
 
     BUDGETS[CONTROL_BUDGET.name] = CONTROL_BUDGET
 

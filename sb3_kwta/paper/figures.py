@@ -10,7 +10,7 @@
 - :func:`representation_figure`: the overlap of hidden codes of two states as a
   function of their distance, per network (the sparse, local code the paper argues for).
 
-Every function takes run folders written by :func:`sb3_kwta.experiment.train_run`.
+Every function takes run folders written by :func:`sb3_kwta.paper.experiment.train_run`.
 """
 
 from __future__ import annotations
@@ -26,9 +26,9 @@ import numpy as np  # noqa: E402
 import pandas as pd  # noqa: E402
 import torch as th  # noqa: E402
 
-from sb3_kwta.analysis.evaluation import q_values  # noqa: E402
 from sb3_kwta.envs.puddle_world import PuddleWorldEnv  # noqa: E402
-from sb3_kwta.experiment import load_config, load_model  # noqa: E402
+from sb3_kwta.paper.evaluation import q_values  # noqa: E402
+from sb3_kwta.paper.experiment import load_config, load_model  # noqa: E402
 
 NET_LABELS = {"linear": "Linear", "regular": "Regular", "kwta": "kWTA", "mlp": "MLP"}
 
@@ -151,8 +151,9 @@ def mse_bar_chart(table: pd.DataFrame, path: str | Path, paper: dict[str, float]
 
 
 # ------------------------------------------------------------------- mountain car, acrobot
-def mountain_car_figure(runs: dict[str, Path], path: str | Path, resolution: int = 61,
-                        trust_pickle: bool = False) -> Path:
+def mountain_car_figure(
+    runs: dict[str, Path], path: str | Path, resolution: int = 61, trust_pickle: bool = False
+) -> Path:
     """3 x 3: value map max_a Q over (x, v); training TD error and steps; test TD error and steps."""
     nets = list(runs)
     fig, axes = plt.subplots(3, len(nets), figsize=(4.6 * len(nets), 11), squeeze=False, layout="constrained")
@@ -228,13 +229,20 @@ def code_overlap(codes: np.ndarray, positions: np.ndarray, k: int | None = None,
     for b in range(n_bins):
         mask = which == b
         if mask.any():
-            rows.append({"distance": 0.5 * (edges[b] + edges[b + 1]), "cosine": c[mask].mean(),
-                         "shared_top_k": s[mask].mean(), "pairs": int(mask.sum())})
+            rows.append(
+                {
+                    "distance": 0.5 * (edges[b] + edges[b + 1]),
+                    "cosine": c[mask].mean(),
+                    "shared_top_k": s[mask].mean(),
+                    "pairs": int(mask.sum()),
+                }
+            )
     return pd.DataFrame(rows)
 
 
-def representation_figure(runs: dict[str, Path], path: str | Path,
-                          trust_pickle: bool = False) -> tuple[Path, pd.DataFrame]:
+def representation_figure(
+    runs: dict[str, Path], path: str | Path, trust_pickle: bool = False
+) -> tuple[Path, pd.DataFrame]:
     """Overlap of the codes of puddle-world grid states against their distance, per network.
 
     :return: the figure's path and its data (columns ``net``, ``distance``, ``cosine``,

@@ -174,6 +174,10 @@ def puddle_world_optimum(
     policy[goal] = -1
     g = env.grid_size
     return PuddleOptimum(
-        V=v.reshape(g, g), Q=q.reshape(g, g, 4), policy=policy.reshape(g, g),
-        gamma=float(gamma), iterations=iteration, env=env,
+        V=v.reshape(g, g),
+        Q=q.reshape(g, g, 4),
+        policy=policy.reshape(g, g),
+        gamma=float(gamma),
+        iterations=iteration,
+        env=env,
     )

@@ -16,8 +16,8 @@ finished run keeps its final model (float32), ``episodes.csv`` (every training e
 ``test.csv`` (a frozen greedy test every 100 episodes) and ``test_starts.csv`` (steps per
 test start); its checkpoint is deleted.
 
-The tests (:class:`~sb3_kwta.callbacks.GreedyStartsTestCallback`): mountain car from the
-fixed states of :func:`~sb3_kwta.callbacks.mountain_car_test_starts` ((-0.5, 0) and 50
+The tests (:class:`~sb3_kwta.paper.callbacks.GreedyStartsTestCallback`): mountain car from the
+fixed states of :func:`~sb3_kwta.paper.callbacks.mountain_car_test_starts` ((-0.5, 0) and 50
 uniform random states, the same for every run), with max_a Q against the tabular optimum
 and the greedy policy on a 41 x 41 grid; acrobot from rest.
 
@@ -45,8 +45,10 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pandas as pd
 
-from sb3_kwta.analysis.study import (
+from sb3_kwta.paper.callbacks import mountain_car_test_starts
+from sb3_kwta.paper.study import (
     BUDGETS,
     SARSA_AGENTS,
     Budget,
@@ -58,7 +60,6 @@ from sb3_kwta.analysis.study import (
     seed_folders,
     workers_end_with_the_study,
 )
-from sb3_kwta.callbacks import mountain_car_test_starts
 from sb3_kwta.strict_json import write_json
 
 AUTHORS_AGENTS = ("sarsa-regular-authors", "sarsa-kwta-authors")
@@ -74,17 +75,28 @@ AUTHORS_VARIANT: dict[str, dict[str, Any]] = {
         "policy_kwargs": "dict(n_hidden=2605, bias=False)",
         "carry_forward": True,
         "env_kwargs": "dict(min_position=-1.5, max_position=0.6, start='grid')",
-        "callback": [{"sb3_kwta.callbacks.AuthorsAdaptiveRates": {}},
-                     {"sb3_kwta.callbacks.StopOnConvergence": {"td_threshold": 0.05}}],
+        "callback": [
+            {"sb3_kwta.paper.callbacks.AuthorsAdaptiveRates": {}},
+            {"sb3_kwta.callbacks.StopOnConvergence": {"td_threshold": 0.05}},
+        ],
     },
     "acrobot": {
         "policy_kwargs": "dict(n_hidden=16800, bias=False)",
         "carry_forward": True,
         "env_kwargs": "dict(dynamics='book')",
-        "callback": [{"sb3_kwta.callbacks.AuthorsAdaptiveRates": {
-                          "epsilon_bounds": [1e-4, 0.05], "epsilon_success": 0.99, "epsilon_failure": 1.01,
-                          "alpha_bounds": [1e-5, 1e-4], "alpha_success": 0.99, "alpha_failure": 1.01}},
-                     {"sb3_kwta.callbacks.StopOnConvergence": {"td_threshold": 0.05}}],
+        "callback": [
+            {
+                "sb3_kwta.paper.callbacks.AuthorsAdaptiveRates": {
+                    "epsilon_bounds": [1e-4, 0.05],
+                    "epsilon_success": 0.99,
+                    "epsilon_failure": 1.01,
+                    "alpha_bounds": [1e-5, 1e-4],
+                    "alpha_success": 0.99,
+                    "alpha_failure": 1.01,
+                }
+            },
+            {"sb3_kwta.callbacks.StopOnConvergence": {"td_threshold": 0.05}},
+        ],
     },
 }
 
@@ -92,7 +104,7 @@ AUTHORS_VARIANT: dict[str, dict[str, Any]] = {
 MOUNTAIN_CAR_TEST = {"starts": mountain_car_test_starts().tolist(), "grid_size": 41, "every_steps": 10_000}
 ACROBOT_TEST = {"starts": [[0.0, 0.0, 0.0, 0.0]], "grid_size": 0, "every_steps": 10_000}
 #: Issue 25: interference and shared winners on a fixed probe grid
-#: (:func:`~sb3_kwta.analysis.representation.interference_probe`) at these training episodes, in
+#: (:func:`~sb3_kwta.paper.representation.interference_probe`) at these training episodes, in
 #: SARSA runs, during the test phase (``interference.csv``). Acrobot's seeds from 5 on have it
 #: (seeds 0-4 were trained before it existed); a run folder's config says whether it has.
 PROBE_EPISODES = [500, 1000, 1500, 3000, 5000]
@@ -117,18 +129,30 @@ CONTROL_BUDGET = Budget(
     "then the cap), acrobot run by run; resumable",
     {
         "mountain_car": TaskBudget(
-            _ALL, seeds=5, n_episodes=10_000, eval_every=100, n_test_episodes=10,
+            _ALL,
+            seeds=5,
+            n_episodes=10_000,
+            eval_every=100,
+            n_test_episodes=10,
             agent_hyperparams={a: AUTHORS_VARIANT["mountain_car"] for a in AUTHORS_AGENTS},
             agent_seeds={**{a: 3 for a in AUTHORS_AGENTS}, **{a: 3 for a in DQN_LONG}},
             agent_timesteps={a: 500_000 for a in DQN_LONG},
-            checkpoint_every=100_000, dqn_checkpoint_every=10_000, test=MOUNTAIN_CAR_TEST,
+            checkpoint_every=100_000,
+            dqn_checkpoint_every=10_000,
+            test=MOUNTAIN_CAR_TEST,
         ),
         "acrobot": TaskBudget(
-            _ACROBOT, seeds=5, n_episodes=5_000, eval_every=100, n_test_episodes=1,
+            _ACROBOT,
+            seeds=5,
+            n_episodes=5_000,
+            eval_every=100,
+            n_test_episodes=1,
             agent_hyperparams={a: AUTHORS_VARIANT["acrobot"] for a in AUTHORS_AGENTS},
             agent_seeds={**{a: 3 for a in AUTHORS_AGENTS}, **{a: 3 for a in DQN_LONG}},
             agent_timesteps={a: 500_000 for a in DQN_LONG},
-            checkpoint_every=100_000, dqn_checkpoint_every=10_000, test=ACROBOT_PROBED_TEST,
+            checkpoint_every=100_000,
+            dqn_checkpoint_every=10_000,
+            test=ACROBOT_PROBED_TEST,
         ),
     },
     rounds=[
@@ -187,16 +211,24 @@ def record_call(path: Path, call: dict[str, Any]) -> None:
     write_json(path, call)
 
 
-def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seeds: int | None = None,
-               tasks: list[str] | None = None, agents: list[str] | None = None, progress: bool = True,
-               executor: Executor | None = None, engine: str | None = None) -> list[dict]:
+def run_rounds(
+    budget: Budget,
+    out: str | Path,
+    workers: int | None = None,
+    seeds: int | None = None,
+    tasks: list[str] | None = None,
+    agents: list[str] | None = None,
+    progress: bool = True,
+    executor: Executor | None = None,
+    engine: str | None = None,
+) -> list[dict]:
     """Run a budget with :attr:`Budget.rounds` (see the module doc); returns the finished runs' results.
 
     Each round is a list of *stages* (a run trained to the round's episode count). Stages start
     in round order, a run's next stage when its previous one has ended; a free worker takes the
     first stage whose run is not training, so a round may begin while an earlier round's last
     runs finish, and no worker sits idle. At most ``workers`` stages are in flight (an
-    executor with a ``capacity()``, such as :class:`~sb3_kwta.distributed.RayExecutor`: that
+    executor with a ``capacity()``, such as :class:`~sb3_kwta.paper.distributed.RayExecutor`: that
     many), so the order holds on a cluster too. The local pool gives each stage a fresh process,
     and is remade if a worker dies (its stages are recorded as failed, as any crash is; a rerun
     retries them).
@@ -204,19 +236,36 @@ def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seed
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     specs = interleaved(plan(budget, seeds, tasks, agents, engine))
-    record_call(out / "study.json", {"budget": budget.name, "description": budget.description, "n_runs": len(specs),
-                                     "seeds": seeds, "tasks": tasks, "agents": agents, "engine": engine,
-                                     "rounds": budget.rounds})
+    record_call(
+        out / "study.json",
+        {
+            "budget": budget.name,
+            "description": budget.description,
+            "n_runs": len(specs),
+            "seeds": seeds,
+            "tasks": tasks,
+            "agents": agents,
+            "engine": engine,
+            "rounds": budget.rounds,
+        },
+    )
     n_done = sum(run_state(s, out)[0] for s in specs)
-    print(f"{len(specs)} runs, {n_done} already finished, {len(specs) - n_done} to run, in {len(budget.rounds)} rounds",
-          flush=True)
-    stages = [(r, spec, episodes) for r, (task, round_agents, episodes) in enumerate(budget.rounds)
-              for spec in specs if spec.task == task and spec.agent in round_agents]
+    print(
+        f"{len(specs)} runs, {n_done} already finished, {len(specs) - n_done} to run, in {len(budget.rounds)} rounds",
+        flush=True,
+    )
+    stages = [
+        (r, spec, episodes)
+        for r, (task, round_agents, episodes) in enumerate(budget.rounds)
+        for spec in specs
+        if spec.task == task and spec.agent in round_agents
+    ]
     workers = workers or os.cpu_count() or 1
 
     def local_pool() -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"),
-                                   max_tasks_per_child=1)
+        return ProcessPoolExecutor(
+            max_workers=workers, mp_context=multiprocessing.get_context("spawn"), max_tasks_per_child=1
+        )
 
     own_executor = executor is None
     pool = local_pool() if own_executor else executor
@@ -239,8 +288,11 @@ def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seed
                         continue
                     if r not in announced:
                         announced.add(r)
-                        print(f"round {r + 1}/{len(budget.rounds)}: {budget.rounds[r][0]}, runs to "
-                              f"{episodes if episodes is not None else 'the end'}", flush=True)
+                        print(
+                            f"round {r + 1}/{len(budget.rounds)}: {budget.rounds[r][0]}, runs to "
+                            f"{episodes if episodes is not None else 'the end'}",
+                            flush=True,
+                        )
                     stop = episodes if episodes is not None and spec.n_episodes and episodes < spec.n_episodes else None
                     running[pool.submit(run_one, spec, str(out), stop)] = (spec, pool)
                 if not running:
@@ -253,8 +305,11 @@ def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seed
                         if res.get("status") != "partial":
                             results.append(res)
                         if progress:
-                            print(f"  {spec.task}/{spec.agent}/seed{spec.seed}: {res.get('status')}, "
-                                  f"{res.get('episodes')} episodes, {res.get('wall_time_s', 0):.0f} s", flush=True)
+                            print(
+                                f"  {spec.task}/{spec.agent}/seed{spec.seed}: {res.get('status')}, "
+                                f"{res.get('episodes')} episodes, {res.get('wall_time_s', 0):.0f} s",
+                                flush=True,
+                            )
                     except Exception as exc:  # one run's crash: record it, keep going, retry on rerun
                         record_failure(spec.folder(out), exc)
                         if own_executor and isinstance(exc, BrokenProcessPool) and its_pool is pool:
@@ -267,7 +322,7 @@ def run_rounds(budget: Budget, out: str | Path, workers: int | None = None, seed
 
 
 # ------------------------------------------------------------------ progress (partial) report
-def collect_tests(out: str | Path) -> "pd.DataFrame":
+def collect_tests(out: str | Path) -> pd.DataFrame:
     """Every test phase of every run folder, finished or not (``test.csv``, or for a paused run its
     checkpoint's callbacks are not read: ``test.csv`` is written at each pause too), with the
     run's ``task``, ``agent``, ``seed``, ``status``, ``wall_s`` (the run's wall time per step
@@ -281,7 +336,9 @@ def collect_tests(out: str | Path) -> "pd.DataFrame":
             continue
         df = pd.read_csv(path)
         task, agent, seed = path.parts[-4], path.parts[-3], int(path.parts[-2][4:])
-        summary = json.loads((path.parent / "summary.json").read_text()) if (path.parent / "summary.json").exists() else {}
+        summary = (
+            json.loads((path.parent / "summary.json").read_text()) if (path.parent / "summary.json").exists() else {}
+        )
         df["task"], df["agent"], df["seed"] = task, agent, seed
         df["status"] = summary.get("status")
         # wall time per env step of the run so far, to put the tests on a time axis
@@ -331,17 +388,19 @@ def _band(ax, df, x, y, label, color=None):
             return
         low, high = float(positive.min()), float(df[x].max())
         grid = np.linspace(low, high, 40) if x == "episodes" else np.geomspace(low, high, 40)
-        wide = pd.DataFrame({int(g["seed"].iloc[0]): np.interp(grid, g[x], g[y], left=np.nan, right=np.nan)
-                             for g in per_seed}, index=grid)
+        wide = pd.DataFrame(
+            {int(g["seed"].iloc[0]): np.interp(grid, g[x], g[y], left=np.nan, right=np.nan) for g in per_seed},
+            index=grid,
+        )
     wide = wide[wide.notna().sum(axis=1) == n_seeds]
     if wide.empty:
         return
     bands = np.array([bootstrap_mean_ci(row.to_numpy()) for _, row in wide.iterrows()])
-    line, = ax.plot(wide.index, wide.mean(axis=1).values, label=f"{label} (n={n_seeds})", color=color)
+    (line,) = ax.plot(wide.index, wide.mean(axis=1).values, label=f"{label} (n={n_seeds})", color=color)
     ax.fill_between(wide.index, bands[:, 0], bands[:, 1], alpha=0.2, color=line.get_color())
 
 
-def _partial(tests: "pd.DataFrame") -> str:
+def _partial(tests: pd.DataFrame) -> str:
     """A figure title's warning when some of the runs it draws are unfinished, else ``""``."""
     if tests.empty:
         return ""
@@ -358,7 +417,7 @@ def progress_figures(out: str | Path) -> list[Path]:
     import matplotlib.pyplot as plt
     import matplotlib.ticker
 
-    from sb3_kwta.analysis.figures import save_figure
+    from sb3_kwta.paper.figures import save_figure
 
     out = Path(out)
     tests = collect_tests(out)
@@ -367,8 +426,12 @@ def progress_figures(out: str | Path) -> list[Path]:
         return paths
     for task in sorted(set(tests["task"])):
         df = tests[tests["task"] == task]
-        panels = [("episodes", "test_steps"), ("timesteps", "test_steps"), ("cpu_s", "test_steps"),
-                  ("episodes", "test_success_rate")]
+        panels = [
+            ("episodes", "test_steps"),
+            ("timesteps", "test_steps"),
+            ("cpu_s", "test_steps"),
+            ("episodes", "test_success_rate"),
+        ]
         if task == "mountain_car":
             panels += [("episodes", "value_rmse"), ("episodes", "policy_change")]
         fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), constrained_layout=True)
@@ -380,8 +443,14 @@ def progress_figures(out: str | Path) -> list[Path]:
                 # the authors' mountain car spans [-1.5, 0.6]: its RMSE is against that range's optimum
                 own = " (own range)" if y == "value_rmse" and agent in AUTHORS_AGENTS else ""
                 _band(ax, sub.dropna(subset=[y]), x, y, agent + own, color=agent_color(agent))
-            ax.set_xlabel({"episodes": "training episodes", "timesteps": "environment steps",
-                           "cpu_s": "training CPU seconds" + ("" if df["cpu_measured"].all() else " (some: wall-time estimate)")}[x])
+            ax.set_xlabel(
+                {
+                    "episodes": "training episodes",
+                    "timesteps": "environment steps",
+                    "cpu_s": "training CPU seconds"
+                    + ("" if df["cpu_measured"].all() else " (some: wall-time estimate)"),
+                }[x]
+            )
             ax.set_ylabel(y.replace("_", " "))
             if y in ("test_steps", "value_rmse"):  # RMSE: a diverging DQN run goes from 4 to 1e4
                 ax.set_yscale("log")
@@ -389,13 +458,14 @@ def progress_figures(out: str | Path) -> list[Path]:
                 ax.set_xscale("log")  # DQN's 1.2e5 steps next to SARSA's millions
                 ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         np.atleast_1d(axes)[0].legend(fontsize=7)
-        fig.suptitle(f"{task.replace('_', ' ')}: frozen greedy tests (mean, 95 % bootstrap CI over seeds)"
-                     + _partial(df))
+        fig.suptitle(
+            f"{task.replace('_', ' ')}: frozen greedy tests (mean, 95 % bootstrap CI over seeds)" + _partial(df)
+        )
         paths.append(save_figure(fig, out / "figures" / f"{task}_progress.png"))
     return paths
 
 
-def episode_curves(out: str | Path, task: str, agent: str, bin_size: int = 100) -> "pd.DataFrame":
+def episode_curves(out: str | Path, task: str, agent: str, bin_size: int = 100) -> pd.DataFrame:
     """Training curves of every seed of one agent: mean |delta|, steps and the share of episodes
     that reach the goal per ``bin_size`` training episodes (columns ``seed``, ``episodes`` = the
     bin's last episode, ``td_error``, ``steps``, ``success``), partial runs included
@@ -421,8 +491,8 @@ def episode_curves(out: str | Path, task: str, agent: str, bin_size: int = 100) 
 
 def _value_map(folder: Path, xs: np.ndarray, vs: np.ndarray) -> np.ndarray | None:
     """max_a Q of a run's final model (or its latest checkpoint) on the grid ``xs x vs``."""
-    from sb3_kwta.analysis.evaluation import q_values
-    from sb3_kwta.experiment import ALGOS, load_config
+    from sb3_kwta.paper.evaluation import q_values
+    from sb3_kwta.paper.experiment import ALGOS, load_config
 
     path = next((folder / name for name in ("model.zip", "checkpoint.zip") if (folder / name).exists()), None)
     if path is None:
@@ -448,9 +518,9 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
     import matplotlib.pyplot as plt
     import matplotlib.ticker
 
-    from sb3_kwta.analysis.figures import NET_LABELS, save_figure
-    from sb3_kwta.analysis.mountain_car_optimum import optimum_for
     from sb3_kwta.envs.mountain_car import MAX_POSITION, MAX_SPEED, MIN_POSITION
+    from sb3_kwta.paper.figures import NET_LABELS, save_figure
+    from sb3_kwta.paper.mountain_car_optimum import optimum_for
 
     out = Path(out)
     tests = collect_tests(out)
@@ -468,8 +538,11 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
             if task == "mountain_car":
                 xs = np.linspace(MIN_POSITION, MAX_POSITION, resolution)
                 vs = np.linspace(-MAX_SPEED, MAX_SPEED, resolution)
-                found = [m for m in (_value_map(f, xs, vs) for f in seed_folders(Path(out, "runs", task, agent)))
-                         if m is not None]
+                found = [
+                    m
+                    for m in (_value_map(f, xs, vs) for f in seed_folders(Path(out, "runs", task, agent)))
+                    if m is not None
+                ]
                 ax = axes[0, col]
                 seeds = "1 seed" if len(found) == 1 else f"mean of {len(found)} seeds"
                 ax.set_title(f"{label}: max_a Q, {seeds} with a final model")
@@ -507,16 +580,24 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
             axes[0, 3].set_title("tabular optimum V* (value iteration, 201 x 201)")
             low, high = min(float(m.min()) for m in maps), max(float(m.max()) for m in maps)
             for ax, m in zip(value_axes, maps):
-                im = ax.imshow(m.T, origin="lower", aspect="auto", cmap="viridis", vmin=low, vmax=high,
-                               extent=(MIN_POSITION, MAX_POSITION, -MAX_SPEED, MAX_SPEED))
+                im = ax.imshow(
+                    m.T,
+                    origin="lower",
+                    aspect="auto",
+                    cmap="viridis",
+                    vmin=low,
+                    vmax=high,
+                    extent=(MIN_POSITION, MAX_POSITION, -MAX_SPEED, MAX_SPEED),
+                )
             fig.colorbar(im, ax=axes[0, :].tolist(), fraction=0.02, label="value (one scale for all)")
             ax = axes[1, 3]
             ax.set_title("max_a Q against the optimum (41 x 41 grid)")
             for agent in SARSA_AGENTS:
                 sub = task_tests[task_tests["agent"] == agent] if not task_tests.empty else task_tests
                 if len(sub) and "value_rmse" in sub and sub["value_rmse"].notna().any():
-                    _band(ax, sub.dropna(subset=["value_rmse"]), "episodes", "value_rmse", agent,
-                          color=agent_color(agent))
+                    _band(
+                        ax, sub.dropna(subset=["value_rmse"]), "episodes", "value_rmse", agent, color=agent_color(agent)
+                    )
             ax.set_ylabel("RMSE")
             ax.set_xlabel("training episodes")
             ax.legend(fontsize=7)
@@ -525,35 +606,42 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
         ax = axes[rows - 1, 3]
         ax.set_title("test steps, every network and DQN")
         for agent in [a for a in _ALL if not task_tests.empty and a in set(task_tests["agent"])]:
-            _band(ax, task_tests[task_tests["agent"] == agent], "episodes", "test_steps", agent,
-                  color=agent_color(agent))
+            _band(
+                ax, task_tests[task_tests["agent"] == agent], "episodes", "test_steps", agent, color=agent_color(agent)
+            )
         ax.set_yscale("log")
         ax.set_xscale("log")
         ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         ax.set_xlabel("training episodes")
         ax.set_ylabel("test steps")
         ax.legend(fontsize=7)
-        fig.suptitle(f"{task.replace('_', ' ')}: the paper's figure with every seed (mean, 95 % bootstrap band)"
-                     + _partial(task_tests))
+        fig.suptitle(
+            f"{task.replace('_', ' ')}: the paper's figure with every seed (mean, 95 % bootstrap band)"
+            + _partial(task_tests)
+        )
         paths.append(save_figure(fig, out / "figures" / f"{task}_paper_figure.png", dpi=100))
     return paths
 
 
-def progress_table(out: str | Path, last: int = 5) -> "pd.DataFrame":
+def progress_table(out: str | Path, last: int = 5) -> pd.DataFrame:
     """Per task and agent: seeds, episodes reached (min over seeds), and the mean over the last
     ``last`` tests of each seed (test steps, success, value RMSE, policy change), mean ± s.e.m."""
     import pandas as pd
 
-    from sb3_kwta.analysis.stats import mean_sem
+    from sb3_kwta.paper.stats import mean_sem
 
     tests = collect_tests(out)
     rows = []
     for (task, agent), df in tests.groupby(["task", "agent"], sort=False):
         per_seed = df.sort_values("timesteps").groupby("seed").tail(last).groupby("seed")
-        row = {"task": task, "agent": agent, "seeds": df["seed"].nunique(),
-               "finished": int((df.groupby("seed")["status"].last() == "ok").sum()),
-               "episodes (min over seeds)": int(df.groupby("seed")["episodes"].max().min()),
-               "env steps (min)": int(df.groupby("seed")["timesteps"].max().min())}
+        row = {
+            "task": task,
+            "agent": agent,
+            "seeds": df["seed"].nunique(),
+            "finished": int((df.groupby("seed")["status"].last() == "ok").sum()),
+            "episodes (min over seeds)": int(df.groupby("seed")["episodes"].max().min()),
+            "env steps (min)": int(df.groupby("seed")["timesteps"].max().min()),
+        }
         for col in ("test_steps", "test_success_rate", "value_rmse", "policy_change", "frac_forward"):
             if col in df and df[col].notna().any():
                 m, s = mean_sem(per_seed[col].mean().dropna())
@@ -562,7 +650,7 @@ def progress_table(out: str | Path, last: int = 5) -> "pd.DataFrame":
     return pd.DataFrame(rows)
 
 
-def cost_table(out: str | Path) -> "pd.DataFrame":
+def cost_table(out: str | Path) -> pd.DataFrame:
     """What each agent's runs cost, from their last test: runs, env steps per run, training CPU
     seconds per run (min-max) and in hours summed over its runs, and whether the CPU is measured
     (``no``: runs begun before the tests measured it, counted at their wall time). The last row is
@@ -575,29 +663,42 @@ def cost_table(out: str | Path) -> "pd.DataFrame":
     last = tests.sort_values("timesteps").groupby(["task", "agent", "seed"]).tail(1)
     rows = []
     for (task, agent), df in last.groupby(["task", "agent"], sort=True):
-        rows.append({"task": task, "agent": agent, "runs": len(df),
-                     "env steps per run (mean)": f"{df['timesteps'].mean():.3g}",
-                     "training CPU s per run": f"{df['cpu_s'].min():.0f}-{df['cpu_s'].max():.0f}",
-                     "training CPU h, all runs": round(float(df["cpu_s"].sum()) / 3600, 2),
-                     "CPU measured": "yes" if df["cpu_measured"].all() else "no (wall time)"})
-    rows.append({"task": "all", "agent": "all", "runs": len(last), "env steps per run (mean)": "",
-                 "training CPU s per run": "",
-                 "training CPU h, all runs": round(float(last["cpu_s"].sum()) / 3600, 2),
-                 "CPU measured": "yes" if last["cpu_measured"].all() else "partly"})
+        rows.append(
+            {
+                "task": task,
+                "agent": agent,
+                "runs": len(df),
+                "env steps per run (mean)": f"{df['timesteps'].mean():.3g}",
+                "training CPU s per run": f"{df['cpu_s'].min():.0f}-{df['cpu_s'].max():.0f}",
+                "training CPU h, all runs": round(float(df["cpu_s"].sum()) / 3600, 2),
+                "CPU measured": "yes" if df["cpu_measured"].all() else "no (wall time)",
+            }
+        )
+    rows.append(
+        {
+            "task": "all",
+            "agent": "all",
+            "runs": len(last),
+            "env steps per run (mean)": "",
+            "training CPU s per run": "",
+            "training CPU h, all runs": round(float(last["cpu_s"].sum()) / 3600, 2),
+            "CPU measured": "yes" if last["cpu_measured"].all() else "partly",
+        }
+    )
     return pd.DataFrame(rows)
 
 
 def _kwta_vs(k: np.ndarray, v: np.ndarray) -> str:
     """Welch's t and Mann-Whitney p of kWTA's per-seed values against another agent's; "n/a" when
     neither group varies (every seed 1.0, say), where no test is defined."""
-    from sb3_kwta.analysis.stats import mann_whitney_p, welch_ttest
+    from sb3_kwta.paper.stats import mann_whitney_p, welch_ttest
 
     if np.ptp(k) == 0 and np.ptp(v) == 0:
         return "n/a"
     return f"{welch_ttest(k, v).p:.2g} / {mann_whitney_p(k, v):.2g}"
 
 
-def _summarise(per_seed: "pd.DataFrame", first: dict[str, Any], kwta_of) -> "pd.DataFrame":
+def _summarise(per_seed: pd.DataFrame, first: dict[str, Any], kwta_of) -> pd.DataFrame:
     """One row per agent of ``per_seed`` (index agent, seed; a column per metric): ``first``, the
     seeds, each metric's mean over seeds with its 95 % bootstrap interval, and the tests of the
     agent ``kwta_of(agent)`` against this one where that is another agent of the table."""
@@ -623,9 +724,13 @@ def _summarise(per_seed: "pd.DataFrame", first: dict[str, Any], kwta_of) -> "pd.
     return pd.DataFrame(rows)
 
 
-def metrics_at(out: str | Path, task: str, episodes: int, window: int = 500,
-               metrics: tuple[str, ...] = ("test_steps", "test_success_rate", "value_rmse", "policy_change",
-                                           "frac_forward")) -> "pd.DataFrame":
+def metrics_at(
+    out: str | Path,
+    task: str,
+    episodes: int,
+    window: int = 500,
+    metrics: tuple[str, ...] = ("test_steps", "test_success_rate", "value_rmse", "policy_change", "frac_forward"),
+) -> pd.DataFrame:
     """Every SARSA agent's tests at one training budget: per seed the mean of its tests in
     ``(episodes - window, episodes]`` (seeds that have not reached ``episodes`` are left out),
     then per agent the mean over seeds with a 95 % bootstrap interval, and kWTA against each
@@ -643,9 +748,19 @@ def metrics_at(out: str | Path, task: str, episodes: int, window: int = 500,
     return _summarise(per_seed, {"task": task, "episodes": episodes}, lambda agent: "sarsa-kwta")
 
 
-def dqn_metrics(out: str | Path, task: str, last: int = 5,
-                metrics: tuple[str, ...] = ("test_steps", "test_success_rate", "value_rmse", "max_q",
-                                            "policy_change", "frac_forward")) -> "pd.DataFrame":
+def dqn_metrics(
+    out: str | Path,
+    task: str,
+    last: int = 5,
+    metrics: tuple[str, ...] = (
+        "test_steps",
+        "test_success_rate",
+        "value_rmse",
+        "max_q",
+        "policy_change",
+        "frac_forward",
+    ),
+) -> pd.DataFrame:
     """SB3's DQN at the end of its step budget, finished runs only: per seed the mean of its
     ``last`` tests (every 1e4 steps), per agent the mean over seeds with a 95 % bootstrap
     interval, and DQN with the kWTA network against DQN with the MLP at the same budget (the zoo's,
@@ -657,8 +772,13 @@ def dqn_metrics(out: str | Path, task: str, last: int = 5,
     if tests.empty:
         return pd.DataFrame()
     tests = tests[(tests["task"] == task) & tests["agent"].str.startswith("dqn") & (tests["status"] == "ok")]
-    per_seed = (tests.sort_values("timesteps").groupby(["agent", "seed"]).tail(last)
-                .groupby(["agent", "seed"])[[m for m in metrics if m in tests]].mean())
+    per_seed = (
+        tests.sort_values("timesteps")
+        .groupby(["agent", "seed"])
+        .tail(last)
+        .groupby(["agent", "seed"])[[m for m in metrics if m in tests]]
+        .mean()
+    )
     # the kWTA agent of each one's budget: dqn-kwta for dqn-mlp, dqn-kwta-5e5 for dqn-mlp-5e5
     return _summarise(per_seed, {"task": task}, lambda agent: agent.replace("mlp", "kwta"))
 
@@ -675,12 +795,12 @@ def _training_success(folder: Path, windows: list[int | tuple[int, int]]) -> lis
     success = pd.read_csv(path, usecols=["success"])["success"]
     shares = []
     for window in windows:
-        chosen = success.iloc[window[0]:window[1]] if isinstance(window, tuple) else success.tail(window)
+        chosen = success.iloc[window[0] : window[1]] if isinstance(window, tuple) else success.tail(window)
         shares.append(float(chosen.mean()) if len(chosen) else float("nan"))
     return shares
 
 
-def _finished_sarsa_tests(out: str | Path, task: str) -> "pd.DataFrame":
+def _finished_sarsa_tests(out: str | Path, task: str) -> pd.DataFrame:
     """The tests of a task's finished SARSA runs (diverged ones included: a legitimate outcome)."""
     tests = collect_tests(out)
     if tests.empty:
@@ -689,7 +809,7 @@ def _finished_sarsa_tests(out: str | Path, task: str) -> "pd.DataFrame":
     return tests[(tests["task"] == task) & finished & ~tests["agent"].str.startswith("dqn")]
 
 
-def learning_by_rule(tests: "pd.DataFrame", last: int = 5, min_successes: int = 3) -> "pd.DataFrame":
+def learning_by_rule(tests: pd.DataFrame, last: int = 5, min_successes: int = 3) -> pd.DataFrame:
     """The acrobot rule applied after every test: at each of a seed's tests, whether at least
     ``min_successes`` of its ``last`` tests so far (this one included) reached the goal. A seed
     with fewer than ``last`` tests so far is judged on those it has. Columns ``agent``, ``seed``,
@@ -700,16 +820,33 @@ def learning_by_rule(tests: "pd.DataFrame", last: int = 5, min_successes: int = 
     parts = []
     for (agent, seed), g in tests.sort_values("timesteps").groupby(["agent", "seed"], sort=False):
         passed = (g["test_success_rate"] > 0.5).astype(int).rolling(last, min_periods=1).sum()
-        parts.append(pd.DataFrame({"agent": agent, "seed": seed, "episodes": g["episodes"].to_numpy(),
-                                   "timesteps": g["timesteps"].to_numpy(),
-                                   "learns": (passed >= min_successes).to_numpy()}))
-    return pd.concat(parts, ignore_index=True) if parts else pd.DataFrame(
-        columns=["agent", "seed", "episodes", "timesteps", "learns"])
+        parts.append(
+            pd.DataFrame(
+                {
+                    "agent": agent,
+                    "seed": seed,
+                    "episodes": g["episodes"].to_numpy(),
+                    "timesteps": g["timesteps"].to_numpy(),
+                    "learns": (passed >= min_successes).to_numpy(),
+                }
+            )
+        )
+    return (
+        pd.concat(parts, ignore_index=True)
+        if parts
+        else pd.DataFrame(columns=["agent", "seed", "episodes", "timesteps", "learns"])
+    )
 
 
-def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_successes: int = 3,
-                     train_window: int = 100, train_share: float = 0.9,
-                     early: tuple[int, int] = (500, 1500)) -> "pd.DataFrame":
+def seeds_that_learn(
+    out: str | Path,
+    task: str = "acrobot",
+    last: int = 5,
+    min_successes: int = 3,
+    train_window: int = 100,
+    train_share: float = 0.9,
+    early: tuple[int, int] = (500, 1500),
+) -> pd.DataFrame:
     """The acrobot claim ("only kWTA learns") as a count: a seed *learns* when its frozen greedy
     policy reaches the goal in at least ``min_successes`` of its ``last`` tests (acrobot: from rest,
     every 100 episodes, so the last 500 episodes of a run that trains to the 5000-episode cap; an
@@ -729,7 +866,7 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
     import pandas as pd
     from scipy import stats
 
-    from sb3_kwta.analysis.stats import mann_whitney_p
+    from sb3_kwta.paper.stats import mann_whitney_p
 
     tests = _finished_sarsa_tests(out, task)
     if tests.empty:
@@ -750,14 +887,25 @@ def seeds_that_learn(out: str | Path, task: str = "acrobot", last: int = 5, min_
         shares_of_seeds = np.array([_training_success(folder, [train_window, early]) for folder in folders])
         training, earlier = shares_of_seeds[:, 0], shares_of_seeds[:, 1]
         shares[agent] = training
-        rows.append({"task": task, "agent": agent, "seeds": n, "learn": learned,
-                     "fraction [95 % CI]": f"{learned / n:.2g} [{ci.low:.2g}, {ci.high:.2g}]",
-                     "first successful test (median episode, over seeds with one)": float(firsts.median()) if len(firsts) else np.nan,
-                     f"training: episodes {early[0] + 1}-{early[1]} at the goal (per seed)":
-                         " ".join(f"{v:.2f}" for v in earlier),
-                     f"training: last {train_window} episodes at the goal (per seed)":
-                         " ".join(f"{v:.2f}" for v in training),
-                     f"learn in training (>= {train_share:.0%})": int((training >= train_share).sum())})
+        rows.append(
+            {
+                "task": task,
+                "agent": agent,
+                "seeds": n,
+                "learn": learned,
+                "fraction [95 % CI]": f"{learned / n:.2g} [{ci.low:.2g}, {ci.high:.2g}]",
+                "first successful test (median episode, over seeds with one)": float(firsts.median())
+                if len(firsts)
+                else np.nan,
+                f"training: episodes {early[0] + 1}-{early[1]} at the goal (per seed)": " ".join(
+                    f"{v:.2f}" for v in earlier
+                ),
+                f"training: last {train_window} episodes at the goal (per seed)": " ".join(
+                    f"{v:.2f}" for v in training
+                ),
+                f"learn in training (>= {train_share:.0%})": int((training >= train_share).sum()),
+            }
+        )
     for row in rows:  # the authors' variants against the authors' kWTA, the others against the paper's
         kwta = "sarsa-kwta-authors" if row["agent"].endswith("-authors") else "sarsa-kwta"
         if kwta in counts and row["agent"] != kwta:
@@ -780,7 +928,7 @@ def learners_figure(out: str | Path, task: str = "acrobot", last: int = 5, min_s
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sb3_kwta.analysis.figures import save_figure
+    from sb3_kwta.paper.figures import save_figure
 
     tests = _finished_sarsa_tests(out, task)
     if tests.empty:
@@ -788,18 +936,31 @@ def learners_figure(out: str | Path, task: str = "acrobot", last: int = 5, min_s
     verdicts = learning_by_rule(tests, last, min_successes)
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
     for agent in [a for a in _ALL if a in set(verdicts["agent"])]:
-        wide = (verdicts[verdicts["agent"] == agent].pivot_table(index="episodes", columns="seed", values="learns")
-                .sort_index().ffill())
-        left.step(wide.index, wide.mean(axis=1), where="post", color=agent_color(agent),
-                  label=f"{agent} (n={wide.shape[1]})")
+        wide = (
+            verdicts[verdicts["agent"] == agent]
+            .pivot_table(index="episodes", columns="seed", values="learns")
+            .sort_index()
+            .ffill()
+        )
+        left.step(
+            wide.index, wide.mean(axis=1), where="post", color=agent_color(agent), label=f"{agent} (n={wide.shape[1]})"
+        )
         training = episode_curves(out, task, agent)
         training = training[training["seed"].isin(wide.columns)] if not training.empty else training
         if "success" in training:
             _band(right, training, "episodes", "success", agent, color=agent_color(agent))
-    left.set(xlabel="training episodes", ylabel="share of seeds that learn", ylim=(-0.03, 1.03),
-             title=f"greedy test: >= {min_successes} of the last {last} tests reach the goal")
-    right.set(xlabel="training episodes", ylabel="share of episodes at the goal", ylim=(-0.03, 1.03),
-              title="training (epsilon-greedy), per 100 episodes")
+    left.set(
+        xlabel="training episodes",
+        ylabel="share of seeds that learn",
+        ylim=(-0.03, 1.03),
+        title=f"greedy test: >= {min_successes} of the last {last} tests reach the goal",
+    )
+    right.set(
+        xlabel="training episodes",
+        ylabel="share of episodes at the goal",
+        ylim=(-0.03, 1.03),
+        title="training (epsilon-greedy), per 100 episodes",
+    )
     left.legend(fontsize=7)
     fig.suptitle(f"{task.replace('_', ' ')}: which seeds learn (finished SARSA runs)")
     return save_figure(fig, Path(out) / "figures" / f"{task}_learners.png")
@@ -810,7 +971,7 @@ def report(out: str | Path) -> str:
     ``metrics_<task>_e<N>.csv`` (SARSA at fixed budgets), ``dqn_<task>.csv`` (DQN at the end of its
     budget), ``cost.csv`` (training CPU per agent), ``learners_acrobot.csv`` and its figure;
     returns their tables (markdown) and the figures' paths as text."""
-    from sb3_kwta.analysis.study import markdown_table
+    from sb3_kwta.paper.study import markdown_table
 
     out = Path(out)
     paths = progress_figures(out) + paper_figures(out)
@@ -836,8 +997,9 @@ def report(out: str | Path) -> str:
     if not learners.empty:
         learners.to_csv(out / "learners_acrobot.csv", index=False)
         paths.append(learners_figure(out))
-        parts.append(f"acrobot: seeds whose greedy policy succeeds in >= 3 of their last 5 tests:\n\n"
-                     f"{markdown_table(learners)}")
+        parts.append(
+            f"acrobot: seeds whose greedy policy succeeds in >= 3 of their last 5 tests:\n\n{markdown_table(learners)}"
+        )
     parts.append("\n".join(str(p) for p in paths))
     return "\n\n".join(parts)
 

@@ -74,17 +74,34 @@ def welch_ttest(a, b) -> TTest:
     a, b = a[np.isfinite(a)], b[np.isfinite(b)]
     if a.size < 2 or b.size < 2:
         nan = float("nan")
-        return TTest(nan, nan, nan, nan, int(a.size + b.size - 2), nan, int(a.size), int(b.size),
-                     float(np.mean(a)) if a.size else nan, float(np.mean(b)) if b.size else nan)
+        return TTest(
+            nan,
+            nan,
+            nan,
+            nan,
+            int(a.size + b.size - 2),
+            nan,
+            int(a.size),
+            int(b.size),
+            float(np.mean(a)) if a.size else nan,
+            float(np.mean(b)) if b.size else nan,
+        )
     # a constant group (every seed at success 1.0, say) is well defined for both tests; scipy warns anyway
     with np.errstate(all="ignore"), warnings.catch_warnings():
         warnings.filterwarnings("ignore", "Precision loss occurred", RuntimeWarning)
         welch = stats.ttest_ind(a, b, equal_var=False)
         student = stats.ttest_ind(a, b, equal_var=True)
     return TTest(
-        t=float(welch.statistic), df=welch_df(a, b), p=float(welch.pvalue),
-        t_student=float(student.statistic), df_student=int(a.size + b.size - 2), p_student=float(student.pvalue),
-        n_a=int(a.size), n_b=int(b.size), mean_a=float(a.mean()), mean_b=float(b.mean()),
+        t=float(welch.statistic),
+        df=welch_df(a, b),
+        p=float(welch.pvalue),
+        t_student=float(student.statistic),
+        df_student=int(a.size + b.size - 2),
+        p_student=float(student.pvalue),
+        n_a=int(a.size),
+        n_b=int(b.size),
+        mean_a=float(a.mean()),
+        mean_b=float(b.mean()),
     )
 
 

@@ -48,13 +48,21 @@ def _binned(values: np.ndarray, dist: np.ndarray, name: str) -> pd.DataFrame:
     for b in range(len(DISTANCE_EDGES) - 1):
         mask = which == b
         if mask.any():
-            rows.append({"distance": float(dist[mask].mean()), "bin_low": float(DISTANCE_EDGES[b]),
-                         "bin_high": float(DISTANCE_EDGES[b + 1]), name: float(values[mask].mean()),
-                         "pairs": int(mask.sum())})
+            rows.append(
+                {
+                    "distance": float(dist[mask].mean()),
+                    "bin_low": float(DISTANCE_EDGES[b]),
+                    "bin_high": float(DISTANCE_EDGES[b + 1]),
+                    name: float(values[mask].mean()),
+                    "pairs": int(mask.sum()),
+                }
+            )
     return pd.DataFrame(rows)
 
 
-def interference_matrix(model: Any, obs: np.ndarray, delta: float = 1.0, learning_rate: float | None = None) -> np.ndarray:
+def interference_matrix(
+    model: Any, obs: np.ndarray, delta: float = 1.0, learning_rate: float | None = None
+) -> np.ndarray:
     """``R[s, s'] = |dV(s')| / |dV(s)|`` after one SARSA update at ``obs[s]`` (see :func:`interference`).
 
     :return: ``(n, n)`` array; a row is NaN when the update leaves ``V(s)`` unchanged
@@ -120,7 +128,9 @@ def hidden_activity(model: Any, obs: np.ndarray) -> np.ndarray:
         return model.policy.q_net.features_extractor(th.as_tensor(np.asarray(obs, dtype=np.float32))).cpu().numpy()
 
 
-def locality(model: Any, env_kwargs: dict[str, Any] | None = None, k: int | None = None) -> tuple[pd.DataFrame, dict[str, float]]:
+def locality(
+    model: Any, env_kwargs: dict[str, Any] | None = None, k: int | None = None
+) -> tuple[pd.DataFrame, dict[str, float]]:
     """Which units are among the ``k`` most active at each grid state, and how local that is.
 
     :param model: a trained model with a :class:`~sb3_kwta.policies.KWTAPolicy`
@@ -205,13 +215,15 @@ def interference_probe(model: Any, grid: ProbeGrid, delta: float = 1.0) -> dict[
     top = top_k_units(model, grid.states)
     k = int(top[0].sum())
     shared = (top @ top.T) / k
-    summary.update({
-        "shared_near": float(shared[off & near].mean()),
-        "shared_far": float(shared[off & far].mean()),
-        "majority_units": int((top.mean(axis=0) > 0.5).sum()),
-        "k": k,
-        "n_units": int(top.shape[1]),
-    })
+    summary.update(
+        {
+            "shared_near": float(shared[off & near].mean()),
+            "shared_far": float(shared[off & far].mean()),
+            "majority_units": int((top.mean(axis=0) > 0.5).sum()),
+            "k": k,
+            "n_units": int(top.shape[1]),
+        }
+    )
     return summary
 
 
@@ -239,8 +251,8 @@ def study_representation(out: str | Path, agents: tuple[str, ...] = STUDY_AGENTS
         :func:`locality`), and the interference curves (``agent``, ``seed``, ``distance``,
         ``ratio``)
     """
-    from sb3_kwta.analysis.study import seed_folders
-    from sb3_kwta.experiment import load_config, load_model
+    from sb3_kwta.paper.experiment import load_config, load_model
+    from sb3_kwta.paper.study import seed_folders
 
     rows, curves = [], []
     for agent in agents:
@@ -270,8 +282,8 @@ def representation_report(out: str | Path) -> Path:
     import matplotlib.pyplot as plt
     from scipy import stats
 
-    from sb3_kwta.analysis.figures import save_figure
-    from sb3_kwta.analysis.stats import welch_ttest
+    from sb3_kwta.paper.figures import save_figure
+    from sb3_kwta.paper.stats import welch_ttest
 
     out = Path(out)
     runs, curves = study_representation(out)
@@ -284,8 +296,10 @@ def representation_report(out: str | Path) -> Path:
         peer = runs[runs["agent"] == other]
         if len(kwta) >= 2 and len(peer) >= 2:
             t = welch_ttest(kwta["interference_far"], peer["interference_far"])
-            print(f"interference_far kWTA - {other}: {t.mean_a - t.mean_b:+.3f}, Welch t = {t.t:.2f} "
-                  f"(df {t.df:.1f}), p = {t.p:.3g}")
+            print(
+                f"interference_far kWTA - {other}: {t.mean_a - t.mean_b:+.3f}, Welch t = {t.t:.2f} "
+                f"(df {t.df:.1f}), p = {t.p:.3g}"
+            )
     fig, ax = plt.subplots(figsize=(6, 4))
     for agent, group in curves.groupby("agent", sort=False):
         table = group.groupby("distance")["ratio"]
@@ -302,11 +316,12 @@ def representation_report(out: str | Path) -> Path:
 
 
 def main(argv: list[str] | None = None) -> None:
-    """``python -m sb3_kwta.analysis.representation <study folder>``: :func:`representation_report`."""
+    """``python -m sb3_kwta.paper.representation <study folder>``: :func:`representation_report`."""
     import argparse
 
-    parser = argparse.ArgumentParser(prog="python -m sb3_kwta.analysis.representation",
-                                     description=representation_report.__doc__)
+    parser = argparse.ArgumentParser(
+        prog="python -m sb3_kwta.paper.representation", description=representation_report.__doc__
+    )
     parser.add_argument("out", help="a study folder with saved puddle-world SARSA models, e.g. results/medium20")
     print(representation_report(parser.parse_args(argv).out))
 

@@ -6,7 +6,7 @@ A generated table sits between two comments that say where it comes from::
     | agent | seeds | ... |
     <!-- end generated -->
 
-``python -m sb3_kwta.analysis.report_blocks results/REPORT.md`` rewrites every such block from the
+``python -m sb3_kwta.paper.report_blocks results/REPORT.md`` rewrites every such block from the
 folders it names (paths relative to the repository root, the report's parent's parent);
 ``--check`` changes nothing and exits with status 1, naming the blocks, if any differs (the test
 suite runs it). Kinds of block:
@@ -32,13 +32,13 @@ BLOCK = re.compile(r"(<!-- generated: (?P<spec>[^>]*?) -->\n)(?P<body>.*?)(<!-- 
 
 
 def _study_table(root: Path, folder: str, task: str) -> str:
-    from sb3_kwta.analysis.study import collect, display_table, markdown_table, summary_table
+    from sb3_kwta.paper.study import collect, display_table, markdown_table, summary_table
 
     return markdown_table(display_table(summary_table(collect(root / folder), task), task))
 
 
 def _study_ttests(root: Path, folder: str, task: str) -> str:
-    from sb3_kwta.analysis.study import collect, markdown_table, ttest_table
+    from sb3_kwta.paper.study import collect, markdown_table, ttest_table
 
     tests = ttest_table(collect(root / folder), task)
     show = tests[["metric", "a", "b", "report", "paper_t38"]].copy()
@@ -47,8 +47,8 @@ def _study_ttests(root: Path, folder: str, task: str) -> str:
 
 
 def _poor_policies(root: Path, folder: str) -> str:
-    from sb3_kwta.analysis.poor_policies import poor_policy_table, poor_runs
-    from sb3_kwta.analysis.study import markdown_table
+    from sb3_kwta.paper.poor_policies import poor_policy_table, poor_runs
+    from sb3_kwta.paper.study import markdown_table
 
     return markdown_table(poor_policy_table(poor_runs(root / folder)), floatfmt=".3g")
 
@@ -91,8 +91,11 @@ def regenerate(report: str | Path, check: bool = False) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="python -m sb3_kwta.analysis.report_blocks", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        prog="python -m sb3_kwta.paper.report_blocks",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     parser.add_argument("report", nargs="?", default="results/REPORT.md")
     parser.add_argument("--check", action="store_true", help="change nothing; exit 1 if a block differs")
     args = parser.parse_args(argv)

@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from sb3_kwta.analysis.study import SARSA_AGENTS, seed_folders
-from sb3_kwta.analysis.stats import mann_whitney_p
+from sb3_kwta.paper.stats import mann_whitney_p
+from sb3_kwta.paper.study import SARSA_AGENTS, seed_folders
 
 #: Reward points below the optimal return from which a start counts as far below the optimum
 #: (one start at 10 below adds 100 / 386 = 0.26 to the MSE; a detour around a puddle costs more).
@@ -47,9 +47,16 @@ def poor_runs(out: str | Path, agents: tuple[str, ...] = SARSA_AGENTS) -> pd.Dat
             starts = pd.read_csv(folder / "evaluation_episodes.csv")
             below = starts["optimal_return"] - starts["return"]
             far = (~starts["success"]) | (below >= FAR_BELOW)
-            rows.append({"agent": agent, "seed": int(folder.name[4:]), "mse": result.get("mse"),
-                         "far_below": int(far.sum()), "worst": float(below[starts["success"]].max()),
-                         "final_epsilon": result.get("final_epsilon")})
+            rows.append(
+                {
+                    "agent": agent,
+                    "seed": int(folder.name[4:]),
+                    "mse": result.get("mse"),
+                    "far_below": int(far.sum()),
+                    "worst": float(below[starts["success"]].max()),
+                    "final_epsilon": result.get("final_epsilon"),
+                }
+            )
     runs = pd.DataFrame(rows)
     if runs.empty:
         return runs
@@ -66,21 +73,25 @@ def poor_policy_table(runs: pd.DataFrame) -> pd.DataFrame:
     for agent, group in runs.groupby("agent", sort=False):
         poor = group["far_below"] > 0
         eps = group["final_epsilon"].astype(float)
-        rows.append({
-            "agent": agent, "seeds": len(group), "seeds with far-below starts": int(poor.sum()),
-            "seeds sharing an MSE": int(group["shared_mse"].sum()),
-            "median MSE, far-below seeds": float(group.loc[poor, "mse"].median()) if poor.any() else np.nan,
-            "median MSE, other seeds": float(group.loc[~poor, "mse"].median()) if (~poor).any() else np.nan,
-            "median final epsilon, far-below seeds": float(eps[poor].median()) if poor.any() else np.nan,
-            "median final epsilon, other seeds": float(eps[~poor].median()) if (~poor).any() else np.nan,
-            "final epsilon, Mann-Whitney p": mann_whitney_p(eps[poor], eps[~poor]),
-        })
+        rows.append(
+            {
+                "agent": agent,
+                "seeds": len(group),
+                "seeds with far-below starts": int(poor.sum()),
+                "seeds sharing an MSE": int(group["shared_mse"].sum()),
+                "median MSE, far-below seeds": float(group.loc[poor, "mse"].median()) if poor.any() else np.nan,
+                "median MSE, other seeds": float(group.loc[~poor, "mse"].median()) if (~poor).any() else np.nan,
+                "median final epsilon, far-below seeds": float(eps[poor].median()) if poor.any() else np.nan,
+                "median final epsilon, other seeds": float(eps[~poor].median()) if (~poor).any() else np.nan,
+                "final epsilon, Mann-Whitney p": mann_whitney_p(eps[poor], eps[~poor]),
+            }
+        )
     return pd.DataFrame(rows)
 
 
 def greedy_path(model, env, start: tuple[int, int]) -> list[tuple[int, int]]:
     """The frozen greedy policy's cells from grid cell ``start`` until the goal or T steps."""
-    from sb3_kwta.analysis.evaluation import greedy_actions
+    from sb3_kwta.paper.evaluation import greedy_actions
 
     cells = [start]
     for _ in range(env.max_steps):
@@ -100,10 +111,10 @@ def poor_paths_figure(out: str | Path, runs: pd.DataFrame, path: str | Path, max
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sb3_kwta.analysis.figures import save_figure
-    from sb3_kwta.analysis.optimum import puddle_world_optimum
     from sb3_kwta.envs.puddle_world import PuddleWorldEnv
-    from sb3_kwta.experiment import load_config, load_model
+    from sb3_kwta.paper.experiment import load_config, load_model
+    from sb3_kwta.paper.figures import save_figure
+    from sb3_kwta.paper.optimum import puddle_world_optimum
 
     chosen = []
     for agent, group in runs[runs["far_below"] > 0].groupby("agent", sort=False):
@@ -129,8 +140,14 @@ def poor_paths_figure(out: str | Path, runs: pd.DataFrame, path: str | Path, max
             colour = f"C{k}"
             greedy = np.array([env.position_of(c) for c in greedy_path(model, env, cell)])
             best = np.array([env.position_of(c) for c in optimum.rollout(env.position_of(cell)).cells])
-            ax.plot(greedy[:, 0], greedy[:, 1], "-", color=colour, lw=1.6,
-                    label=f"({start['x']:.2f}, {start['y']:.2f}): {start['return']:.0f} vs {start['optimal_return']:.0f}")
+            ax.plot(
+                greedy[:, 0],
+                greedy[:, 1],
+                "-",
+                color=colour,
+                lw=1.6,
+                label=f"({start['x']:.2f}, {start['y']:.2f}): {start['return']:.0f} vs {start['optimal_return']:.0f}",
+            )
             ax.plot(best[:, 0], best[:, 1], "--", color=colour, lw=1.0, alpha=0.7)
             ax.plot(*greedy[0], "o", color=colour, ms=4)
         row = runs[(runs["agent"] == agent) & (runs["seed"] == seed)].iloc[0]
@@ -138,7 +155,8 @@ def poor_paths_figure(out: str | Path, runs: pd.DataFrame, path: str | Path, max
         ax.set_xlim(0, 1)
         ax.set_ylim(0, 1)
         ax.legend(fontsize=6, loc="lower left", title="start: greedy vs optimal return", title_fontsize=6)
-    fig.suptitle("greedy paths (solid) and optimal paths (dashed) from the starts farthest below the optimum",
-                 fontsize=10)
+    fig.suptitle(
+        "greedy paths (solid) and optimal paths (dashed) from the starts farthest below the optimum", fontsize=10
+    )
     fig.tight_layout()
     return save_figure(fig, path, dpi=110)

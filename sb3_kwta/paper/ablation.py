@@ -1,11 +1,11 @@
 """The ablation study of issue 11: which of the authors' code's choices explain the gap.
 
 Puddle world, SARSA with the Regular and kWTA networks. Every difference between the
-paper's text and the authors' 2015 Matlab code (:data:`sb3_kwta.experiment.DIFFERENCES`)
+paper's text and the authors' 2015 Matlab code (:data:`sb3_kwta.paper.experiment.DIFFERENCES`)
 is switched on alone, all together (the ``authors2015`` preset) and all but one
 (leave-one-out), each for 20 seeds, and every run is scored twice: by the paper's text
-(:func:`~sb3_kwta.analysis.evaluation.evaluate_puddle_world`) and by the authors' code
-(:func:`~sb3_kwta.analysis.evaluation.authors_scoring`). Three stages, one command
+(:func:`~sb3_kwta.paper.evaluation.evaluate_puddle_world`) and by the authors' code
+(:func:`~sb3_kwta.paper.evaluation.authors_scoring`). Three stages, one command
 (``sb3-kwta ablation``), resumable (a run with a ``result.json`` is never rerun):
 
 1. all :data:`SETTINGS` at 6,000 episodes, 20 seeds per network;
@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sb3_kwta.experiment import DIFFERENCES, PRESETS, ConfigError, effective_differences
+from sb3_kwta.paper.experiment import DIFFERENCES, PRESETS, ConfigError, effective_differences
 from sb3_kwta.strict_json import write_json
 
 NETS = ("regular", "kwta")
@@ -98,9 +98,15 @@ def run_of(setting: str, net: str, seed: int, n_episodes: int) -> AblationRun:
     return AblationRun(effective_differences(SETTINGS[setting], net), net, int(seed), int(n_episodes))
 
 
-def plan_stage(stage: int, out: Path, seeds: int = SEEDS, n_episodes: int | None = None,
-               best_single: str | None = None, settings: list[str] | tuple[str, ...] | None = None,
-               stage1_episodes: int = SHORT_EPISODES) -> list[AblationRun]:
+def plan_stage(
+    stage: int,
+    out: Path,
+    seeds: int = SEEDS,
+    n_episodes: int | None = None,
+    best_single: str | None = None,
+    settings: list[str] | tuple[str, ...] | None = None,
+    stage1_episodes: int = SHORT_EPISODES,
+) -> list[AblationRun]:
     """The runs of one stage (duplicates removed), see the module doc.
 
     :param stage: 1, 2 or 3
@@ -118,8 +124,9 @@ def plan_stage(stage: int, out: Path, seeds: int = SEEDS, n_episodes: int | None
     elif stage == 2:
         n = n_episodes or PAPER_EPISODES
         best = best_single or best_single_change(out, stage1_episodes)
-        runs = [run_of(s, net, seed, n) for s in ("default", "authors2015", best) for net in NETS
-                for seed in range(seeds)]
+        runs = [
+            run_of(s, net, seed, n) for s in ("default", "authors2015", best) for net in NETS for seed in range(seeds)
+        ]
     elif stage == 3:
         n = n_episodes or PAPER_EPISODES
         runs = [run_of("authors2015", "kwta", seed, n) for seed in range(seeds, seeds + len(AUTHORS_EXCLUDED_RUNS))]
@@ -130,7 +137,7 @@ def plan_stage(stage: int, out: Path, seeds: int = SEEDS, n_episodes: int | None
 
 def runnable(run: AblationRun) -> bool:
     """False when this version lacks a policy argument one of the run's differences needs."""
-    from sb3_kwta.experiment import difference_hyperparams
+    from sb3_kwta.paper.experiment import difference_hyperparams
 
     try:
         difference_hyperparams(run.differences, run.net)
@@ -146,7 +153,7 @@ def reference_path(out: Path) -> Path:
 
 def ensure_reference(out: Path, seed: int = 0):
     """The study's tabular-SARSA reference (trained once, saved in the study folder)."""
-    from sb3_kwta.analysis.evaluation import TabularReference, tabular_sarsa_reference
+    from sb3_kwta.paper.evaluation import TabularReference, tabular_sarsa_reference
 
     path = reference_path(out)
     if path.exists():
@@ -174,16 +181,16 @@ def epsilon_summary(episodes: pd.DataFrame, frozen_epsilon: float = FROZEN_EPSIL
 @functools.lru_cache(maxsize=4)
 def _optimum(env_items: tuple[tuple[str, Any], ...], gamma: float):
     """The exact optimum of the task, computed once per worker process."""
-    from sb3_kwta.analysis.optimum import puddle_world_optimum
+    from sb3_kwta.paper.optimum import puddle_world_optimum
 
     return puddle_world_optimum(dict(env_items), gamma=gamma)
 
 
 def score_run(folder: Path, config: dict[str, Any], reference) -> dict[str, Any]:
     """Both scorings, the epsilon summary, interference and locality of a finished run folder."""
-    from sb3_kwta.analysis.evaluation import authors_scoring, evaluate_puddle_world
-    from sb3_kwta.analysis.representation import interference, locality
-    from sb3_kwta.experiment import load_model
+    from sb3_kwta.paper.evaluation import authors_scoring, evaluate_puddle_world
+    from sb3_kwta.paper.experiment import load_model
+    from sb3_kwta.paper.representation import interference, locality
 
     model = load_model(folder)
     env_kwargs = dict(config["hyperparams"].get("env_kwargs") or {})
@@ -209,18 +216,31 @@ def run_one(run: AblationRun, out: str | Path) -> dict[str, Any]:
     """Train, score and write ``result.json`` for one run (in a worker process)."""
     import torch
 
-    from sb3_kwta.analysis.evaluation import TabularReference
-    from sb3_kwta.experiment import resolve_config, train_run
+    from sb3_kwta.paper.evaluation import TabularReference
+    from sb3_kwta.paper.experiment import resolve_config, train_run
     from sb3_kwta.strict_json import write_json
 
     torch.set_num_threads(1)
     out = Path(out)
     folder = run.folder(out)
-    config = resolve_config("sarsa", "puddle_world", run.net, seed=run.seed, differences=run.differences,
-                            n_episodes=run.n_episodes, eval_every=None)
+    config = resolve_config(
+        "sarsa",
+        "puddle_world",
+        run.net,
+        seed=run.seed,
+        differences=run.differences,
+        n_episodes=run.n_episodes,
+        eval_every=None,
+    )
     summary = train_run(config, folder, save_model=True)
-    result: dict[str, Any] = {"differences": list(run.differences), "combo": combo_name(run.differences),
-                              "net": run.net, "seed": run.seed, "n_episodes": run.n_episodes, **summary}
+    result: dict[str, Any] = {
+        "differences": list(run.differences),
+        "combo": combo_name(run.differences),
+        "net": run.net,
+        "seed": run.seed,
+        "n_episodes": run.n_episodes,
+        **summary,
+    }
     if summary["status"] == "ok":
         result.update(score_run(folder, config, TabularReference.load(reference_path(out))))
     else:
@@ -229,13 +249,20 @@ def run_one(run: AblationRun, out: str | Path) -> dict[str, Any]:
     return result
 
 
-def run_stage(stage: int, out: str | Path, workers: int = 1, seeds: int = SEEDS, n_episodes: int | None = None,
-              best_single: str | None = None, progress: bool = True,
-              settings: list[str] | tuple[str, ...] | None = None,
-              stage1_episodes: int = SHORT_EPISODES) -> list[dict[str, Any]]:
+def run_stage(
+    stage: int,
+    out: str | Path,
+    workers: int = 1,
+    seeds: int = SEEDS,
+    n_episodes: int | None = None,
+    best_single: str | None = None,
+    progress: bool = True,
+    settings: list[str] | tuple[str, ...] | None = None,
+    stage1_episodes: int = SHORT_EPISODES,
+) -> list[dict[str, Any]]:
     """Run every unfinished run of a stage on ``workers`` processes; skip (and list) runs this
     version cannot make (an option the policy lacks)."""
-    from sb3_kwta.analysis.study import record_failure
+    from sb3_kwta.paper.study import record_failure
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -243,9 +270,11 @@ def run_stage(stage: int, out: str | Path, workers: int = 1, seeds: int = SEEDS,
     runs = plan_stage(stage, out, seeds, n_episodes, best_single, settings, stage1_episodes)
     blocked = [r for r in runs if not runnable(r)]
     todo = [r for r in runs if r not in blocked and not (r.folder(out) / "result.json").exists()]
-    print(f"stage {stage}: {len(runs)} runs, {len(runs) - len(todo) - len(blocked)} finished, {len(todo)} to run, "
-          f"{len(blocked)} blocked (this version lacks an option they need: "
-          f"{sorted({combo_name(r.differences) for r in blocked})})")
+    print(
+        f"stage {stage}: {len(runs)} runs, {len(runs) - len(todo) - len(blocked)} finished, {len(todo)} to run, "
+        f"{len(blocked)} blocked (this version lacks an option they need: "
+        f"{sorted({combo_name(r.differences) for r in blocked})})"
+    )
     results: list[dict[str, Any]] = []
     if not todo:
         return results
@@ -276,8 +305,15 @@ def _log_stage(out: Path, stage: int, n_runs: int, seconds: float, workers: int)
     """Append one call's elapsed wall time to ``stages.json`` (the report sums them)."""
     path = out / "stages.json"
     log = json.loads(path.read_text()) if path.exists() else []
-    log.append({"stage": stage, "runs": n_runs, "wall_time_s": seconds, "workers": workers,
-                "finished": time.strftime("%Y-%m-%d %H:%M")})
+    log.append(
+        {
+            "stage": stage,
+            "runs": n_runs,
+            "wall_time_s": seconds,
+            "workers": workers,
+            "finished": time.strftime("%Y-%m-%d %H:%M"),
+        }
+    )
     write_json(path, log)
 
 
@@ -313,16 +349,22 @@ def bootstrap_ci(a, b, n_resamples: int = 10_000, confidence: float = 0.95, seed
     a, b = a[np.isfinite(a)], b[np.isfinite(b)]
     if a.size < 2 or b.size < 2:
         return float("nan"), float("nan")
-    res = stats.bootstrap((a, b), lambda x, y, axis=-1: np.mean(x, axis=axis) - np.mean(y, axis=axis),
-                          n_resamples=n_resamples, confidence_level=confidence, method="percentile",
-                          random_state=np.random.default_rng(seed), vectorized=True)
+    res = stats.bootstrap(
+        (a, b),
+        lambda x, y, axis=-1: np.mean(x, axis=axis) - np.mean(y, axis=axis),
+        n_resamples=n_resamples,
+        confidence_level=confidence,
+        method="percentile",
+        random_state=np.random.default_rng(seed),
+        vectorized=True,
+    )
     return float(res.confidence_interval.low), float(res.confidence_interval.high)
 
 
 def compare(kwta: pd.Series, regular: pd.Series) -> dict[str, float]:
     """kWTA minus Regular: difference of means, Welch's t, df and p, the 95 % bootstrap CI; the
     two medians and the Mann-Whitney U test's two-sided p (NaN with fewer than 2 runs a side)."""
-    from sb3_kwta.analysis.stats import mann_whitney_p, welch_ttest
+    from sb3_kwta.paper.stats import mann_whitney_p, welch_ttest
 
     t = welch_ttest(kwta, regular)
     low, high = bootstrap_ci(kwta, regular)
@@ -330,9 +372,19 @@ def compare(kwta: pd.Series, regular: pd.Series) -> dict[str, float]:
     k, r = k[np.isfinite(k)], r[np.isfinite(r)]
     # rank-based, so one outlying run cannot decide it (a mean difference can be one run's)
     p_mw = mann_whitney_p(k, r)
-    return {"diff": t.mean_a - t.mean_b, "t": t.t, "df": t.df, "p": t.p, "ci_low": low, "ci_high": high,
-            "n_kwta": t.n_a, "n_regular": t.n_b, "median_kwta": float(np.median(k)) if k.size else float("nan"),
-            "median_regular": float(np.median(r)) if r.size else float("nan"), "p_mannwhitney": p_mw}
+    return {
+        "diff": t.mean_a - t.mean_b,
+        "t": t.t,
+        "df": t.df,
+        "p": t.p,
+        "ci_low": low,
+        "ci_high": high,
+        "n_kwta": t.n_a,
+        "n_regular": t.n_b,
+        "median_kwta": float(np.median(k)) if k.size else float("nan"),
+        "median_regular": float(np.median(r)) if r.size else float("nan"),
+        "p_mannwhitney": p_mw,
+    }
 
 
 #: (column of result.json, label) of the per-cell metrics in the tables
@@ -347,8 +399,9 @@ DIFF_METRICS = ("mse", "authors_mse", "authors_mse_optimum")
 REPRESENTATION = ("interference_near", "interference_far", "shared_near", "shared_far", "majority_units")
 
 
-def cell_table(results: pd.DataFrame, settings: list[str] | tuple[str, ...], n_episodes: int,
-               frozen_by: int = FROZEN_BY_EPISODE) -> pd.DataFrame:
+def cell_table(
+    results: pd.DataFrame, settings: list[str] | tuple[str, ...], n_episodes: int, frozen_by: int = FROZEN_BY_EPISODE
+) -> pd.DataFrame:
     """One row per setting: per network the mean of each metric, the frozen fraction and the
     representation measures; the kWTA-minus-Regular comparison of each MSE.
 
@@ -372,9 +425,12 @@ def cell_table(results: pd.DataFrame, settings: list[str] | tuple[str, ...], n_e
                 # does freezing cost? the MSE of the frozen and of the other runs
                 frozen = (first <= frozen_by).to_numpy()
                 mse = df["mse"].to_numpy(dtype=float) if "mse" in df else np.full(len(df), np.nan)
-                row[f"mse_frozen_{net}"] = float(np.nanmean(mse[frozen])) if np.isfinite(mse[frozen]).any() else float("nan")
-                row[f"mse_unfrozen_{net}"] = (float(np.nanmean(mse[~frozen])) if np.isfinite(mse[~frozen]).any()
-                                              else float("nan"))
+                row[f"mse_frozen_{net}"] = (
+                    float(np.nanmean(mse[frozen])) if np.isfinite(mse[frozen]).any() else float("nan")
+                )
+                row[f"mse_unfrozen_{net}"] = (
+                    float(np.nanmean(mse[~frozen])) if np.isfinite(mse[~frozen]).any() else float("nan")
+                )
                 onset = df["decay_onset_episode"].astype(float)
                 row[f"decay_onset_{net}"] = float(np.nanmedian(onset)) if onset.notna().any() else float("nan")
                 row[f"early_decay_{net}"] = float((onset < EARLY_DECAY_EPISODE).mean())
@@ -410,8 +466,9 @@ def student_t(samples: np.ndarray, b: np.ndarray) -> np.ndarray:
     return (samples.mean(axis=1) - b.mean()) / np.sqrt(pooled * (1 / n1 + 1 / n2))
 
 
-def run_selection(kwta: pd.DataFrame, regular: pd.DataFrame, metric: str = "mse", n_random: int = 10_000,
-                  seed: int = 0) -> dict[str, Any]:
+def run_selection(
+    kwta: pd.DataFrame, regular: pd.DataFrame, metric: str = "mse", n_random: int = 10_000, seed: int = 0
+) -> dict[str, Any]:
     """What choosing 20 of 30 kWTA runs does to the kWTA-vs-Regular t-test (an analysis of the
     published method, not a result of ours).
 
@@ -422,7 +479,7 @@ def run_selection(kwta: pd.DataFrame, regular: pd.DataFrame, metric: str = "mse"
         ``metric`` (the most favourable choice); and the distribution of Student's t over
         ``n_random`` random choices of 20 (its 2.5, 50, 97.5 percentiles)
     """
-    from sb3_kwta.analysis.stats import welch_ttest
+    from sb3_kwta.paper.stats import welch_ttest
 
     kwta = kwta.sort_values("seed")
     values = kwta[metric].to_numpy(dtype=float)
@@ -438,16 +495,30 @@ def run_selection(kwta: pd.DataFrame, regular: pd.DataFrame, metric: str = "mse"
     rows = []
     for name, mask in choices.items():
         t = welch_ttest(values[mask], reg)
-        rows.append({"selection": name, "n_kwta": int(mask.sum()), "n_regular": len(reg), "mean_kwta": t.mean_a,
-                     "mean_regular": t.mean_b, "t_student": t.t_student, "df_student": t.df_student,
-                     "p_student": t.p_student, "t_welch": t.t, "p_welch": t.p})
+        rows.append(
+            {
+                "selection": name,
+                "n_kwta": int(mask.sum()),
+                "n_regular": len(reg),
+                "mean_kwta": t.mean_a,
+                "mean_regular": t.mean_b,
+                "t_student": t.t_student,
+                "df_student": t.df_student,
+                "p_student": t.p_student,
+                "t_welch": t.t,
+                "p_welch": t.p,
+            }
+        )
     rng = np.random.default_rng(seed)
     ts = np.array([])
     if len(values) > 20:
         picks = np.argsort(rng.random((n_random, len(values))), axis=1)[:, :20]
         ts = student_t(values[picks], reg)
-    return {"table": pd.DataFrame(rows), "random_t": ts,
-            "random_t_percentiles": [float(v) for v in np.percentile(ts, [2.5, 50, 97.5])] if ts.size else []}
+    return {
+        "table": pd.DataFrame(rows),
+        "random_t": ts,
+        "random_t_percentiles": [float(v) for v in np.percentile(ts, [2.5, 50, 97.5])] if ts.size else [],
+    }
 
 
 # ------------------------------------------------------------------------- figures
@@ -458,8 +529,9 @@ def ablation_figure(table: pd.DataFrame, path: Path, metrics=("mse", "authors_ms
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, len(metrics), figsize=(6 * len(metrics), 0.45 * len(table) + 1.5),
-                             constrained_layout=True, squeeze=False)
+    fig, axes = plt.subplots(
+        1, len(metrics), figsize=(6 * len(metrics), 0.45 * len(table) + 1.5), constrained_layout=True, squeeze=False
+    )
     y = np.arange(len(table))[::-1]
     for ax, metric in zip(axes[0], metrics):
         if f"{metric}_diff" not in table:
@@ -497,11 +569,23 @@ def curves_figure(out: Path, settings: list[str], n_episodes: int, path: Path) -
             if not curves_i:
                 continue
             dist = np.mean([c["distance"] for c in curves_i], axis=0)
-            ax_i.plot(dist, np.mean([c["ratio"] for c in curves_i], axis=0), style, marker="o", ms=3,
-                      label=f"{net}, {setting} ({len(curves_i)})")
+            ax_i.plot(
+                dist,
+                np.mean([c["ratio"] for c in curves_i], axis=0),
+                style,
+                marker="o",
+                ms=3,
+                label=f"{net}, {setting} ({len(curves_i)})",
+            )
             dist = np.mean([c["distance"] for c in curves_l], axis=0)
-            ax_l.plot(dist, np.mean([c["shared_top_k"] for c in curves_l], axis=0), style, marker="o", ms=3,
-                      label=f"{net}, {setting}")
+            ax_l.plot(
+                dist,
+                np.mean([c["shared_top_k"] for c in curves_l], axis=0),
+                style,
+                marker="o",
+                ms=3,
+                label=f"{net}, {setting}",
+            )
     ax_i.set_xlabel("|s - s'|")
     ax_i.set_ylabel("mean |dV(s')| / |dV(s)| after one update at s")
     ax_i.set_yscale("log")
@@ -555,6 +639,7 @@ def _p(p: float) -> str:
 def _pair(table: pd.DataFrame, metric: str, fmt: str = ".3g", scale: float | None = None) -> list[str]:
     """One "Regular / kWTA" column: ``metric``'s two per-network columns side by side (counts stay integers
     unless a ``scale`` is given)."""
+
     def cell(v: Any) -> str:
         return _fmt(v if scale is None else scale * v, fmt)
 
@@ -562,44 +647,52 @@ def _pair(table: pd.DataFrame, metric: str, fmt: str = ".3g", scale: float | Non
 
 
 def markdown_cells(table: pd.DataFrame) -> list[str]:
-    from sb3_kwta.analysis.study import markdown_table
+    from sb3_kwta.paper.study import markdown_table
 
     if table.empty:
         return ["(no finished runs)", ""]
-    main = pd.DataFrame({
-        "setting": table["setting"],
-        "seeds R/K": [f"{a}/{b}" for a, b in zip(table["n_regular"], table["n_kwta"])],
-        "success % R/K (paper's)": _pair(table, "success_rate", ".1f", scale=100),
-        "success % R/K (authors')": _pair(table, "authors_success_rate", ".1f", scale=100),
-        "MSE R/K (paper's)": _pair(table, "mse"),
-        "MSE R/K (authors')": _pair(table, "authors_mse"),
-        "runs never reaching the goal R/K": _pair(table, "failed"),
-        "frozen R/K": _pair(table, "frozen", ".2f"),
-        "kWTA MSE frozen / other runs": [f"{_fmt(a)} / {_fmt(b)}" for a, b in zip(table["mse_frozen_kwta"],
-                                                                                table["mse_unfrozen_kwta"])],
-        "median decay onset (episode) R/K": _pair(table, "decay_onset", ".0f"),
-        f"decay before ep. {EARLY_DECAY_EPISODE} R/K": _pair(table, "early_decay", ".2f"),
-    })
+    main = pd.DataFrame(
+        {
+            "setting": table["setting"],
+            "seeds R/K": [f"{a}/{b}" for a, b in zip(table["n_regular"], table["n_kwta"])],
+            "success % R/K (paper's)": _pair(table, "success_rate", ".1f", scale=100),
+            "success % R/K (authors')": _pair(table, "authors_success_rate", ".1f", scale=100),
+            "MSE R/K (paper's)": _pair(table, "mse"),
+            "MSE R/K (authors')": _pair(table, "authors_mse"),
+            "runs never reaching the goal R/K": _pair(table, "failed"),
+            "frozen R/K": _pair(table, "frozen", ".2f"),
+            "kWTA MSE frozen / other runs": [
+                f"{_fmt(a)} / {_fmt(b)}" for a, b in zip(table["mse_frozen_kwta"], table["mse_unfrozen_kwta"])
+            ],
+            "median decay onset (episode) R/K": _pair(table, "decay_onset", ".0f"),
+            f"decay before ep. {EARLY_DECAY_EPISODE} R/K": _pair(table, "early_decay", ".2f"),
+        }
+    )
     diffs = pd.DataFrame({"setting": table["setting"]})
     for metric, label in (("mse", "paper's"), ("authors_mse", "authors'")):
         if f"{metric}_diff" in table:
             diffs[f"K-R MSE ({label}) [95 % CI]"] = [
-                f"{_fmt(d)} [{_fmt(lo)}, {_fmt(hi)}]" for d, lo, hi in
-                zip(table[f"{metric}_diff"], table[f"{metric}_ci_low"], table[f"{metric}_ci_high"])]
+                f"{_fmt(d)} [{_fmt(lo)}, {_fmt(hi)}]"
+                for d, lo, hi in zip(table[f"{metric}_diff"], table[f"{metric}_ci_low"], table[f"{metric}_ci_high"])
+            ]
             diffs[f"Welch t (df), p ({label})"] = [
-                f"{_fmt(t, '.2f')} ({_fmt(df, '.1f')}), {_p(p)}" for t, df, p in
-                zip(table[f"{metric}_t"], table[f"{metric}_df"], table[f"{metric}_p"])]
+                f"{_fmt(t, '.2f')} ({_fmt(df, '.1f')}), {_p(p)}"
+                for t, df, p in zip(table[f"{metric}_t"], table[f"{metric}_df"], table[f"{metric}_p"])
+            ]
             diffs[f"median R/K, Mann-Whitney p ({label})"] = [
-                f"{pair}, {_p(p)}" for pair, p in
-                zip(_pair(table, f"{metric}_median"), table[f"{metric}_p_mannwhitney"])]
-    rep = pd.DataFrame({
-        "setting": table["setting"],
-        "interference near R/K": _pair(table, "interference_near"),
-        "interference far R/K": _pair(table, "interference_far"),
-        "shared top-k near R/K": _pair(table, "shared_near", ".2f"),
-        "shared top-k far R/K": _pair(table, "shared_far", ".2f"),
-        "units in top-k at > half the states R/K": _pair(table, "majority_units", ".1f"),
-    })
+                f"{pair}, {_p(p)}"
+                for pair, p in zip(_pair(table, f"{metric}_median"), table[f"{metric}_p_mannwhitney"])
+            ]
+    rep = pd.DataFrame(
+        {
+            "setting": table["setting"],
+            "interference near R/K": _pair(table, "interference_near"),
+            "interference far R/K": _pair(table, "interference_far"),
+            "shared top-k near R/K": _pair(table, "shared_near", ".2f"),
+            "shared top-k far R/K": _pair(table, "shared_far", ".2f"),
+            "units in top-k at > half the states R/K": _pair(table, "majority_units", ".1f"),
+        }
+    )
     return [markdown_table(main), "", markdown_table(diffs), "", markdown_table(rep), ""]
 
 
@@ -615,30 +708,54 @@ def claims_table(results: pd.DataFrame, n_episodes: int) -> pd.DataFrame:
         return _fmt(100 * v, ".1f")
 
     rows = [
-        ("success rate Regular / kWTA", "99.0 / 99.9 %", f"{pct(d['success_rate_regular'])} / {pct(d['success_rate_kwta'])} %",
-         f"{pct(a['authors_success_rate_regular'])} / {pct(a['authors_success_rate_kwta'])} %"),
-        ("MSE kWTA vs Regular", "kWTA lower, t(38) = 6.663",
-         f"K - R = {_fmt(d.get('mse_diff', np.nan))}, Welch t = {_fmt(d.get('mse_t', np.nan), '.2f')}, p {_p(d.get('mse_p', np.nan))}",
-         f"K - R = {_fmt(a.get('authors_mse_diff', np.nan))}, Welch t = {_fmt(a.get('authors_mse_t', np.nan), '.2f')}, "
-         f"p {_p(a.get('authors_mse_p', np.nan))}"),
-        ("kWTA less than one reward point from optimal", "yes (bar chart)",
-         f"RMSE {_fmt(np.sqrt(d['mse_kwta']))}", f"RMSE {_fmt(np.sqrt(a['authors_mse_kwta']))} (vs the tabular run)"),
-        ("sparse local codes (kWTA)", "shown as code maps",
-         f"shared top-k near/far {_fmt(d['shared_near_kwta'], '.2f')}/{_fmt(d['shared_far_kwta'], '.2f')}, "
-         f"{_fmt(d['majority_units_kwta'], '.1f')} units win at > half the states",
-         f"{_fmt(a['shared_near_kwta'], '.2f')}/{_fmt(a['shared_far_kwta'], '.2f')}, "
-         f"{_fmt(a['majority_units_kwta'], '.1f')} units"),
-        ("less interference (kWTA vs Regular)", "argued, not measured",
-         f"far-state ratio K/R {_fmt(d['interference_far_kwta'])}/{_fmt(d['interference_far_regular'])}",
-         f"{_fmt(a['interference_far_kwta'])}/{_fmt(a['interference_far_regular'])}"),
+        (
+            "success rate Regular / kWTA",
+            "99.0 / 99.9 %",
+            f"{pct(d['success_rate_regular'])} / {pct(d['success_rate_kwta'])} %",
+            f"{pct(a['authors_success_rate_regular'])} / {pct(a['authors_success_rate_kwta'])} %",
+        ),
+        (
+            "MSE kWTA vs Regular",
+            "kWTA lower, t(38) = 6.663",
+            f"K - R = {_fmt(d.get('mse_diff', np.nan))}, Welch t = {_fmt(d.get('mse_t', np.nan), '.2f')}, p {_p(d.get('mse_p', np.nan))}",
+            f"K - R = {_fmt(a.get('authors_mse_diff', np.nan))}, Welch t = {_fmt(a.get('authors_mse_t', np.nan), '.2f')}, "
+            f"p {_p(a.get('authors_mse_p', np.nan))}",
+        ),
+        (
+            "kWTA less than one reward point from optimal",
+            "yes (bar chart)",
+            f"RMSE {_fmt(np.sqrt(d['mse_kwta']))}",
+            f"RMSE {_fmt(np.sqrt(a['authors_mse_kwta']))} (vs the tabular run)",
+        ),
+        (
+            "sparse local codes (kWTA)",
+            "shown as code maps",
+            f"shared top-k near/far {_fmt(d['shared_near_kwta'], '.2f')}/{_fmt(d['shared_far_kwta'], '.2f')}, "
+            f"{_fmt(d['majority_units_kwta'], '.1f')} units win at > half the states",
+            f"{_fmt(a['shared_near_kwta'], '.2f')}/{_fmt(a['shared_far_kwta'], '.2f')}, "
+            f"{_fmt(a['majority_units_kwta'], '.1f')} units",
+        ),
+        (
+            "less interference (kWTA vs Regular)",
+            "argued, not measured",
+            f"far-state ratio K/R {_fmt(d['interference_far_kwta'])}/{_fmt(d['interference_far_regular'])}",
+            f"{_fmt(a['interference_far_kwta'])}/{_fmt(a['interference_far_regular'])}",
+        ),
     ]
-    return pd.DataFrame(rows, columns=["claim", "paper", f"ours, paper's text ({n_episodes} ep.)",
-                                       f"ours, authors' code + scoring ({n_episodes} ep.)"])
+    return pd.DataFrame(
+        rows,
+        columns=[
+            "claim",
+            "paper",
+            f"ours, paper's text ({n_episodes} ep.)",
+            f"ours, authors' code + scoring ({n_episodes} ep.)",
+        ],
+    )
 
 
 def summarize(out: str | Path, command: str | None = None) -> Path:
     """Write ``cells_<episodes>.csv``, ``run_selection.csv``, the figures and ``REPORT.md``."""
-    from sb3_kwta.analysis.study import markdown_table
+    from sb3_kwta.paper.study import markdown_table
 
     out = Path(out)
     results = collect(out)
@@ -655,18 +772,24 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
         per_stage = {}
         for item in log:
             per_stage[item["stage"]] = per_stage.get(item["stage"], 0.0) + item["wall_time_s"]
-        lines += ["Wall time of the study (elapsed, as run): " + ", ".join(
-            f"stage {k} {v / 3600:.2f} h" for k, v in sorted(per_stage.items()))
-            + f"; {sum(per_stage.values()) / 3600:.2f} h in all.", ""]
-    lines += [f"Generated {time.strftime('%Y-%m-%d %H:%M')}; {len(results)} finished runs, "
-              f"{_fmt(wall, '.2f')} h of training in all (sum over runs). R = Regular, K = kWTA; means over seeds. "
-              f"Frozen: epsilon reached {FROZEN_EPSILON:g} within {FROZEN_BY_EPISODE} episodes (reaching it before "
-              f"episode 2000 is impossible: at most one x0.999 per episode gives 0.1 x 0.999^2000 = 0.0135). "
-              f"Decay onset: the first episode with epsilon below its start. The cells use the seeds run for both "
-              f"networks; stage 3's extra kWTA seeds enter only the run-selection section. A run that never reaches "
-              f"the goal has no MSE under the paper's scoring (it is left out of that mean) and MSE 0, a perfect "
-              f"score, under the authors' (their script puts 0 in every failed cell). Means can be decided by one "
-              f"outlying run: the medians and the rank-based Mann-Whitney p are given next to Welch's t.", ""]
+        lines += [
+            "Wall time of the study (elapsed, as run): "
+            + ", ".join(f"stage {k} {v / 3600:.2f} h" for k, v in sorted(per_stage.items()))
+            + f"; {sum(per_stage.values()) / 3600:.2f} h in all.",
+            "",
+        ]
+    lines += [
+        f"Generated {time.strftime('%Y-%m-%d %H:%M')}; {len(results)} finished runs, "
+        f"{_fmt(wall, '.2f')} h of training in all (sum over runs). R = Regular, K = kWTA; means over seeds. "
+        f"Frozen: epsilon reached {FROZEN_EPSILON:g} within {FROZEN_BY_EPISODE} episodes (reaching it before "
+        f"episode 2000 is impossible: at most one x0.999 per episode gives 0.1 x 0.999^2000 = 0.0135). "
+        f"Decay onset: the first episode with epsilon below its start. The cells use the seeds run for both "
+        f"networks; stage 3's extra kWTA seeds enter only the run-selection section. A run that never reaches "
+        f"the goal has no MSE under the paper's scoring (it is left out of that mean) and MSE 0, a perfect "
+        f"score, under the authors' (their script puts 0 in every failed cell). Means can be decided by one "
+        f"outlying run: the medians and the rank-based Mann-Whitney p are given next to Welch's t.",
+        "",
+    ]
     lines += ["Settings:", ""]
     for name, diffs in SETTINGS.items():
         lines.append(f"- `{name}`: " + (", ".join(f"`{d}`" for d in diffs) if diffs else "the paper's text"))
@@ -683,26 +806,38 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
         lines += [f"## Cells at {n_episodes} episodes", ""] + markdown_cells(table)
         fig = ablation_figure(table, out / "figures" / f"ablation_e{n_episodes}.png")
         lines += [f"![ablation](figures/{fig.name})", ""]
-        fig = curves_figure(out, [s for s in ("default", "authors2015") if s in settings], n_episodes,
-                            out / "figures" / f"interference_e{n_episodes}.png")
+        fig = curves_figure(
+            out,
+            [s for s in ("default", "authors2015") if s in settings],
+            n_episodes,
+            out / "figures" / f"interference_e{n_episodes}.png",
+        )
         lines += [f"![interference](figures/{fig.name})", ""]
     if PAPER_EPISODES in budgets:
         kwta = cell_runs(results, "authors2015", "kwta", PAPER_EPISODES)
         regular = cell_runs(results, "authors2015", "regular", PAPER_EPISODES)
         if len(kwta) > 20 and len(regular) >= 2:
-            lines += ["## Run selection (an analysis of the published method, not our result)", "",
-                      f"`authors2015` at {PAPER_EPISODES} episodes: {len(kwta)} kWTA runs against {len(regular)} "
-                      "Regular runs. The authors' results script keeps 20 of 30 kWTA runs by a fixed list "
-                      f"(drops runs {', '.join(map(str, AUTHORS_EXCLUDED_RUNS))}, i.e. our seeds n - 1).", ""]
+            lines += [
+                "## Run selection (an analysis of the published method, not our result)",
+                "",
+                f"`authors2015` at {PAPER_EPISODES} episodes: {len(kwta)} kWTA runs against {len(regular)} "
+                "Regular runs. The authors' results script keeps 20 of 30 kWTA runs by a fixed list "
+                f"(drops runs {', '.join(map(str, AUTHORS_EXCLUDED_RUNS))}, i.e. our seeds n - 1).",
+                "",
+            ]
             frames = []
             for metric in ("mse", "authors_mse"):
                 sel = run_selection(kwta, regular, metric)
                 sel["table"].insert(0, "metric", metric)
                 frames.append(sel["table"])
                 pct = sel["random_t_percentiles"]
-                lines += [markdown_table(sel["table"]), "",
-                          f"Random 20 of {len(kwta)} ({metric}): Student's t 2.5 / 50 / 97.5 percentiles "
-                          + " / ".join(_fmt(v, ".2f") for v in pct), ""]
+                lines += [
+                    markdown_table(sel["table"]),
+                    "",
+                    f"Random 20 of {len(kwta)} ({metric}): Student's t 2.5 / 50 / 97.5 percentiles "
+                    + " / ".join(_fmt(v, ".2f") for v in pct),
+                    "",
+                ]
                 fig = selection_figure(sel, out / "figures" / f"run_selection_{metric}.png")
                 lines += [f"![selection](figures/{fig.name})", ""]
             pd.concat(frames).to_csv(out / "run_selection.csv", index=False)
@@ -715,6 +850,8 @@ def stage_counts(out: str | Path = Path("results/ablation"), seeds: int = SEEDS)
     """Runs per stage; stage 2 counted as if its best single change were one that changes both
     networks (``carry_forward``): a kWTA-only best change reuses Regular's default runs (20 fewer)."""
     out = Path(out)
-    return {1: len(plan_stage(1, out, seeds)), 2: len(plan_stage(2, out, seeds, best_single="carry_forward")),
-            3: len(plan_stage(3, out, seeds))}
-
+    return {
+        1: len(plan_stage(1, out, seeds)),
+        2: len(plan_stage(2, out, seeds, best_single="carry_forward")),
+        3: len(plan_stage(3, out, seeds)),
+    }

@@ -12,7 +12,7 @@ outside the puddles and the goal, for at most T steps. Reported:
 - ``mse``: mean over successful episodes of ``(G - G*)^2``, where ``G`` is the
   episode's *undiscounted* return (the paper's "accumulated reward") and ``G*`` the
   undiscounted return of the exact optimal agent from the same start (value
-  iteration, :mod:`sb3_kwta.analysis.optimum`, with the agent's gamma);
+  iteration, :mod:`sb3_kwta.paper.optimum`, with the agent's gamma);
 - ``mse_discounted``: the same with discounted returns, for reference.
 
 The authors' Matlab code scores differently (discounted returns, a tabular-SARSA reference,
@@ -25,7 +25,7 @@ Mountain car and acrobot (:func:`evaluate_frozen`): test episodes with frozen
 weights and no exploration; mean ``|delta|`` (SARSA's error with the greedy next
 action) and steps to the goal, the paper's test rows. :func:`compare_mountain_car_values`
 compares the learned ``max_a Q`` with the tabular optimum of
-:mod:`sb3_kwta.analysis.mountain_car_optimum`.
+:mod:`sb3_kwta.paper.mountain_car_optimum`.
 """
 
 from __future__ import annotations
@@ -40,13 +40,13 @@ import pandas as pd
 import torch as th
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from sb3_kwta.analysis.mountain_car_optimum import (
+from sb3_kwta.callbacks import one_step_td_error
+from sb3_kwta.envs.puddle_world import PuddleWorldEnv
+from sb3_kwta.paper.mountain_car_optimum import (
     MountainCarOptimum,
     mountain_car_optimum,
 )
-from sb3_kwta.analysis.optimum import PuddleOptimum, puddle_world_optimum
-from sb3_kwta.callbacks import one_step_td_error
-from sb3_kwta.envs.puddle_world import PuddleWorldEnv
+from sb3_kwta.paper.optimum import PuddleOptimum, puddle_world_optimum
 
 #: An agent: an SB3 model with ``policy.q_net`` or a function from observations
 #: (N, obs_dim) to greedy actions (N,).
@@ -84,9 +84,7 @@ def optimal_puddle_agent(optimum: PuddleOptimum) -> Callable[[np.ndarray], np.nd
 
 def puddle_world_starts(env: PuddleWorldEnv) -> list[tuple[int, int]]:
     """Every grid cell outside the goal and outside the puddles (the paper's test starts)."""
-    return [
-        c for c in env.grid_cells() if not env.is_goal_cell(c) and not env.is_in_puddle(*env.position_of(c))
-    ]
+    return [c for c in env.grid_cells() if not env.is_goal_cell(c) and not env.is_in_puddle(*env.position_of(c))]
 
 
 def evaluate_puddle_world(
@@ -198,7 +196,9 @@ def evaluate_frozen(
         while not done.all():
             actions = greedy_actions(model, obs)
             new_obs, rewards, dones, infos = venv.step(actions)
-            delta = one_step_td_error(policy, obs, actions, rewards, new_obs, dones, infos, model.gamma, next_q_net=policy.q_net)
+            delta = one_step_td_error(
+                policy, obs, actions, rewards, new_obs, dones, infos, model.gamma, next_q_net=policy.q_net
+            )
             live = ~done
             steps[live] += 1
             returns[live] += rewards[live]
@@ -294,12 +294,16 @@ def authors_puddle_cells(env: PuddleWorldEnv | None = None) -> np.ndarray:
     xv, yv1, yv2 = 0.45, 0.4, 0.8  # vertical capsule: (0.45, 0.4)-(0.45, 0.8)
     for i, j in env.grid_cells():
         x, y = i * 0.05, j * 0.05
-        horizontal = ((xh1 <= x <= xh2 and yh - radius <= y <= yh + radius)
-                      or ((x - xh1) ** 2 + (y - yh) ** 2 <= radius**2 and x < xh1)
-                      or ((x - xh2) ** 2 + (y - yh) ** 2 <= radius**2 and x > xh2))
-        vertical = ((xv - radius <= x <= xv + radius and yv1 <= y <= yv2)
-                    or ((x - xv) ** 2 + (y - yv1) ** 2 <= radius**2 and y < yv1)
-                    or ((x - xv) ** 2 + (y - yv2) ** 2 <= radius**2 and y > yv2))
+        horizontal = (
+            (xh1 <= x <= xh2 and yh - radius <= y <= yh + radius)
+            or ((x - xh1) ** 2 + (y - yh) ** 2 <= radius**2 and x < xh1)
+            or ((x - xh2) ** 2 + (y - yh) ** 2 <= radius**2 and x > xh2)
+        )
+        vertical = (
+            (xv - radius <= x <= xv + radius and yv1 <= y <= yv2)
+            or ((x - xv) ** 2 + (y - yv1) ** 2 <= radius**2 and y < yv1)
+            or ((x - xv) ** 2 + (y - yv2) ** 2 <= radius**2 and y > yv2)
+        )
         out[i, j] = horizontal or vertical
     return out
 
@@ -359,8 +363,10 @@ def authors_rollouts(
             moves[n] += 1
             reached[n] = arrived
             current[n] = new
-    out = {k: np.zeros((g, g), dtype=v.dtype) for k, v in
-           (("discounted_return", disc), ("reached", reached), ("moves", moves))}
+    out = {
+        k: np.zeros((g, g), dtype=v.dtype)
+        for k, v in (("discounted_return", disc), ("reached", reached), ("moves", moves))
+    }
     for n, c in enumerate(cells):
         out["discounted_return"][c], out["reached"][c], out["moves"][c] = disc[n], reached[n], moves[n]
     out["start"] = start
@@ -388,14 +394,18 @@ class TabularReference:
         return act
 
     def save(self, path: str | Path) -> None:
-        np.savez(path, Q=self.Q, episodes=self.episodes, converged=self.converged, seed=self.seed,
-                 epsilon=self.epsilon)
+        np.savez(path, Q=self.Q, episodes=self.episodes, converged=self.converged, seed=self.seed, epsilon=self.epsilon)
 
     @classmethod
     def load(cls, path: str | Path) -> TabularReference:
         with np.load(path) as data:
-            return cls(Q=data["Q"], episodes=int(data["episodes"]), converged=bool(data["converged"]),
-                       seed=int(data["seed"]), epsilon=float(data["epsilon"]))
+            return cls(
+                Q=data["Q"],
+                episodes=int(data["episodes"]),
+                converged=bool(data["converged"]),
+                seed=int(data["seed"]),
+                epsilon=float(data["epsilon"]),
+            )
 
 
 def tabular_sarsa_reference(
@@ -414,7 +424,7 @@ def tabular_sarsa_reference(
     random action also when ``Q(s, .)`` is all zero; ``delta = r + gamma Q(s', a') - Q(s, a)``
     (``r - Q(s, a)`` at the goal, left out of the list of deltas); ``Q(s, a) += alpha delta``
     with ``Q(s, .)`` read before the previous update; at most ``max_moves`` moves; epsilon by
-    :class:`sb3_kwta.callbacks.AuthorsPuddleWorldEpsilon`'s rule on the running signed mean of
+    :class:`sb3_kwta.paper.callbacks.AuthorsPuddleWorldEpsilon`'s rule on the running signed mean of
     the deltas; stop when more than 441 consecutive episodes had ``|mean| < 0.1`` and reached
     the goal and ``|mean| < 0.05``, or after ``max_episodes - 1`` episodes (``ei < max``).
 
@@ -425,7 +435,7 @@ def tabular_sarsa_reference(
     :param gamma: discount (code: 0.99)
     :param max_moves: moves per training episode (code: 79)
     """
-    from sb3_kwta.analysis.optimum import transition_tables
+    from sb3_kwta.paper.optimum import transition_tables
 
     env = env or PuddleWorldEnv()
     _check_authors_env(env)
@@ -528,13 +538,18 @@ def authors_scoring(
     start, done = mine["start"], mine["reached"]
     err_ref = np.where(done, mine["discounted_return"] - ref["discounted_return"], 0.0)
     err_opt = np.where(done, mine["discounted_return"] - opt["discounted_return"], 0.0)
-    cells = pd.DataFrame({
-        "i": np.repeat(np.arange(env.grid_size), env.grid_size), "j": np.tile(np.arange(env.grid_size), env.grid_size),
-        "start": start.ravel(), "reached": done.ravel(), "moves": mine["moves"].ravel(),
-        "discounted_return": mine["discounted_return"].ravel(),
-        "reference_discounted_return": ref["discounted_return"].ravel(),
-        "optimum_discounted_return": opt["discounted_return"].ravel(),
-    })
+    cells = pd.DataFrame(
+        {
+            "i": np.repeat(np.arange(env.grid_size), env.grid_size),
+            "j": np.tile(np.arange(env.grid_size), env.grid_size),
+            "start": start.ravel(),
+            "reached": done.ravel(),
+            "moves": mine["moves"].ravel(),
+            "discounted_return": mine["discounted_return"].ravel(),
+            "reference_discounted_return": ref["discounted_return"].ravel(),
+            "optimum_discounted_return": opt["discounted_return"].ravel(),
+        }
+    )
     return {
         "authors_success_rate": float(done[start].mean()),
         "authors_mse": float(np.mean(err_ref**2)),

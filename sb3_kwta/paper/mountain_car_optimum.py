@@ -26,7 +26,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sb3_kwta.analysis.optimum import value_iteration
 from sb3_kwta.envs.mountain_car import (
     GOAL_POSITION,
     MAX_POSITION,
@@ -34,6 +33,7 @@ from sb3_kwta.envs.mountain_car import (
     MIN_POSITION,
     mountain_car_step,
 )
+from sb3_kwta.paper.optimum import value_iteration
 
 
 @dataclass
@@ -58,13 +58,24 @@ class MountainCarOptimum:
         return (self.V.ravel()[idx] * w).sum(axis=-1)
 
 
-def step_states(x: np.ndarray, v: np.ndarray, action: int, force: float = 0.001,
-                min_position: float = MIN_POSITION, max_position: float = MAX_POSITION):
+def step_states(
+    x: np.ndarray,
+    v: np.ndarray,
+    action: int,
+    force: float = 0.001,
+    min_position: float = MIN_POSITION,
+    max_position: float = MAX_POSITION,
+):
     """The environment's own step (:func:`sb3_kwta.envs.mountain_car.mountain_car_step`, the one
     definition of the dynamics) applied to arrays of states: ``(x', v', at goal)``."""
     x, v = np.broadcast_arrays(np.asarray(x, dtype=np.float64), np.asarray(v, dtype=np.float64))
-    out = np.array([mountain_car_step(xi, vi, int(action), float(force), float(min_position), float(max_position))
-                    for xi, vi in zip(x.ravel().tolist(), v.ravel().tolist())], dtype=np.float64).reshape(*x.shape, 3)
+    out = np.array(
+        [
+            mountain_car_step(xi, vi, int(action), float(force), float(min_position), float(max_position))
+            for xi, vi in zip(x.ravel().tolist(), v.ravel().tolist())
+        ],
+        dtype=np.float64,
+    ).reshape(*x.shape, 3)
     return out[..., 0], out[..., 1], out[..., 2].astype(bool)
 
 
@@ -82,8 +93,14 @@ def _bilinear(xs: np.ndarray, vs: np.ndarray, x: np.ndarray, v: np.ndarray):
 
 
 def mountain_car_optimum(
-    n_x: int = 201, n_v: int = 201, gamma: float = 0.99, force: float = 0.001, tol: float = 1e-8,
-    max_iterations: int = 20_000, min_position: float = MIN_POSITION, max_position: float = MAX_POSITION,
+    n_x: int = 201,
+    n_v: int = 201,
+    gamma: float = 0.99,
+    force: float = 0.001,
+    tol: float = 1e-8,
+    max_iterations: int = 20_000,
+    min_position: float = MIN_POSITION,
+    max_position: float = MAX_POSITION,
 ) -> MountainCarOptimum:
     """Value iteration on an ``n_x x n_v`` grid over x in [min_position, max_position] (the
     paper's [-1.2, 0.5] by default; the authors' code: [-1.5, 0.6], the goal stays at 0.5),
@@ -91,8 +108,10 @@ def mountain_car_optimum(
     if not 0.0 < gamma < 1.0:
         raise ValueError(f"gamma must lie in (0, 1), got {gamma!r}")
     if not min_position < GOAL_POSITION <= max_position:
-        raise ValueError(f"need min_position < {GOAL_POSITION} (the goal) <= max_position, got "
-                         f"min_position={min_position!r}, max_position={max_position!r}")
+        raise ValueError(
+            f"need min_position < {GOAL_POSITION} (the goal) <= max_position, got "
+            f"min_position={min_position!r}, max_position={max_position!r}"
+        )
     xs = np.linspace(min_position, max_position, n_x)
     vs = np.linspace(-MAX_SPEED, MAX_SPEED, n_v)
     x, v = np.meshgrid(xs, vs, indexing="ij")
@@ -109,9 +128,7 @@ def mountain_car_optimum(
     reward, cont = np.stack(reward, 1), np.stack(cont, 1)  # (N, 3)
     # grid states at the goal itself are terminal: V = 0
     at_goal = x >= GOAL_POSITION
-    values, q, iteration = value_iteration(
-        lambda v: reward + cont * (v[idx] * w).sum(-1), at_goal, tol, max_iterations
-    )
+    values, q, iteration = value_iteration(lambda v: reward + cont * (v[idx] * w).sum(-1), at_goal, tol, max_iterations)
     return MountainCarOptimum(xs, vs, values.reshape(n_x, n_v), q.reshape(n_x, n_v, 3), float(gamma), iteration)
 
 
@@ -124,5 +141,9 @@ def optimum_for(env_kwargs: dict | None = None, gamma: float = 0.99) -> Mountain
     """The 201 x 201 optimum of the task a :class:`MountainCarEnv` built with ``env_kwargs``
     poses (its ``force``, ``min_position``, ``max_position``; computed once per process)."""
     kw = dict(env_kwargs or {})
-    return _cached_optimum(float(gamma), float(kw.get("force", 0.001)), float(kw.get("min_position", MIN_POSITION)),
-                           float(kw.get("max_position", MAX_POSITION)))
+    return _cached_optimum(
+        float(gamma),
+        float(kw.get("force", 0.001)),
+        float(kw.get("min_position", MIN_POSITION)),
+        float(kw.get("max_position", MAX_POSITION)),
+    )

@@ -2,7 +2,7 @@
 
 Each task is run for one episode with a hand-written policy:
 
-- puddle world: the exact optimal policy (value iteration, `sb3_kwta.analysis.optimum`);
+- puddle world: the exact optimal policy (value iteration, `sb3_kwta.paper.optimum`);
 - mountain car: energy pumping, always pushing along the velocity;
 - acrobot: energy pumping, torque along the second link's absolute angular velocity
   (theta1' + theta2').
@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from sb3_kwta.analysis.optimum import puddle_world_optimum
 from sb3_kwta.envs import AcrobotEnv, MountainCarEnv, PuddleWorldEnv
 from sb3_kwta.envs._render import figure_to_rgb, new_figure
+from sb3_kwta.paper.optimum import puddle_world_optimum
 
 
 def run_episode(env, policy, seed: int | None = None, options: dict | None = None):
@@ -50,8 +50,9 @@ def puddle_world_demo(out_dir: Path, seed: int = 0) -> Path:
     env = PuddleWorldEnv(render_mode="rgb_array")
     optimum = puddle_world_optimum(env)
     # A start south-west of the puddles, so the optimal path has to go around them.
-    _, rewards, info = run_episode(env, lambda obs: int(optimum.policy[env.cell_of(*env.position)]), seed=seed,
-                                   options={"start": (0.3, 0.5)})
+    _, rewards, info = run_episode(
+        env, lambda obs: int(optimum.policy[env.cell_of(*env.position)]), seed=seed, options={"start": (0.3, 0.5)}
+    )
     _report("Puddle world", rewards, info)
     return _save(env.render(), out_dir / "puddle_world.png")
 

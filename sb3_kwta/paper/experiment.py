@@ -55,22 +55,7 @@ from sb3_kwta.policies import NETS
 from sb3_kwta.provenance import code_provenance
 from sb3_kwta.sarsa import SARSA
 from sb3_kwta.strict_json import write_json
-
-
-def hyperparams_dir() -> Path:
-    """The folder of the zoo-format files ``sarsa.yml`` and ``dqn.yml``.
-
-    An installed package (``pip install sb3-kwta``) carries them as package data,
-    ``sb3_kwta/hyperparams/``; a source checkout or an editable install reads the
-    repository's ``hyperparams/``, the files the package data is built from.
-    """
-    package = Path(__file__).resolve().parent
-    packaged = package / "hyperparams"
-    return packaged if (packaged / "sarsa.yml").is_file() else package.parent / "hyperparams"
-
-
-#: Folder of the zoo-format files (see :func:`hyperparams_dir`).
-HYPERPARAMS_DIR = hyperparams_dir()
+from sb3_kwta.zoo import HYPERPARAMS_DIR
 
 ALGOS: dict[str, type] = {"sarsa": SARSA, "dqn": DQN}
 
@@ -94,8 +79,6 @@ _RUN_KEYS = ("self", "env", "seed", "verbose", "tensorboard_log", "device", "_in
 
 #: Test phase every this many training episodes (the paper: 1000) for these tasks.
 DEFAULT_EVAL_EVERY = {"puddle_world": None, "mountain_car": 1000, "acrobot": 1000}
-
-
 
 
 # ------------------------------------------------- the authors' code, difference by difference
@@ -129,30 +112,46 @@ DIFFERENCES: dict[str, Difference] = {
         "epsilon by the code's rule: after episode 500, x0.999 on success while the signed running mean of "
         "delta over all steps is within 0.2, else x1.01, in [0.001, 0.1] (AuthorsPuddleWorldEpsilon)",
         ("linear", "regular", "kwta"),
-        {"callback": [{"sb3_kwta.callbacks.AuthorsPuddleWorldEpsilon": {}}, _PAPER_STOP]},
+        {"callback": [{"sb3_kwta.paper.callbacks.AuthorsPuddleWorldEpsilon": {}}, _PAPER_STOP]},
     ),
     "epsilon_floor": Difference(
         "the paper's epsilon rule with the code's floor 0.001 (PuddleWorldEpsilon(floor=0.001))",
         ("linear", "regular", "kwta"),
-        {"callback": [{"sb3_kwta.callbacks.PuddleWorldEpsilon": {"initial_epsilon": 0.1, "td_threshold": 0.2,
-                                                                  "decay": 0.999, "floor": 0.001}}, _PAPER_STOP]},
+        {
+            "callback": [
+                {
+                    "sb3_kwta.callbacks.PuddleWorldEpsilon": {
+                        "initial_epsilon": 0.1,
+                        "td_threshold": 0.2,
+                        "decay": 0.999,
+                        "floor": 0.001,
+                    }
+                },
+                _PAPER_STOP,
+            ]
+        },
     ),
     "no_bias": Difference(
         "no hidden and no output biases (the code zeroes them after every update of kWTA and Regular)",
-        ("regular", "kwta"), {"policy_kwargs": {"bias": False}}, needs="bias",
+        ("regular", "kwta"),
+        {"policy_kwargs": {"bias": False}},
+        needs="bias",
     ),
     "q_code": Difference(
         "kWTA inhibition b = eta_(k+1) + 0.25 (eta_k - eta_(k+1)), i.e. q = 0.75 in the paper's formula",
-        ("kwta",), {"policy_kwargs": {"q": 0.75}},
+        ("kwta",),
+        {"policy_kwargs": {"q": 0.75}},
     ),
     "zero_losers": Difference(
         "winners-only kWTA (losers' activity and gradient zero; the code's 'kwtaNN' scoring pass, not the "
         "variant its 2015 results script scores)",
-        ("kwta",), {"policy_kwargs": {"zero_losers": True}},
+        ("kwta",),
+        {"policy_kwargs": {"zero_losers": True}},
     ),
     "carry_forward": Difference(
         "the code's loop: q(s', .) and the activity of s' carried from the pass before the update",
-        ("linear", "regular", "kwta"), {"carry_forward": True},
+        ("linear", "regular", "kwta"),
+        {"carry_forward": True},
     ),
 }
 
@@ -330,7 +329,9 @@ def set_max_episodes(entry: dict[str, Any], n_episodes: int) -> None:
             break
     else:
         # td_threshold 0: mean |delta| is never below it, so only the cap stops.
-        callbacks.append({"sb3_kwta.callbacks.StopOnConvergence": {"td_threshold": 0.0, "max_episodes": int(n_episodes)}})
+        callbacks.append(
+            {"sb3_kwta.callbacks.StopOnConvergence": {"td_threshold": 0.0, "max_episodes": int(n_episodes)}}
+        )
     entry["callback"] = callbacks
 
 
@@ -408,13 +409,16 @@ def resolve_config(
         names = (*(PRESETS[preset] if preset else ()), *(differences or ()))
         chosen = difference_hyperparams(names, net)
         if "policy_kwargs" in chosen and "policy_kwargs" in overrides:
-            chosen["policy_kwargs"] = kwargs_to_str({**eval_kwargs(chosen["policy_kwargs"]),
-                                                    **eval_kwargs(overrides.pop("policy_kwargs"))})
+            chosen["policy_kwargs"] = kwargs_to_str(
+                {**eval_kwargs(chosen["policy_kwargs"]), **eval_kwargs(overrides.pop("policy_kwargs"))}
+            )
         overrides = {**chosen, **overrides}
     allowed = allowed_keys(algo, entry)
     unknown = sorted(set(overrides) - set(allowed))
     if unknown:
-        raise ConfigError(f"unknown hyperparameter(s) {', '.join(map(repr, unknown))} for {algo}; allowed: {', '.join(allowed)}")
+        raise ConfigError(
+            f"unknown hyperparameter(s) {', '.join(map(repr, unknown))} for {algo}; allowed: {', '.join(allowed)}"
+        )
     if "policy_kwargs" in overrides:
         policy_kwargs.update(eval_kwargs(overrides.pop("policy_kwargs")))
         if algo == "sarsa" and policy_kwargs.get("net", net) not in NETS:
@@ -451,7 +455,15 @@ def resolve_config(
 
 
 # ------------------------------------------------------------------- building a run
+#: Callbacks that moved to the research layer: the dotted names older run folders and files use.
+MOVED_CALLBACKS = {
+    f"sb3_kwta.callbacks.{name}": f"sb3_kwta.paper.callbacks.{name}"
+    for name in ("AuthorsPuddleWorldEpsilon", "AuthorsAdaptiveRates", "GreedyStartsTestCallback")
+}
+
+
 def _import(dotted: str) -> Any:
+    dotted = MOVED_CALLBACKS.get(dotted, dotted)
     module, _, name = dotted.rpartition(".")
     try:
         return getattr(importlib.import_module(module), name)
@@ -473,7 +485,9 @@ def build_callbacks(entry: dict[str, Any]) -> list[BaseCallback]:
     return out
 
 
-def make_env(config: dict[str, Any], n_envs: int | None = None, seed: int | None = None, monitor_dir: str | None = None):
+def make_env(
+    config: dict[str, Any], n_envs: int | None = None, seed: int | None = None, monitor_dir: str | None = None
+):
     """The run's VecEnv: the array VecEnv of one of the paper's tasks (SARSA's compiled engine
     steps it; ``episodes.csv`` is the per-episode log), else SB3's ``make_vec_env`` with each env
     in a Monitor recording success into ``monitor_dir``."""
@@ -481,7 +495,11 @@ def make_env(config: dict[str, Any], n_envs: int | None = None, seed: int | None
     n_envs = int(entry.get("n_envs", 1)) if n_envs is None else n_envs
     if n_envs < 1:
         raise ConfigError(f"n_envs must be an integer >= 1, got {n_envs!r}")
-    monitor = {} if config["env_id"] in VEC_ENVS else {"monitor_dir": monitor_dir, "monitor_kwargs": {"info_keywords": ("is_success",)}}
+    monitor = (
+        {}
+        if config["env_id"] in VEC_ENVS
+        else {"monitor_dir": monitor_dir, "monitor_kwargs": {"info_keywords": ("is_success",)}}
+    )
     try:
         return make_vec_env(
             config["env_id"],
@@ -509,7 +527,14 @@ def build_model(config: dict[str, Any], env, tensorboard_log: str | None = None)
     """The algorithm of ``config`` on ``env``, seeded with the run's seed."""
     cls = ALGOS[config["algo"]]
     try:
-        return cls(env=env, seed=config["seed"], verbose=0, device="cpu", tensorboard_log=tensorboard_log, **algorithm_kwargs(config))
+        return cls(
+            env=env,
+            seed=config["seed"],
+            verbose=0,
+            device="cpu",
+            tensorboard_log=tensorboard_log,
+            **algorithm_kwargs(config),
+        )
     except (TypeError, ValueError) as exc:  # the constructors' own checks name the parameter
         raise ConfigError(f"bad hyperparameters for {config['algo']}: {exc}") from None
 
@@ -554,8 +579,10 @@ class EpisodeLogCallback(EpisodeStatsCallback):
             self._bar.update(1)
             if self.n_episodes % 50 == 0:
                 recent = self.rows[-50:]
-                self._bar.set_postfix(td=f"{np.mean([r['td_error'] for r in recent]):.3f}",
-                                      success=f"{np.mean([r['success'] for r in recent]):.2f}")
+                self._bar.set_postfix(
+                    td=f"{np.mean([r['td_error'] for r in recent]):.3f}",
+                    success=f"{np.mean([r['success'] for r in recent]):.2f}",
+                )
 
     def _on_training_end(self) -> None:
         if self._bar is not None:
@@ -627,14 +654,17 @@ def load_model(run_dir: str | Path, trust_pickle: bool = False):
             with archive.open(POLICY_ENTRY) as f:
                 weights = th.load(f, map_location="cpu", weights_only=True)
         except Exception as exc:  # a pickle where tensors should be, or damaged JSON
-            raise ModelFileError(f"{path} cannot be read without unpickling ({type(exc).__name__}: "
-                                 f"{one_line(exc)}); if you trust the file, pass --trust-pickle") from None
+            raise ModelFileError(
+                f"{path} cannot be read without unpickling ({type(exc).__name__}: "
+                f"{one_line(exc)}); if you trust the file, pass --trust-pickle"
+            ) from None
     model = build_model(config, make_env(config, n_envs=1))
     try:
         model.policy.load_state_dict(weights, strict=True)
     except (RuntimeError, TypeError) as exc:
-        raise ModelFileError(f"the weights in {path} do not fit the network of {run_dir / 'config.yml'}: "
-                             f"{str(exc).splitlines()[0]}") from None
+        raise ModelFileError(
+            f"the weights in {path} do not fit the network of {run_dir / 'config.yml'}: {str(exc).splitlines()[0]}"
+        ) from None
     for key in ("num_timesteps", "exploration_rate"):
         if isinstance(data.get(key), (int, float)):
             setattr(model, key, data[key])
@@ -661,7 +691,7 @@ def train_run(
     done: the checkpoint, ``episodes.csv`` and ``test.csv`` so far are written, the summary's
     status is ``"partial"``, and a later call with ``resume=True`` continues (a staged study).
     A config with a ``"test"`` entry (``{"starts": [...], "grid_size": n}``) tests from those fixed
-    starts every ``eval_every`` episodes (:class:`~sb3_kwta.callbacks.GreedyStartsTestCallback`)
+    starts every ``eval_every`` episodes (:class:`~sb3_kwta.paper.callbacks.GreedyStartsTestCallback`)
     instead of :class:`~sb3_kwta.callbacks.FrozenTestCallback`'s episodes.
     With ``tensorboard`` SB3's TensorBoard logs go to ``out_dir/tensorboard`` (as SB3, off by default).
 
@@ -681,8 +711,10 @@ def train_run(
     if state == "finished":
         if resume:  # nothing to continue: the run's files stay as they are
             return json.loads((out / "summary.json").read_text())
-        raise ConfigError(f"{out} holds a finished run (model.zip, summary.json); it is not overwritten: "
-                          "choose another folder, or delete this one to train it again")
+        raise ConfigError(
+            f"{out} holds a finished run (model.zip, summary.json); it is not overwritten: "
+            "choose another folder, or delete this one to train it again"
+        )
     entry = config["hyperparams"]
     created = not out.exists()
     out.mkdir(parents=True, exist_ok=True)
@@ -743,8 +775,14 @@ def train_run(
     except sb3_kwta.DivergenceError as exc:  # a legitimate outcome: the network diverged
         status, error = "diverged", str(exc)
     wall = previous_wall + time.perf_counter() - start
-    paused = (status == "ok" and stop_at_episodes is not None and log.n_episodes >= int(stop_at_episodes)
-              and checkpoint_every and config["algo"] == "sarsa" and not (stop is not None and stop.stop_reason))
+    paused = (
+        status == "ok"
+        and stop_at_episodes is not None
+        and log.n_episodes >= int(stop_at_episodes)
+        and checkpoint_every
+        and config["algo"] == "sarsa"
+        and not (stop is not None and stop.stop_reason)
+    )
     if paused:
         status = "partial"
 
@@ -756,7 +794,8 @@ def train_run(
         pd.DataFrame(test.results).to_csv(out / "test.csv", index=False, float_format="%.7g")
         if hasattr(test, "start_steps"):
             pd.DataFrame(test.start_steps, index=[r["episodes"] for r in test.results]).to_csv(
-                out / "test_starts.csv", index_label="episodes")
+                out / "test_starts.csv", index_label="episodes"
+            )
         if getattr(test, "probe_results", None):
             pd.DataFrame(test.probe_results).to_csv(out / "interference.csv", index=False, float_format="%.7g")
     summary = {
@@ -765,7 +804,9 @@ def train_run(
         "wall_time_s": wall,
         "env_steps": int(model.num_timesteps),
         "episodes": int(log.n_episodes),
-        "stop_reason": "paused" if status == "partial" else (None if stop is None else (stop.stop_reason or "n_timesteps")),
+        "stop_reason": "paused"
+        if status == "partial"
+        else (None if stop is None else (stop.stop_reason or "n_timesteps")),
         "converged": None if stop is None else bool(stop.converged),
         "tensorboard": tb is not None,
         "engine": getattr(model, "engine_used", None),  # SARSA: which engine ran
@@ -793,15 +834,15 @@ class _PauseAtEpisodes(BaseCallback):
 
 
 def fixed_starts_test(config: dict[str, Any]) -> BaseCallback:
-    """The :class:`~sb3_kwta.callbacks.GreedyStartsTestCallback` of a config with a ``"test"`` entry
+    """The :class:`~sb3_kwta.paper.callbacks.GreedyStartsTestCallback` of a config with a ``"test"`` entry
     (mountain car also scores max_a Q against the tabular optimum of its env's range and force)."""
-    from sb3_kwta.callbacks import GreedyStartsTestCallback
+    from sb3_kwta.paper.callbacks import GreedyStartsTestCallback
 
     spec = config["test"]
     env_kwargs = dict(config["hyperparams"].get("env_kwargs") or {})
     optimum = None
     if config["task"] == "mountain_car":
-        from sb3_kwta.analysis.mountain_car_optimum import optimum_for
+        from sb3_kwta.paper.mountain_car_optimum import optimum_for
 
         gamma = float(config["hyperparams"].get("gamma", 0.99))
         optimum = lambda states: optimum_for(env_kwargs, gamma).value(states[:, 0], states[:, 1])  # noqa: E731
@@ -811,15 +852,20 @@ def fixed_starts_test(config: dict[str, Any]) -> BaseCallback:
 
     probe, probe_episodes = None, ()
     if spec.get("interference") and config["algo"] == "sarsa":
-        from sb3_kwta.analysis.representation import interference_probe, probe_grid
+        from sb3_kwta.paper.representation import interference_probe, probe_grid
 
         space = gym.make(config["env_id"], **env_kwargs).observation_space
         grid = probe_grid(space.low, space.high, int(spec["interference"]["points"]))
         probe = lambda model: interference_probe(model, grid)  # noqa: E731
         probe_episodes = spec["interference"]["episodes"]
 
-    return GreedyStartsTestCallback(make_test_env, np.asarray(spec["starts"], dtype=np.float64),
-                                    eval_every_episodes=int(config["eval_every"]),
-                                    grid_size=int(spec.get("grid_size", 0)), optimum=optimum,
-                                    eval_every_steps=spec.get("every_steps") if config["algo"] == "dqn" else None,
-                                    probe=probe, probe_episodes=probe_episodes)
+    return GreedyStartsTestCallback(
+        make_test_env,
+        np.asarray(spec["starts"], dtype=np.float64),
+        eval_every_episodes=int(config["eval_every"]),
+        grid_size=int(spec.get("grid_size", 0)),
+        optimum=optimum,
+        eval_every_steps=spec.get("every_steps") if config["algo"] == "dqn" else None,
+        probe=probe,
+        probe_episodes=probe_episodes,
+    )
