@@ -1,173 +1,142 @@
-"""What numba's ``fastmath`` buys in the one function that uses it, and what it costs (issue 28).
+"""What numba's ``fastmath`` buys in the compiled forward pass, and what it costs (issue 28).
 
-Every forward pass computes its net inputs with ``sb3_kwta.policies._affine_row`` (a float32 dot
-product). Three versions of it are measured, each in a copy of the package (``git archive`` of
-HEAD with that one function replaced) run in its own subprocess:
+Every forward pass computes its net inputs with ``sb3_kwta.policies._affine_row``: by default
+:func:`~sb3_kwta.policies._affine_row_fast` (``fastmath={"reassoc", "nsz", "contract"}``: the
+compiler may reorder the float32 dot product into vector lanes of the CPU's width), with
+``KWTAPolicy(strict_arithmetic=True)`` :func:`~sb3_kwta.policies._affine_row_strict` (the same sum
+left to right, no fastmath). For each of the paper's tasks and networks (the paper's sizes and
+learning rates, epsilon 0.1, one env, the compiled engine, one thread):
 
-- ``fastmath``: ``fastmath={"reassoc", "nsz", "contract"}``, a sequential loop the compiler may
-  reorder into vector lanes of the CPU's width and fuse into FMAs;
-- ``sequential``: the same loop without fastmath (one accumulator, left to right);
-- ``lanes8``: eight accumulators in a fixed order, summed pairwise at the end, and no fastmath:
-  vectorisable without reassociation, so the order of every addition is the source's.
-
-For each version: ``SARSA.learn()`` env steps per CPU second on the paper's three tasks with its
-three networks (epsilon 0.1, the paper's sizes; compiled engine, one thread), the versions
-measured round-robin for ``--reps`` repetitions (median reported), and a fingerprint of the
-weights after a fixed number of steps, computed twice: compiled for this CPU and compiled for
-``NUMBA_CPU_NAME=generic`` (numba then also drops the host's CPU features: the baseline x86-64 ISA, SSE2, no AVX, no FMA). A version whose two
-fingerprints agree gives the same floats whatever vector width the machine has.
+- speed: ``SARSA.learn()`` env steps per CPU second in both modes, measured round-robin in one
+  process for ``--reps`` repetitions (median reported), and their ratio;
+- floats: a fingerprint (sha256 of every weight) after ``--fingerprint-steps`` steps, in a
+  subprocess compiled for this CPU and in one compiled with ``NUMBA_CPU_NAME=generic`` (numba then
+  also drops the host's CPU features: the baseline x86-64 ISA, SSE2, no AVX, no FMA) with its own
+  cache folder. A mode whose two fingerprints agree gives the same floats whatever vector width
+  the machine has.
 
     python benchmarks/fastmath.py            # writes benchmarks/results/fastmath.json
 """
 
 from __future__ import annotations
 
-import argparse
-import json
 import os
-import platform
-import statistics
-import subprocess
-import sys
-import tarfile
-import tempfile
-from io import BytesIO
-from pathlib import Path
+
+for _var in ("OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "OMP_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import hashlib  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 
-ORIGINAL = """@njit(cache=True, fastmath={"reassoc", "nsz", "contract"})
-def _affine_row(w: np.ndarray, b: np.ndarray, i: int, x: np.ndarray) -> np.float32:"""
-
-VERSIONS = {
-    "fastmath": """@njit(cache=True, fastmath={"reassoc", "nsz", "contract"})
-def _affine_row(w, b, i, x):
-    acc = np.float32(0.0)
-    for j in range(x.shape[0]):
-        acc += w[i, j] * x[j]
-    return acc + b[i] if b.shape[0] > 0 else acc
-""",
-    "sequential": """@njit(cache=True)
-def _affine_row(w, b, i, x):
-    acc = np.float32(0.0)
-    for j in range(x.shape[0]):
-        acc += w[i, j] * x[j]
-    return acc + b[i] if b.shape[0] > 0 else acc
-""",
-    "lanes8": """@njit(cache=True)
-def _affine_row(w, b, i, x):
-    n = x.shape[0]
-    a0 = a1 = a2 = a3 = a4 = a5 = a6 = a7 = np.float32(0.0)
-    m = n - n % 8
-    for j in range(0, m, 8):
-        a0 += w[i, j] * x[j]
-        a1 += w[i, j + 1] * x[j + 1]
-        a2 += w[i, j + 2] * x[j + 2]
-        a3 += w[i, j + 3] * x[j + 3]
-        a4 += w[i, j + 4] * x[j + 4]
-        a5 += w[i, j + 5] * x[j + 5]
-        a6 += w[i, j + 6] * x[j + 6]
-        a7 += w[i, j + 7] * x[j + 7]
-    acc = ((a0 + a1) + (a2 + a3)) + ((a4 + a5) + (a6 + a7))
-    for j in range(m, n):
-        acc += w[i, j] * x[j]
-    return acc + b[i] if b.shape[0] > 0 else acc
-""",
-}
-
-#: task -> (env id, learning rate, policy kwargs of the paper's kWTA/Regular networks)
+#: task -> (env id, learning rate, the paper's network sizes)
 TASKS = {
     "puddle_world": ("sb3_kwta/PuddleWorld-v0", 0.005, dict(n_hidden=220, n_bins=20)),
     "mountain_car": ("sb3_kwta/MountainCar-v0", 0.001, dict(n_hidden=2604, n_bins=60)),
     "acrobot": ("sb3_kwta/Acrobot-v0", 0.0001, dict(n_hidden=8400, n_bins=20)),
 }
 NETS = ("linear", "regular", "kwta")
+#: env steps per timed learn(): about a second of CPU at each configuration's speed
+SPEED_STEPS = {"linear": 100_000, "regular": 10_000, "kwta": 10_000}
+TASK_SCALE = {"puddle_world": 1, "mountain_car": 8, "acrobot": 25}
 
-CHILD = r"""
-import hashlib, json, sys, time
-import numpy as np
-import sb3_kwta
-from sb3_kwta import SARSA
-from sb3_kwta.envs.vec_env import make_vec_env
-env_id, lr, kwargs, net, steps, mode = json.loads(sys.argv[1])
-model = SARSA("KWTAPolicy", make_vec_env(env_id, n_envs=1, seed=0), learning_rate=lr, exploration_initial_eps=0.1, exploration_final_eps=0.1,
-              seed=0, engine="compiled", policy_kwargs=dict(net=net, **kwargs))
-if mode == "speed":
-    model.learn(500)  # compile or load the cache, warm up
-    start = time.process_time()
-    model.learn(steps, reset_num_timesteps=False)
-    print(json.dumps({"steps_per_cpu_s": steps / (time.process_time() - start)}))
-else:
+
+def make_model(task: str, net: str, strict: bool):
+    from sb3_kwta import SARSA
+    from sb3_kwta.envs.vec_env import make_vec_env
+
+    env_id, lr, sizes = TASKS[task]
+    return SARSA(
+        "KWTAPolicy",
+        make_vec_env(env_id, n_envs=1, seed=0),
+        learning_rate=lr,
+        exploration_initial_eps=0.1,
+        exploration_final_eps=0.1,
+        seed=0,
+        engine="compiled",
+        policy_kwargs=dict(net=net, strict_arithmetic=strict, **sizes),
+    )
+
+
+def fingerprint(task: str, net: str, strict: bool, steps: int) -> str:
+    model = make_model(task, net, strict)
     model.learn(steps)
     digest = hashlib.sha256()
     for value in model.policy.state_dict().values():
         digest.update(value.numpy().tobytes())
-    print(json.dumps({"fingerprint": digest.hexdigest()[:16], "package": sb3_kwta.__file__}))
-"""
+    return digest.hexdigest()[:16]
 
 
-def package_copy(version: str, folder: Path) -> Path:
-    """``git archive HEAD sb3_kwta`` into ``folder/version`` with ``_affine_row`` replaced."""
-    target = folder / version
-    archive = subprocess.run(["git", "archive", "HEAD", "sb3_kwta"], cwd=ROOT, check=True, capture_output=True).stdout
-    with tarfile.open(fileobj=BytesIO(archive)) as tar:
-        tar.extractall(target, filter="data")
-    source = target / "sb3_kwta" / "policies.py"
-    text = source.read_text()
-    start = text.index(ORIGINAL)
-    end = text.index("\n\n\n", start)
-    source.write_text(text[:start] + VERSIONS[version].rstrip("\n") + text[end:])
-    return target
-
-
-def child(path: Path, args: list, cpu_name: str | None = None) -> dict:
-    env = {**os.environ, "PYTHONPATH": str(path), "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
-    if cpu_name:
-        env["NUMBA_CPU_NAME"] = cpu_name
-        env["NUMBA_CACHE_DIR"] = str(path / f"cache-{cpu_name}")  # never share machine code across targets
-    # cwd = the copy: with ``-c`` the working directory comes first on sys.path, before PYTHONPATH
+def fingerprint_in_child(task: str, net: str, strict: bool, steps: int, cache: Path | None) -> str:
+    env = dict(os.environ)
+    if cache is not None:
+        env.update(NUMBA_CPU_NAME="generic", NUMBA_CACHE_DIR=str(cache))
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import fastmath; "
+        "print(fastmath.fingerprint(sys.argv[2], sys.argv[3], sys.argv[4] == 'True', int(sys.argv[5])))"
+    )
     out = subprocess.run(
-        [sys.executable, "-c", CHILD, json.dumps(args)], env=env, cwd=path, check=True, capture_output=True, text=True
+        [sys.executable, "-c", code, str(HERE), task, net, str(strict), str(steps)],
+        env=env,
+        cwd=ROOT,
+        check=True,
+        capture_output=True,
+        text=True,
     ).stdout
-    return json.loads(out.strip().splitlines()[-1])
+    return out.strip().splitlines()[-1]
+
+
+def speeds(task: str, net: str, reps: int) -> dict[bool, float]:
+    steps = max(2000, SPEED_STEPS[net] // TASK_SCALE[task])
+    models = {strict: make_model(task, net, strict) for strict in (False, True)}
+    for model in models.values():
+        model.learn(500)  # compile (or load the cache) and warm up
+    measured: dict[bool, list[float]] = {False: [], True: []}
+    for _ in range(reps):  # round-robin: both modes share the machine's load
+        for strict, model in models.items():
+            start = time.process_time()
+            model.learn(steps, reset_num_timesteps=False)
+            measured[strict].append(steps / (time.process_time() - start))
+    return {strict: statistics.median(v) for strict, v in measured.items()}
 
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--reps", type=int, default=3)
-    parser.add_argument("--fingerprint-steps", type=int, default=20_000)
+    parser.add_argument("--reps", type=int, default=5)
+    parser.add_argument("--fingerprint-steps", type=int, default=5000)
     parser.add_argument("--out", type=Path, default=HERE / "results" / "fastmath.json")
     args = parser.parse_args(argv)
     rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        copies = {v: package_copy(v, Path(tmp)) for v in VERSIONS}
-        for task, (env_id, lr, kwargs) in TASKS.items():
+    with tempfile.TemporaryDirectory() as cache:
+        for task in TASKS:
             for net in NETS:
-                speed_steps = {"linear": 200_000, "regular": 20_000, "kwta": 20_000}[net] // (
-                    1 if task == "puddle_world" else (4 if task == "mountain_car" else 10)
-                )
-                speeds: dict[str, list[float]] = {v: [] for v in VERSIONS}
-                for _ in range(args.reps):  # round-robin: the versions share the machine's load
-                    for version, path in copies.items():
-                        result = child(path, [env_id, lr, kwargs, net, max(speed_steps, 2000), "speed"])
-                        speeds[version].append(result["steps_per_cpu_s"])
-                row = {"task": task, "net": net}
-                for version, path in copies.items():
-                    fp = [env_id, lr, kwargs, net, args.fingerprint_steps, "fingerprint"]
-                    host_run = child(path, fp)
-                    assert host_run["package"].startswith(str(path)), host_run  # the copy, not the checkout
-                    host = host_run["fingerprint"]
-                    baseline = child(path, fp, cpu_name="generic")["fingerprint"]
-                    row[f"{version}_steps_per_cpu_s"] = statistics.median(speeds[version])
-                    row[f"{version}_same_floats_on_generic_x86-64"] = host == baseline
-                    row[f"{version}_fingerprint"] = host
-                for version in ("sequential", "lanes8"):
-                    row[f"{version}_speed_ratio"] = row[f"{version}_steps_per_cpu_s"] / row["fastmath_steps_per_cpu_s"]
+                speed = speeds(task, net, args.reps)
+                row = {
+                    "task": task,
+                    "net": net,
+                    "fast_steps_per_cpu_s": speed[False],
+                    "strict_steps_per_cpu_s": speed[True],
+                    "strict_over_fast": speed[True] / speed[False],
+                }
+                for strict, mode in ((False, "fast"), (True, "strict")):
+                    steps = args.fingerprint_steps
+                    host = fingerprint_in_child(task, net, strict, steps, None)
+                    generic = fingerprint_in_child(task, net, strict, steps, Path(cache))
+                    row[f"{mode}_same_floats_on_generic_x86_64"] = host == generic
                 print(json.dumps(row), flush=True)
                 rows.append(row)
     result = {
-        "command": "python benchmarks/fastmath.py " + " ".join(argv or sys.argv[1:]),
+        "command": "python benchmarks/fastmath.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "machine": platform.platform(),
         "processor": platform.processor(),
         "reps": args.reps,

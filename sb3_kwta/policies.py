@@ -306,9 +306,9 @@ _NET_CODES = {"linear": LINEAR_NET, "regular": REGULAR_NET, "kwta": KWTA_NET}
 
 
 @njit(cache=True, fastmath={"reassoc", "nsz", "contract"})
-def _affine_row(w: np.ndarray, b: np.ndarray, i: int, x: np.ndarray) -> np.float32:
-    """``(w x + b)[i]`` in float32 (``b`` of length 0: no bias). fastmath lets the dot product
-    vectorise; every forward pass computes its net inputs with this one function."""
+def _affine_row_fast(w: np.ndarray, b: np.ndarray, i: int, x: np.ndarray) -> np.float32:
+    """``(w x + b)[i]`` in float32 (``b`` of length 0: no bias); fastmath lets the compiler reorder
+    the sum into vector lanes of the CPU's width, so its rounding depends on the CPU."""
     acc = np.float32(0.0)
     for j in range(x.shape[0]):
         acc += w[i, j] * x[j]
@@ -316,10 +316,26 @@ def _affine_row(w: np.ndarray, b: np.ndarray, i: int, x: np.ndarray) -> np.float
 
 
 @njit(cache=True)
-def _affine_into(w: np.ndarray, b: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
+def _affine_row_strict(w: np.ndarray, b: np.ndarray, i: int, x: np.ndarray) -> np.float32:
+    """The same sum left to right, as IEEE float32 on any CPU (no fastmath)."""
+    acc = np.float32(0.0)
+    for j in range(x.shape[0]):
+        acc += w[i, j] * x[j]
+    return acc + b[i] if b.shape[0] > 0 else acc
+
+
+@njit(cache=True)
+def _affine_row(w: np.ndarray, b: np.ndarray, i: int, x: np.ndarray, strict: bool) -> np.float32:
+    """``(w x + b)[i]``: every forward pass computes its net inputs with this one function
+    (``strict``: :func:`_affine_row_strict`, else :func:`_affine_row_fast`)."""
+    return _affine_row_strict(w, b, i, x) if strict else _affine_row_fast(w, b, i, x)
+
+
+@njit(cache=True)
+def _affine_into(w: np.ndarray, b: np.ndarray, x: np.ndarray, out: np.ndarray, strict: bool) -> None:
     """``out = w x + b``."""
     for i in range(w.shape[0]):
-        out[i] = _affine_row(w, b, i, x)
+        out[i] = _affine_row(w, b, i, x, strict)
 
 
 @njit(cache=True)
@@ -330,23 +346,23 @@ def _hidden_and_head(net, h, q) -> None:
         kwta_into(h, k, q_kwta, shunt, zero_losers)
     else:
         sigmoid_into(h)
-    _affine_into(w2, b2, h, q)
+    _affine_into(w2, b2, h, q, net[9])
 
 
 @njit(cache=True)
 def q_values_into(net, encoder, obs, x, h, q) -> None:
     """Forward pass of every row of ``obs``: code ``x``, hidden activity ``h``, Q values ``q``.
 
-    ``net = (kind, w1, b1, w2, b2, k, q_kwta, shunt, zero_losers)`` and
+    ``net = (kind, w1, b1, w2, b2, k, q_kwta, shunt, zero_losers, strict)`` and
     ``encoder = (var_index, centres, inv_two_sigma2)`` as :class:`ClosedFormNet` builds them.
     """
     kind, w1, b1, w2, b2 = net[0], net[1], net[2], net[3], net[4]
     for r in range(obs.shape[0]):
         encode_into(obs[r], encoder[0], encoder[1], encoder[2], x[r])
         if kind == LINEAR_NET:
-            _affine_into(w2, b2, x[r], q[r])
+            _affine_into(w2, b2, x[r], q[r], net[9])
         else:
-            _affine_into(w1, b1, x[r], h[r])
+            _affine_into(w1, b1, x[r], h[r], net[9])
             _hidden_and_head(net, h[r], q[r])
 
 
@@ -413,13 +429,13 @@ def td_update_then_forward(net, x, h, actions, steps, x_next, h_next, q_next) ->
     if kind == LINEAR_NET:
         _update_head(w2, b2, x, actions, steps)
         for r in range(x_next.shape[0]):
-            _affine_into(w2, b2, x_next[r], q_next[r])
+            _affine_into(w2, b2, x_next[r], q_next[r], net[9])
         return
     hidden_err = _hidden_errors(w2, h, actions, steps)
     for j in range(w1.shape[0]):
         _update_hidden_row(w1, b1, j, hidden_err, x)
         for r in range(x_next.shape[0]):
-            h_next[r, j] = _affine_row(w1, b1, j, x_next[r])
+            h_next[r, j] = _affine_row(w1, b1, j, x_next[r], net[9])
     _update_head(w2, b2, h, actions, steps)
     for r in range(x_next.shape[0]):
         _hidden_and_head(net, h_next[r], q_next[r])
@@ -467,6 +483,7 @@ class ClosedFormNet:
             np.float32(0.0 if kwta is None else kwta.q),
             np.float32(0.0 if kwta is None else kwta.shunt),
             False if kwta is None else kwta.zero_losers,
+            bool(getattr(policy, "strict_arithmetic", False)),
         )
         self.encoder = extractor.encoder._numpy
         self.n_inputs = extractor.encoder.n_inputs

@@ -12,19 +12,15 @@ import subprocess
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ARITHMETIC", "code_provenance"]
-
-#: How the compiled kernels add (see :func:`sb3_kwta.policies._affine_row`): IEEE float32 in the
-#: order the source gives, no fastmath, so the same seed gives the same floats on any x86-64 CPU.
-ARITHMETIC = "float32, fixed order (no fastmath)"
+__all__ = ["code_provenance"]
 
 _PACKAGE = Path(__file__).resolve().parent
 
 
 @functools.lru_cache(maxsize=1)
 def code_provenance() -> dict[str, Any]:
-    """``{"version", "commit", "dirty", "arithmetic"}``: ``commit`` is the git commit of the package's
-    checkout (None outside one), ``dirty`` whether the package's sources differ from it."""
+    """``{"version", "commit", "dirty"}``: ``commit`` is the git commit of the package's checkout
+    (None outside one), ``dirty`` whether the package's sources differ from it."""
     from sb3_kwta import __version__
 
     def git(*args: str) -> str | None:
@@ -40,5 +36,4 @@ def code_provenance() -> dict[str, Any]:
         "version": __version__,
         "commit": commit,
         "dirty": bool(status) if commit else None,
-        "arithmetic": ARITHMETIC,
     }

@@ -811,6 +811,8 @@ def train_run(
         "tensorboard": tb is not None,
         "engine": getattr(model, "engine_used", None),  # SARSA: which engine ran
         "final_epsilon": float(getattr(model, "exploration_rate", float("nan"))),
+        # the compiled kernels' arithmetic (KWTAPolicy); None for a torch-only policy (DQN's MlpPolicy)
+        "strict_arithmetic": getattr(model.policy, "strict_arithmetic", None),
         "code": code_provenance(),
     }
     write_json(out / "summary.json", summary)

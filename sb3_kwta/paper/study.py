@@ -85,6 +85,9 @@ METRICS = {
 #: timing) or say which code made it, not what it computed: ``results.csv`` and the report leave
 #: them out (so a rerun regenerates them byte for byte), ``timing.csv`` keeps them.
 RUN_INFO = ("wall_time_s", "code")
+#: The main job runs with the compiled kernels' strict arithmetic (``KWTAPolicy(strict_arithmetic=True)``):
+#: the same floats on any x86-64 CPU, so its committed results can be checked anywhere (tests/test_drift.py).
+STRICT = {"policy_kwargs": "dict(strict_arithmetic=True)"}
 TEST_METRICS = {
     "puddle_world": ["mse", "success_rate"],
     "mountain_car": ["test_steps", "value_rmse"],
@@ -137,14 +140,15 @@ BUDGETS: dict[str, Budget] = {
     "main": Budget(
         "main",
         "the paper's puddle-world protocol: SARSA Linear/Regular/kWTA with the paper's settings, 20 seeds x "
-        "6000 episodes (the paper: 20 runs of up to 44,100 episodes with its stopping rule): a few minutes on 2 cores",
-        {"puddle_world": TaskBudget(SARSA_AGENTS, seeds=20, n_episodes=6000)},
+        "6000 episodes (the paper: 20 runs of up to 44,100 episodes with its stopping rule), strict arithmetic: "
+        "a few minutes on 2 cores",
+        {"puddle_world": TaskBudget(SARSA_AGENTS, seeds=20, n_episodes=6000, hyperparams=STRICT)},
     ),
     "quick": Budget(
         "quick",
         "puddle world, SARSA Linear/Regular/kWTA, 3 seeds x 2000 episodes (paper: 20 x up to 44,100): "
-        "about 6 minutes on 2 cores",
-        {"puddle_world": TaskBudget(SARSA_AGENTS, seeds=3, n_episodes=2000)},
+        "about a minute on 2 cores",
+        {"puddle_world": TaskBudget(SARSA_AGENTS, seeds=3, n_episodes=2000, hyperparams=STRICT)},
     ),
     "medium": Budget(
         "medium",
@@ -666,9 +670,10 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
         raise ValueError(f"no finished runs under {out}/runs")
     info = [c for c in RUN_INFO if c in results]
     results.drop(columns=info).to_csv(out / "results.csv", index=False)
-    timing = results[["task", "agent", "seed"]].assign(wall_time_s=results.get("wall_time_s"))
+    timing = results[["task", "agent", "seed"]].assign(wall_time_s=results.get("wall_time_s"),
+                                                       strict_arithmetic=results.get("strict_arithmetic"))
     code = results["code"] if "code" in results else pd.Series([None] * len(results))
-    for key in ("version", "commit", "dirty", "arithmetic"):  # runs made before result.json had "code": empty
+    for key in ("version", "commit", "dirty"):  # runs made before result.json had "code": empty
         timing[key] = [c.get(key) if isinstance(c, dict) else None for c in code]
     timing.to_csv(out / "timing.csv", index=False)
     figs = make_figures(out, results)
