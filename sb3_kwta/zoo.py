@@ -48,6 +48,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.util
+import os
 import runpy
 import shutil
 import subprocess
@@ -62,7 +63,7 @@ from typing import Any
 import yaml
 
 import sb3_kwta  # noqa: F401  (registers the environments)
-from sb3_kwta.errors import ExpressionError
+from sb3_kwta.errors import ExpressionError, UserError, one_line
 from sb3_kwta.expressions import parse_expression
 from sb3_kwta.hyperparams_opt import convert_sarsa_params, sample_sarsa_params
 from sb3_kwta.sarsa import SARSA
@@ -203,12 +204,17 @@ def _as_dict(value: Any) -> dict[str, Any]:
     return dict(value)
 
 
+#: Keys of a zoo entry that rl_zoo3 itself reads (not the algorithm's arguments).
+ZOO_KEYS = ("n_timesteps", "n_envs", "env_wrapper", "callback", "frame_stack", "normalize", "policy",
+            "monitor_kwargs", "vec_env_wrapper", "env_kwargs", "replay_buffer_kwargs")
+
 #: The entry's strings that rl_zoo3 2.9 passes to ``eval`` (``exp_manager.py``, ``utils.py``).
 ZOO_EVALUATED = ("policy_kwargs", "replay_buffer_kwargs", "monitor_kwargs", "normalize")
 
 
-def check_entry(entry: dict[str, Any] | None, where: str) -> None:
-    """Refuse, before rl_zoo3 evaluates them, entry strings that are not plain expressions.
+def check_entry(entry: dict[str, Any] | None, where: str, algo: str = "") -> None:
+    """Refuse, before rl_zoo3 reads them, a SARSA entry's unknown keys and entry strings that are not
+    plain expressions.
 
     rl_zoo3 runs ``eval`` on :data:`ZOO_EVALUATED` strings of a hyperparameter file; each must
     parse with :func:`~sb3_kwta.expressions.parse_expression` (literals, ``dict(...)``, the
@@ -216,6 +222,14 @@ def check_entry(entry: dict[str, Any] | None, where: str) -> None:
 
     :raises SystemExit: one line naming the file, the key and what is not allowed
     """
+    if algo == "sarsa" and entry:
+        import inspect
+
+        allowed = {*inspect.signature(SARSA.__init__).parameters, *ZOO_KEYS} - {"self", "env", "policy_kwargs"}
+        unknown = sorted(set(entry) - allowed - {"policy", "policy_kwargs"})
+        if unknown:
+            raise SystemExit(f"sb3_kwta.zoo: error: unknown key(s) {', '.join(unknown)} in {where}; SARSA takes: "
+                             f"{', '.join(sorted(allowed))}")
     for key in ZOO_EVALUATED:
         value = (entry or {}).get(key)
         if isinstance(value, str):
@@ -271,7 +285,7 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
     user_params = dict(ns.hyperparams or {})
     params: dict[str, Any] = {}
     entry = _entry(ns.conf_file, ns.env)
-    check_entry(entry, f"the {ns.env} entry of {ns.conf_file}")
+    check_entry(entry, f"the {ns.env} entry of {ns.conf_file}", ns.algo)
     if (
         ns.env.startswith(OWN_ENV_PREFIX)
         and "monitor_kwargs" not in user_params
@@ -394,6 +408,10 @@ def main(argv: Sequence[str] | None = None) -> None:
                     script()
             else:
                 script()
+    except UserError as error:  # the package's own checks (a bad model file, a bad value): one line
+        if os.environ.get("SB3_KWTA_DEBUG", "") not in ("", "0"):
+            raise
+        raise SystemExit(f"sb3_kwta.zoo: error: {one_line(error)}") from None
     except ValueError as error:
         # optuna's study.best_trial, read by rl_zoo3's report after tuning, fails without a completed trial
         frames = traceback.extract_tb(error.__traceback__)

@@ -236,3 +236,21 @@ def test_written_json_is_strict():
         raise ValueError(constant)
 
     assert json.loads(text, parse_constant=refuse) == {"mse": None, "best": [None, 1.0], "n": 3}
+
+
+def test_the_zoo_bridge_refuses_a_misspelt_key_and_a_gadget_in_one_line(tmp_path):
+    pytest.importorskip("rl_zoo3")
+    entries = yaml.safe_load((ROOT / "hyperparams" / "sarsa.yml").read_text())
+    entry = entries["sb3_kwta/PuddleWorld-v0"]
+    marker = tmp_path / "pwned"
+    for name, change in (("typo", {"learning_rat": 0.01}), ("gadget", {"policy_kwargs": GADGET.format(marker)})):
+        conf = tmp_path / f"{name}.yml"
+        conf.write_text(yaml.safe_dump({"sb3_kwta/PuddleWorld-v0": {**entry, **change}}))
+        result = subprocess.run(
+            [sys.executable, "-m", "sb3_kwta.zoo", "train", "--algo", "sarsa", "--env", "sb3_kwta/PuddleWorld-v0",
+             "-n", "100", "-f", str(tmp_path / "logs"), "--conf-file", str(conf)],
+            cwd=tmp_path, capture_output=True, text=True, timeout=600)
+        lines = result.stderr.strip().splitlines()
+        assert result.returncode != 0 and len(lines) == 1 and "sb3_kwta.zoo: error" in lines[0], result.stderr
+        assert ("learning_rat" if name == "typo" else "policy_kwargs") in lines[0]
+    assert not marker.exists()
