@@ -205,8 +205,19 @@ def _as_dict(value: Any) -> dict[str, Any]:
 
 
 #: Keys of a zoo entry that rl_zoo3 itself reads (not the algorithm's arguments).
-ZOO_KEYS = ("n_timesteps", "n_envs", "env_wrapper", "callback", "frame_stack", "normalize", "policy",
-            "monitor_kwargs", "vec_env_wrapper", "env_kwargs", "replay_buffer_kwargs")
+ZOO_KEYS = (
+    "n_timesteps",
+    "n_envs",
+    "env_wrapper",
+    "callback",
+    "frame_stack",
+    "normalize",
+    "policy",
+    "monitor_kwargs",
+    "vec_env_wrapper",
+    "env_kwargs",
+    "replay_buffer_kwargs",
+)
 
 #: The entry's strings that rl_zoo3 2.9 passes to ``eval`` (``exp_manager.py``, ``utils.py``).
 ZOO_EVALUATED = ("policy_kwargs", "replay_buffer_kwargs", "monitor_kwargs", "normalize")
@@ -228,8 +239,10 @@ def check_entry(entry: dict[str, Any] | None, where: str, algo: str = "") -> Non
         allowed = {*inspect.signature(SARSA.__init__).parameters, *ZOO_KEYS} - {"self", "env", "policy_kwargs"}
         unknown = sorted(set(entry) - allowed - {"policy", "policy_kwargs"})
         if unknown:
-            raise SystemExit(f"sb3_kwta.zoo: error: unknown key(s) {', '.join(unknown)} in {where}; SARSA takes: "
-                             f"{', '.join(sorted(allowed))}")
+            raise SystemExit(
+                f"sb3_kwta.zoo: error: unknown key(s) {', '.join(unknown)} in {where}; SARSA takes: "
+                f"{', '.join(sorted(allowed))}"
+            )
     for key in ZOO_EVALUATED:
         value = (entry or {}).get(key)
         if isinstance(value, str):

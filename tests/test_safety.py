@@ -247,9 +247,27 @@ def test_the_zoo_bridge_refuses_a_misspelt_key_and_a_gadget_in_one_line(tmp_path
         conf = tmp_path / f"{name}.yml"
         conf.write_text(yaml.safe_dump({"sb3_kwta/PuddleWorld-v0": {**entry, **change}}))
         result = subprocess.run(
-            [sys.executable, "-m", "sb3_kwta.zoo", "train", "--algo", "sarsa", "--env", "sb3_kwta/PuddleWorld-v0",
-             "-n", "100", "-f", str(tmp_path / "logs"), "--conf-file", str(conf)],
-            cwd=tmp_path, capture_output=True, text=True, timeout=600)
+            [
+                sys.executable,
+                "-m",
+                "sb3_kwta.zoo",
+                "train",
+                "--algo",
+                "sarsa",
+                "--env",
+                "sb3_kwta/PuddleWorld-v0",
+                "-n",
+                "100",
+                "-f",
+                str(tmp_path / "logs"),
+                "--conf-file",
+                str(conf),
+            ],
+            cwd=tmp_path,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
         lines = result.stderr.strip().splitlines()
         assert result.returncode != 0 and len(lines) == 1 and "sb3_kwta.zoo: error" in lines[0], result.stderr
         assert ("learning_rat" if name == "typo" else "policy_kwargs") in lines[0]

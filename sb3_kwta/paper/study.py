@@ -670,8 +670,9 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
         raise ValueError(f"no finished runs under {out}/runs")
     info = [c for c in RUN_INFO if c in results]
     results.drop(columns=info).to_csv(out / "results.csv", index=False)
-    timing = results[["task", "agent", "seed"]].assign(wall_time_s=results.get("wall_time_s"),
-                                                       strict_arithmetic=results.get("strict_arithmetic"))
+    timing = results[["task", "agent", "seed"]].assign(
+        wall_time_s=results.get("wall_time_s"), strict_arithmetic=results.get("strict_arithmetic")
+    )
     code = results["code"] if "code" in results else pd.Series([None] * len(results))
     for key in ("version", "commit", "dirty"):  # runs made before result.json had "code": empty
         timing[key] = [c.get(key) if isinstance(c, dict) else None for c in code]
