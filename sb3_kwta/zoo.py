@@ -288,6 +288,11 @@ def _load_trial_params(ns: argparse.Namespace) -> dict[str, Any]:
 
 def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], None]:
     """Adjust a parsed ``train`` namespace in place; return what to set up before the run."""
+    if "n_timesteps" in given and ns.n_timesteps < 1:  # rl_zoo3 would train the YAML's whole budget
+        raise SystemExit(
+            f"sb3_kwta.zoo: error: -n/--n-timesteps must be >= 1, got {ns.n_timesteps} "
+            "(leave it out to train the entry's n_timesteps)"
+        )
     own_conf = HYPERPARAMS_DIR / f"{ns.algo}.yml"
     if "conf_file" not in given and own_conf.is_file():
         own_entries = yaml.safe_load(own_conf.read_text()) or {}
@@ -364,6 +369,13 @@ def zoo_arguments(command: str, args: Sequence[str]) -> tuple[argparse.Namespace
     elif "num_threads" in vars(ns) and "num_threads" not in given:
         ns.num_threads = 1
     if command in ("enjoy", "record_video") and env_id.startswith(OWN_ENV_PREFIX) and "no_render" not in given:
+        ns.no_render = True
+    elif command == "enjoy" and "no_render" not in given and importlib.util.find_spec("pygame") is None:
+        # Gymnasium's classic control draws its window with pygame, which rl_zoo3 does not install
+        print(
+            "sb3_kwta.zoo: pygame is not installed, so enjoy runs without a window (--no-render); "
+            "pip install pygame to watch"
+        )
         ns.no_render = True
     return ns, setup
 

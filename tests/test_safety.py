@@ -272,3 +272,30 @@ def test_the_zoo_bridge_refuses_a_misspelt_key_and_a_gadget_in_one_line(tmp_path
         assert result.returncode != 0 and len(lines) == 1 and "sb3_kwta.zoo: error" in lines[0], result.stderr
         assert ("learning_rat" if name == "typo" else "policy_kwargs") in lines[0]
     assert not marker.exists()
+
+
+@pytest.mark.parametrize("n", ["0", "-5"])
+def test_the_zoo_bridge_refuses_a_budget_below_one_instead_of_training_the_whole_yaml(n, tmp_path):
+    pytest.importorskip("rl_zoo3")
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_kwta.zoo", "train", "--algo", "sarsa", "--env", "sb3_kwta/PuddleWorld-v0"]
+        + ["-n", n, "-f", str(tmp_path / "logs")],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert result.returncode != 0 and "-n/--n-timesteps must be >= 1" in result.stderr
+    assert not (tmp_path / "logs").exists() or not any((tmp_path / "logs").rglob("*.zip"))
+
+
+def test_enjoy_on_a_gymnasium_task_without_pygame_runs_without_a_window(monkeypatch):
+    pytest.importorskip("rl_zoo3")
+    import importlib.util
+
+    from sb3_kwta.zoo import zoo_arguments
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "pygame" else real(name, *a))
+    ns, _ = zoo_arguments("enjoy", ["--algo", "sarsa", "--env", "CartPole-v1", "-f", "logs"])
+    assert ns.no_render
