@@ -149,19 +149,25 @@ def test_the_test_does_not_change_training():
     assert len(cbs[1].results) > 0
 
 
+def small_tested_config(probe: dict | None = None) -> dict:
+    """A 12-episode mountain-car kWTA run with fixed-start tests every 4 episodes (and a probe)."""
+    c = resolve_config(
+        "sarsa",
+        "mountain_car",
+        "kwta",
+        seed=3,
+        n_episodes=12,
+        eval_every=4,
+        hyperparams={"policy_kwargs": SMALL, "env_kwargs": "dict(max_steps=150)"},
+    )
+    c["test"] = {"starts": mountain_car_test_starts(4).tolist(), "grid_size": 4}
+    if probe is not None:
+        c["test"]["interference"] = probe
+    return c
+
+
 def test_a_paused_and_resumed_run_ends_where_the_uninterrupted_run_ends(tmp_path):
-    def config():
-        c = resolve_config(
-            "sarsa",
-            "mountain_car",
-            "kwta",
-            seed=3,
-            n_episodes=12,
-            eval_every=4,
-            hyperparams={"policy_kwargs": SMALL, "env_kwargs": "dict(max_steps=150)"},
-        )
-        c["test"] = {"starts": mountain_car_test_starts(4).tolist(), "grid_size": 4}
-        return c
+    config = small_tested_config
 
     whole = train_run(config(), tmp_path / "whole", checkpoint_every=500, resume=True)
     first = train_run(config(), tmp_path / "staged", checkpoint_every=500, resume=True, stop_at_episodes=5)
@@ -825,19 +831,7 @@ def test_a_stage_that_crashes_is_recorded_and_the_study_goes_on(tmp_path, monkey
 
 def test_the_interference_probe_changes_no_training_step_and_survives_a_pause(tmp_path):
     def config(probe):
-        c = resolve_config(
-            "sarsa",
-            "mountain_car",
-            "kwta",
-            seed=3,
-            n_episodes=12,
-            eval_every=4,
-            hyperparams={"policy_kwargs": SMALL, "env_kwargs": "dict(max_steps=150)"},
-        )
-        c["test"] = {"starts": mountain_car_test_starts(4).tolist(), "grid_size": 4}
-        if probe:
-            c["test"]["interference"] = {"episodes": [4, 12], "points": 5}
-        return c
+        return small_tested_config({"episodes": [4, 12], "points": 5} if probe else None)
 
     train_run(config(False), tmp_path / "plain", checkpoint_every=500, resume=True)
     train_run(config(True), tmp_path / "probed", checkpoint_every=500, resume=True, stop_at_episodes=5)

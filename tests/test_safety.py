@@ -42,6 +42,18 @@ def one_line_error(result: subprocess.CompletedProcess) -> str:
     return lines[0]
 
 
+def copy_run_with(trained: Path, run: Path, change) -> Path:
+    """A copy of the run folder ``trained`` whose ``model.zip`` entries ``change(entries)`` edits in place."""
+    shutil.copytree(trained, run)
+    with zipfile.ZipFile(trained / "model.zip") as archive:
+        entries = {name: archive.read(name) for name in archive.namelist()}
+    change(entries)
+    with zipfile.ZipFile(run / "model.zip", "w") as archive:
+        for name, content in entries.items():
+            archive.writestr(name, content)
+    return run
+
+
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory) -> Path:
     """A finished puddle-world run folder (3 episodes of the Linear network)."""
@@ -98,21 +110,17 @@ def test_a_hyperparameter_file_cannot_run_code(tmp_path):
 
 def test_evaluate_reads_a_model_without_unpickling_its_payload(trained, tmp_path):
     marker = tmp_path / "pwned"
-    run = tmp_path / "run"
-    shutil.copytree(trained, run)
 
     class Payload:
         def __reduce__(self):
             return (subprocess.call, (["touch", str(marker)],))
 
-    with zipfile.ZipFile(trained / "model.zip") as archive:
-        entries = {name: archive.read(name) for name in archive.namelist()}
-    data = json.loads(entries["data"])
-    data["policy_class"][":serialized:"] = base64.b64encode(pickle.dumps(Payload())).decode()  # as SB3 stores them
-    entries["data"] = json.dumps(data).encode()
-    with zipfile.ZipFile(run / "model.zip", "w") as archive:
-        for name, content in entries.items():
-            archive.writestr(name, content)
+    def payload_in_data(entries: dict[str, bytes]) -> None:
+        data = json.loads(entries["data"])
+        data["policy_class"][":serialized:"] = base64.b64encode(pickle.dumps(Payload())).decode()  # as SB3 does
+        entries["data"] = json.dumps(data).encode()
+
+    run = copy_run_with(trained, tmp_path / "run", payload_in_data)
     result = sb3_kwta("evaluate", run, cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     assert not marker.exists()
@@ -122,14 +130,10 @@ def test_evaluate_reads_a_model_without_unpickling_its_payload(trained, tmp_path
 
 
 def test_a_model_whose_tensors_need_unpickling_is_refused_naming_the_trust_option(trained, tmp_path):
-    run = tmp_path / "run"
-    shutil.copytree(trained, run)
-    with zipfile.ZipFile(trained / "model.zip") as archive:
-        entries = {name: archive.read(name) for name in archive.namelist()}
-    entries["policy.pth"] = pickle.dumps({"weight": object()})
-    with zipfile.ZipFile(run / "model.zip", "w") as archive:
-        for name, content in entries.items():
-            archive.writestr(name, content)
+    def pickled_tensors(entries: dict[str, bytes]) -> None:
+        entries["policy.pth"] = pickle.dumps({"weight": object()})
+
+    run = copy_run_with(trained, tmp_path / "run", pickled_tensors)
     assert "--trust-pickle" in one_line_error(sb3_kwta("evaluate", run, cwd=tmp_path))
 
 
@@ -154,48 +158,14 @@ def test_resume_without_a_checkpoint_refuses_and_a_finished_run_is_left_as_it_is
 
 
 def test_a_real_resume_says_from_which_step(tmp_path):
-    out = tmp_path / "run"
-    first = sb3_kwta(
-        "train",
-        "--env",
-        "puddle_world",
-        "--net",
-        "linear",
-        "--n-episodes",
-        "400",
-        "--no-progress",
-        "--no-eval",
-        "--checkpoint-every",
-        "500",
-        "--out",
-        out,
-        cwd=tmp_path,
-    )
-    assert first.returncode == 0, first.stderr
-    # a run killed after a checkpoint: put one back as it was mid-run
-    shutil.rmtree(out)
     from sb3_kwta.paper.experiment import resolve_config, train_run
 
+    out = tmp_path / "run"  # a run killed after a checkpoint: one paused mid-run is the same folder
     config = resolve_config("sarsa", "puddle_world", "linear", seed=0, n_episodes=400)
     train_run(config, out, checkpoint_every=500, resume=True, stop_at_episodes=20)
     assert (out / "checkpoint.zip").exists()
-    result = sb3_kwta(
-        "train",
-        "--env",
-        "puddle_world",
-        "--net",
-        "linear",
-        "--n-episodes",
-        "400",
-        "--no-progress",
-        "--no-eval",
-        "--checkpoint-every",
-        "500",
-        "--out",
-        out,
-        "--resume",
-        cwd=tmp_path,
-    )
+    args = ["--n-episodes", "400", "--checkpoint-every", "500", "--out", out, "--resume"]
+    result = sb3_kwta(*TRAIN[:-4], *args, "--no-progress", "--no-eval", cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     assert "resuming" in result.stdout and "from step" in result.stdout
 
