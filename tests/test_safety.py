@@ -269,3 +269,15 @@ def test_enjoy_on_a_gymnasium_task_without_pygame_runs_without_a_window(monkeypa
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "pygame" else real(name, *a))
     ns, _ = zoo_arguments("enjoy", ["--algo", "sarsa", "--env", "CartPole-v1", "-f", "logs"])
     assert ns.no_render
+
+
+def test_train_takes_any_env_id_the_hyperparameter_files_have(tmp_path):
+    result = sb3_kwta(
+        "train", "--env", "CartPole-v1", "-n", "300", "--no-progress", "--out", tmp_path / "run", cwd=tmp_path
+    )
+    assert result.returncode == 0, result.stderr
+    assert yaml.safe_load((tmp_path / "run" / "config.yml").read_text())["task"] == "CartPole-v1"
+    evaluation = json.loads((tmp_path / "run" / "evaluation.json").read_text())
+    assert evaluation["n_test_episodes"] == 10 and evaluation["test_steps"] >= 8  # CartPole lasts >= 8 steps
+    line = one_line_error(sb3_kwta("train", "--env", "Pendulum-v1", "--out", tmp_path / "no", cwd=tmp_path))
+    assert "unknown env 'Pendulum-v1'" in line and "CartPole-v1" in line and "Acrobot-v1" in line

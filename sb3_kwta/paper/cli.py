@@ -230,6 +230,7 @@ def build_parser() -> argparse.ArgumentParser:
         ENV_TASK,
         PRESETS,
         TASKS,
+        yaml_env_ids,
     )
     from sb3_kwta.paper.study import AGENTS, BUDGETS, SCORINGS
 
@@ -252,10 +253,10 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--algo", choices=list(ALGOS), default="sarsa", help="algorithm (default: sarsa)")
     train.add_argument(
         "--env",
-        choices=envs,
         default="puddle_world",
         metavar="ENV",
-        help=f"task or environment id, one of: {', '.join(envs)} (default: puddle_world)",
+        help=f"task or environment id: {', '.join(envs)}, or any env id with an entry in the hyperparameter "
+        f"files ({', '.join(e for e in yaml_env_ids() if e not in envs)}) (default: puddle_world)",
     )
     all_nets = sorted({n for nets in ALGO_NETS.values() for n in nets})
     train.add_argument(

@@ -29,6 +29,7 @@ import shutil
 import time
 import warnings
 import zipfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -71,7 +72,7 @@ ENV_TASK = {env_id: task for task, env_id in TASKS.items()}
 ALGO_NETS: dict[str, tuple[str, ...]] = {"sarsa": NETS, "dqn": ("mlp", *NETS)}
 
 #: Keys the zoo's loader handles itself (not passed to the algorithm).
-ZOO_KEYS = ("n_timesteps", "policy", "policy_kwargs", "n_envs", "env_kwargs", "callback")
+ZOO_KEYS = ("n_timesteps", "policy", "policy_kwargs", "n_envs", "env_kwargs", "callback", "env_wrapper")
 #: Keys set by the run itself, never by a hyperparameter override.
 _RUN_KEYS = ("self", "env", "seed", "verbose", "tensorboard_log", "device", "_init_setup_model")
 
@@ -212,18 +213,33 @@ def preset_hyperparams(preset: str, net: str) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------- the YAML files
-def task_of(env: str) -> str:
-    """The task name of an environment id or short name (``puddle_world`` or ``sb3_kwta/PuddleWorld-v0``)."""
+def yaml_env_ids(folder: str | Path | None = None) -> list[str]:
+    """The env ids with an entry in ``sarsa.yml`` or ``dqn.yml`` of ``folder`` (default: the package's)."""
+    ids: list[str] = []
+    for algo in ALGOS:
+        path = Path(folder or HYPERPARAMS_DIR) / f"{algo}.yml"
+        if path.is_file():
+            ids += [k for k in (yaml.safe_load(path.read_text()) or {}) if k not in ids]
+    return ids
+
+
+def task_of(env: str, hyperparams_dir: str | Path | None = None) -> str:
+    """The task name of an environment id or short name (``puddle_world`` or ``sb3_kwta/PuddleWorld-v0``);
+    any other env id with an entry in the hyperparameter files is its own task (``CartPole-v1``)."""
     if env in TASKS:
         return env
     if env in ENV_TASK:
         return ENV_TASK[env]
-    allowed = ", ".join([*TASKS, *ENV_TASK])
+    others = [e for e in yaml_env_ids(hyperparams_dir) if e not in ENV_TASK]
+    if env in others:
+        return env
+    allowed = ", ".join([*TASKS, *ENV_TASK, *others])
     raise ConfigError(f"unknown env {env!r}; allowed: {allowed}")
 
 
-def env_id_of(env: str) -> str:
-    return TASKS[task_of(env)]
+def env_id_of(env: str, hyperparams_dir: str | Path | None = None) -> str:
+    task = task_of(env, hyperparams_dir)
+    return TASKS.get(task, task)
 
 
 def check_algo(algo: str) -> str:
@@ -246,7 +262,7 @@ def read_hyperparams(algo: str, env: str, folder: str | Path | None = None) -> d
         raise ConfigError(f"no hyperparameter file {path} (give the folder that holds {algo}.yml)")
     with open(path) as f:
         entries = yaml.safe_load(f)
-    env_id = env_id_of(env)
+    env_id = env_id_of(env, folder)
     if env_id not in entries:
         raise ConfigError(f"no entry for {env_id!r} in {path}; entries: {', '.join(entries)}")
     return copy.deepcopy(entries[env_id])
@@ -379,7 +395,7 @@ def resolve_config(
     :param differences: names of :data:`DIFFERENCES` to switch on (with ``preset``: added to it)
     """
     check_algo(algo)
-    task, env_id = task_of(env), env_id_of(env)
+    task, env_id = task_of(env, hyperparams_dir), env_id_of(env, hyperparams_dir)
     entry = read_hyperparams(algo, env_id, hyperparams_dir)
     known = [p for p in inspect.signature(ALGOS[algo].__init__).parameters if p not in _RUN_KEYS]
     unknown_entry = sorted(set(entry) - {*ZOO_KEYS, *known})
@@ -439,7 +455,7 @@ def resolve_config(
     if not (isinstance(entry.get("n_timesteps"), (int, float)) and int(entry["n_timesteps"]) >= 1):
         raise ConfigError(f"n_timesteps must be a number >= 1, got {entry.get('n_timesteps')!r}")
     if eval_every == -1:
-        eval_every = DEFAULT_EVAL_EVERY[task]
+        eval_every = DEFAULT_EVAL_EVERY.get(task)
     if n_test_episodes is None:
         n_test_episodes = 1 if task == "acrobot" else 10
     return {
@@ -462,13 +478,13 @@ MOVED_CALLBACKS = {
 }
 
 
-def _import(dotted: str) -> Any:
+def _import(dotted: str, what: str = "callback") -> Any:
     dotted = MOVED_CALLBACKS.get(dotted, dotted)
     module, _, name = dotted.rpartition(".")
     try:
         return getattr(importlib.import_module(module), name)
     except (ImportError, AttributeError, ValueError) as exc:
-        raise ConfigError(f"cannot import callback {dotted!r}: {exc}") from None
+        raise ConfigError(f"cannot import {what} {dotted!r}: {exc}") from None
 
 
 def build_callbacks(entry: dict[str, Any]) -> list[BaseCallback]:
@@ -490,16 +506,19 @@ def make_env(
 ):
     """The run's VecEnv: the array VecEnv of one of the paper's tasks (SARSA's compiled engine
     steps it; ``episodes.csv`` is the per-episode log), else SB3's ``make_vec_env`` with each env
-    in a Monitor recording success into ``monitor_dir``."""
+    in a Monitor recording success into ``monitor_dir``, under the entry's ``env_wrapper``s (as
+    rl_zoo3 stacks them: the Monitor then sees no ``is_success``, so it records none)."""
     entry = config["hyperparams"]
     n_envs = int(entry.get("n_envs", 1)) if n_envs is None else n_envs
     if n_envs < 1:
         raise ConfigError(f"n_envs must be an integer >= 1, got {n_envs!r}")
-    monitor = (
-        {}
-        if config["env_id"] in VEC_ENVS
-        else {"monitor_dir": monitor_dir, "monitor_kwargs": {"info_keywords": ("is_success",)}}
-    )
+    wrap = env_wrapper_of(entry)
+    if config["env_id"] in VEC_ENVS:
+        monitor: dict[str, Any] = {}
+    elif wrap is None:
+        monitor = {"monitor_dir": monitor_dir, "monitor_kwargs": {"info_keywords": ("is_success",)}}
+    else:
+        monitor = {"monitor_dir": monitor_dir, "wrapper_class": wrap}
     try:
         return make_vec_env(
             config["env_id"],
@@ -510,6 +529,25 @@ def make_env(
         )
     except (TypeError, ValueError) as exc:  # the environment's own check of its env_kwargs
         raise ConfigError(f"bad env_kwargs for {config['env_id']}: {exc}") from None
+
+
+def env_wrapper_of(entry: dict[str, Any]) -> Callable[[gym.Env], gym.Env] | None:
+    """The entry's ``env_wrapper`` (rl_zoo3's format: a dotted class name, a ``{name: kwargs}`` mapping,
+    or a list of them, applied in order) as one function, or None."""
+    spec = entry.get("env_wrapper")
+    if not spec:
+        return None
+    layers = []
+    for item in spec if isinstance(spec, list) else [spec]:
+        name, kwargs = (item, {}) if isinstance(item, str) else next(iter(item.items()))
+        layers.append((_import(name, "env_wrapper"), dict(kwargs or {})))
+
+    def wrap(env: gym.Env) -> gym.Env:
+        for cls, kwargs in layers:
+            env = cls(env, **kwargs)
+        return env
+
+    return wrap
 
 
 def algorithm_kwargs(config: dict[str, Any]) -> dict[str, Any]:

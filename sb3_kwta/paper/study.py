@@ -266,7 +266,7 @@ def evaluate_run(
         evaluate_frozen,
         evaluate_puddle_world,
     )
-    from sb3_kwta.paper.experiment import load_model
+    from sb3_kwta.paper.experiment import env_wrapper_of, load_model
     from sb3_kwta.paper.mountain_car_optimum import optimum_for
 
     if scoring not in SCORINGS:
@@ -286,9 +286,10 @@ def evaluate_run(
     elif scoring != "paper":
         raise ValueError(f"scoring {scoring!r} is defined for puddle_world only, not {task}")
     else:
+        wrap = env_wrapper_of(config["hyperparams"]) or (lambda env: env)  # Gymnasium's tasks: GoalInfo
         result = evaluate_frozen(
             model,
-            lambda: gym.make(config["env_id"], **env_kwargs),
+            lambda: wrap(gym.make(config["env_id"], **env_kwargs)),
             n_episodes=int(config["n_test_episodes"]),
             seed=config["seed"] + 20_000,
         )
