@@ -117,7 +117,7 @@ def test_dqn_kwta_uses_the_papers_network_with_adam():
 @pytest.mark.parametrize(
     "call, message",
     [
-        (lambda: resolve_config("sarsa", "CartPole-v1"), "unknown env"),
+        (lambda: resolve_config("sarsa", "Pendulum-v1"), "unknown env"),
         (lambda: resolve_config("ppo", "puddle_world"), "unknown algo"),
         (lambda: resolve_config("sarsa", "puddle_world", "mlp"), "unknown net"),
         (lambda: resolve_config("sarsa", "puddle_world", hyperparams={"lerning_rate": 1}), "unknown hyperparameter"),

@@ -130,8 +130,13 @@ def test_our_envs_log_success_in_the_monitor_files():
 
 
 @pytest.mark.parametrize("command", ["enjoy", "record_video"])
-def test_replays_on_our_envs_do_not_open_a_window(command):
+def test_replays_on_our_envs_do_not_open_a_window(command, monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: object() if name == "pygame" else real(name, *a))
     assert parsed("--algo", "sarsa", "--env", ENV, command=command).no_render
+    # Gymnasium's own tasks keep their window where pygame is installed
     assert not parsed("--algo", "dqn", "--env", "CartPole-v1", command=command).no_render
 
 
