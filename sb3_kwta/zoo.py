@@ -380,6 +380,42 @@ def zoo_arguments(command: str, args: Sequence[str]) -> tuple[argparse.Namespace
     return ns, setup
 
 
+#: rl_zoo3's scripts that end in ``plt.show()``
+PLOT_COMMANDS = ("plot_train", "plot_from_file", "all_plots")
+
+
+@contextmanager
+def _figures_saved_when_headless(command: str, folder: str) -> Iterator[None]:
+    """On a machine without a display rl_zoo3's plots ``plt.show()`` to nothing: save each open
+    figure as ``<folder>/<command>_<k>.png`` instead, and say where."""
+    if command not in PLOT_COMMANDS or os.environ.get("DISPLAY") or os.environ.get("MPLBACKEND"):
+        yield
+        return
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    original = plt.show
+    saved: list[Path] = []
+
+    def show(*args: Any, **kwargs: Any) -> None:
+        for number in plt.get_fignums():
+            path = Path(folder) / f"{command}_{len(saved) + 1}.png"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            plt.figure(number).savefig(path)
+            saved.append(path)
+        plt.close("all")
+
+    plt.show = show  # type: ignore[assignment]
+    try:
+        yield
+    finally:
+        plt.show = original  # type: ignore[assignment]
+        if saved:
+            print(f"sb3_kwta.zoo: no display, so the figures were saved: {', '.join(map(str, saved))}")
+
+
 @contextmanager
 def _record_video_through_this_module() -> Iterator[None]:
     """record_training starts ``python -m rl_zoo3.record_video`` per model, which knows no SARSA:
@@ -427,7 +463,12 @@ def main(argv: Sequence[str] | None = None) -> None:
     saved_argv = sys.argv
     sys.argv = [f"-m sb3_kwta.zoo {command}", *args]  # what rl_zoo3 writes to command.txt
     try:
-        with _parse_args_replaced(parsed):
+        with (
+            _parse_args_replaced(parsed),
+            _figures_saved_when_headless(
+                command, getattr(namespace, "exp_folder", None) or getattr(namespace, "log_folder", None) or "."
+            ),
+        ):
             if command == "record_training":
                 with _record_video_through_this_module():
                     script()

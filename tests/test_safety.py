@@ -8,6 +8,7 @@ from __future__ import annotations
 import base64
 import json
 import math
+import os
 import pickle
 import shutil
 import subprocess
@@ -281,3 +282,26 @@ def test_train_takes_any_env_id_the_hyperparameter_files_have(tmp_path):
     assert evaluation["n_test_episodes"] == 10 and evaluation["test_steps"] >= 8  # CartPole lasts >= 8 steps
     line = one_line_error(sb3_kwta("train", "--env", "Pendulum-v1", "--out", tmp_path / "no", cwd=tmp_path))
     assert "unknown env 'Pendulum-v1'" in line and "CartPole-v1" in line and "Acrobot-v1" in line
+
+
+def test_plot_train_on_a_headless_machine_saves_its_figure_and_says_where(tmp_path):
+    pytest.importorskip("rl_zoo3")
+    pytest.importorskip("seaborn")
+    logs = tmp_path / "logs"
+    env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "MPLBACKEND")}
+
+    def zoo(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-m", "sb3_kwta.zoo", *args],
+            cwd=tmp_path,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+
+    trained = zoo("train", "--algo", "sarsa", "--env", "sb3_kwta/PuddleWorld-v0", "-n", "3000", "-f", str(logs))
+    assert trained.returncode == 0, trained.stderr
+    plotted = zoo("plot_train", "-a", "sarsa", "-e", "sb3_kwta-PuddleWorld-v0", "-f", str(logs))
+    assert plotted.returncode == 0, plotted.stderr
+    assert "figures were saved" in plotted.stdout and (logs / "plot_train_1.png").stat().st_size > 0
