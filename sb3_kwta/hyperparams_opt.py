@@ -27,7 +27,7 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["convert_sarsa_params", "sample_sarsa_params"]
+__all__ = ["convert_dqn_kwta_params", "convert_sarsa_params", "sample_dqn_kwta_params", "sample_sarsa_params"]
 
 
 #: The tuned network arguments of each net (the Gaussian code's bins for all).
@@ -111,3 +111,34 @@ def sample_sarsa_params(
     hyperparams = convert_sarsa_params(sampled, {**(policy_kwargs or {}), "net": net})
     trial.set_user_attr("gamma", hyperparams["gamma"])
     return hyperparams
+
+
+# --- SB3's DQN with KWTAPolicy ----------------------------------------------------------
+#: The kWTA network's sizes tuned in place of rl_zoo3's ``net_arch`` (KWTAPolicy takes no net_arch).
+DQN_KWTA_SIZES = {"n_hidden": [110, 220, 440, 880], "k_ratio": [0.05, 0.1, 0.2]}
+
+
+def sample_dqn_kwta_params(
+    trial: Any, n_actions: int, n_envs: int, additional_args: dict, policy_kwargs: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """rl_zoo3's DQN sampler with the kWTA network's ``n_hidden`` and ``k_ratio`` in ``policy_kwargs``
+    in place of its ``net_arch`` (which it still samples: a trial's parameters then replay with
+    rl_zoo3's own conversion plus :func:`convert_dqn_kwta_params`)."""
+    from rl_zoo3.hyperparams_opt import sample_dqn_params
+
+    params = sample_dqn_params(trial, n_actions, n_envs, additional_args)
+    sizes = {name: trial.suggest_categorical(name, choices) for name, choices in DQN_KWTA_SIZES.items()}
+    params["policy_kwargs"] = {**dict(policy_kwargs or {}), **sizes}
+    return params
+
+
+def convert_dqn_kwta_params(params: dict[str, Any], policy_kwargs: dict[str, Any] | None = None) -> dict[str, Any]:
+    """rl_zoo3's off-policy conversion, with ``policy_kwargs`` made for KWTAPolicy: the entry's
+    ``policy_kwargs`` completed by the sampled ``n_hidden`` / ``k_ratio``, and no ``net_arch``."""
+    from rl_zoo3.hyperparams_opt import convert_offpolicy_params
+
+    params = dict(params)
+    sizes = {name: params.pop(name) for name in DQN_KWTA_SIZES if name in params}
+    converted = convert_offpolicy_params(params)
+    converted["policy_kwargs"] = {**dict(policy_kwargs or {}), **sizes}
+    return converted

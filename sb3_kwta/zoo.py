@@ -65,7 +65,12 @@ import yaml
 import sb3_kwta  # noqa: F401  (registers the environments)
 from sb3_kwta.errors import ExpressionError, UserError, one_line
 from sb3_kwta.expressions import parse_expression
-from sb3_kwta.hyperparams_opt import convert_sarsa_params, sample_sarsa_params
+from sb3_kwta.hyperparams_opt import (
+    convert_dqn_kwta_params,
+    convert_sarsa_params,
+    sample_dqn_kwta_params,
+    sample_sarsa_params,
+)
 from sb3_kwta.sarsa import SARSA
 
 __all__ = ["COMMANDS", "HYPERPARAMS_DIR", "main", "register", "zoo_arguments", "zoo_parser"]
@@ -330,12 +335,24 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
             HYPERPARAMS_SAMPLER["sarsa"] = partial(sample_sarsa_params, policy_kwargs=base)
             HYPERPARAMS_CONVERTER["sarsa"] = partial(convert_sarsa_params, policy_kwargs=base)
 
+    dqn_kwta = ns.algo == "dqn" and user_params.get("policy", (entry or {}).get("policy")) == "KWTAPolicy"
+    if dqn_kwta and (tuning or replaying):  # rl_zoo3's DQN sampler gives a net_arch KWTAPolicy does not take
+        base = _as_dict(user_params.get("policy_kwargs", (entry or {}).get("policy_kwargs")))
+
+        def setup() -> None:
+            from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
+
+            HYPERPARAMS_SAMPLER["dqn"] = partial(sample_dqn_kwta_params, policy_kwargs=base)
+            HYPERPARAMS_CONVERTER["dqn"] = partial(convert_dqn_kwta_params, policy_kwargs=base)
+
     if replaying:
         from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER
 
         trial_params = _load_trial_params(ns)
         if ns.algo == "sarsa":
             converted = convert_sarsa_params(trial_params, policy_kwargs=base)
+        elif dqn_kwta:
+            converted = convert_dqn_kwta_params(trial_params, policy_kwargs=base)
         else:
             converted = HYPERPARAMS_CONVERTER[ns.algo](trial_params)
         print(f"sb3_kwta.zoo: trial {ns.trial_id} of study {ns.study_name!r}: {converted}")
@@ -343,6 +360,15 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
     params.update(user_params)  # the user's -params win over everything
     ns.hyperparams = params or None
     return setup
+
+
+def _quoted_policy(arg: str) -> str:
+    """``policy:KWTAPolicy`` as rl_zoo3's ``-params`` needs it, ``policy:'KWTAPolicy'`` (it evaluates
+    every value, and a bare class name is a NameError there)."""
+    key, sep, value = arg.partition(":")
+    if key == "policy" and sep and value.isidentifier():
+        return f"policy:{value!r}"
+    return arg
 
 
 def zoo_arguments(command: str, args: Sequence[str]) -> tuple[argparse.Namespace, Callable[[], None]]:
@@ -357,7 +383,7 @@ def zoo_arguments(command: str, args: Sequence[str]) -> tuple[argparse.Namespace
     """
     if command not in COMMANDS:
         raise ValueError(f"command must be one of {sorted(COMMANDS)}, got {command!r}")
-    args = list(args)
+    args = [_quoted_policy(a) for a in args]
     parser = zoo_parser(command)
     ns = parser.parse_args(args)
     given = _given(parser, args)

@@ -305,3 +305,17 @@ def test_plot_train_on_a_headless_machine_saves_its_figure_and_says_where(tmp_pa
     plotted = zoo("plot_train", "-a", "sarsa", "-e", "sb3_kwta-PuddleWorld-v0", "-f", str(logs))
     assert plotted.returncode == 0, plotted.stderr
     assert "figures were saved" in plotted.stdout and (logs / "plot_train_1.png").stat().st_size > 0
+
+
+def test_dqn_with_kwtapolicy_tunes_through_the_zoo_with_a_bare_policy_name(tmp_path):
+    pytest.importorskip("rl_zoo3")
+    pytest.importorskip("optuna")
+    args = ["train", "--algo", "dqn", "--env", "sb3_kwta/PuddleWorld-v0", "-n", "600", "-f", str(tmp_path / "logs")]
+    args += ["-optimize", "--n-trials", "1", "--n-startup-trials", "1"]
+    args += ["-params", "policy:KWTAPolicy", "policy_kwargs:dict(net='kwta')", "learning_starts:100"]
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_kwta.zoo", *args], cwd=tmp_path, capture_output=True, text=True, timeout=600
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    assert "n_hidden:" in result.stdout and "k_ratio:" in result.stdout  # the best (only) trial's parameters
+    assert "unexpected keyword" not in result.stderr and list((tmp_path / "logs" / "dqn").glob("report_*"))
