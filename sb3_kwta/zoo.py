@@ -505,8 +505,14 @@ def main(argv: Sequence[str] | None = None) -> None:
             raise
         raise SystemExit(f"sb3_kwta.zoo: error: {one_line(error)}") from None
     except ValueError as error:
-        # optuna's study.best_trial, read by rl_zoo3's report after tuning, fails without a completed trial
         frames = traceback.extract_tb(error.__traceback__)
+        if command == "plot_from_file" and "empty sequence" in str(error) and frames[-1].name == "plot_from_file":
+            # rl_zoo3's all_plots stores a single run's last evaluations as one number, which it then skips
+            raise SystemExit(
+                "sb3_kwta.zoo: error: plot_from_file needs at least 2 runs (seeds) of each algorithm and env "
+                "in its file; this one holds a single run per entry (train another seed, then all_plots again)"
+            ) from None
+        # optuna's study.best_trial, read by rl_zoo3's report after tuning, fails without a completed trial
         if not any(f.name == "best_trial" and "optuna" in f.filename for f in frames):
             raise
         raise SystemExit(

@@ -300,11 +300,18 @@ def test_plot_train_on_a_headless_machine_saves_its_figure_and_says_where(tmp_pa
             timeout=600,
         )
 
-    trained = zoo("train", "--algo", "sarsa", "--env", "sb3_kwta/PuddleWorld-v0", "-n", "3000", "-f", str(logs))
+    env_id = "sb3_kwta/PuddleWorld-v0"
+    trained = zoo("train", "--algo", "sarsa", "--env", env_id, "-n", "3000", "-f", str(logs), "--eval-freq", "1000")
     assert trained.returncode == 0, trained.stderr
     plotted = zoo("plot_train", "-a", "sarsa", "-e", "sb3_kwta-PuddleWorld-v0", "-f", str(logs))
     assert plotted.returncode == 0, plotted.stderr
     assert "figures were saved" in plotted.stdout and (logs / "plot_train_1.png").stat().st_size > 0
+    # one run: rl_zoo3's plot_from_file would stop on min() of an empty sequence
+    summary = zoo("all_plots", "-a", "sarsa", "-e", "sb3_kwta-PuddleWorld-v0", "-f", str(logs), "-o", "res")
+    assert summary.returncode == 0, summary.stderr
+    single = zoo("plot_from_file", "-i", "res.pkl", "-l", "sarsa")
+    lines = single.stderr.strip().splitlines()
+    assert single.returncode != 0 and "needs at least 2 runs" in lines[-1] and "Traceback" not in single.stderr
 
 
 def test_dqn_with_kwtapolicy_tunes_through_the_zoo_with_a_bare_policy_name(tmp_path):
