@@ -16,6 +16,8 @@ from gymnasium import spaces
 from numba import njit
 from torch import nn
 
+from sb3_kwta.errors import ConfigError
+
 #: Code values below this are set to 0 (beyond ~9.6 bin widths from a centre). Neither they
 #: nor their products with TD errors can change a float32 weight or net input of the
 #: network's scale, but those products would be float32 subnormals, on which x86
@@ -53,14 +55,14 @@ class GaussianEncoder(nn.Module):
         low_arr = np.asarray(low, dtype=np.float64).reshape(-1)
         high_arr = np.asarray(high, dtype=np.float64).reshape(-1)
         if low_arr.shape != high_arr.shape:
-            raise ValueError(f"low and high must have the same shape, got {low_arr.shape} and {high_arr.shape}")
+            raise ConfigError(f"low and high must have the same shape, got {low_arr.shape} and {high_arr.shape}")
         if not (np.all(np.isfinite(low_arr)) and np.all(np.isfinite(high_arr))):
-            raise ValueError(f"low and high must be finite, got low={low_arr}, high={high_arr}")
+            raise ConfigError(f"low and high must be finite, got low={low_arr}, high={high_arr}")
         if np.any(high_arr <= low_arr):
-            raise ValueError(f"every high must exceed its low, got low={low_arr}, high={high_arr}")
+            raise ConfigError(f"every high must exceed its low, got low={low_arr}, high={high_arr}")
         bins = np.broadcast_to(np.asarray(n_bins), low_arr.shape)
         if np.any(bins < 1) or not np.all(np.equal(np.mod(bins, 1), 0)):
-            raise ValueError(f"n_bins must be a positive integer (or one per variable), got {n_bins!r}")
+            raise ConfigError(f"n_bins must be a positive integer (or one per variable), got {n_bins!r}")
         self.low, self.high = low_arr, high_arr
         self.n_bins = [int(b) for b in bins]
         centres = [np.linspace(lo, hi, b + 1) for lo, hi, b in zip(low_arr, high_arr, self.n_bins)]
@@ -84,20 +86,20 @@ class GaussianEncoder(nn.Module):
     ) -> GaussianEncoder:
         """Take the ranges from a ``Box``'s bounds unless ``low``/``high`` are given."""
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
-            raise ValueError(
+            raise ConfigError(
                 "the Gaussian population code needs a 1-D gymnasium.spaces.Box observation space, "
                 f"got {observation_space!r}"
             )
         low = observation_space.low if low is None else low
         high = observation_space.high if high is None else high
         if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
-            raise ValueError(
+            raise ConfigError(
                 f"the observation space {observation_space} has infinite bounds: give explicit "
                 "`low` and `high` ranges for the Gaussian population code (features_extractor "
                 "kwargs / policy_kwargs `low=[...]`, `high=[...]`)"
             )
         if np.shape(low) != observation_space.shape or np.shape(high) != observation_space.shape:
-            raise ValueError(
+            raise ConfigError(
                 f"low and high must have shape {observation_space.shape}, got {np.shape(low)}, {np.shape(high)}"
             )
         return cls(low, high, n_bins)

@@ -20,6 +20,8 @@ import torch as th
 from numba import njit
 from torch import nn
 
+from sb3_kwta.errors import ConfigError
+
 
 def kwta_bias(eta: th.Tensor, k: int, q: float = 0.25) -> th.Tensor:
     """The kWTA bias ``b`` of Algorithm 2, one value per row of ``eta``.
@@ -38,7 +40,7 @@ def kwta_bias(eta: th.Tensor, k: int, q: float = 0.25) -> th.Tensor:
     :return: bias of shape ``(..., 1)``
     """
     if not 1 <= k < eta.shape[-1]:
-        raise ValueError(f"k must satisfy 1 <= k < n_hidden={eta.shape[-1]}, got {k!r}")
+        raise ConfigError(f"k must satisfy 1 <= k < n_hidden={eta.shape[-1]}, got {k!r}")
     eta = eta.detach()
     if eta.device.type == "cpu" and eta.dtype in (th.float32, th.float64):
         rows = eta.reshape(-1, eta.shape[-1]).resolve_neg().contiguous().numpy()
@@ -224,11 +226,11 @@ def kwta_numpy(eta: np.ndarray, k: int, q: float = 0.25, shunt: float = 1.0, zer
 def check_kwta_args(n_hidden: int, k: int, q: float) -> None:
     """Raise ``ValueError`` for a kWTA configuration that Algorithm 2 cannot run."""
     if not isinstance(n_hidden, int) or n_hidden < 2:
-        raise ValueError(f"n_hidden must be an integer >= 2 for a kWTA layer, got {n_hidden!r}")
+        raise ConfigError(f"n_hidden must be an integer >= 2 for a kWTA layer, got {n_hidden!r}")
     if not isinstance(k, int) or not 1 <= k < n_hidden:
-        raise ValueError(f"k must be an integer with 1 <= k < n_hidden={n_hidden}, got {k!r}")
+        raise ConfigError(f"k must be an integer with 1 <= k < n_hidden={n_hidden}, got {k!r}")
     if not 0.0 < q < 1.0:
-        raise ValueError(f"q must lie in the open interval (0, 1), got {q!r}")
+        raise ConfigError(f"q must lie in the open interval (0, 1), got {q!r}")
 
 
 class KWTA(nn.Module):
@@ -245,16 +247,16 @@ class KWTA(nn.Module):
     def __init__(self, k: int, q: float = 0.25, shunt: float = 1.0, zero_losers: bool = False) -> None:
         super().__init__()
         if not isinstance(k, int) or k < 1:
-            raise ValueError(f"k must be an integer >= 1, got {k!r}")
+            raise ConfigError(f"k must be an integer >= 1, got {k!r}")
         if not 0.0 < q < 1.0:
-            raise ValueError(f"q must lie in the open interval (0, 1), got {q!r}")
+            raise ConfigError(f"q must lie in the open interval (0, 1), got {q!r}")
         self.k, self.q, self.shunt, self.zero_losers = k, q, float(shunt), bool(zero_losers)
         # compile (or load from numba's cache) the CPU selection now, not inside a training clock
         top_k_pairs_into(np.zeros((1, k + 1), dtype=np.float32), k, np.empty((1, 2), dtype=np.float32))
 
     def forward(self, eta: th.Tensor) -> th.Tensor:
         if eta.shape[-1] <= self.k:
-            raise ValueError(f"KWTA with k={self.k} needs more than k units, got {eta.shape[-1]}")
+            raise ConfigError(f"KWTA with k={self.k} needs more than k units, got {eta.shape[-1]}")
         return kwta(eta, self.k, self.q, self.shunt, self.zero_losers)
 
     def extra_repr(self) -> str:

@@ -24,6 +24,7 @@ from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
 from sb3_kwta.encoding import GaussianEncoder, encode_into
+from sb3_kwta.errors import ConfigError
 from sb3_kwta.kwta import KWTA, check_kwta_args, kwta_into, sigmoid_into
 
 NETS = ("linear", "regular", "kwta")
@@ -172,21 +173,21 @@ class KWTAPolicy(DQNPolicy):
         normalize_images: bool = False,
     ) -> None:
         if not isinstance(action_space, spaces.Discrete):
-            raise ValueError(f"KWTAPolicy needs a gymnasium.spaces.Discrete action space, got {action_space!r}")
+            raise ConfigError(f"KWTAPolicy needs a gymnasium.spaces.Discrete action space, got {action_space!r}")
         if net not in NETS:
-            raise ValueError(f"net must be one of {NETS}, got {net!r}")
+            raise ConfigError(f"net must be one of {NETS}, got {net!r}")
         if not (isinstance(n_hidden, int) and n_hidden >= 1):
-            raise ValueError(f"n_hidden must be an integer >= 1, got {n_hidden!r}")
+            raise ConfigError(f"n_hidden must be an integer >= 1, got {n_hidden!r}")
         if k is None:
             if not 0.0 < k_ratio < 1.0:
-                raise ValueError(f"k_ratio must lie in the open interval (0, 1), got {k_ratio!r}")
+                raise ConfigError(f"k_ratio must lie in the open interval (0, 1), got {k_ratio!r}")
             k = max(1, round(k_ratio * n_hidden))
         if not init_range > 0:
-            raise ValueError(f"init_range must be > 0, got {init_range!r}")
+            raise ConfigError(f"init_range must be > 0, got {init_range!r}")
         if not isinstance(bias, (bool, np.bool_)):
-            raise ValueError(f"bias must be True or False, got {bias!r}")
+            raise ConfigError(f"bias must be True or False, got {bias!r}")
         if not isinstance(strict_arithmetic, (bool, np.bool_)):
-            raise ValueError(f"strict_arithmetic must be True or False, got {strict_arithmetic!r}")
+            raise ConfigError(f"strict_arithmetic must be True or False, got {strict_arithmetic!r}")
         self.strict_arithmetic = bool(strict_arithmetic)
         self.net, self.n_hidden, self.k, self.k_ratio = net, n_hidden, k, k_ratio
         self.n_bins, self.q, self.shunt, self.zero_losers = n_bins, q, shunt, zero_losers
@@ -459,7 +460,7 @@ class ClosedFormNet:
     def __init__(self, policy: KWTAPolicy) -> None:
         extractor, head = policy.extractor, policy.head
         if head.weight.device.type != "cpu":
-            raise ValueError("the closed-form fast path runs on the CPU")
+            raise ConfigError("the closed-form fast path runs on the CPU")
 
         def array(param: th.Tensor | None) -> np.ndarray:
             return _NO_BIAS if param is None else param.detach().numpy()

@@ -31,6 +31,7 @@ from stable_baselines3.common.utils import (
 
 from sb3_kwta.engine import CompiledRun, Step, schedule_params
 from sb3_kwta.envs.vec_env import VEC_ENVS, ArrayVecEnv, as_array_vec_env
+from sb3_kwta.errors import ConfigError, UserError
 from sb3_kwta.model_file import check_model_file
 from sb3_kwta.policies import ClosedFormNet, HiddenCache, KWTAPolicy
 
@@ -49,7 +50,7 @@ class DivergenceError(RuntimeError, ValueError):
     """
 
 
-class SpaceError(ValueError, AssertionError):
+class SpaceError(UserError, AssertionError):
     """The env's observation or action space is not one SARSA can use.
 
     A ``ValueError`` with a message that says what is needed, and also an ``AssertionError``,
@@ -139,7 +140,7 @@ class SARSA(BaseAlgorithm):
             learning_rate, gamma, exploration_initial_eps, exploration_final_eps, exploration_fraction, gradient
         )
         if engine not in ENGINES:
-            raise ValueError(f"engine must be one of {ENGINES}, got {engine!r}")
+            raise ConfigError(f"engine must be one of {ENGINES}, got {engine!r}")
         super().__init__(
             policy,
             env,
@@ -175,7 +176,7 @@ class SARSA(BaseAlgorithm):
         """SB3's alias lookup, with an error that says why SB3's other policy names do not exist here."""
         if policy_name in self.policy_aliases:
             return self.policy_aliases[policy_name]
-        raise ValueError(
+        raise ConfigError(
             f"SARSA has no policy {policy_name!r}; use one of {sorted(self.policy_aliases)} or a KWTAPolicy "
             "subclass. Its networks start with the Gaussian population code of section 3.3, which needs a "
             "1-D Box observation space (no images as for CnnPolicy, no Dict as for MultiInputPolicy), and a "
@@ -199,13 +200,13 @@ class SARSA(BaseAlgorithm):
                 self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction
             )
         if self.gradient == "closed_form" and not self._closed_form_available():
-            raise ValueError(
+            raise ConfigError(
                 "gradient='closed_form' needs a KWTAPolicy on the CPU with plain SGD (no momentum, no "
                 f"weight decay); got policy {type(self.policy).__name__} on {self.device} with optimizer "
                 f"{type(self.policy.optimizer).__name__} (use gradient='auto' or 'autograd')"
             )
         if self.carry_forward and (self.gradient == "autograd" or not self._closed_form_available()):
-            raise ValueError(
+            raise ConfigError(
                 "carry_forward=True needs the closed-form update (gradient='auto' or 'closed_form' with a "
                 "KWTAPolicy on the CPU and plain SGD)"
             )
@@ -461,7 +462,7 @@ class SARSA(BaseAlgorithm):
         if reason is None:
             return built if built is not None else CompiledRun(self, net)
         if self.engine == "compiled" and not refuse_quietly:
-            raise ValueError(f"engine='compiled' cannot run here: {reason} (use engine='auto' or 'python')")
+            raise ConfigError(f"engine='compiled' cannot run here: {reason} (use engine='auto' or 'python')")
         return None
 
     def _reset_episode_stats(self, keep_td_window: bool = False) -> None:
@@ -645,13 +646,13 @@ def _check_args(
     gradient: str,
 ) -> None:
     if not callable(learning_rate) and not (isinstance(learning_rate, (int, float)) and learning_rate > 0):
-        raise ValueError(f"learning_rate must be a float > 0 or a schedule, got {learning_rate!r}")
+        raise ConfigError(f"learning_rate must be a float > 0 or a schedule, got {learning_rate!r}")
     if not 0.0 <= gamma <= 1.0:
-        raise ValueError(f"gamma must lie in [0, 1], got {gamma!r}")
+        raise ConfigError(f"gamma must lie in [0, 1], got {gamma!r}")
     for name, value in (("exploration_initial_eps", initial_eps), ("exploration_final_eps", final_eps)):
         if not 0.0 <= value <= 1.0:
-            raise ValueError(f"{name} must lie in [0, 1], got {value!r}")
+            raise ConfigError(f"{name} must lie in [0, 1], got {value!r}")
     if not 0.0 <= fraction <= 1.0:
-        raise ValueError(f"exploration_fraction must lie in [0, 1], got {fraction!r}")
+        raise ConfigError(f"exploration_fraction must lie in [0, 1], got {fraction!r}")
     if gradient not in GRADIENT_MODES:
-        raise ValueError(f"gradient must be one of {GRADIENT_MODES}, got {gradient!r}")
+        raise ConfigError(f"gradient must be one of {GRADIENT_MODES}, got {gradient!r}")

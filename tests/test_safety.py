@@ -169,6 +169,12 @@ def test_a_real_resume_says_from_which_step(tmp_path):
     result = sb3_kwta(*TRAIN[:-4], *args, "--no-progress", "--no-eval", cwd=tmp_path)
     assert result.returncode == 0, result.stderr
     assert "resuming" in result.stdout and "from step" in result.stdout
+    # a truncated checkpoint is one line naming it, before any training
+    train_run(config, tmp_path / "cut", checkpoint_every=500, resume=True, stop_at_episodes=20)
+    content = (tmp_path / "cut" / "checkpoint.zip").read_bytes()
+    (tmp_path / "cut" / "checkpoint.zip").write_bytes(content[: len(content) // 2])
+    cut = sb3_kwta(*TRAIN[:-4], *args[:-2], tmp_path / "cut", "--resume", "--no-progress", cwd=tmp_path)
+    assert "checkpoint.zip" in one_line_error(cut) and "resuming" not in cut.stdout
 
 
 @pytest.mark.parametrize(

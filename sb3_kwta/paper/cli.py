@@ -48,6 +48,7 @@ def _demo(args: argparse.Namespace) -> None:
 
 def _train(args: argparse.Namespace) -> None:
     from sb3_kwta.errors import ConfigError
+    from sb3_kwta.model_file import check_model_file
     from sb3_kwta.paper.experiment import (
         parse_overrides,
         resolve_config,
@@ -94,6 +95,7 @@ def _train(args: argparse.Namespace) -> None:
             "or choose another --out"
         )
     if args.resume:
+        check_model_file(out / "checkpoint.zip")  # a truncated or foreign checkpoint: one line, nothing trained
         print(f"resuming {out} from step {steps} (checkpoint.zip)")
     print(f"training {args.algo} ({config['net']}) on {config['env_id']}, seed {args.seed} -> {out}")
     summary = train_run(
