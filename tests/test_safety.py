@@ -332,3 +332,30 @@ def test_dqn_with_kwtapolicy_tunes_through_the_zoo_with_a_bare_policy_name(tmp_p
     assert result.returncode == 0, result.stderr[-3000:]
     assert "n_hidden:" in result.stdout and "k_ratio:" in result.stdout  # the best (only) trial's parameters
     assert "unexpected keyword" not in result.stderr and list((tmp_path / "logs" / "dqn").glob("report_*"))
+
+
+def test_an_out_that_is_a_file_is_one_line_for_plot_and_demo(trained, tmp_path):
+    (tmp_path / "file").write_text("mine")
+    for args in (["plot", trained, "--out", tmp_path / "file"], ["demo", "--out", tmp_path / "file"]):
+        line = one_line_error(sb3_kwta(*args, cwd=tmp_path))
+        assert str(tmp_path / "file") in line
+    assert (tmp_path / "file").read_text() == "mine"
+
+
+def test_the_zoo_bridge_reports_a_bad_value_and_a_truncated_model_in_one_line(trained, tmp_path):
+    pytest.importorskip("rl_zoo3")
+
+    def zoo(*args: str) -> subprocess.CompletedProcess:
+        return subprocess.run(
+            [sys.executable, "-m", "sb3_kwta.zoo", *args], cwd=tmp_path, capture_output=True, text=True, timeout=600
+        )
+
+    train = ["train", "--algo", "sarsa", "--env", "sb3_kwta/PuddleWorld-v0", "-n", "100", "-f", str(tmp_path / "logs")]
+    negative = zoo(*train, "-params", "learning_rate:-1")
+    assert negative.returncode != 0 and "Traceback" not in negative.stderr
+    assert "learning_rate must be a float > 0" in negative.stderr.strip().splitlines()[-1]
+    content = (trained / "model.zip").read_bytes()
+    (tmp_path / "cut.zip").write_bytes(content[: len(content) // 2])
+    cut = zoo(*train, "-i", str(tmp_path / "cut.zip"))
+    assert cut.returncode != 0 and "Traceback" not in cut.stderr
+    assert "truncated" in cut.stderr.strip().splitlines()[-1]
