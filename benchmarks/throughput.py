@@ -255,7 +255,9 @@ def bare_loop(kind: str, env_id: str, net: str, n_steps: int, seed: int = 0) -> 
 
 
 @njit(cache=True)
-def _bare_compiled(env, episodes, net, encoder, buffers, rng, settings, counters, n_steps, start_cells, epsilon):
+def _bare_compiled(
+    env, episodes, net, encoder, buffers, traces, rng, settings, counters, n_steps, start_cells, epsilon
+):
     """The engine's compiled stretches back to back, the envs reset in compiled code too
     (the tasks' start distributions, drawn from ``rng``): SARSA with no Python at all."""
     task, state, cell, params, table = env
@@ -264,7 +266,7 @@ def _bare_compiled(env, episodes, net, encoder, buffers, rng, settings, counters
     n = b.obs.shape[0]
     done_steps = episodes_ended = 0
     while done_steps < n_steps:
-        steps, why = run_steps(env, episodes, net, encoder, b, rng, settings, counters, n_steps - done_steps)
+        steps, why = run_steps(env, episodes, net, encoder, b, traces, rng, settings, counters, n_steps - done_steps)
         done_steps += steps
         if why == DIVERGED:
             return -1, episodes_ended
@@ -303,13 +305,22 @@ def bare_compiled_loop(env_id: str, net: str, n_steps: int, warm_up_steps: int, 
     b.obs[:] = venv.reset()
     counters = np.zeros(6)
     counters[1] = 0.1
-    settings = (0.99, (0, TASKS[env_id]["learning_rate"], 0.0, 1.0), _NO_SCHEDULE, False, float(2**62))
+    settings = (
+        0.99,
+        (0, TASKS[env_id]["learning_rate"], 0.0, 1.0),
+        _NO_SCHEDULE,
+        False,
+        float(2**62),
+        False,
+        np.float32(0.0),
+        False,
+    )
     episodes = (venv.elapsed_steps, venv.max_steps.astype(np.int64), venv.episode_returns)
     base = venv.envs[0]
     cells = getattr(base, "_start_cells", [])  # puddle world's start cells (i, j)
     start_cells = np.array([i * base.grid_size + j for i, j in cells] or [0], np.int64)
     rng = np.random.default_rng(seed)
-    args = (venv.engine_arrays(), episodes, cf.arrays, cf.encoder, b, rng, settings, counters)
+    args = (venv.engine_arrays(), episodes, cf.arrays, cf.encoder, b, cf.new_traces(0), rng, settings, counters)
     _bare_compiled(*args, 100, start_cells, 0.1)  # compile (cached) and warm up
     start = time.process_time()
     done, ended = _bare_compiled(*args, n_steps, start_cells, 0.1)

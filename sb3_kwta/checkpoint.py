@@ -304,6 +304,7 @@ def _resume_state(model: SARSA | DQN, callbacks: list[BaseCallback], pending_epi
         "last_obs": model._last_obs,
         "last_actions": model._last_actions,
         "last_episode_starts": model._last_episode_starts,
+        "traces": getattr(model, "_traces", None),  # SARSA(lambda): the episodes' traces go on
     }
 
 
@@ -434,6 +435,7 @@ def load_checkpoint(
     if env is not None:
         model._last_obs, model._last_actions = state["last_obs"], state["last_actions"]
         model._last_episode_starts = state["last_episode_starts"]
+        model._traces = state.get("traces")
     _restore_globals_env_and_callbacks(model, state, callbacks, path)
     return model
 

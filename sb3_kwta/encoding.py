@@ -1,15 +1,26 @@
-"""Gaussian population code of the state (paper, section "Feedforward kWTA neural network").
+"""Input codes of the state (paper, section "Feedforward kWTA neural network").
 
-Each state variable in ``[low, high]`` is presented by ``n_bins + 1`` input units with
-centres evenly spaced over the range; unit ``j`` responds
-``exp(-(x - c_j)^2 / (2 sigma^2))`` (peak 1) with ``sigma`` one bin width
-``(high - low) / n_bins``. The codes of all variables are concatenated.
+**Gaussian population code** (the paper's, for a ``Box``): each state variable in
+``[low, high]`` is presented by ``n_bins + 1`` input units with centres evenly spaced over the
+range; unit ``j`` responds ``exp(-(x - c_j)^2 / (2 sigma^2))`` (peak 1) with ``sigma`` one bin
+width ``(high - low) / n_bins``. The codes of all variables are concatenated. A value beyond
+its range is coded as the range's nearest end (clipped).
+
+**One-hot code** (beyond the paper, for ``Discrete``, ``MultiDiscrete`` and ``MultiBinary``):
+one unit per value of each component. It is the same Gaussian arithmetic with a unit centred on
+every integer value and ``1 / (2 sigma^2) = 64``: exactly 1 at its own value and exactly 0 at
+every other integer (``exp(-64)`` is below :data:`CODE_CUTOFF`), so both SARSA engines use one
+kernel for both codes, and the Linear network on a one-hot code is tabular SARSA.
+
+**Ranges for infinite bounds**: :func:`observed_range` (SARSA calls it when a ``Box`` has an
+infinite bound and no ``low``/``high`` is given).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
+import gymnasium as gym
 import numpy as np
 import torch as th
 from gymnasium import spaces
@@ -24,25 +35,40 @@ from sb3_kwta.errors import ConfigError
 #: arithmetic is ~100x slower (measured: 15x for a whole SARSA step in puddle world).
 CODE_CUTOFF = np.float32(1e-20)
 
+#: ``1 / (2 sigma^2)`` of the one-hot code's units: neighbours one value apart get ``exp(-64)``,
+#: about 1.6e-28, which the cutoff sets to 0.
+ONE_HOT_SHARPNESS = 64.0
+
+CODES = ("auto", "gaussian", "one_hot")
+#: Observation spaces of the one-hot code.
+DISCRETE_SPACES = (spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
+
+#: :func:`observed_range`: random-action steps, and how far the range is widened on each side
+#: (a fraction of the observed span).
+RANGE_WARMUP_STEPS = 1000
+RANGE_MARGIN = 0.1
+
 
 @njit(cache=True)
-def encode_into(
-    obs: np.ndarray, var_index: np.ndarray, centres: np.ndarray, inv_two_sigma2: np.ndarray, out: np.ndarray
-) -> None:
+def encode_into(obs: np.ndarray, encoder: tuple, out: np.ndarray) -> None:
     """The population code of one observation into the float32 row ``out`` (compiled).
 
-    ``out[j] = exp(-(obs[var_index[j]] - centres[j])^2 * inv_two_sigma2[j])``, zeroed below
-    :data:`CODE_CUTOFF`: :meth:`GaussianEncoder.forward`'s arithmetic, for the closed-form
-    update and the compiled SARSA engine.
+    ``encoder = (var_index, centres, inv_two_sigma2, low, high)`` (:attr:`GaussianEncoder.arrays`);
+    ``out[j] = exp(-(clip(obs[v]) - centres[j])^2 * inv_two_sigma2[j])`` with ``v = var_index[j]``
+    and the value clipped to ``[low[v], high[v]]``, zeroed below :data:`CODE_CUTOFF`:
+    :meth:`GaussianEncoder.forward`'s arithmetic, for the closed-form update and the compiled engine.
     """
+    var_index, centres, inv_two_sigma2, low, high = encoder
     for j in range(out.shape[0]):
-        d = np.float32(obs[var_index[j]]) - centres[j]
+        v = var_index[j]
+        value = min(max(np.float32(obs[v]), low[v]), high[v])
+        d = value - centres[j]
         code = np.exp((d * d) * -inv_two_sigma2[j])
         out[j] = code if code >= CODE_CUTOFF else np.float32(0.0)
 
 
 class GaussianEncoder(nn.Module):
-    """Population code of a ``Box`` observation; has no trainable parameters.
+    """Population code of an observation; has no trainable parameters.
 
     :param low: lower end of each variable's range, shape ``(n_vars,)``
     :param high: upper end of each variable's range, shape ``(n_vars,)``
@@ -65,16 +91,49 @@ class GaussianEncoder(nn.Module):
             raise ConfigError(f"n_bins must be a positive integer (or one per variable), got {n_bins!r}")
         self.low, self.high = low_arr, high_arr
         self.n_bins = [int(b) for b in bins]
+        self.code = "gaussian"
         centres = [np.linspace(lo, hi, b + 1) for lo, hi, b in zip(low_arr, high_arr, self.n_bins)]
         sigmas = [np.full(b + 1, (hi - lo) / b) for lo, hi, b in zip(low_arr, high_arr, self.n_bins)]
+        self._set_units(np.concatenate(centres), 0.5 / np.concatenate(sigmas) ** 2)
+
+    @classmethod
+    def one_hot(cls, sizes: Sequence[int]) -> GaussianEncoder:
+        """The one-hot code of integer components with ``sizes[i]`` values each (``0 .. sizes[i] - 1``)."""
+        sizes = [int(n) for n in sizes]
+        if not sizes or min(sizes) < 1:
+            raise ConfigError(f"the one-hot code needs components with at least one value each, got sizes {sizes}")
+        encoder = cls.__new__(cls)
+        nn.Module.__init__(encoder)
+        encoder.low = np.zeros(len(sizes))
+        encoder.high = np.array(sizes, dtype=np.float64) - 1.0
+        encoder.n_bins = [n - 1 for n in sizes]
+        encoder.code = "one_hot"
+        centres = np.concatenate([np.arange(n, dtype=np.float64) for n in sizes])
+        encoder._set_units(centres, np.full(centres.size, ONE_HOT_SHARPNESS))
+        return encoder
+
+    def _set_units(self, centres: np.ndarray, inv_two_sigma2: np.ndarray) -> None:
+        """Register the units' buffers: ``n_bins[i] + 1`` units per variable ``i``, in order."""
         # unit -> which state variable it codes, so one gather + one exp encodes a batch
         var_index = np.concatenate([np.full(b + 1, i) for i, b in enumerate(self.n_bins)])
-        self.register_buffer("centres", th.as_tensor(np.concatenate(centres), dtype=th.float32))
-        self.register_buffer("inv_two_sigma2", th.as_tensor(0.5 / np.concatenate(sigmas) ** 2, dtype=th.float32))
+        self.register_buffer("centres", th.as_tensor(centres, dtype=th.float32))
+        self.register_buffer("inv_two_sigma2", th.as_tensor(inv_two_sigma2, dtype=th.float32))
         self.register_buffer("var_index", th.as_tensor(var_index, dtype=th.long))
+        # the clipping range, per variable and per unit (float32, as the values are compared)
+        # (not persistent: derived from the range, and files saved before clipping existed load as they are)
+        self.register_buffer("clip_low", th.as_tensor(self.low, dtype=th.float32), persistent=False)
+        self.register_buffer("clip_high", th.as_tensor(self.high, dtype=th.float32), persistent=False)
+        self.register_buffer("_unit_low", self.clip_low[self.var_index], persistent=False)
+        self.register_buffer("_unit_high", self.clip_high[self.var_index], persistent=False)
         self.n_inputs = int(var_index.size)
-        # numpy views of the buffers (shared memory) for encode_numpy's hot path
-        self._numpy = (self.var_index.numpy(), self.centres.numpy(), self.inv_two_sigma2.numpy())
+        #: numpy views of the buffers (shared memory): the compiled kernels' encoder (:func:`encode_into`)
+        self.arrays = (
+            self.var_index.numpy(),
+            self.centres.numpy(),
+            self.inv_two_sigma2.numpy(),
+            self.clip_low.numpy(),
+            self.clip_high.numpy(),
+        )
 
     @classmethod
     def from_space(
@@ -83,11 +142,24 @@ class GaussianEncoder(nn.Module):
         n_bins: int | Sequence[int] = 20,
         low: Sequence[float] | None = None,
         high: Sequence[float] | None = None,
+        code: str = "auto",
     ) -> GaussianEncoder:
-        """Take the ranges from a ``Box``'s bounds unless ``low``/``high`` are given."""
+        """The code of an observation space: ``"gaussian"`` for a 1-D ``Box`` (ranges from its
+        bounds unless ``low``/``high`` are given), ``"one_hot"`` for ``Discrete``,
+        ``MultiDiscrete`` (1-D) and ``MultiBinary`` (1-D); ``"auto"`` picks by the space."""
+        if code not in CODES:
+            raise ConfigError(f"code must be one of {CODES}, got {code!r}")
+        if isinstance(observation_space, DISCRETE_SPACES) and code in ("auto", "one_hot"):
+            return cls.one_hot(discrete_sizes(observation_space))
+        if code == "one_hot":
+            raise ConfigError(
+                "code='one_hot' needs a Discrete, MultiDiscrete or MultiBinary observation space, "
+                f"got {observation_space!r}"
+            )
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
             raise ConfigError(
-                "the Gaussian population code needs a 1-D gymnasium.spaces.Box observation space, "
+                "the Gaussian population code needs a 1-D gymnasium.spaces.Box observation space (and the "
+                "one-hot code a Discrete, MultiDiscrete or MultiBinary one), "
                 f"got {observation_space!r}"
             )
         low = observation_space.low if low is None else low
@@ -96,7 +168,8 @@ class GaussianEncoder(nn.Module):
             raise ConfigError(
                 f"the observation space {observation_space} has infinite bounds: give explicit "
                 "`low` and `high` ranges for the Gaussian population code (features_extractor "
-                "kwargs / policy_kwargs `low=[...]`, `high=[...]`)"
+                "kwargs / policy_kwargs `low=[...]`, `high=[...]`; SARSA measures them itself, "
+                "see sb3_kwta.encoding.observed_range)"
             )
         if np.shape(low) != observation_space.shape or np.shape(high) != observation_space.shape:
             raise ConfigError(
@@ -105,16 +178,79 @@ class GaussianEncoder(nn.Module):
         return cls(low, high, n_bins)
 
     def forward(self, obs: th.Tensor) -> th.Tensor:
+        if self.code == "one_hot":  # raw integer observations: a Discrete one comes as a scalar per row
+            obs = obs.reshape(obs.shape[0], -1)
         x = obs.float()[..., self.var_index]
+        x = th.minimum(th.maximum(x, self._unit_low), self._unit_high)
         code = th.exp(-((x - self.centres) ** 2) * self.inv_two_sigma2)
         return code.masked_fill_(code < CODE_CUTOFF, 0.0)
 
     def encode_numpy(self, obs: np.ndarray) -> np.ndarray:
         """:meth:`forward` for a numpy batch ``(batch, n_vars)``, in float32 (SARSA's fast path)."""
+        obs = np.asarray(obs).reshape(len(obs), -1)
         x = np.empty((len(obs), self.n_inputs), dtype=np.float32)
         for row, out in zip(obs, x):
-            encode_into(row, *self._numpy, out)
+            encode_into(row, self.arrays, out)
         return x
 
     def extra_repr(self) -> str:
-        return f"n_bins={self.n_bins}, n_inputs={self.n_inputs}"
+        return f"code={self.code!r}, n_bins={self.n_bins}, n_inputs={self.n_inputs}"
+
+
+def discrete_sizes(space: spaces.Space) -> list[int]:
+    """The number of values of each component of a ``Discrete``, ``MultiDiscrete`` or ``MultiBinary``
+    space (a ``Discrete`` with ``start != 0`` is refused: its values are not ``0 .. n - 1``)."""
+    if isinstance(space, spaces.Discrete):
+        if int(space.start) != 0:
+            raise ConfigError(f"the one-hot code needs a Discrete space starting at 0, got {space!r}")
+        return [int(space.n)]
+    if isinstance(space, spaces.MultiDiscrete):
+        if space.nvec.ndim != 1 or np.any(np.asarray(getattr(space, "start", 0)) != 0):
+            raise ConfigError(f"the one-hot code needs a 1-D MultiDiscrete space starting at 0, got {space!r}")
+        return [int(n) for n in space.nvec]
+    if isinstance(space, spaces.MultiBinary):
+        if len(space.shape) != 1:
+            raise ConfigError(f"the one-hot code needs a 1-D MultiBinary space, got {space!r}")
+        return [2] * int(np.prod(space.shape))
+    raise ConfigError(f"not a Discrete, MultiDiscrete or MultiBinary space: {space!r}")
+
+
+def infinite_bounds(space: spaces.Space) -> bool:
+    """Whether a ``Box`` has a bound the Gaussian code cannot take as its range."""
+    return isinstance(space, spaces.Box) and not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high)))
+
+
+def observed_range(
+    env: gym.Env, n_steps: int = RANGE_WARMUP_STEPS, seed: int | None = None
+) -> tuple[list[float], list[float]]:
+    """A range for each variable of a ``Box`` observation: its bounds where they are finite; for an
+    infinite bound, the values ``n_steps`` steps of uniformly random actions visit (episodes reset as
+    they end), widened by :data:`RANGE_MARGIN` of their span on each side.
+
+    Values a trained policy reaches beyond this range are clipped to it by the code. Runs on
+    ``env`` itself: pass a fresh copy (SARSA makes one with ``gymnasium.make(spec)``).
+
+    :param env: a Gymnasium env with a 1-D ``Box`` observation space
+    :param n_steps: random-action steps
+    :param seed: seeds the env's first reset and the actions' generator
+    :return: ``(low, high)`` lists of floats
+    """
+    space = env.observation_space
+    if not isinstance(space, spaces.Box) or len(space.shape) != 1:
+        raise ConfigError(f"observed_range needs a 1-D Box observation space, got {space!r}")
+    rng = np.random.default_rng(seed)
+    env.action_space.seed(int(rng.integers(2**31)))
+    obs, _ = env.reset(seed=seed)
+    seen = [np.asarray(obs, dtype=np.float64)]
+    for _ in range(n_steps):
+        obs, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        seen.append(np.asarray(obs, dtype=np.float64))
+        if terminated or truncated:
+            obs, _ = env.reset()
+            seen.append(np.asarray(obs, dtype=np.float64))
+    seen_arr = np.array(seen)
+    lo, hi = seen_arr.min(axis=0), seen_arr.max(axis=0)
+    margin = RANGE_MARGIN * np.maximum(hi - lo, 1e-6)
+    low = np.where(np.isfinite(space.low), space.low, lo - margin)
+    high = np.where(np.isfinite(space.high), space.high, hi + margin)
+    return [float(v) for v in low], [float(v) for v in high]

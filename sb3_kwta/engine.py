@@ -42,6 +42,7 @@ from sb3_kwta.policies import (
     q_values_into,
     td_update_into,
     td_update_then_forward,
+    trace_update_into,
 )
 
 #: Why a stretch stopped.
@@ -156,7 +157,7 @@ class Buffers(NamedTuple):
 
 
 @njit(cache=True)
-def run_steps(env, episodes, net, encoder, buffers, rng, settings, counters, max_steps):
+def run_steps(env, episodes, net, encoder, buffers, traces, rng, settings, counters, max_steps):
     """Up to ``max_steps`` SARSA steps of all envs; returns ``(steps taken, why it stopped)``.
 
     :param env: ``ArrayVecEnv.engine_arrays()``, stepped in place
@@ -164,16 +165,17 @@ def run_steps(env, episodes, net, encoder, buffers, rng, settings, counters, max
     :param net: ``ClosedFormNet.arrays`` (views of the policy's parameters, updated in place)
     :param encoder: ``ClosedFormNet.encoder``
     :param buffers: :class:`Buffers`
+    :param traces: SARSA(lambda)'s traces (``ClosedFormNet.new_traces``), used with ``use_traces``
     :param rng: the algorithm's generator
     :param settings: ``(gamma, lr schedule, epsilon schedule or kind -1 for none, carry_forward,
-        total_timesteps)``
+        total_timesteps, use_traces, trace_decay, replacing)``
     :param counters: float64 ``[num_timesteps, epsilon, has_carried, abs_td_sum..., td_sum...,
         td_steps...]``, updated in place (per-env episode sums after the first three)
     :param max_steps: most steps to take
     """
     task, state, cell, params, table = env
     elapsed, step_limit, returns = episodes
-    gamma, lr_params, eps_params, carry_forward, total_timesteps = settings
+    gamma, lr_params, eps_params, carry_forward, total_timesteps, use_traces, trace_decay, replacing = settings
     b = buffers
     n = b.obs.shape[0]
     all_rows = np.arange(n)
@@ -214,7 +216,9 @@ def run_steps(env, episodes, net, encoder, buffers, rng, settings, counters, max
         if not finite:
             return t + 1, DIVERGED
         last = any_done or counters[0] >= total_timesteps or t + 1 == max_steps
-        if carry_forward or last:
+        if use_traces:  # SARSA(lambda): e = gamma lambda e + grad q(s, a); w += alpha delta e
+            trace_update_into(net, traces, b.x[:n], b.h[:n], b.actions, b.steps, trace_decay, replacing)
+        elif carry_forward or last:
             td_update_into(net, b.x[:n], b.h[:n], b.actions, b.steps)  # w += alpha delta grad q(s, a)
         else:  # the same update, and with it the pass on s' at the new weights: the next step's s
             td_update_then_forward(net, b.x[:n], b.h[:n], b.actions, b.steps, b.x[n:], b.carried_h, b.carried_q)
@@ -308,6 +312,9 @@ class CompiledRun:
             eps_params,
             bool(model.carry_forward),
             float(total_timesteps),
+            model._traces is not None,
+            np.float32(model.trace_decay),
+            model.trace_type == "replacing",
         )
         episodes = (self.env.elapsed_steps, self.max_steps, self.env.episode_returns)
         return (
@@ -316,6 +323,7 @@ class CompiledRun:
             self.net.arrays,
             self.net.encoder,
             b,
+            self.net.new_traces(0) if model._traces is None else model._traces,
             model._rng,
             settings,
             c,

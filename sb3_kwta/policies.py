@@ -23,7 +23,7 @@ from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
-from sb3_kwta.encoding import GaussianEncoder, encode_into
+from sb3_kwta.encoding import CODES, GaussianEncoder, encode_into
 from sb3_kwta.errors import ConfigError
 from sb3_kwta.kwta import KWTA, check_kwta_args, kwta_into, sigmoid_into
 
@@ -40,26 +40,30 @@ class HiddenCache(NamedTuple):
 class PopulationCodeExtractor(BaseFeaturesExtractor):
     """Gaussian population code, optionally followed by one fully connected hidden layer.
 
-    :param observation_space: a 1-D ``Box``
+    :param observation_space: a 1-D ``Box`` (Gaussian code), or ``Discrete``, ``MultiDiscrete``,
+        ``MultiBinary`` (one-hot code)
     :param n_bins: bins per state variable (``n_bins + 1`` input units each)
     :param low: explicit lower range per variable (default: the space's bounds)
     :param high: explicit upper range per variable (default: the space's bounds)
     :param n_hidden: hidden units; ``None`` for no hidden layer (Linear network)
     :param activation: the hidden layer's activation, ``None`` with no hidden layer
     :param bias: whether the hidden layer has a bias
+    :param code: the input code, ``"auto"``, ``"gaussian"`` or ``"one_hot"``
+        (:meth:`~sb3_kwta.encoding.GaussianEncoder.from_space`)
     """
 
     def __init__(
         self,
-        observation_space: spaces.Box,
+        observation_space: spaces.Space,
         n_bins: int | Sequence[int] = 20,
         low: Sequence[float] | None = None,
         high: Sequence[float] | None = None,
         n_hidden: int | None = None,
         activation: nn.Module | None = None,
         bias: bool = True,
+        code: str = "auto",
     ) -> None:
-        encoder = GaussianEncoder.from_space(observation_space, n_bins, low, high)
+        encoder = GaussianEncoder.from_space(observation_space, n_bins, low, high, code)
         super().__init__(observation_space, encoder.n_inputs if n_hidden is None else n_hidden)
         self.encoder = encoder
         self.hidden = None if n_hidden is None else nn.Linear(encoder.n_inputs, n_hidden, bias=bias)
@@ -79,8 +83,10 @@ class PopulationCodeExtractor(BaseFeaturesExtractor):
 class LinearExtractor(PopulationCodeExtractor):
     """Linear network: the Q head sees the population code itself."""
 
-    def __init__(self, observation_space: spaces.Box, n_bins: int | Sequence[int] = 20, low=None, high=None) -> None:
-        super().__init__(observation_space, n_bins, low, high)
+    def __init__(
+        self, observation_space: spaces.Space, n_bins: int | Sequence[int] = 20, low=None, high=None, code: str = "auto"
+    ) -> None:
+        super().__init__(observation_space, n_bins, low, high, code=code)
 
 
 class RegularExtractor(PopulationCodeExtractor):
@@ -88,14 +94,15 @@ class RegularExtractor(PopulationCodeExtractor):
 
     def __init__(
         self,
-        observation_space: spaces.Box,
+        observation_space: spaces.Space,
         n_hidden: int = 220,
         n_bins: int | Sequence[int] = 20,
         low=None,
         high=None,
         bias: bool = True,
+        code: str = "auto",
     ) -> None:
-        super().__init__(observation_space, n_bins, low, high, n_hidden, nn.Sigmoid(), bias)
+        super().__init__(observation_space, n_bins, low, high, n_hidden, nn.Sigmoid(), bias, code)
 
 
 class KWTAExtractor(PopulationCodeExtractor):
@@ -103,7 +110,7 @@ class KWTAExtractor(PopulationCodeExtractor):
 
     def __init__(
         self,
-        observation_space: spaces.Box,
+        observation_space: spaces.Space,
         n_hidden: int = 220,
         k: int = 22,
         q: float = 0.25,
@@ -113,15 +120,26 @@ class KWTAExtractor(PopulationCodeExtractor):
         low=None,
         high=None,
         bias: bool = True,
+        code: str = "auto",
     ) -> None:
         check_kwta_args(n_hidden, k, q)
-        super().__init__(observation_space, n_bins, low, high, n_hidden, KWTA(k, q, shunt, zero_losers), bias)
+        super().__init__(observation_space, n_bins, low, high, n_hidden, KWTA(k, q, shunt, zero_losers), bias, code)
+
+
+class RawObservationQNetwork(QNetwork):
+    """SB3's ``QNetwork``, handing the observation to the input code as it comes: SB3 would
+    one-hot a ``Discrete`` observation first, which the one-hot code does itself (for a ``Box``
+    both pass ``obs.float()``)."""
+
+    def extract_features(self, obs: th.Tensor, features_extractor: BaseFeaturesExtractor) -> th.Tensor:  # type: ignore[override]
+        return features_extractor(obs)
 
 
 class KWTAPolicy(DQNPolicy):
     """Q-value policy with the paper's Linear, Regular or kWTA network.
 
-    :param observation_space: a 1-D ``Box`` (bounded, or give ``low``/``high``)
+    :param observation_space: a 1-D ``Box`` (bounded, or give ``low``/``high``; SARSA measures a
+        range for infinite bounds), or a ``Discrete``, ``MultiDiscrete`` or ``MultiBinary`` one
     :param action_space: a ``Discrete`` space
     :param lr_schedule: learning-rate schedule (the algorithm passes it)
     :param net: ``"linear"``, ``"regular"`` or ``"kwta"``
@@ -140,6 +158,15 @@ class KWTAPolicy(DQNPolicy):
     :param bias: whether the hidden layer and the Q head have biases (default ``True``; the
         authors' code zeroes the hidden and output biases of the Regular and kWTA networks
         after every update, i.e. ``bias=False``, while its Linear network learns its output bias)
+    :param code: the input code: ``"gaussian"`` (the paper's population code, for a ``Box``),
+        ``"one_hot"`` (one unit per value, for ``Discrete``, ``MultiDiscrete`` and ``MultiBinary``;
+        the Linear network with ``bias=False`` is then tabular SARSA) or ``"auto"`` (default: by the
+        observation space). See :mod:`sb3_kwta.encoding`
+    :param q_init: optimistic (or any) initial values: every Q value starts at ``q_init``, the
+        textbook's exploration device (with ``exploration_initial_eps=0``). The Q head's weights
+        start at 0 and its bias at ``q_init``; without a bias (``bias=False``), only the Linear
+        network on a one-hot code can start level, with every head weight at
+        ``q_init / n_components``. ``None`` (default): the paper's uniform initialisation
     :param strict_arithmetic: the compiled forward pass adds in the source's order (no fastmath), so
         the same seed gives the same floats on any x86-64 CPU; the default lets the compiler
         vectorise the dot products (faster, but the sums' rounding then depends on the CPU's vector
@@ -167,6 +194,8 @@ class KWTAPolicy(DQNPolicy):
         high: Sequence[float] | None = None,
         init_range: float = 0.05,
         bias: bool = True,
+        code: str = "auto",
+        q_init: float | None = None,
         strict_arithmetic: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.SGD,
         optimizer_kwargs: dict[str, Any] | None = None,
@@ -188,7 +217,18 @@ class KWTAPolicy(DQNPolicy):
             raise ConfigError(f"bias must be True or False, got {bias!r}")
         if not isinstance(strict_arithmetic, (bool, np.bool_)):
             raise ConfigError(f"strict_arithmetic must be True or False, got {strict_arithmetic!r}")
+        if code not in CODES:
+            raise ConfigError(f"code must be one of {CODES}, got {code!r}")
+        if q_init is not None:
+            if not (isinstance(q_init, (int, float, np.floating, np.integer)) and np.isfinite(q_init)):
+                raise ConfigError(f"q_init must be a finite number or None, got {q_init!r}")
+            if not bias and net != "linear":
+                raise ConfigError(
+                    f"q_init with bias=False needs net='linear' on a one-hot code (got net={net!r}): the Regular "
+                    "and kWTA networks start level through a zeroed head and its bias (bias=True)"
+                )
         self.strict_arithmetic = bool(strict_arithmetic)
+        self.code, self.q_init = code, None if q_init is None else float(q_init)
         self.net, self.n_hidden, self.k, self.k_ratio = net, n_hidden, k, k_ratio
         self.n_bins, self.q, self.shunt, self.zero_losers = n_bins, q, shunt, zero_losers
         self.low = None if low is None else [float(v) for v in low]
@@ -196,7 +236,7 @@ class KWTAPolicy(DQNPolicy):
         self.init_range = init_range
         self.bias = bool(bias)
 
-        extractor_kwargs: dict[str, Any] = dict(n_bins=n_bins, low=self.low, high=self.high)
+        extractor_kwargs: dict[str, Any] = dict(n_bins=n_bins, low=self.low, high=self.high, code=code)
         if net == "linear":
             extractor_class: type[PopulationCodeExtractor] = LinearExtractor
         elif net == "regular":
@@ -218,7 +258,8 @@ class KWTAPolicy(DQNPolicy):
         )
 
     def make_q_net(self) -> QNetwork:
-        q_net = super().make_q_net()
+        net_args = self._update_features_extractor(self.net_args, features_extractor=None)
+        q_net = RawObservationQNetwork(**net_args).to(self.device)
         if not self.bias:  # SB3's QNetwork always gives its head a bias
             head = q_net.q_net[0]
             q_net.q_net[0] = nn.Linear(head.in_features, head.out_features, bias=False)
@@ -229,6 +270,8 @@ class KWTAPolicy(DQNPolicy):
         with th.no_grad():
             for param in self.q_net.parameters():
                 param.uniform_(-self.init_range, self.init_range)
+            if self.q_init is not None:
+                self._start_level(self.q_init)
         self.q_net_target.load_state_dict(self.q_net.state_dict())
 
     def share_target_network(self) -> None:
@@ -263,9 +306,27 @@ class KWTAPolicy(DQNPolicy):
             high=self.high,
             init_range=self.init_range,
             bias=self.bias,
+            code=self.code,
+            q_init=self.q_init,
             strict_arithmetic=self.strict_arithmetic,
         )
         return data
+
+    def _start_level(self, value: float) -> None:
+        """Every Q value ``value``: the head's weights 0 and its bias ``value``, or (no bias: the Linear
+        network on a one-hot code) every weight ``value / n_components``, as exactly one unit of each
+        component is active."""
+        head, encoder = self.head, self.extractor.encoder
+        if head.bias is not None:
+            head.weight.zero_()
+            head.bias.fill_(value)
+        elif encoder.code == "one_hot":
+            head.weight.fill_(value / len(encoder.n_bins))
+        else:
+            raise ConfigError(
+                "q_init with bias=False needs the one-hot code (a Discrete, MultiDiscrete or MultiBinary "
+                f"observation space), got the {encoder.code} code"
+            )
 
     # --- the closed-form SARSA step (used by sb3_kwta.SARSA with plain SGD) -------------
 
@@ -354,12 +415,12 @@ def _hidden_and_head(net, h, q) -> None:
 def q_values_into(net, encoder, obs, x, h, q) -> None:
     """Forward pass of every row of ``obs``: code ``x``, hidden activity ``h``, Q values ``q``.
 
-    ``net = (kind, w1, b1, w2, b2, k, q_kwta, shunt, zero_losers, strict)`` and
-    ``encoder = (var_index, centres, inv_two_sigma2)`` as :class:`ClosedFormNet` builds them.
+    ``net = (kind, w1, b1, w2, b2, k, q_kwta, shunt, zero_losers, strict)`` as :class:`ClosedFormNet`
+    builds it and ``encoder`` the code's :attr:`~sb3_kwta.encoding.GaussianEncoder.arrays`.
     """
     kind, w1, b1, w2, b2 = net[0], net[1], net[2], net[3], net[4]
     for r in range(obs.shape[0]):
-        encode_into(obs[r], encoder[0], encoder[1], encoder[2], x[r])
+        encode_into(obs[r], encoder, x[r])
         if kind == LINEAR_NET:
             _affine_into(w2, b2, x[r], q[r], net[9])
         else:
@@ -442,6 +503,54 @@ def td_update_then_forward(net, x, h, actions, steps, x_next, h_next, q_next) ->
         _hidden_and_head(net, h_next[r], q_next[r])
 
 
+@njit(cache=True)
+def trace_update_into(net, traces, x, h, actions, steps, decay, replacing) -> None:
+    """SARSA(lambda)'s update, in place (compiled): for each updated row ``r`` (its own traces)
+
+        e_r <- decay * e_r + grad_w q(s_r, a_r)        (replacing: max(decay * e_r, grad), elementwise)
+        w   <- w + steps_r * e_r                        (steps_r = alpha * delta_r)
+
+    ``traces = (e1, eb1, e2, eb2)``: per-row traces of W1, b1, W2 (or the Linear network's head) and
+    b2 (:meth:`ClosedFormNet.new_traces`); ``decay = gamma * lambda``. The gradient is
+    :func:`td_update_into`'s (the hidden errors from W2 before any change, the kWTA bias held
+    constant); ``replacing`` is only for the Linear network on a binary code, where it is the
+    textbook's ``e = 1`` for the active features.
+    """
+    kind, w1, b1, w2, b2 = net[0], net[1], net[2], net[3], net[4]
+    e1, eb1, e2, eb2 = traces
+    n = steps.shape[0]
+    features = x if kind == LINEAR_NET else h
+    if kind != LINEAR_NET:
+        grad_hidden = _hidden_errors(w2, h, actions, np.ones(n, dtype=np.float32))  # w2[a] h (1 - h)
+        for r in range(n):
+            step = steps[r]
+            for j in range(w1.shape[0]):
+                g = grad_hidden[r, j]
+                for m in range(w1.shape[1]):
+                    e = decay * e1[r, j, m] + g * x[r, m]
+                    e1[r, j, m] = e
+                    w1[j, m] += step * e
+                if b1.shape[0] > 0:
+                    e = decay * eb1[r, j] + g
+                    eb1[r, j] = e
+                    b1[j] += step * e
+    for r in range(n):
+        step, taken = steps[r], actions[r]
+        for a in range(w2.shape[0]):
+            for j in range(w2.shape[1]):
+                e = decay * e2[r, a, j]
+                if a == taken:
+                    e = max(e, features[r, j]) if replacing else e + features[r, j]
+                e2[r, a, j] = e
+                w2[a, j] += step * e
+            if b2.shape[0] > 0:
+                e = decay * eb2[r, a]
+                if a == taken:
+                    e = max(e, np.float32(1.0)) if replacing else e + np.float32(1.0)
+                eb2[r, a] = e
+                b2[a] += step * e
+
+
 _NO_BIAS = np.zeros(0, dtype=np.float32)
 
 
@@ -486,7 +595,7 @@ class ClosedFormNet:
             False if kwta is None else kwta.zero_losers,
             bool(getattr(policy, "strict_arithmetic", False)),
         )
-        self.encoder = extractor.encoder._numpy
+        self.encoder = extractor.encoder.arrays
         self.n_inputs = extractor.encoder.n_inputs
         self.n_hidden = 0 if hidden is None else w1.shape[0]
         self.n_actions = w2.shape[0]
@@ -494,11 +603,41 @@ class ClosedFormNet:
     def q_values_with_cache(self, obs: np.ndarray) -> tuple[np.ndarray, HiddenCache]:
         """Q values of a batch of observations and the activity the update needs."""
         n = len(obs)
+        obs = np.asarray(obs).reshape(n, -1)  # a Discrete observation is one integer per row
         x = np.empty((n, self.n_inputs), dtype=np.float32)
         h = None if self.kind == LINEAR_NET else np.empty((n, self.n_hidden), dtype=np.float32)
         q = np.empty((n, self.n_actions), dtype=np.float32)
         q_values_into(self.arrays, self.encoder, obs, x, x if h is None else h, q)
         return q, HiddenCache(x, h)
+
+    def new_traces(self, n_envs: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Zero eligibility traces for :func:`trace_update_into`, one set per env:
+        ``(e1, eb1, e2, eb2)`` shaped as W1, b1, W2, b2 with a leading env axis (empty where the
+        network has no such parameter)."""
+        f32 = np.float32
+        n_in = 0 if self.w1 is None else self.w1.shape[1]
+        return (
+            np.zeros((n_envs, self.n_hidden, n_in), f32),
+            np.zeros((n_envs, 0 if self.b1 is None else self.b1.shape[0]), f32),
+            np.zeros((n_envs, *self.w2.shape), f32),
+            np.zeros((n_envs, self.b2.shape[0]), f32),
+        )
+
+    def trace_update(
+        self, traces, cache: HiddenCache, actions: np.ndarray, step: np.ndarray, decay: float, replacing: bool = False
+    ) -> None:
+        """SARSA(lambda)'s ``e <- decay e + grad q(s, a); w += step e`` (:func:`trace_update_into`)."""
+        h = cache.x if cache.h is None else cache.h
+        trace_update_into(
+            self.arrays,
+            traces,
+            cache.x,
+            h,
+            np.asarray(actions, dtype=np.int64),
+            np.asarray(step, dtype=np.float32),
+            np.float32(decay),
+            bool(replacing),
+        )
 
     def td_update(self, cache: HiddenCache, actions: np.ndarray, step: np.ndarray) -> None:
         """``w += sum_i step_i * grad_w q(s_i, a_i; w)`` in closed form (``step = alpha * delta``).

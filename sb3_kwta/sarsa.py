@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import os
 import sys
@@ -29,6 +30,7 @@ from stable_baselines3.common.utils import (
     update_learning_rate,
 )
 
+from sb3_kwta.encoding import RANGE_WARMUP_STEPS, infinite_bounds, observed_range
 from sb3_kwta.engine import CompiledRun, Step, schedule_params
 from sb3_kwta.envs.vec_env import VEC_ENVS, ArrayVecEnv, as_array_vec_env
 from sb3_kwta.errors import ConfigError, UserError
@@ -38,6 +40,7 @@ from sb3_kwta.policies import ClosedFormNet, HiddenCache, KWTAPolicy
 SelfSARSA = TypeVar("SelfSARSA", bound="SARSA")
 
 GRADIENT_MODES = ("auto", "closed_form", "autograd")
+TRACE_TYPES = ("accumulating", "replacing")
 ENGINES = ("auto", "python", "compiled")
 
 
@@ -95,6 +98,15 @@ class SARSA(BaseAlgorithm):
         at the current weights. ``True``: the authors' Matlab loop, which carries ``q(s', .)``
         and the hidden activity of ``s'`` from the pass before an update into the next step's
         TD error and gradient (one pass per step, one update old). Needs the closed form.
+    :param trace_lambda: lambda of SARSA(lambda)'s eligibility traces (beyond the paper; Sutton &
+        Barto, 2nd ed., ch. 12): ``e <- gamma * lambda * e + grad q(s, a)``, then
+        ``w += alpha * delta * e``, over every weight; one set of traces per env, zeroed when its
+        episode ends (terminated or truncated; a truncated step still bootstraps). ``0`` (default)
+        is Algorithm 1, bit for bit. Needs the closed-form update (plain SGD)
+    :param trace_type: ``"accumulating"`` (default) or ``"replacing"`` (``e = 1`` for the active
+        features, the textbook's variant for binary features: only for the Linear network on a
+        one-hot code; a hidden layer's gradient is real-valued and signed, so "replacing" has no
+        meaning there)
     :param engine: ``"python"``: every step in Python (:meth:`_sarsa_step`); ``"compiled"``: whole
         stretches of steps in compiled code (:mod:`sb3_kwta.engine`, the same arithmetic and
         random draws), for one of the paper's tasks stepped by its array VecEnv, the closed-form
@@ -127,6 +139,8 @@ class SARSA(BaseAlgorithm):
         exploration_fraction: float = 0.5,
         gradient: str = "auto",
         carry_forward: bool = False,
+        trace_lambda: float = 0.0,
+        trace_type: str = "accumulating",
         engine: str = "auto",
         stats_window_size: int = 100,
         policy_kwargs: dict[str, Any] | None = None,
@@ -141,6 +155,10 @@ class SARSA(BaseAlgorithm):
         )
         if engine not in ENGINES:
             raise ConfigError(f"engine must be one of {ENGINES}, got {engine!r}")
+        if not (isinstance(trace_lambda, (int, float)) and 0.0 <= trace_lambda <= 1.0):
+            raise ConfigError(f"trace_lambda must lie in [0, 1], got {trace_lambda!r}")
+        if trace_type not in TRACE_TYPES:
+            raise ConfigError(f"trace_type must be one of {TRACE_TYPES}, got {trace_type!r}")
         super().__init__(
             policy,
             env,
@@ -162,6 +180,9 @@ class SARSA(BaseAlgorithm):
         self.exploration_rate = exploration_initial_eps
         self.gradient = gradient
         self.carry_forward = bool(carry_forward)
+        self.trace_lambda, self.trace_type = float(trace_lambda), trace_type
+        #: SARSA(lambda)'s eligibility traces, one set per env (``None`` until learn() needs them)
+        self._traces: tuple[np.ndarray, ...] | None = None
         self.engine = engine
         self.engine_used: str | None = None  # which engine the last learn() ran
         #: the compiled engine's kernel at the last learn(): (seconds, "compiled" | "cache" | "memory")
@@ -178,12 +199,13 @@ class SARSA(BaseAlgorithm):
             return self.policy_aliases[policy_name]
         raise ConfigError(
             f"SARSA has no policy {policy_name!r}; use one of {sorted(self.policy_aliases)} or a KWTAPolicy "
-            "subclass. Its networks start with the Gaussian population code of section 3.3, which needs a "
-            "1-D Box observation space (no images as for CnnPolicy, no Dict as for MultiInputPolicy), and a "
-            "Discrete action space"
+            "subclass. Its networks start with the Gaussian population code of section 3.3 (a 1-D Box "
+            "observation space) or a one-hot code (Discrete, MultiDiscrete, MultiBinary): no images as for "
+            "CnnPolicy, no Dict as for MultiInputPolicy; and a Discrete action space"
         )
 
     def _setup_model(self) -> None:
+        self._measure_code_range()
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         # The algorithm's own generator drives every epsilon-greedy draw; it is saved with
@@ -210,6 +232,77 @@ class SARSA(BaseAlgorithm):
                 "carry_forward=True needs the closed-form update (gradient='auto' or 'closed_form' with a "
                 "KWTAPolicy on the CPU and plain SGD)"
             )
+        self._check_traces()
+
+    def _check_traces(self) -> None:
+        """The settings SARSA(lambda) needs (``trace_lambda > 0``), checked at construction."""
+        if self.trace_lambda == 0.0:
+            return
+        if self.gradient == "autograd" or not self._closed_form_available():
+            raise ConfigError(
+                "trace_lambda > 0 needs the closed-form update (gradient='auto' or 'closed_form' with a "
+                "KWTAPolicy on the CPU and plain SGD)"
+            )
+        if self.carry_forward:
+            raise ConfigError(
+                "trace_lambda > 0 cannot be combined with carry_forward=True (the authors' one-pass loop)"
+            )
+        if self.trace_type == "replacing" and (
+            self.policy.net != "linear" or self.policy.extractor.encoder.code != "one_hot"
+        ):
+            raise ConfigError(
+                "trace_type='replacing' needs net='linear' on a one-hot code (binary features); got "
+                f"net={self.policy.net!r} on the {self.policy.extractor.encoder.code} code: use 'accumulating'"
+            )
+
+    def _ready_traces(self, net: ClosedFormNet | None, keep: bool) -> None:
+        """Zero traces for this learn(), unless ``keep`` (its episodes go on from the last learn() or a
+        checkpoint) and the ones held fit the network and the VecEnv."""
+        if self.trace_lambda == 0.0 or net is None:
+            self._traces = None
+            return
+        fresh = net.new_traces(self.env.num_envs)
+        if not keep or self._traces is None or [t.shape for t in self._traces] != [t.shape for t in fresh]:
+            self._traces = fresh
+
+    def _measure_code_range(self) -> None:
+        """A ``Box`` with an infinite bound and no ``low``/``high`` in ``policy_kwargs``: take the
+        Gaussian code's range from random-action steps in a fresh copy of the env
+        (:func:`~sb3_kwta.encoding.observed_range`, seeded with ``seed``), and keep it in
+        ``policy_kwargs`` (so the saved model has it). The training env itself is not touched."""
+        given = [key for key in ("low", "high") if self.policy_kwargs.get(key) is not None]
+        if len(given) == 2 or self.env is None or not infinite_bounds(self.observation_space):
+            return
+        if self.policy_kwargs.get("code", "auto") not in ("auto", "gaussian"):
+            return  # the policy says what is wrong
+        spec = self.env.get_attr("spec", [0])[0]
+        if spec is None:
+            raise ConfigError(
+                f"the observation space {self.observation_space} has infinite bounds and the env has no "
+                "registered spec to measure a range on: give policy_kwargs `low=[...]` and `high=[...]` "
+                "(sb3_kwta.encoding.observed_range(env) measures them on a copy you make)"
+            )
+        # the same env and wrappers, less SB3's Monitor (which Gymnasium cannot recreate)
+        wrappers = tuple(w for w in spec.additional_wrappers if w.name != "Monitor")
+        try:
+            copy = gym.make(dataclasses.replace(spec, additional_wrappers=wrappers))
+        except Exception as error:
+            raise ConfigError(
+                f"the observation space {self.observation_space} has infinite bounds, and a copy of the env to "
+                f"measure a range on could not be made ({error}): give policy_kwargs `low=[...]` and `high=[...]`"
+            ) from error
+        try:
+            low, high = observed_range(copy, seed=self.seed)
+        finally:
+            copy.close()
+        self.policy_kwargs = {
+            **self.policy_kwargs,
+            "low": low,
+            "high": high,
+            **{k: self.policy_kwargs[k] for k in given},
+        }
+        if self.verbose >= 1:
+            print(f"SARSA: the code's range from {RANGE_WARMUP_STEPS} random steps: low={low}, high={high}")
 
     @staticmethod
     def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True):
@@ -218,6 +311,11 @@ class SARSA(BaseAlgorithm):
         Monitor's episode info at a fraction of the per-step cost (:mod:`sb3_kwta.envs.vec_env`)."""
         fast = as_array_vec_env(env) if isinstance(env, gym.Env) and monitor_wrapper else None
         return fast if fast is not None else BaseAlgorithm._wrap_env(env, verbose, monitor_wrapper)
+
+    @property
+    def trace_decay(self) -> float:
+        """``gamma * lambda``, the traces' decay per step."""
+        return self.gamma * self.trace_lambda
 
     def _closed_form_available(self) -> bool:
         return (
@@ -282,6 +380,7 @@ class SARSA(BaseAlgorithm):
         use_closed_form = self.gradient == "closed_form" or (self.gradient == "auto" and self._closed_form_available())
         # the network as compiled-kernel views of the parameters: the closed-form step without torch
         net = self.policy.closed_form_net() if use_closed_form else None
+        self._ready_traces(net, keep=not need_first_actions)
         # SB3's convention (DQN's train()): training mode while learning, whatever predict() left
         # (it matters for dropout or batch norm on the autograd path)
         self.policy.set_training_mode(True)
@@ -372,7 +471,11 @@ class SARSA(BaseAlgorithm):
         if not np.all(np.isfinite(td_errors)):
             self._raise_divergence(td_errors, q_np, lr)
 
-        if net is not None:
+        if self._traces is not None:  # SARSA(lambda): e = gamma lambda e + grad q(s, a); w += alpha delta e
+            net.trace_update(
+                self._traces, cache, actions, lr * td_errors, self.trace_decay, self.trace_type == "replacing"
+            )
+        elif net is not None:
             net.td_update(cache, actions, lr * td_errors)  # w += alpha delta grad q(s, a)
         else:
             delta_t = th.as_tensor(td_errors, dtype=th.float32, device=self.device)
@@ -411,6 +514,9 @@ class SARSA(BaseAlgorithm):
             else:
                 q_reset = self._q_values(new_obs[done_idx], net)
             next_actions[done_idx] = self._epsilon_greedy(q_reset)
+            if self._traces is not None:  # an episode's traces end with it
+                for trace in self._traces:
+                    trace[done_idx] = 0.0
             for i in done_idx:
                 n_td = self._ep_steps[i]
                 mean_abs_td = float(self._ep_abs_td_sum[i] / n_td)
@@ -571,7 +677,14 @@ class SARSA(BaseAlgorithm):
         self._last_actions, self._carried = None, None
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "_ep_abs_td_sum", "_ep_td_sum", "_ep_steps", "engine_kernel"]
+        return [
+            *super()._excluded_save_params(),
+            "_ep_abs_td_sum",
+            "_ep_td_sum",
+            "_ep_steps",
+            "engine_kernel",
+            "_traces",
+        ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []

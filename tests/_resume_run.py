@@ -37,13 +37,14 @@ def build_env(n_envs: int):
     return make_vec_env(ENV_ID, n_envs=n_envs, env_kwargs=ENV_KWARGS)
 
 
-def build_model(env, net: str = "kwta", seed: int = 7, learning_rate: float = 0.02) -> SARSA:
+def build_model(env, net: str = "kwta", seed: int = 7, learning_rate: float = 0.02, **kwargs) -> SARSA:
     return SARSA(
         "KWTAPolicy",
         env,
         learning_rate=learning_rate,
         seed=seed,
         policy_kwargs=dict(net=net, n_hidden=24, n_bins=6),
+        **kwargs,
     )
 
 
@@ -89,12 +90,15 @@ def fingerprint(model: SARSA, callbacks: list[BaseCallback]) -> dict:
     }
 
 
-def train(path: Path, total: int, net: str, n_envs: int, save_freq: int, extra: list[BaseCallback] = ()) -> tuple:
-    """Train to ``total`` steps, resuming from the checkpoint at ``path`` if there is one."""
+def train(
+    path: Path, total: int, net: str, n_envs: int, save_freq: int, extra: list[BaseCallback] = (), **model_kwargs
+) -> tuple:
+    """Train to ``total`` steps, resuming from the checkpoint at ``path`` if there is one
+    (``model_kwargs``: more arguments of a new model's ``SARSA``)."""
     callbacks = build_callbacks()
     cb = ResumableCheckpointCallback(save_freq, path, callbacks)
     env = build_env(n_envs)
-    model = load_checkpoint(path, env, callbacks=cb) if path.exists() else build_model(env, net)
+    model = load_checkpoint(path, env, callbacks=cb) if path.exists() else build_model(env, net, **model_kwargs)
     model.learn(total - model.num_timesteps, callback=[cb, *extra], reset_num_timesteps=False)
     return model, callbacks
 

@@ -54,9 +54,9 @@ def test_unbounded_box_without_explicit_range_raises():
     assert enc.n_inputs == 42
 
 
-def test_not_a_box_raises():
-    with pytest.raises(ValueError, match="Box"):
-        GaussianEncoder.from_space(spaces.Discrete(3))
+def test_not_a_box_or_a_discrete_space_raises():
+    with pytest.raises(ValueError, match="Box.*Discrete"):
+        GaussianEncoder.from_space(spaces.Dict({"a": spaces.Discrete(3)}))
 
 
 @pytest.mark.parametrize("n_bins", [0, -3, 2.5])

@@ -40,23 +40,45 @@ CONSTRUCTION = [
         f"SARSA needs a gymnasium.spaces.Discrete action space, got {BOX}",
     ),
     (
-        "Discrete observation space",
-        lambda: sarsa(SpacesEnv(observation_space=spaces.Discrete(5))),
+        "Dict observation space",
+        lambda: sarsa(SpacesEnv(observation_space=spaces.Dict({"a": spaces.Discrete(5)}))),
         ValueError,
-        "the Gaussian population code needs a 1-D gymnasium.spaces.Box observation space, got Discrete(5)",
+        "the Gaussian population code needs a 1-D gymnasium.spaces.Box observation space (and the one-hot code a "
+        "Discrete, MultiDiscrete or MultiBinary one), got Dict('a': Discrete(5))",
+    ),
+    (
+        "one-hot code of a Box",
+        lambda: sarsa(policy_kwargs=dict(code="one_hot")),
+        ValueError,
+        "code='one_hot' needs a Discrete, MultiDiscrete or MultiBinary observation space, got Box(0.0, 1.0, (1,), float32)",
+    ),
+    (
+        "unknown code",
+        lambda: sarsa(policy_kwargs=dict(code="tiles")),
+        ValueError,
+        "code must be one of ('auto', 'gaussian', 'one_hot'), got 'tiles'",
+    ),
+    (
+        "q_init on a hidden layer without bias",
+        lambda: sarsa(policy_kwargs=dict(net="kwta", bias=False, q_init=0.0)),
+        ValueError,
+        "q_init with bias=False needs net='linear' on a one-hot code (got net='kwta'): the Regular and kWTA "
+        "networks start level through a zeroed head and its bias (bias=True)",
     ),
     (
         "2-D Box observation space",
         lambda: sarsa(SpacesEnv(observation_space=spaces.Box(0, 1, (2, 2)))),
         ValueError,
-        "the Gaussian population code needs a 1-D gymnasium.spaces.Box observation space, got Box(0.0, 1.0, (2, 2), float32)",
+        "the Gaussian population code needs a 1-D gymnasium.spaces.Box observation space (and the one-hot code a "
+        "Discrete, MultiDiscrete or MultiBinary one), got Box(0.0, 1.0, (2, 2), float32)",
     ),
     (
         "unbounded observation space",
         lambda: sarsa(SpacesEnv(observation_space=spaces.Box(-np.inf, np.inf, (1,)))),
         ValueError,
-        "the observation space Box(-inf, inf, (1,), float32) has infinite bounds: give explicit `low` and `high` "
-        "ranges for the Gaussian population code (features_extractor kwargs / policy_kwargs `low=[...]`, `high=[...]`)",
+        "the observation space Box(-inf, inf, (1,), float32) has infinite bounds and the env has no registered spec "
+        "to measure a range on: give policy_kwargs `low=[...]` and `high=[...]` "
+        "(sb3_kwta.encoding.observed_range(env) measures them on a copy you make)",
     ),
     (
         "explicit ranges of the wrong length",

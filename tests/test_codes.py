@@ -1,0 +1,136 @@
+"""Input codes beyond the paper's: one-hot codes of discrete observations, clipping, measured
+ranges for infinite bounds, and optimistic initial values."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from gymnasium import spaces
+
+from sb3_kwta import SARSA, KWTAPolicy
+from sb3_kwta.encoding import RANGE_WARMUP_STEPS, GaussianEncoder, observed_range
+
+
+def _lr(_):
+    return 0.01
+
+
+@pytest.mark.parametrize(
+    ("space", "obs", "hot", "n_units"),
+    [
+        (spaces.Discrete(5), [3], [3], 5),
+        (spaces.MultiDiscrete([3, 4]), [2, 0], [2, 3], 7),
+        (spaces.MultiBinary(3), [1, 0, 1], [1, 2, 5], 6),
+    ],
+)
+def test_one_hot_code_is_exactly_one_at_the_value_and_zero_elsewhere(space, obs, hot, n_units):
+    enc = GaussianEncoder.from_space(space)
+    assert enc.code == "one_hot" and enc.n_inputs == n_units
+    expected = np.zeros(enc.n_inputs, np.float32)
+    expected[hot] = 1.0
+    batch = np.array([obs])
+    np.testing.assert_array_equal(enc(th.as_tensor(batch)).numpy()[0], expected)
+    np.testing.assert_array_equal(enc.encode_numpy(batch)[0], expected)
+
+
+def test_a_discrete_observation_comes_as_one_integer_per_row():
+    enc = GaussianEncoder.from_space(spaces.Discrete(4))
+    np.testing.assert_array_equal(enc(th.tensor([2, 0])).numpy(), np.eye(4, dtype=np.float32)[[2, 0]])
+    np.testing.assert_array_equal(enc.encode_numpy(np.array([2, 0])), np.eye(4, dtype=np.float32)[[2, 0]])
+
+
+def test_values_beyond_the_range_are_coded_as_its_nearest_end():
+    enc = GaussianEncoder([0.0, -1.0], [1.0, 1.0], n_bins=4)
+    beyond = np.array([[1.7, -3.0]], np.float32)
+    at_ends = np.array([[1.0, -1.0]], np.float32)
+    np.testing.assert_array_equal(enc(th.as_tensor(beyond)).numpy(), enc(th.as_tensor(at_ends)).numpy())
+    np.testing.assert_array_equal(enc.encode_numpy(beyond), enc.encode_numpy(at_ends))
+
+
+def test_models_saved_before_clipping_load_their_encoder_buffers():
+    # the clipping range is derived, not stored: an old state dict (no clip_* keys) loads strictly
+    policy = KWTAPolicy(spaces.Box(0, 1, (2,)), spaces.Discrete(3), _lr, net="linear")
+    state = policy.state_dict()
+    assert not any("clip" in key or "_unit_" in key for key in state)
+    policy.load_state_dict(state)
+
+
+def _tabular_sarsa(env_id, seed, n_steps, alpha, gamma, epsilon, table):
+    """Tabular SARSA written out, with SARSA's random draws (one uniform, then an action if it explores)."""
+    rng = np.random.default_rng(seed)
+    env = gym.make(env_id)
+    n_actions = env.action_space.n
+
+    def choose(s):
+        a = int(np.argmax(table[s]))
+        if rng.random(1)[0] < epsilon:
+            a = int(rng.integers(n_actions, size=1)[0])
+        return a
+
+    s, _ = env.reset(seed=seed)
+    a = choose(s)
+    for _ in range(n_steps):
+        s2, r, terminated, truncated, _ = env.step(a)
+        a2 = choose(s2)
+        delta = float(r) + gamma * (not terminated) * float(table[s2, a2]) - float(table[s, a])
+        table[s, a] += np.float32(alpha * delta)
+        s, a = s2, a2
+        if terminated or truncated:
+            s, _ = env.reset()
+            a = choose(s)
+    return table
+
+
+@pytest.mark.parametrize("env_id", ["FrozenLake-v1", "CliffWalking-v1"])
+def test_linear_network_on_a_one_hot_code_without_bias_is_tabular_sarsa(env_id):
+    kwargs = dict(learning_rate=0.1, gamma=0.95, exploration_initial_eps=0.2, exploration_final_eps=0.2)
+    model = SARSA("KWTAPolicy", env_id, seed=3, policy_kwargs=dict(net="linear", bias=False), **kwargs)
+    table = model.policy.head.weight.detach().numpy().T.copy()  # (states, actions)
+    model.learn(3000)
+    expected = _tabular_sarsa(env_id, 3, 3000, 0.1, 0.95, 0.2, table)
+    np.testing.assert_array_equal(model.policy.head.weight.detach().numpy().T, expected)
+    assert np.any(expected != 0.0)
+
+
+def test_sarsa_predicts_from_a_single_discrete_observation():
+    model = SARSA("KWTAPolicy", "FrozenLake-v1", seed=0)
+    action, _ = model.predict(np.int64(5), deterministic=True)
+    assert action.shape == () and 0 <= int(action) < 4
+    actions, _ = model.predict(np.array([0, 5, 14]), deterministic=True)
+    assert actions.shape == (3,)
+
+
+def test_infinite_bounds_take_a_measured_range_and_the_saved_model_keeps_it(tmp_path):
+    model = SARSA("KWTAPolicy", "CartPole-v1", seed=1, policy_kwargs=dict(net="linear"))
+    low, high = model.policy_kwargs["low"], model.policy_kwargs["high"]
+    space = model.observation_space
+    finite = np.isfinite(space.high)
+    np.testing.assert_allclose(np.array(high)[finite], space.high[finite])  # finite bounds are kept
+    assert all(lo < 0 < hi for lo, hi in zip(low, high))
+    assert (low, high) == observed_range(gym.make("CartPole-v1"), RANGE_WARMUP_STEPS, seed=1)
+    # the training env is not stepped: its first observation is a plain seeded reset's
+    model.learn(10)
+    model.save(tmp_path / "m.zip")
+    loaded = SARSA.load(tmp_path / "m.zip")
+    assert loaded.policy.extractor.encoder.low.tolist() == pytest.approx(low)
+
+
+def test_explicit_ranges_win_over_the_measured_one():
+    model = SARSA("KWTAPolicy", "CartPole-v1", policy_kwargs=dict(net="linear", low=[-1] * 4, high=[1] * 4))
+    assert model.policy.extractor.encoder.low.tolist() == [-1] * 4
+
+
+@pytest.mark.parametrize("net", ["linear", "regular", "kwta"])
+def test_q_init_starts_every_q_value_level(net):
+    policy = KWTAPolicy(spaces.Box(0, 1, (2,)), spaces.Discrete(3), _lr, net=net, n_hidden=30, q_init=5.0)
+    q = policy.q_net(th.rand(8, 2)).detach().numpy()
+    np.testing.assert_array_equal(q, np.full((8, 3), 5.0, np.float32))
+
+
+def test_q_init_without_bias_on_a_one_hot_code():
+    space = spaces.MultiDiscrete([4, 3])
+    policy = KWTAPolicy(space, spaces.Discrete(2), _lr, net="linear", bias=False, q_init=1.0)
+    q = policy.q_net(th.tensor([[0, 2], [3, 1]])).detach().numpy()
+    np.testing.assert_array_equal(q, np.ones((2, 2), np.float32))
+    with pytest.raises(ValueError, match="one-hot code"):
+        KWTAPolicy(spaces.Box(0, 1, (2,)), spaces.Discrete(2), _lr, net="linear", bias=False, q_init=1.0)
