@@ -12,6 +12,13 @@ every integer value and ``1 / (2 sigma^2) = 64``: exactly 1 at its own value and
 every other integer (``exp(-64)`` is below :data:`CODE_CUTOFF`), so both SARSA engines use one
 kernel for both codes, and the Linear network on a one-hot code is tabular SARSA.
 
+**Tile code** (beyond the paper, for a ``Box``; Sutton & Barto, 2nd ed., sec. 9.5.4): the
+textbook's fixed sparse code, the baseline a learned sparse code has to beat. ``n_tilings``
+grids of ``n_tiles`` tiles per variable over its range, each displaced by Sutton's asymmetric
+offsets (tiling ``t`` by ``t * (1, 3, 5, ...) / n_tilings`` of a tile); exactly one tile per tiling is
+active (value 1). When the tiles outnumber ``tile_size``, they are hashed into ``tile_size``
+features (two tiles may then share one).
+
 **Ranges for infinite bounds**: :func:`observed_range` (SARSA calls it when a ``Box`` has an
 infinite bound and no ``low``/``high`` is given).
 """
@@ -39,7 +46,7 @@ CODE_CUTOFF = np.float32(1e-20)
 #: about 1.6e-28, which the cutoff sets to 0.
 ONE_HOT_SHARPNESS = 64.0
 
-CODES = ("auto", "gaussian", "one_hot")
+CODES = ("auto", "gaussian", "one_hot", "tile")
 #: Observation spaces of the one-hot code.
 DISCRETE_SPACES = (spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)
 
@@ -49,22 +56,58 @@ RANGE_WARMUP_STEPS = 1000
 RANGE_MARGIN = 0.1
 
 
-@njit(cache=True)
-def encode_into(obs: np.ndarray, encoder: tuple, out: np.ndarray) -> None:
-    """The population code of one observation into the float32 row ``out`` (compiled).
+#: Code kinds of the kernels' encoder tuple (:attr:`GaussianEncoder.arrays`, :attr:`TileCoder.arrays`).
+GAUSSIAN_CODE, TILE_CODE = 0, 1
+_NO_TILES = (np.zeros((0, 0), np.float32), np.zeros(4, np.int64))
 
-    ``encoder = (var_index, centres, inv_two_sigma2, low, high)`` (:attr:`GaussianEncoder.arrays`);
-    ``out[j] = exp(-(clip(obs[v]) - centres[j])^2 * inv_two_sigma2[j])`` with ``v = var_index[j]``
-    and the value clipped to ``[low[v], high[v]]``, zeroed below :data:`CODE_CUTOFF`:
-    :meth:`GaussianEncoder.forward`'s arithmetic, for the closed-form update and the compiled engine.
-    """
-    var_index, centres, inv_two_sigma2, low, high = encoder
+
+@njit(cache=True)
+def _gaussian_into(obs, var_index, centres, inv_two_sigma2, low, high, out) -> None:
     for j in range(out.shape[0]):
         v = var_index[j]
         value = min(max(np.float32(obs[v]), low[v]), high[v])
         d = value - centres[j]
         code = np.exp((d * d) * -inv_two_sigma2[j])
         out[j] = code if code >= CODE_CUTOFF else np.float32(0.0)
+
+
+@njit(cache=True)
+def _tiles_into(obs, low, high, offsets, shape, out) -> None:
+    n_tilings, n_tiles, size, hashed = shape[0], shape[1], shape[2], shape[3]
+    out[:] = 0.0
+    n_vars = low.shape[0]
+    per_tiling = size // n_tilings
+    for t in range(n_tilings):
+        flat = np.int64(0)
+        mix = np.uint64(t + 1)
+        for i in range(n_vars):
+            value = min(max(np.float32(obs[i]), low[i]), high[i])
+            scaled = (value - low[i]) / (high[i] - low[i]) * np.float32(n_tiles)
+            coord = np.int64(np.floor(scaled + offsets[t, i]))  # 0 .. n_tiles
+            flat = flat * (n_tiles + 1) + coord
+            mix = (mix ^ np.uint64(coord + 1)) * np.uint64(1099511628211)  # FNV-1a style
+        if hashed:
+            out[np.int64(mix % np.uint64(size))] = 1.0
+        else:
+            out[t * per_tiling + flat] = 1.0
+
+
+@njit(cache=True)
+def encode_into(obs: np.ndarray, encoder: tuple, out: np.ndarray) -> None:
+    """The input code of one observation into the float32 row ``out`` (compiled).
+
+    ``encoder = (kind, var_index, centres, inv_two_sigma2, low, high, tile_offsets, tile_shape)``
+    (:attr:`GaussianEncoder.arrays` or :attr:`TileCoder.arrays`). Gaussian and one-hot codes:
+    ``out[j] = exp(-(clip(obs[v]) - centres[j])^2 * inv_two_sigma2[j])`` with ``v = var_index[j]`` and
+    the value clipped to ``[low[v], high[v]]``, zeroed below :data:`CODE_CUTOFF`
+    (:meth:`GaussianEncoder.forward`'s arithmetic). Tile code: 1 at each tiling's active tile
+    (:class:`TileCoder`), 0 elsewhere.
+    """
+    kind, var_index, centres, inv_two_sigma2, low, high, offsets, shape = encoder
+    if kind == TILE_CODE:
+        _tiles_into(obs, low, high, offsets, shape, out)
+    else:
+        _gaussian_into(obs, var_index, centres, inv_two_sigma2, low, high, out)
 
 
 class GaussianEncoder(nn.Module):
@@ -128,11 +171,13 @@ class GaussianEncoder(nn.Module):
         self.n_inputs = int(var_index.size)
         #: numpy views of the buffers (shared memory): the compiled kernels' encoder (:func:`encode_into`)
         self.arrays = (
+            GAUSSIAN_CODE,
             self.var_index.numpy(),
             self.centres.numpy(),
             self.inv_two_sigma2.numpy(),
             self.clip_low.numpy(),
             self.clip_high.numpy(),
+            *_NO_TILES,
         )
 
     @classmethod
@@ -147,8 +192,8 @@ class GaussianEncoder(nn.Module):
         """The code of an observation space: ``"gaussian"`` for a 1-D ``Box`` (ranges from its
         bounds unless ``low``/``high`` are given), ``"one_hot"`` for ``Discrete``,
         ``MultiDiscrete`` (1-D) and ``MultiBinary`` (1-D); ``"auto"`` picks by the space."""
-        if code not in CODES:
-            raise ConfigError(f"code must be one of {CODES}, got {code!r}")
+        if code not in CODES or code == "tile":
+            raise ConfigError(f"code must be one of {CODES[:3]} here (input_code makes the tile code), got {code!r}")
         if isinstance(observation_space, DISCRETE_SPACES) and code in ("auto", "one_hot"):
             return cls.one_hot(discrete_sizes(observation_space))
         if code == "one_hot":
@@ -193,8 +238,112 @@ class GaussianEncoder(nn.Module):
             encode_into(row, self.arrays, out)
         return x
 
+    @property
+    def active_units(self) -> int | None:
+        """Units active (exactly 1) for any observation: one per component of a one-hot code;
+        ``None`` for the Gaussian code, whose activity is graded."""
+        return len(self.n_bins) if self.code == "one_hot" else None
+
     def extra_repr(self) -> str:
         return f"code={self.code!r}, n_bins={self.n_bins}, n_inputs={self.n_inputs}"
+
+
+class TileCoder(nn.Module):
+    """Tile code of a 1-D ``Box`` observation (see the module's docstring); no trainable parameters.
+
+    :param low: lower end of each variable's range
+    :param high: upper end of each variable's range
+    :param n_tilings: number of tilings (each contributes one active feature)
+    :param n_tiles: tiles per variable across its range, in each tiling (one more covers the offsets)
+    :param tile_size: most features; more tiles than this are hashed into this many
+    """
+
+    code = "tile"
+
+    def __init__(
+        self, low: Sequence[float], high: Sequence[float], n_tilings: int = 8, n_tiles: int = 8, tile_size: int = 4096
+    ) -> None:
+        super().__init__()
+        low_arr = np.asarray(low, dtype=np.float64).reshape(-1)
+        high_arr = np.asarray(high, dtype=np.float64).reshape(-1)
+        if low_arr.shape != high_arr.shape or not (np.all(np.isfinite(low_arr)) and np.all(np.isfinite(high_arr))):
+            raise ConfigError(f"low and high must be finite and of one shape, got low={low_arr}, high={high_arr}")
+        if np.any(high_arr <= low_arr):
+            raise ConfigError(f"every high must exceed its low, got low={low_arr}, high={high_arr}")
+        for name, value in (("n_tilings", n_tilings), ("n_tiles", n_tiles), ("tile_size", tile_size)):
+            if not (isinstance(value, (int, np.integer)) and value >= 1):
+                raise ConfigError(f"{name} must be an integer >= 1, got {value!r}")
+        if tile_size < n_tilings:
+            raise ConfigError(f"tile_size must be at least n_tilings ({n_tilings}), got {tile_size}")
+        self.low, self.high = low_arr, high_arr
+        self.n_tilings, self.n_tiles = int(n_tilings), int(n_tiles)
+        n_vars = low_arr.size
+        exact = self.n_tilings * (self.n_tiles + 1) ** n_vars
+        self.hashed = exact > tile_size
+        self.n_inputs = int(tile_size if self.hashed else exact)
+        t, i = np.arange(self.n_tilings)[:, None], np.arange(n_vars)[None, :]
+        offsets = ((t * (2 * i + 1)) % self.n_tilings) / self.n_tilings
+        shape = np.array([self.n_tilings, self.n_tiles, self.n_inputs, int(self.hashed)], np.int64)
+        f32 = np.float32
+        #: the compiled kernels' encoder (:func:`encode_into`)
+        self.arrays = (
+            TILE_CODE,
+            np.zeros(0, np.int64),
+            np.zeros(0, f32),
+            np.zeros(0, f32),
+            low_arr.astype(f32),
+            high_arr.astype(f32),
+            offsets.astype(f32),
+            shape,
+        )
+
+    @property
+    def active_units(self) -> int:
+        """Features active for any observation (one per tiling; fewer when hashed tiles collide)."""
+        return self.n_tilings
+
+    def encode_numpy(self, obs: np.ndarray) -> np.ndarray:
+        obs = np.asarray(obs).reshape(len(obs), -1)
+        x = np.empty((len(obs), self.n_inputs), dtype=np.float32)
+        for row, out in zip(obs, x):
+            encode_into(row, self.arrays, out)
+        return x
+
+    def forward(self, obs: th.Tensor) -> th.Tensor:
+        return th.from_numpy(self.encode_numpy(obs.detach().cpu().numpy())).to(obs.device)
+
+    def extra_repr(self) -> str:
+        return f"n_tilings={self.n_tilings}, n_tiles={self.n_tiles}, n_inputs={self.n_inputs}, hashed={self.hashed}"
+
+
+def input_code(
+    observation_space: spaces.Space,
+    code: str = "auto",
+    n_bins: int | Sequence[int] = 20,
+    low: Sequence[float] | None = None,
+    high: Sequence[float] | None = None,
+    n_tilings: int = 8,
+    n_tiles: int = 8,
+    tile_size: int = 4096,
+) -> GaussianEncoder | TileCoder:
+    """The input code of an observation space (``code``: see :data:`CODES`; ``"auto"``: one-hot for
+    the discrete spaces, Gaussian for a ``Box``)."""
+    if code != "tile":
+        return GaussianEncoder.from_space(observation_space, n_bins, low, high, code)
+    if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
+        raise ConfigError(f"code='tile' needs a 1-D gymnasium.spaces.Box observation space, got {observation_space!r}")
+    low = observation_space.low if low is None else low
+    high = observation_space.high if high is None else high
+    if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
+        raise ConfigError(
+            f"the observation space {observation_space} has infinite bounds: give explicit `low` and `high` "
+            "ranges for the tile code (policy_kwargs `low=[...]`, `high=[...]`; SARSA measures them itself)"
+        )
+    if np.shape(low) != observation_space.shape or np.shape(high) != observation_space.shape:
+        raise ConfigError(
+            f"low and high must have shape {observation_space.shape}, got {np.shape(low)}, {np.shape(high)}"
+        )
+    return TileCoder(low, high, n_tilings, n_tiles, tile_size)
 
 
 def discrete_sizes(space: spaces.Space) -> list[int]:

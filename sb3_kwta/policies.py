@@ -23,7 +23,7 @@ from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
-from sb3_kwta.encoding import CODES, GaussianEncoder, encode_into
+from sb3_kwta.encoding import CODES, encode_into, input_code
 from sb3_kwta.errors import ConfigError
 from sb3_kwta.kwta import KWTA, check_kwta_args, kwta_into, sigmoid_into
 
@@ -48,8 +48,9 @@ class PopulationCodeExtractor(BaseFeaturesExtractor):
     :param n_hidden: hidden units; ``None`` for no hidden layer (Linear network)
     :param activation: the hidden layer's activation, ``None`` with no hidden layer
     :param bias: whether the hidden layer has a bias
-    :param code: the input code, ``"auto"``, ``"gaussian"`` or ``"one_hot"``
-        (:meth:`~sb3_kwta.encoding.GaussianEncoder.from_space`)
+    :param code: the input code, ``"auto"``, ``"gaussian"``, ``"one_hot"`` or ``"tile"``
+        (:func:`~sb3_kwta.encoding.input_code`)
+    :param tile_kwargs: the tile code's ``n_tilings``, ``n_tiles`` and ``tile_size``
     """
 
     def __init__(
@@ -62,8 +63,9 @@ class PopulationCodeExtractor(BaseFeaturesExtractor):
         activation: nn.Module | None = None,
         bias: bool = True,
         code: str = "auto",
+        tile_kwargs: dict[str, int] | None = None,
     ) -> None:
-        encoder = GaussianEncoder.from_space(observation_space, n_bins, low, high, code)
+        encoder = input_code(observation_space, code, n_bins, low, high, **(tile_kwargs or {}))
         super().__init__(observation_space, encoder.n_inputs if n_hidden is None else n_hidden)
         self.encoder = encoder
         self.hidden = None if n_hidden is None else nn.Linear(encoder.n_inputs, n_hidden, bias=bias)
@@ -84,9 +86,15 @@ class LinearExtractor(PopulationCodeExtractor):
     """Linear network: the Q head sees the population code itself."""
 
     def __init__(
-        self, observation_space: spaces.Space, n_bins: int | Sequence[int] = 20, low=None, high=None, code: str = "auto"
+        self,
+        observation_space: spaces.Space,
+        n_bins: int | Sequence[int] = 20,
+        low=None,
+        high=None,
+        code: str = "auto",
+        tile_kwargs: dict[str, int] | None = None,
     ) -> None:
-        super().__init__(observation_space, n_bins, low, high, code=code)
+        super().__init__(observation_space, n_bins, low, high, code=code, tile_kwargs=tile_kwargs)
 
 
 class RegularExtractor(PopulationCodeExtractor):
@@ -101,8 +109,9 @@ class RegularExtractor(PopulationCodeExtractor):
         high=None,
         bias: bool = True,
         code: str = "auto",
+        tile_kwargs: dict[str, int] | None = None,
     ) -> None:
-        super().__init__(observation_space, n_bins, low, high, n_hidden, nn.Sigmoid(), bias, code)
+        super().__init__(observation_space, n_bins, low, high, n_hidden, nn.Sigmoid(), bias, code, tile_kwargs)
 
 
 class KWTAExtractor(PopulationCodeExtractor):
@@ -121,9 +130,11 @@ class KWTAExtractor(PopulationCodeExtractor):
         high=None,
         bias: bool = True,
         code: str = "auto",
+        tile_kwargs: dict[str, int] | None = None,
     ) -> None:
         check_kwta_args(n_hidden, k, q)
-        super().__init__(observation_space, n_bins, low, high, n_hidden, KWTA(k, q, shunt, zero_losers), bias, code)
+        activation = KWTA(k, q, shunt, zero_losers)
+        super().__init__(observation_space, n_bins, low, high, n_hidden, activation, bias, code, tile_kwargs)
 
 
 class RawObservationQNetwork(QNetwork):
@@ -161,12 +172,15 @@ class KWTAPolicy(DQNPolicy):
     :param code: the input code: ``"gaussian"`` (the paper's population code, for a ``Box``),
         ``"one_hot"`` (one unit per value, for ``Discrete``, ``MultiDiscrete`` and ``MultiBinary``;
         the Linear network with ``bias=False`` is then tabular SARSA) or ``"auto"`` (default: by the
-        observation space). See :mod:`sb3_kwta.encoding`
+        observation space) or ``"tile"`` (the textbook's tile code of a ``Box``). See :mod:`sb3_kwta.encoding`
+    :param n_tilings: the tile code's number of tilings (each gives one active feature)
+    :param n_tiles: the tile code's tiles per variable across its range, in each tiling
+    :param tile_size: the tile code's most features; more tiles are hashed into this many
     :param q_init: optimistic (or any) initial values: every Q value starts at ``q_init``, the
         textbook's exploration device (with ``exploration_initial_eps=0``). The Q head's weights
         start at 0 and its bias at ``q_init``; without a bias (``bias=False``), only the Linear
-        network on a one-hot code can start level, with every head weight at
-        ``q_init / n_components``. ``None`` (default): the paper's uniform initialisation
+        network on a one-hot or tile code can start level, with every head weight at
+        ``q_init / n_active`` (the components, or the tilings). ``None`` (default): the paper's uniform initialisation
     :param strict_arithmetic: the compiled forward pass adds in the source's order (no fastmath), so
         the same seed gives the same floats on any x86-64 CPU; the default lets the compiler
         vectorise the dot products (faster, but the sums' rounding then depends on the CPU's vector
@@ -195,6 +209,9 @@ class KWTAPolicy(DQNPolicy):
         init_range: float = 0.05,
         bias: bool = True,
         code: str = "auto",
+        n_tilings: int = 8,
+        n_tiles: int = 8,
+        tile_size: int = 4096,
         q_init: float | None = None,
         strict_arithmetic: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.SGD,
@@ -224,11 +241,12 @@ class KWTAPolicy(DQNPolicy):
                 raise ConfigError(f"q_init must be a finite number or None, got {q_init!r}")
             if not bias and net != "linear":
                 raise ConfigError(
-                    f"q_init with bias=False needs net='linear' on a one-hot code (got net={net!r}): the Regular "
+                    f"q_init with bias=False needs net='linear' on a one-hot or tile code (got net={net!r}): the Regular "
                     "and kWTA networks start level through a zeroed head and its bias (bias=True)"
                 )
         self.strict_arithmetic = bool(strict_arithmetic)
         self.code, self.q_init = code, None if q_init is None else float(q_init)
+        self.n_tilings, self.n_tiles, self.tile_size = n_tilings, n_tiles, tile_size
         self.net, self.n_hidden, self.k, self.k_ratio = net, n_hidden, k, k_ratio
         self.n_bins, self.q, self.shunt, self.zero_losers = n_bins, q, shunt, zero_losers
         self.low = None if low is None else [float(v) for v in low]
@@ -236,7 +254,10 @@ class KWTAPolicy(DQNPolicy):
         self.init_range = init_range
         self.bias = bool(bias)
 
-        extractor_kwargs: dict[str, Any] = dict(n_bins=n_bins, low=self.low, high=self.high, code=code)
+        tile_kwargs = dict(n_tilings=n_tilings, n_tiles=n_tiles, tile_size=tile_size)
+        extractor_kwargs: dict[str, Any] = dict(
+            n_bins=n_bins, low=self.low, high=self.high, code=code, tile_kwargs=tile_kwargs
+        )
         if net == "linear":
             extractor_class: type[PopulationCodeExtractor] = LinearExtractor
         elif net == "regular":
@@ -307,6 +328,9 @@ class KWTAPolicy(DQNPolicy):
             init_range=self.init_range,
             bias=self.bias,
             code=self.code,
+            n_tilings=self.n_tilings,
+            n_tiles=self.n_tiles,
+            tile_size=self.tile_size,
             q_init=self.q_init,
             strict_arithmetic=self.strict_arithmetic,
         )
@@ -314,18 +338,18 @@ class KWTAPolicy(DQNPolicy):
 
     def _start_level(self, value: float) -> None:
         """Every Q value ``value``: the head's weights 0 and its bias ``value``, or (no bias: the Linear
-        network on a one-hot code) every weight ``value / n_components``, as exactly one unit of each
-        component is active."""
+        network on a binary code) every weight ``value / n_active``, as exactly ``n_active`` units are
+        active (one per one-hot component or per tiling; hashed tiles that collide make it approximate)."""
         head, encoder = self.head, self.extractor.encoder
         if head.bias is not None:
             head.weight.zero_()
             head.bias.fill_(value)
-        elif encoder.code == "one_hot":
-            head.weight.fill_(value / len(encoder.n_bins))
+        elif encoder.active_units is not None:
+            head.weight.fill_(value / encoder.active_units)
         else:
             raise ConfigError(
-                "q_init with bias=False needs the one-hot code (a Discrete, MultiDiscrete or MultiBinary "
-                f"observation space), got the {encoder.code} code"
+                "q_init with bias=False needs a binary code (one-hot for a Discrete, MultiDiscrete or MultiBinary "
+                f"observation space, or code='tile'), got the {encoder.code} code"
             )
 
     # --- the closed-form SARSA step (used by sb3_kwta.SARSA with plain SGD) -------------

@@ -105,7 +105,7 @@ class SARSA(BaseAlgorithm):
         is Algorithm 1, bit for bit. Needs the closed-form update (plain SGD)
     :param trace_type: ``"accumulating"`` (default) or ``"replacing"`` (``e = 1`` for the active
         features, the textbook's variant for binary features: only for the Linear network on a
-        one-hot code; a hidden layer's gradient is real-valued and signed, so "replacing" has no
+        one-hot or tile code; a hidden layer's gradient is real-valued and signed, so "replacing" has no
         meaning there)
     :param engine: ``"python"``: every step in Python (:meth:`_sarsa_step`); ``"compiled"``: whole
         stretches of steps in compiled code (:mod:`sb3_kwta.engine`, the same arithmetic and
@@ -248,10 +248,10 @@ class SARSA(BaseAlgorithm):
                 "trace_lambda > 0 cannot be combined with carry_forward=True (the authors' one-pass loop)"
             )
         if self.trace_type == "replacing" and (
-            self.policy.net != "linear" or self.policy.extractor.encoder.code != "one_hot"
+            self.policy.net != "linear" or self.policy.extractor.encoder.active_units is None
         ):
             raise ConfigError(
-                "trace_type='replacing' needs net='linear' on a one-hot code (binary features); got "
+                "trace_type='replacing' needs net='linear' on a one-hot or tile code (binary features); got "
                 f"net={self.policy.net!r} on the {self.policy.extractor.encoder.code} code: use 'accumulating'"
             )
 
@@ -273,7 +273,7 @@ class SARSA(BaseAlgorithm):
         given = [key for key in ("low", "high") if self.policy_kwargs.get(key) is not None]
         if len(given) == 2 or self.env is None or not infinite_bounds(self.observation_space):
             return
-        if self.policy_kwargs.get("code", "auto") not in ("auto", "gaussian"):
+        if self.policy_kwargs.get("code", "auto") not in ("auto", "gaussian", "tile"):
             return  # the policy says what is wrong
         spec = self.env.get_attr("spec", [0])[0]
         if spec is None:

@@ -8,7 +8,7 @@ import torch as th
 from gymnasium import spaces
 
 from sb3_kwta import SARSA, KWTAPolicy
-from sb3_kwta.encoding import RANGE_WARMUP_STEPS, GaussianEncoder, observed_range
+from sb3_kwta.encoding import RANGE_WARMUP_STEPS, GaussianEncoder, TileCoder, observed_range
 
 
 def _lr(_):
@@ -132,5 +132,69 @@ def test_q_init_without_bias_on_a_one_hot_code():
     policy = KWTAPolicy(space, spaces.Discrete(2), _lr, net="linear", bias=False, q_init=1.0)
     q = policy.q_net(th.tensor([[0, 2], [3, 1]])).detach().numpy()
     np.testing.assert_array_equal(q, np.ones((2, 2), np.float32))
-    with pytest.raises(ValueError, match="one-hot code"):
+    with pytest.raises(ValueError, match="needs a binary code"):
         KWTAPolicy(spaces.Box(0, 1, (2,)), spaces.Discrete(2), _lr, net="linear", bias=False, q_init=1.0)
+
+
+def test_tile_code_has_one_active_tile_per_tiling():
+    enc = TileCoder([0.0, 0.0], [1.0, 1.0], n_tilings=4, n_tiles=5, tile_size=10_000)
+    assert not enc.hashed and enc.n_inputs == 4 * 6 * 6
+    x = enc.encode_numpy(np.random.default_rng(0).uniform(0, 1, (50, 2)))
+    assert set(np.unique(x)) == {0.0, 1.0}
+    per_tiling = x.reshape(50, 4, 36).sum(axis=2)
+    np.testing.assert_array_equal(per_tiling, np.ones((50, 4)))
+    point = np.array([[0.3, 0.9]], np.float32)
+    np.testing.assert_array_equal(enc(th.as_tensor(point)).numpy(), enc.encode_numpy(point))
+
+
+def test_tile_code_generalises_locally_with_asymmetric_offsets():
+    enc = TileCoder([0.0, 0.0], [1.0, 1.0], n_tilings=8, n_tiles=8)
+    offsets = enc.arrays[6]  # tiling t is displaced by t * (1, 3) / 8 of a tile
+    np.testing.assert_allclose(offsets[:, 0], np.arange(8) / 8)
+    np.testing.assert_allclose(offsets[:, 1], (3 * np.arange(8) % 8) / 8)
+    here = enc.encode_numpy(np.array([[0.5, 0.5]]))[0]
+
+    def shared(point):
+        return int((here * enc.encode_numpy(np.array([point]))[0]).sum())
+
+    assert shared([0.5, 0.5]) == 8
+    assert shared([0.52, 0.5]) == 7 and shared([0.5, 0.52]) == 7  # 0.02 crosses one tiling's boundary
+    assert shared([0.57, 0.5]) == 4  # a little over half a tile: half the tilings
+    assert shared([0.5 + 1 / 8, 0.5]) == 0 and shared([0.9, 0.1]) == 0  # a tile away: nothing shared
+
+
+def test_many_tiles_are_hashed_into_tile_size_features():
+    enc = TileCoder([-1.0] * 6, [1.0] * 6, n_tilings=12, n_tiles=6, tile_size=2048)
+    assert enc.hashed and enc.n_inputs == 2048
+    x = enc.encode_numpy(np.random.default_rng(1).uniform(-1, 1, (20, 6)))
+    assert np.all((x.sum(axis=1) >= 10) & (x.sum(axis=1) <= 12))
+
+
+@pytest.mark.parametrize("net", ["linear", "kwta"])
+def test_compiled_engine_equals_the_python_engine_on_the_tile_code(net):
+    from sb3_kwta.envs import PuddleWorldEnv
+
+    def run(engine):
+        kwargs = dict(net=net, code="tile", n_tilings=4, n_tiles=6, n_hidden=30)
+        model = SARSA(
+            "KWTAPolicy",
+            PuddleWorldEnv(max_steps=50),
+            engine=engine,
+            seed=2,
+            trace_lambda=0.5,
+            learning_rate=0.05,
+            policy_kwargs=kwargs,
+        )
+        return model.learn(800)
+
+    python, compiled = run("python"), run("compiled")
+    assert compiled.engine_used == "compiled"
+    for a, b in zip(python.policy.state_dict().values(), compiled.policy.state_dict().values()):
+        np.testing.assert_array_equal(a.numpy(), b.numpy())
+
+
+def test_tile_code_on_an_unbounded_box_takes_the_measured_range():
+    model = SARSA("KWTAPolicy", "CartPole-v1", seed=0, policy_kwargs=dict(net="linear", code="tile"))
+    encoder = model.policy.extractor.encoder
+    assert encoder.code == "tile" and encoder.hashed and np.all(np.isfinite(encoder.high))
+    model.learn(200)

@@ -56,13 +56,13 @@ CONSTRUCTION = [
         "unknown code",
         lambda: sarsa(policy_kwargs=dict(code="tiles")),
         ValueError,
-        "code must be one of ('auto', 'gaussian', 'one_hot'), got 'tiles'",
+        "code must be one of ('auto', 'gaussian', 'one_hot', 'tile'), got 'tiles'",
     ),
     (
         "q_init on a hidden layer without bias",
         lambda: sarsa(policy_kwargs=dict(net="kwta", bias=False, q_init=0.0)),
         ValueError,
-        "q_init with bias=False needs net='linear' on a one-hot code (got net='kwta'): the Regular and kWTA "
+        "q_init with bias=False needs net='linear' on a one-hot or tile code (got net='kwta'): the Regular and kWTA "
         "networks start level through a zeroed head and its bias (bias=True)",
     ),
     (

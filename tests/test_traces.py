@@ -169,7 +169,10 @@ def test_resume_from_checkpoint_with_traces_equals_uninterrupted_run(tmp_path):
         (dict(trace_lambda=0.5, trace_type="dutch"), "trace_type must be one of"),
         (dict(trace_lambda=0.5, gradient="autograd"), "trace_lambda > 0 needs the closed-form update"),
         (dict(trace_lambda=0.5, carry_forward=True), "cannot be combined with carry_forward"),
-        (dict(trace_lambda=0.5, trace_type="replacing"), "trace_type='replacing' needs net='linear' on a one-hot"),
+        (
+            dict(trace_lambda=0.5, trace_type="replacing"),
+            "trace_type=.replacing. needs net=.linear. on a one-hot or tile",
+        ),
     ],
 )
 def test_bad_trace_settings_are_refused_at_construction(kwargs, message):

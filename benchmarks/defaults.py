@@ -1,0 +1,97 @@
+"""What ``SARSA("KWTAPolicy", env)`` learns with no tuning, beyond the paper's tasks.
+
+For each env and setting, train ``--seeds`` seeds for the env's budget, then score the greedy
+policy with SB3's ``evaluate_policy`` (``--eval-episodes`` episodes on a fresh, seeded copy of the
+env). Writes ``benchmarks/results/defaults.json`` and prints a Markdown table (mean and range of
+the seeds' scores, the env's reward threshold where Gymnasium gives one, CPU seconds per run).
+
+    python benchmarks/defaults.py                      # every env x setting below
+    python benchmarks/defaults.py --envs FrozenLake-v1 --settings default linear
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.evaluation import evaluate_policy
+
+from sb3_kwta import SARSA
+
+#: env id -> training steps
+BUDGETS = {
+    "FrozenLake-v1": 100_000,
+    "CliffWalking-v1": 30_000,
+    "Taxi-v4": 100_000,
+    "CartPole-v1": 50_000,
+}
+
+#: setting -> SARSA keyword arguments (on top of the env)
+SETTINGS: dict[str, dict] = {
+    "default": {},
+    "linear": dict(policy_kwargs=dict(net="linear")),
+    "regular": dict(policy_kwargs=dict(net="regular")),
+    "lambda0.9": dict(trace_lambda=0.9),
+    "linear-lambda0.9": dict(trace_lambda=0.9, policy_kwargs=dict(net="linear")),
+}
+
+
+def run(env_id: str, setting: str, seed: int, eval_episodes: int) -> dict:
+    start = time.process_time()
+    model = SARSA("KWTAPolicy", env_id, seed=seed, **SETTINGS[setting])
+    model.learn(BUDGETS[env_id])
+    train_cpu = time.process_time() - start
+    eval_env = gym.make(env_id)
+    eval_env.reset(seed=10_000 + seed)
+    mean, std = evaluate_policy(model, eval_env, n_eval_episodes=eval_episodes, deterministic=True)
+    return dict(
+        env=env_id,
+        setting=setting,
+        seed=seed,
+        steps=BUDGETS[env_id],
+        score=float(mean),
+        score_std=float(std),
+        train_cpu_s=round(train_cpu, 2),
+        engine=model.engine_used,
+    )
+
+
+def table(rows: list[dict]) -> str:
+    lines = ["| env | setting | score: mean (min, max) over seeds | threshold | CPU s / run |", "|---|---|---|---|---|"]
+    keys = sorted({(r["env"], r["setting"]) for r in rows}, key=lambda k: (k[0], list(SETTINGS).index(k[1])))
+    for env_id, setting in keys:
+        scores = [r["score"] for r in rows if (r["env"], r["setting"]) == (env_id, setting)]
+        cpu = np.mean([r["train_cpu_s"] for r in rows if (r["env"], r["setting"]) == (env_id, setting)])
+        threshold = gym.spec(env_id).reward_threshold
+        lines.append(
+            f"| {env_id} | {setting} | {np.mean(scores):.2f} ({min(scores):.2f}, {max(scores):.2f}) | "
+            f"{'' if threshold is None else threshold} | {cpu:.1f} |"
+        )
+    return "\n".join(lines)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--envs", nargs="+", default=list(BUDGETS), choices=list(BUDGETS))
+    parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
+    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--eval-episodes", type=int, default=100)
+    parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "defaults.json")
+    args = parser.parse_args()
+    rows = []
+    for env_id in args.envs:
+        for setting in args.settings:
+            for seed in range(args.seeds):
+                rows.append(run(env_id, setting, seed, args.eval_episodes))
+                print(json.dumps(rows[-1]), flush=True)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(json.dumps({"command": "python benchmarks/defaults.py", "rows": rows}, indent=1) + "\n")
+    print(table(rows))
+
+
+if __name__ == "__main__":
+    main()
