@@ -314,6 +314,7 @@ def bare_compiled_loop(env_id: str, net: str, n_steps: int, warm_up_steps: int, 
         False,
         np.float32(0.0),
         False,
+        False,
     )
     episodes = (venv.elapsed_steps, venv.max_steps.astype(np.int64), venv.episode_returns)
     base = venv.envs[0]

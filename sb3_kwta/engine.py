@@ -41,6 +41,7 @@ from sb3_kwta.policies import (
     HiddenCache,
     q_values_into,
     td_update_into,
+    gradient_norms_into,
     td_update_then_forward,
     trace_update_into,
 )
@@ -130,6 +131,7 @@ class Buffers(NamedTuple):
     carried_h: np.ndarray
     carried_q: np.ndarray
     steps: np.ndarray  # float32 alpha * delta
+    norms: np.ndarray  # ||grad q(s, a)||^2 (normalize_step)
     draws: np.ndarray  # uniform draws of the epsilon-greedy choice
 
     @classmethod
@@ -152,6 +154,7 @@ class Buffers(NamedTuple):
             carried_h=np.zeros((n_envs, max(n_hidden, 1)), f32),
             carried_q=np.zeros((n_envs, n_actions), f32),
             steps=np.zeros(n_envs, f32),
+            norms=np.ones(n_envs),
             draws=np.zeros(n_envs),
         )
 
@@ -168,14 +171,16 @@ def run_steps(env, episodes, net, encoder, buffers, traces, rng, settings, count
     :param traces: SARSA(lambda)'s traces (``ClosedFormNet.new_traces``), used with ``use_traces``
     :param rng: the algorithm's generator
     :param settings: ``(gamma, lr schedule, epsilon schedule or kind -1 for none, carry_forward,
-        total_timesteps, use_traces, trace_decay, replacing)``
+        total_timesteps, use_traces, trace_decay, replacing, normalize_step)``
     :param counters: float64 ``[num_timesteps, epsilon, has_carried, abs_td_sum..., td_sum...,
         td_steps...]``, updated in place (per-env episode sums after the first three)
     :param max_steps: most steps to take
     """
     task, state, cell, params, table = env
     elapsed, step_limit, returns = episodes
-    gamma, lr_params, eps_params, carry_forward, total_timesteps, use_traces, trace_decay, replacing = settings
+    gamma, lr_params, eps_params, carry_forward, total_timesteps, use_traces, trace_decay, replacing, normalize = (
+        settings
+    )
     b = buffers
     n = b.obs.shape[0]
     all_rows = np.arange(n)
@@ -205,6 +210,8 @@ def run_steps(env, episodes, net, encoder, buffers, traces, rng, settings, count
         q_next = b.q[n:]
         _epsilon_greedy_into(q_next, counters[1], rng, all_rows, b.next_actions, b.draws)  # a' before the update
 
+        if normalize:  # SARSA(normalize_step=True): alpha / ||grad q(s, a)||^2
+            gradient_norms_into(net, b.x[:n], b.h[:n], b.actions, b.norms)
         finite = True
         for i in range(n):
             bootstrap = 0.0 if b.terminated[i] else 1.0
@@ -212,7 +219,7 @@ def run_steps(env, episodes, net, encoder, buffers, traces, rng, settings, count
             delta -= np.float64(b.q[i, b.actions[i]])
             b.td_errors[i] = delta
             finite = finite and np.isfinite(delta)
-            b.steps[i] = np.float32(lr * delta)
+            b.steps[i] = np.float32(lr * delta / b.norms[i]) if normalize else np.float32(lr * delta)
         if not finite:
             return t + 1, DIVERGED
         last = any_done or counters[0] >= total_timesteps or t + 1 == max_steps
@@ -315,6 +322,7 @@ class CompiledRun:
             model._traces is not None,
             np.float32(model.trace_decay),
             model.trace_type == "replacing",
+            bool(model.normalize_step),
         )
         episodes = (self.env.elapsed_steps, self.max_steps, self.env.episode_returns)
         return (

@@ -528,6 +528,30 @@ def td_update_then_forward(net, x, h, actions, steps, x_next, h_next, q_next) ->
 
 
 @njit(cache=True)
+def gradient_norms_into(net, x, h, actions, out) -> None:
+    """``out[r] = ||grad_w q(s_r, a_r)||^2`` over every weight, in float64 (compiled), for
+    ``SARSA(normalize_step=True)``: for the Linear network ``||x||^2 (+ 1 for the bias)``; with a
+    hidden layer ``||h||^2 (+ 1) + sum_j (w2[a, j] h_j (1 - h_j))^2 (||x||^2 (+ 1))``. 1 where it is 0."""
+    kind, b1, w2, b2 = net[0], net[2], net[3], net[4]
+    for r in range(out.shape[0]):
+        x_norm = 1.0 if (kind == LINEAR_NET and b2.shape[0] > 0) or (kind != LINEAR_NET and b1.shape[0] > 0) else 0.0
+        for m in range(x.shape[1]):
+            x_norm += np.float64(x[r, m]) * np.float64(x[r, m])
+        if kind == LINEAR_NET:
+            total = x_norm
+        else:
+            total = 1.0 if b2.shape[0] > 0 else 0.0
+            back = 0.0
+            for j in range(h.shape[1]):
+                hj = np.float64(h[r, j])
+                g = np.float64(w2[actions[r], j]) * hj * (1.0 - hj)
+                total += hj * hj
+                back += g * g
+            total += back * x_norm
+        out[r] = total if total > 0.0 else 1.0
+
+
+@njit(cache=True)
 def trace_update_into(net, traces, x, h, actions, steps, decay, replacing) -> None:
     """SARSA(lambda)'s update, in place (compiled): for each updated row ``r`` (its own traces)
 
@@ -662,6 +686,13 @@ class ClosedFormNet:
             np.float32(decay),
             bool(replacing),
         )
+
+    def gradient_norms(self, cache: HiddenCache, actions: np.ndarray) -> np.ndarray:
+        """``||grad_w q(s, a)||^2`` of the first ``len(actions)`` rows of ``cache`` (:func:`gradient_norms_into`)."""
+        actions = np.asarray(actions, dtype=np.int64)
+        out = np.empty(len(actions))
+        gradient_norms_into(self.arrays, cache.x, cache.x if cache.h is None else cache.h, actions, out)
+        return out
 
     def td_update(self, cache: HiddenCache, actions: np.ndarray, step: np.ndarray) -> None:
         """``w += sum_i step_i * grad_w q(s_i, a_i; w)`` in closed form (``step = alpha * delta``).

@@ -107,6 +107,11 @@ class SARSA(BaseAlgorithm):
         features, the textbook's variant for binary features: only for the Linear network on a
         one-hot or tile code; a hidden layer's gradient is real-valued and signed, so "replacing" has no
         meaning there)
+    :param normalize_step: divide each update's ``alpha * delta`` by ``||grad_w q(s, a)||^2`` (beyond the
+        paper; normalised LMS), so that ``learning_rate`` is the fraction of the TD error one update
+        removes at ``(s, a)`` (exactly so for the Linear network without traces; to first order with a
+        hidden layer) and one value works across codes and network sizes: with ``n`` tilings and a
+        bias it is ``alpha / (n + 1)``. Needs the closed-form update
     :param engine: ``"python"``: every step in Python (:meth:`_sarsa_step`); ``"compiled"``: whole
         stretches of steps in compiled code (:mod:`sb3_kwta.engine`, the same arithmetic and
         random draws), for one of the paper's tasks stepped by its array VecEnv, the closed-form
@@ -141,6 +146,7 @@ class SARSA(BaseAlgorithm):
         carry_forward: bool = False,
         trace_lambda: float = 0.0,
         trace_type: str = "accumulating",
+        normalize_step: bool = False,
         engine: str = "auto",
         stats_window_size: int = 100,
         policy_kwargs: dict[str, Any] | None = None,
@@ -181,6 +187,7 @@ class SARSA(BaseAlgorithm):
         self.gradient = gradient
         self.carry_forward = bool(carry_forward)
         self.trace_lambda, self.trace_type = float(trace_lambda), trace_type
+        self.normalize_step = bool(normalize_step)
         #: SARSA(lambda)'s eligibility traces, one set per env (``None`` until learn() needs them)
         self._traces: tuple[np.ndarray, ...] | None = None
         self.engine = engine
@@ -235,7 +242,12 @@ class SARSA(BaseAlgorithm):
         self._check_traces()
 
     def _check_traces(self) -> None:
-        """The settings SARSA(lambda) needs (``trace_lambda > 0``), checked at construction."""
+        """The settings SARSA(lambda) (``trace_lambda > 0``) and ``normalize_step`` need, checked at construction."""
+        if self.normalize_step and (self.gradient == "autograd" or not self._closed_form_available()):
+            raise ConfigError(
+                "normalize_step=True needs the closed-form update (gradient='auto' or 'closed_form' with a "
+                "KWTAPolicy on the CPU and plain SGD)"
+            )
         if self.trace_lambda == 0.0:
             return
         if self.gradient == "autograd" or not self._closed_form_available():
@@ -471,12 +483,13 @@ class SARSA(BaseAlgorithm):
         if not np.all(np.isfinite(td_errors)):
             self._raise_divergence(td_errors, q_np, lr)
 
+        steps = lr * td_errors
+        if self.normalize_step:  # alpha / ||grad q(s, a)||^2
+            steps = steps / net.gradient_norms(cache, actions)
         if self._traces is not None:  # SARSA(lambda): e = gamma lambda e + grad q(s, a); w += alpha delta e
-            net.trace_update(
-                self._traces, cache, actions, lr * td_errors, self.trace_decay, self.trace_type == "replacing"
-            )
+            net.trace_update(self._traces, cache, actions, steps, self.trace_decay, self.trace_type == "replacing")
         elif net is not None:
-            net.td_update(cache, actions, lr * td_errors)  # w += alpha delta grad q(s, a)
+            net.td_update(cache, actions, steps)  # w += alpha delta grad q(s, a)
         else:
             delta_t = th.as_tensor(td_errors, dtype=th.float32, device=self.device)
             actions_t = th.as_tensor(actions, device=self.device)

@@ -169,6 +169,7 @@ def test_resume_from_checkpoint_with_traces_equals_uninterrupted_run(tmp_path):
         (dict(trace_lambda=0.5, trace_type="dutch"), "trace_type must be one of"),
         (dict(trace_lambda=0.5, gradient="autograd"), "trace_lambda > 0 needs the closed-form update"),
         (dict(trace_lambda=0.5, carry_forward=True), "cannot be combined with carry_forward"),
+        (dict(normalize_step=True, gradient="autograd"), "normalize_step=True needs the closed-form update"),
         (
             dict(trace_lambda=0.5, trace_type="replacing"),
             "trace_type=.replacing. needs net=.linear. on a one-hot or tile",
@@ -178,3 +179,49 @@ def test_resume_from_checkpoint_with_traces_equals_uninterrupted_run(tmp_path):
 def test_bad_trace_settings_are_refused_at_construction(kwargs, message):
     with pytest.raises(ValueError, match=message):
         SARSA("KWTAPolicy", PuddleWorldEnv(), **kwargs)
+
+
+@pytest.mark.parametrize("net", ["linear", "regular", "kwta"])
+def test_gradient_norm_of_normalize_step_is_the_squared_norm_of_grad_q(net):
+    model = SARSA("KWTAPolicy", PuddleWorldEnv(), policy_kwargs=dict(net=net, n_hidden=30, n_bins=5), seed=3)
+    policy, cf = model.policy, model.policy.closed_form_net()
+    states, actions = np.array([[0.2, 0.3], [0.9, 0.1]], np.float32), [2, 0]
+    _, cache = cf.q_values_with_cache(states)
+    norms = cf.gradient_norms(cache, actions)
+    for r, a in enumerate(actions):
+        policy.zero_grad()
+        policy.q_net(th.as_tensor(states[r : r + 1]))[0, a].backward()
+        expected = sum(float((p.grad.double() ** 2).sum()) for p in policy.q_net.parameters() if p.grad is not None)
+        assert norms[r] == pytest.approx(expected, rel=1e-5)
+
+
+def test_normalize_step_on_the_linear_network_removes_alpha_of_the_td_error():
+    model = SARSA("KWTAPolicy", PuddleWorldEnv(), policy_kwargs=dict(net="linear"), seed=0)
+    cf = model.policy.closed_form_net()
+    state, action, delta, alpha = np.array([[0.4, 0.6]], np.float32), [1], 2.0, 0.25
+    q_before, cache = cf.q_values_with_cache(state)
+    cf.td_update(cache, action, alpha * delta / cf.gradient_norms(cache, action))
+    q_after, _ = cf.q_values_with_cache(state)
+    assert q_after[0, 1] - q_before[0, 1] == pytest.approx(alpha * delta, rel=1e-5)
+
+
+@pytest.mark.parametrize("net", ["linear", "regular", "kwta"])
+def test_compiled_engine_equals_the_python_engine_with_normalize_step(net):
+    def run(engine):
+        kwargs = dict(net=net, n_hidden=40, n_bins=8)
+        model = SARSA(
+            "KWTAPolicy",
+            PuddleWorldEnv(max_steps=60),
+            learning_rate=0.3,
+            normalize_step=True,
+            trace_lambda=0.5 if net == "regular" else 0.0,
+            engine=engine,
+            seed=6,
+            policy_kwargs=kwargs,
+        )
+        return model.learn(1200)
+
+    python, compiled = run("python"), run("compiled")
+    assert compiled.engine_used == "compiled"
+    for a, b in zip(python.policy.state_dict().values(), compiled.policy.state_dict().values()):
+        np.testing.assert_array_equal(a.numpy(), b.numpy())
