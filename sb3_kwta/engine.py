@@ -39,9 +39,9 @@ from sb3_kwta.policies import (
     LINEAR_NET,
     ClosedFormNet,
     HiddenCache,
+    gradient_norms_into,
     q_values_into,
     td_update_into,
-    gradient_norms_into,
     td_update_then_forward,
     trace_update_into,
 )
