@@ -6,7 +6,7 @@ env). Writes ``benchmarks/results/defaults.json`` and prints a Markdown table (m
 the seeds' scores, the env's reward threshold where Gymnasium gives one, CPU seconds per run).
 
     python benchmarks/defaults.py                      # every env x setting below
-    python benchmarks/defaults.py --envs FrozenLake-v1 --settings default linear
+    python benchmarks/defaults.py --envs FrozenLake-v1 --settings default kwta-zero-losers
 """
 
 from __future__ import annotations
@@ -18,34 +18,56 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+from stable_baselines3.common.envs import IdentityEnv
 from stable_baselines3.common.evaluation import evaluate_policy
 
 from sb3_kwta import SARSA
 
-#: env id -> training steps
+#: env -> training steps
 BUDGETS = {
-    "FrozenLake-v1": 100_000,
-    "CliffWalking-v1": 30_000,
-    "Taxi-v4": 100_000,
+    "Identity-4": 4_000,
+    "FrozenLake-v1": 50_000,
+    "CliffWalking-v1": 20_000,
+    "Taxi-v4": 200_000,
     "CartPole-v1": 50_000,
 }
-
-#: setting -> SARSA keyword arguments (on top of the env)
-SETTINGS: dict[str, dict] = {
-    "default": {},
-    "linear": dict(policy_kwargs=dict(net="linear")),
-    "regular": dict(policy_kwargs=dict(net="regular")),
-    "lambda0.9": dict(trace_lambda=0.9),
-    "linear-lambda0.9": dict(trace_lambda=0.9, policy_kwargs=dict(net="linear")),
+#: SB3's identity test (tests/test_identity.py): IdentityEnv(4), gamma 0.4 for every algorithm there;
+#: CliffWalking-v1 has no time limit of its own, so a greedy policy that loops would never end.
+MAKE = {
+    "Identity-4": lambda: IdentityEnv(4),
+    "CliffWalking-v1": lambda: gym.make("CliffWalking-v1", max_episode_steps=200),
 }
+ENV_SARSA_KWARGS = {"Identity-4": dict(gamma=0.4)}
+THRESHOLDS = {"Identity-4": 90.0}
+
+#: setting -> (SARSA keyword arguments on top of the env, which observation spaces it applies to)
+SETTINGS: dict[str, tuple[dict, str]] = {
+    "default": ({}, "any"),
+    # the best kWTA setting of a first probe on the discrete tasks (zero_losers keeps the code sparse)
+    "kwta-zero-losers": (dict(learning_rate=0.1, policy_kwargs=dict(net="kwta", zero_losers=True)), "any"),
+    # the textbook's tile-coded linear Sarsa(lambda) (Sutton & Barto, ch. 10 and 12)
+    "tile-sarsa-lambda": (
+        dict(learning_rate=0.5, normalize_step=True, trace_lambda=0.9, policy_kwargs=dict(net="linear", code="tile")),
+        "box",
+    ),
+}
+
+
+def make_env(env_id: str) -> gym.Env:
+    return MAKE[env_id]() if env_id in MAKE else gym.make(env_id)
+
+
+def applies(env_id: str, setting: str) -> bool:
+    return SETTINGS[setting][1] == "any" or isinstance(make_env(env_id).observation_space, gym.spaces.Box)
 
 
 def run(env_id: str, setting: str, seed: int, eval_episodes: int) -> dict:
     start = time.process_time()
-    model = SARSA("KWTAPolicy", env_id, seed=seed, **SETTINGS[setting])
+    kwargs = {**ENV_SARSA_KWARGS.get(env_id, {}), **SETTINGS[setting][0]}
+    model = SARSA("KWTAPolicy", make_env(env_id), seed=seed, **kwargs)
     model.learn(BUDGETS[env_id])
     train_cpu = time.process_time() - start
-    eval_env = gym.make(env_id)
+    eval_env = make_env(env_id)
     eval_env.reset(seed=10_000 + seed)
     mean, std = evaluate_policy(model, eval_env, n_eval_episodes=eval_episodes, deterministic=True)
     return dict(
@@ -66,7 +88,7 @@ def table(rows: list[dict]) -> str:
     for env_id, setting in keys:
         scores = [r["score"] for r in rows if (r["env"], r["setting"]) == (env_id, setting)]
         cpu = np.mean([r["train_cpu_s"] for r in rows if (r["env"], r["setting"]) == (env_id, setting)])
-        threshold = gym.spec(env_id).reward_threshold
+        threshold = THRESHOLDS[env_id] if env_id in THRESHOLDS else gym.spec(env_id).reward_threshold
         lines.append(
             f"| {env_id} | {setting} | {np.mean(scores):.2f} ({min(scores):.2f}, {max(scores):.2f}) | "
             f"{'' if threshold is None else threshold} | {cpu:.1f} |"
@@ -79,17 +101,18 @@ def main() -> None:
     parser.add_argument("--envs", nargs="+", default=list(BUDGETS), choices=list(BUDGETS))
     parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
     parser.add_argument("--seeds", type=int, default=3)
-    parser.add_argument("--eval-episodes", type=int, default=100)
+    parser.add_argument("--eval-episodes", type=int, default=50)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "defaults.json")
     args = parser.parse_args()
     rows = []
     for env_id in args.envs:
-        for setting in args.settings:
+        for setting in [s for s in args.settings if applies(env_id, s)]:
             for seed in range(args.seeds):
                 rows.append(run(env_id, setting, seed, args.eval_episodes))
                 print(json.dumps(rows[-1]), flush=True)
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"command": "python benchmarks/defaults.py", "rows": rows}, indent=1) + "\n")
+    args.out.with_suffix(".md").write_text(table(rows) + "\n")
     print(table(rows))
 
 

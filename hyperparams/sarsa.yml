@@ -138,7 +138,7 @@ CartPole-v1:
   #   x in [-2.4, 2.4] and theta in [-0.2095, 0.2095] rad: the termination thresholds
   #   (2.4, 12 degrees); x' in [-3, 3], theta' in [-3.5, 3.5]: they cover the extremes seen
   #   in 2000 random-policy episodes (|x'| <= 2.7, |theta'| <= 3.1; 99.9 % within 1.9 and 2.6).
-  #   Values outside a range still excite the end units of its code.
+  #   Values outside a range are coded as its nearest end (clipped).
   policy_kwargs: "dict(net='kwta', n_hidden=220, k_ratio=0.1, n_bins=20, low=[-2.4, -3.0, -0.2095, -3.5], high=[2.4, 3.0, 0.2095, 3.5])"
   learning_rate: 0.005
   gamma: 0.99

@@ -364,6 +364,11 @@ def discrete_sizes(space: spaces.Space) -> list[int]:
     raise ConfigError(f"not a Discrete, MultiDiscrete or MultiBinary space: {space!r}")
 
 
+def uses_one_hot(space: spaces.Space, code: str = "auto") -> bool:
+    """Whether ``code`` on this observation space is the one-hot code."""
+    return code == "one_hot" or (code == "auto" and isinstance(space, DISCRETE_SPACES))
+
+
 def infinite_bounds(space: spaces.Space) -> bool:
     """Whether a ``Box`` has a bound the Gaussian code cannot take as its range."""
     return isinstance(space, spaces.Box) and not (np.all(np.isfinite(space.low)) and np.all(np.isfinite(space.high)))

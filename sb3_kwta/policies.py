@@ -23,7 +23,7 @@ from stable_baselines3.common.type_aliases import Schedule
 from stable_baselines3.dqn.policies import DQNPolicy, QNetwork
 from torch import nn
 
-from sb3_kwta.encoding import CODES, encode_into, input_code
+from sb3_kwta.encoding import CODES, encode_into, input_code, uses_one_hot
 from sb3_kwta.errors import ConfigError
 from sb3_kwta.kwta import KWTA, check_kwta_args, kwta_into, sigmoid_into
 
@@ -153,7 +153,10 @@ class KWTAPolicy(DQNPolicy):
         range for infinite bounds), or a ``Discrete``, ``MultiDiscrete`` or ``MultiBinary`` one
     :param action_space: a ``Discrete`` space
     :param lr_schedule: learning-rate schedule (the algorithm passes it)
-    :param net: ``"linear"``, ``"regular"`` or ``"kwta"``
+    :param net: ``"linear"``, ``"regular"`` or ``"kwta"``; ``None`` (default): ``"kwta"``, except on a
+        one-hot code, ``"linear"`` (tabular SARSA: a one-hot code is already the sparsest code, one
+        active unit per component, and a random hidden layer over it only adds overlap; measured in
+        ``benchmarks/defaults.py``)
     :param n_hidden: hidden units of the Regular and kWTA networks
         (paper: 220 puddle world, 2604 mountain car, 8400 acrobot)
     :param k: number of kWTA winners; overrides ``k_ratio`` when given
@@ -166,7 +169,9 @@ class KWTAPolicy(DQNPolicy):
     :param high: explicit upper range per observation variable for the code
     :param init_range: weights and biases start uniform on ``[-init_range, init_range]``
         (paper: 0.05)
-    :param bias: whether the hidden layer and the Q head have biases (default ``True``; the
+    :param bias: whether the hidden layer and the Q head have biases; ``None`` (default): ``True``,
+        except for the Linear network on a one-hot code (a bias is shared by every state, so it
+        would break the table's locality: measured in ``benchmarks/defaults.py``). The
         authors' code zeroes the hidden and output biases of the Regular and kWTA networks
         after every update, i.e. ``bias=False``, while its Linear network learns its output bias)
     :param code: the input code: ``"gaussian"`` (the paper's population code, for a ``Box``),
@@ -196,7 +201,7 @@ class KWTAPolicy(DQNPolicy):
         observation_space: spaces.Space,
         action_space: spaces.Space,
         lr_schedule: Schedule,
-        net: str = "kwta",
+        net: str | None = None,
         n_hidden: int = 220,
         k: int | None = None,
         k_ratio: float = 0.1,
@@ -207,7 +212,7 @@ class KWTAPolicy(DQNPolicy):
         low: Sequence[float] | None = None,
         high: Sequence[float] | None = None,
         init_range: float = 0.05,
-        bias: bool = True,
+        bias: bool | None = None,
         code: str = "auto",
         n_tilings: int = 8,
         n_tiles: int = 8,
@@ -220,6 +225,11 @@ class KWTAPolicy(DQNPolicy):
     ) -> None:
         if not isinstance(action_space, spaces.Discrete):
             raise ConfigError(f"KWTAPolicy needs a gymnasium.spaces.Discrete action space, got {action_space!r}")
+        one_hot = uses_one_hot(observation_space, code)
+        if net is None:
+            net = "linear" if one_hot else "kwta"
+        if bias is None:
+            bias = not (one_hot and net == "linear")
         if net not in NETS:
             raise ConfigError(f"net must be one of {NETS}, got {net!r}")
         if not (isinstance(n_hidden, int) and n_hidden >= 1):

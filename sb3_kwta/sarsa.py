@@ -30,7 +30,7 @@ from stable_baselines3.common.utils import (
     update_learning_rate,
 )
 
-from sb3_kwta.encoding import RANGE_WARMUP_STEPS, infinite_bounds, observed_range
+from sb3_kwta.encoding import RANGE_WARMUP_STEPS, infinite_bounds, observed_range, uses_one_hot
 from sb3_kwta.engine import CompiledRun, Step, schedule_params
 from sb3_kwta.envs.vec_env import VEC_ENVS, ArrayVecEnv, as_array_vec_env
 from sb3_kwta.errors import ConfigError, UserError
@@ -41,6 +41,9 @@ SelfSARSA = TypeVar("SelfSARSA", bound="SARSA")
 
 GRADIENT_MODES = ("auto", "closed_form", "autograd")
 TRACE_TYPES = ("accumulating", "replacing")
+#: ``SARSA(learning_rate=None)``: alpha by the input code (one-hot: tabular SARSA's step size;
+#: every other code: the paper's puddle-world alpha), chosen from ``benchmarks/defaults.py``.
+DEFAULT_LEARNING_RATES = {"gaussian": 0.005, "one_hot": 0.3}
 ENGINES = ("auto", "python", "compiled")
 
 
@@ -84,7 +87,9 @@ class SARSA(BaseAlgorithm):
     :param policy: ``"KWTAPolicy"`` (alias ``"MlpPolicy"``) or a policy class
     :param env: the environment (a Gymnasium env, its registered id, or a VecEnv)
     :param learning_rate: alpha, a float or a schedule of the remaining progress
-        (paper: 0.005 puddle world, 0.001 mountain car, 0.0001 acrobot)
+        (paper: 0.005 puddle world, 0.001 mountain car, 0.0001 acrobot); ``None`` (default):
+        :data:`DEFAULT_LEARNING_RATES` by the input code, 0.005 (the paper's puddle world) and 0.3
+        on a one-hot code (tabular SARSA's; measured in ``benchmarks/defaults.py``)
     :param gamma: discount factor (paper: 0.99)
     :param exploration_initial_eps: epsilon at the start of the linear schedule
     :param exploration_final_eps: epsilon at the end of the linear schedule
@@ -137,7 +142,7 @@ class SARSA(BaseAlgorithm):
         self,
         policy: str | type[KWTAPolicy],
         env: GymEnv | str | None,
-        learning_rate: float | Schedule = 0.005,
+        learning_rate: float | Schedule | None = None,
         gamma: float = 0.99,
         exploration_initial_eps: float = 0.1,
         exploration_final_eps: float = 0.0001,
@@ -177,6 +182,11 @@ class SARSA(BaseAlgorithm):
             support_multi_env=True,
             seed=seed,
         )
+        if self.learning_rate is None:
+            one_hot = self.observation_space is not None and uses_one_hot(
+                self.observation_space, self.policy_kwargs.get("code", "auto")
+            )
+            self.learning_rate = DEFAULT_LEARNING_RATES["one_hot" if one_hot else "gaussian"]
         if getattr(self, "action_space", None) is not None and not isinstance(self.action_space, spaces.Discrete):
             raise SpaceError(f"SARSA needs a gymnasium.spaces.Discrete action space, got {self.action_space!r}")
         self.gamma = gamma
@@ -764,14 +774,18 @@ def _skip_calls(callback: BaseCallback, n_calls: int, n_envs: int) -> None:
 
 
 def _check_args(
-    learning_rate: float | Schedule,
+    learning_rate: float | Schedule | None,
     gamma: float,
     initial_eps: float,
     final_eps: float,
     fraction: float,
     gradient: str,
 ) -> None:
-    if not callable(learning_rate) and not (isinstance(learning_rate, (int, float)) and learning_rate > 0):
+    if (
+        learning_rate is not None
+        and not callable(learning_rate)
+        and not (isinstance(learning_rate, (int, float)) and learning_rate > 0)
+    ):
         raise ConfigError(f"learning_rate must be a float > 0 or a schedule, got {learning_rate!r}")
     if not 0.0 <= gamma <= 1.0:
         raise ConfigError(f"gamma must lie in [0, 1], got {gamma!r}")
