@@ -183,7 +183,7 @@ class SARSA(BaseAlgorithm):
             seed=seed,
         )
         if self.learning_rate is None:
-            one_hot = self.observation_space is not None and uses_one_hot(
+            one_hot = getattr(self, "observation_space", None) is not None and uses_one_hot(
                 self.observation_space, self.policy_kwargs.get("code", "auto")
             )
             self.learning_rate = DEFAULT_LEARNING_RATES["one_hot" if one_hot else "gaussian"]

@@ -86,7 +86,7 @@ def test_replacing_traces_set_the_active_features_to_one(trace_type):
         trace_type=trace_type,
         exploration_initial_eps=0.0,
         exploration_final_eps=0.0,
-        policy_kwargs=dict(net="linear", q_init=0.0),
+        policy_kwargs=dict(net="linear", bias=True, q_init=0.0),
     )
     model.learn(4)  # states 0, 1, 0, 1 with action 0: each state's feature seen twice
     e_head, e_bias = model._traces[2][0], model._traces[3][0]
