@@ -11,6 +11,9 @@ from sb3_kwta import SARSA
 from sb3_kwta.envs.vec_env import (
     AcrobotVecEnv,
     ArrayVecEnv,
+    CartPoleVecEnv,
+    GymAcrobotVecEnv,
+    GymMountainCarVecEnv,
     MountainCarVecEnv,
     PuddleWorldVecEnv,
     make_vec_env,
@@ -24,6 +27,10 @@ CASES = [
     ("sb3_kwta/MountainCar-v0", dict(max_steps=40, start="grid", min_position=-1.5, max_position=0.6)),
     ("sb3_kwta/Acrobot-v0", dict(max_steps=30, start="gymnasium")),
     ("sb3_kwta/Acrobot-v0", dict(max_steps=30, dynamics="book", integrator="rk4")),
+    ("CartPole-v1", {}),
+    ("CartPole-v1", dict(max_episode_steps=20, sutton_barto_reward=True)),
+    ("MountainCar-v0", dict(max_episode_steps=50, goal_velocity=0.01)),
+    ("Acrobot-v1", dict(max_episode_steps=40)),
 ]
 
 
@@ -78,12 +85,16 @@ def test_make_vec_env_returns_the_array_vec_env_of_each_task():
     assert isinstance(make_vec_env("sb3_kwta/PuddleWorld-v0", 2), PuddleWorldVecEnv)
     assert isinstance(make_vec_env("sb3_kwta/MountainCar-v0", 2), MountainCarVecEnv)
     assert isinstance(make_vec_env("sb3_kwta/Acrobot-v0", 2), AcrobotVecEnv)
+    assert isinstance(make_vec_env("CartPole-v1", 2), CartPoleVecEnv)
+    assert isinstance(make_vec_env("MountainCar-v0", 2), GymMountainCarVecEnv)
+    assert isinstance(make_vec_env("Acrobot-v1", 2), GymAcrobotVecEnv)
 
 
-def test_make_vec_env_falls_back_to_sb3_for_other_ids_and_noisy_puddle_world():
+def test_make_vec_env_falls_back_to_sb3_for_other_ids_and_options_it_cannot_step():
     for venv in (
-        make_vec_env("CartPole-v1", 2, seed=0),
+        make_vec_env("Pendulum-v1", 2, seed=0),
         make_vec_env("sb3_kwta/PuddleWorld-v0", 2, seed=0, env_kwargs=dict(noise_std=0.01)),
+        make_vec_env("CartPole-v1", 2, seed=0, wrapper_class=__import__("gymnasium").wrappers.RecordEpisodeStatistics),
     ):
         assert type(venv) is DummyVecEnv
         assert all(venv.env_is_wrapped(Monitor))

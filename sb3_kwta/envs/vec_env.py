@@ -1,4 +1,5 @@
-"""Vectorised versions of the three tasks: all ``n_envs`` copies stepped as numpy arrays.
+"""Vectorised versions of the paper's three tasks and Gymnasium's classic control: all
+``n_envs`` copies stepped as numpy arrays.
 
 SB3's usual stack for ``n`` envs is ``DummyVecEnv`` over ``n`` x (``Monitor`` over
 Gymnasium's ``OrderEnforcing`` and ``PassiveEnvChecker`` over the env): per env step
@@ -13,7 +14,10 @@ Each VecEnv still holds the single envs, for resets (so seeding and start
 distributions are the env's own) and for ``get_attr``/``env_method``/``render``,
 before which the envs' states are brought up to date.
 
-:func:`make_vec_env` returns the fast VecEnv for the three ids and SB3's
+Gymnasium's CartPole-v1, MountainCar-v0 and Acrobot-v1 get the same treatment, their
+``step()`` compiled in :mod:`sb3_kwta.envs.classic_control`.
+
+:func:`make_vec_env` returns the fast VecEnv for these six ids and SB3's
 ``make_vec_env`` (``Monitor`` + ``DummyVecEnv``) for anything else.
 """
 
@@ -25,6 +29,9 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.classic_control import acrobot as gym_acrobot
+from gymnasium.envs.classic_control import cartpole as gym_cartpole
+from gymnasium.envs.classic_control import mountain_car as gym_mountain_car
 from numba import njit
 from stable_baselines3.common import env_util
 from stable_baselines3.common.monitor import Monitor
@@ -34,7 +41,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
-from sb3_kwta.envs import acrobot, mountain_car
+from sb3_kwta.envs import acrobot, classic_control, mountain_car
 from sb3_kwta.envs.acrobot import AcrobotEnv
 from sb3_kwta.envs.mountain_car import MountainCarEnv
 from sb3_kwta.envs.puddle_world import PuddleWorldEnv
@@ -48,8 +55,9 @@ _NO_TABLE = (
     np.zeros((1, 2), dtype=np.float32),
 )
 
-#: Task codes of :func:`step_env`.
-PUDDLE_WORLD, MOUNTAIN_CAR, ACROBOT = 0, 1, 2
+#: Task codes of :func:`step_env`: the paper's three, then Gymnasium's CartPole-v1,
+#: MountainCar-v0 and Acrobot-v1 (:mod:`sb3_kwta.envs.classic_control`).
+PUDDLE_WORLD, MOUNTAIN_CAR, ACROBOT, GYM_CARTPOLE, GYM_MOUNTAIN_CAR, GYM_ACROBOT = range(6)
 
 
 @njit(cache=True)
@@ -77,6 +85,23 @@ def step_env(task, i, action, state, cell, params, table, obs_out):
         state[i, 0], state[i, 1] = x, v
         obs_out[0], obs_out[1] = np.float32(x), np.float32(v)
         reward = mountain_car.GOAL_REWARD if terminated else mountain_car.STEP_REWARD
+        return reward, terminated, False
+    if task == GYM_CARTPOLE:
+        p = params[i]
+        reward, terminated = classic_control.cartpole_step(state[i], action, p, p[9] != 0.0, p[10] != 0.0)
+        for j in range(4):
+            obs_out[j] = np.float32(state[i, j])
+        return reward, terminated, False
+    if task == GYM_MOUNTAIN_CAR:
+        reward, terminated = classic_control.gym_mountain_car_step(state[i], action, params[i])
+        obs_out[0], obs_out[1] = np.float32(state[i, 0]), np.float32(state[i, 1])
+        return reward, terminated, False
+    if task == GYM_ACROBOT:
+        p = params[i]
+        reward, terminated = classic_control.gym_acrobot_step(
+            state[i], action, p, p[classic_control.ACROBOT_BOOK] != 0.0
+        )
+        classic_control.acrobot_observation(state[i], obs_out)
         return reward, terminated, False
     s = acrobot.integrate(state[i], float(action) - 1.0, params[i, 0] != 0.0, params[i, 1] != 0.0)
     for j in range(4):
@@ -110,21 +135,32 @@ class ArrayVecEnv(DummyVecEnv):
     _arrays_ready = False
     task: int  #: task code of :func:`step_env`
     state_dim: int = 1  #: columns of :attr:`state`
+    n_params: int = 3  #: columns of :attr:`params`
+    reports_success: bool = True  #: the single env's info has ``is_success`` (a termination)
     extra_info: tuple[str, ...] = ()  #: per-step info keys the single env adds (from ``hit_wall``)
 
-    def __init__(self, env_fns: list[Callable[[], gym.Env]]) -> None:
+    def __init__(
+        self,
+        env_fns: list[Callable[[], gym.Env]],
+        max_steps: Sequence[int | None] | None = None,
+        monitors: Sequence[Monitor | None] | None = None,
+    ) -> None:
         super().__init__(env_fns)
         for env in self.envs:
             if type(env) is not self.env_class:
                 raise TypeError(f"{type(self).__name__} steps {self.env_class.__name__}s, got {type(env).__name__}")
-        self.max_steps = np.array([env.max_steps for env in self.envs])
-        self.elapsed_steps = np.zeros(self.num_envs, dtype=np.int64)
-        self.episode_returns = np.zeros(self.num_envs)
-        self.t_start = time.time()
         n = self.num_envs
+        if max_steps is None:
+            max_steps = [self._own_step_limit(env) for env in self.envs]
+        self.max_steps = np.array([NO_STEP_LIMIT if m is None else m for m in max_steps], dtype=np.int64)
+        #: SB3 Monitors the envs were taken out of: each ended episode is recorded in its own
+        self.monitors = list(monitors) if monitors is not None else [None] * n
+        self.elapsed_steps = np.zeros(n, dtype=np.int64)
+        self.episode_returns = np.zeros(n)
+        self.t_start = time.time()
         self.state = np.zeros((n, self.state_dim))
         self.cell = np.zeros(n, dtype=np.int64)
-        self.params = np.zeros((n, 3))
+        self.params = np.zeros((n, self.n_params))
         self.table = _NO_TABLE
         # From here the arrays hold the state, and an env that was already reset (and stepped)
         # is continued from where it is, as DummyVecEnv over that env would continue it
@@ -153,6 +189,11 @@ class ArrayVecEnv(DummyVecEnv):
         return np.stack([self._observation(i) for i in range(self.num_envs)])
 
     # ------------------------------------------------------------- subclass API
+    @staticmethod
+    def _own_step_limit(env: gym.Env) -> int | None:
+        """The episode cap the env enforces itself (the paper's envs: ``max_steps``)."""
+        return env.max_steps
+
     def _observation(self, i: int) -> np.ndarray:
         """Env ``i``'s observation of its current state (float32), as its ``step`` returns it."""
         return np.asarray(self.state[i], dtype=np.float32)
@@ -200,6 +241,9 @@ class ArrayVecEnv(DummyVecEnv):
             {"is_success": term, "TimeLimit.truncated": trunc}  # as DummyVecEnv: on every step
             for term, trunc in zip(terminated.tolist(), truncated.tolist())
         ]
+        if not self.reports_success:
+            for info in infos:
+                del info["is_success"]
         for key, values in extra.items():
             for info, value in zip(infos, values.tolist()):
                 info[key] = value
@@ -212,6 +256,8 @@ class ArrayVecEnv(DummyVecEnv):
                     "t": round(time.time() - self.t_start, 6),
                 }
                 info["terminal_observation"] = obs[i].copy()
+                if self.monitors[i] is not None:
+                    _record_in_monitor(self.monitors[i], info["episode"], float(self.episode_returns[i]))
                 # the env's own reset: its seeding, its start distribution
                 obs[i], self.reset_infos[i] = self.envs[i].reset()
                 self._reset_stats(i)
@@ -256,7 +302,7 @@ class ArrayVecEnv(DummyVecEnv):
         for i, env in enumerate(self.envs):
             if self._has_state(env):
                 self._load(i)
-                self.elapsed_steps[i] = env._elapsed_steps
+                self.elapsed_steps[i] = getattr(env, "_elapsed_steps", 0)
 
     @staticmethod
     def _has_state(env: gym.Env) -> bool:
@@ -346,11 +392,108 @@ class AcrobotVecEnv(ArrayVecEnv):
         self.envs[i].state = self.state[i].copy()
 
 
+class ClassicControlVecEnv(ArrayVecEnv):
+    """Base of the array VecEnvs of Gymnasium's classic-control envs (the bare env classes).
+
+    The constants the env's ``step()`` reads from its attributes are read off each env when the
+    VecEnv takes it over (:attr:`param_names`, then :meth:`_flags`). The episode cap is the
+    ``TimeLimit`` that ``gymnasium.make`` adds (``max_steps``), none for a bare env.
+    """
+
+    param_names: tuple[str, ...]
+    reports_success = False
+
+    def __init__(
+        self,
+        env_fns: list[Callable[[], gym.Env]],
+        max_steps: Sequence[int | None] | None = None,
+        monitors: Sequence[Monitor | None] | None = None,
+    ) -> None:
+        super().__init__(env_fns, max_steps, monitors)
+        for i, env in enumerate(self.envs):
+            row = [float(getattr(env, name)) for name in self.param_names] + self._flags(env)
+            self.params[i, : len(row)] = row
+
+    @staticmethod
+    def _own_step_limit(env: gym.Env) -> int | None:
+        return None  # the TimeLimit wrapper enforces it, not the env
+
+    def _flags(self, env: gym.Env) -> list[float]:
+        """Per-env switches after the constants (1.0 or 0.0)."""
+        return []
+
+    @classmethod
+    def supports(cls, env: gym.Env) -> bool:
+        """Whether this env's ``step()`` is the one compiled here (no option it cannot follow)."""
+        return True
+
+    def _load(self, i: int) -> None:
+        self.state[i] = np.asarray(self.envs[i].state, dtype=np.float64)
+
+    def _store(self, i: int) -> None:
+        self.envs[i].state = self.state[i].copy()
+
+
+class CartPoleVecEnv(ClassicControlVecEnv):
+    """Gymnasium's ``CartPoleEnv`` (``CartPole-v1``) on an ``(n_envs, 4)`` float64 state array."""
+
+    env_class = gym_cartpole.CartPoleEnv
+    task = GYM_CARTPOLE
+    state_dim = 4
+    n_params = len(classic_control.CARTPOLE_PARAMS) + 2
+    param_names = classic_control.CARTPOLE_PARAMS
+
+    def _flags(self, env: gym.Env) -> list[float]:
+        return [float(env.kinematics_integrator == "euler"), float(env._sutton_barto_reward)]
+
+    def _store(self, i: int) -> None:
+        super()._store(i)
+        self.envs[i].steps_beyond_terminated = None  # an ended episode is reset at once
+
+
+class GymMountainCarVecEnv(ClassicControlVecEnv):
+    """Gymnasium's ``MountainCarEnv`` (``MountainCar-v0``) on an ``(n_envs, 2)`` float64 array."""
+
+    env_class = gym_mountain_car.MountainCarEnv
+    task = GYM_MOUNTAIN_CAR
+    state_dim = 2
+    n_params = len(classic_control.MOUNTAIN_CAR_PARAMS)
+    param_names = classic_control.MOUNTAIN_CAR_PARAMS
+
+
+class GymAcrobotVecEnv(ClassicControlVecEnv):
+    """Gymnasium's ``AcrobotEnv`` (``Acrobot-v1``) on an ``(n_envs, 4)`` float64 array of
+    ``[theta1, theta2, dtheta1, dtheta2]``; observations are the env's cosines and sines."""
+
+    env_class = gym_acrobot.AcrobotEnv
+    task = GYM_ACROBOT
+    state_dim = 4
+    n_params = len(classic_control.ACROBOT_PARAMS) + 2
+    param_names = classic_control.ACROBOT_PARAMS
+
+    def _flags(self, env: gym.Env) -> list[float]:
+        return [float(env.book_or_nips != "nips"), 2.0]  # the "book" switch, the squares' exponent
+
+    @classmethod
+    def supports(cls, env: gym.Env) -> bool:
+        # torque noise draws from the env's generator at every step
+        return env.torque_noise_max == 0 and list(env.AVAIL_TORQUE) == [-1.0, 0.0, 1.0]
+
+    def _observation(self, i: int) -> np.ndarray:
+        return self.envs[i]._get_ob()
+
+
+#: No episode cap (a bare Gymnasium env without its TimeLimit).
+NO_STEP_LIMIT = 2**62
+
 #: The fast VecEnv of each registered task.
 VEC_ENVS: dict[str, type[ArrayVecEnv]] = {
     "sb3_kwta/PuddleWorld-v0": PuddleWorldVecEnv,
     "sb3_kwta/MountainCar-v0": MountainCarVecEnv,
     "sb3_kwta/Acrobot-v0": AcrobotVecEnv,
+    "CartPole-v1": CartPoleVecEnv,
+    "MountainCar-v0": GymMountainCarVecEnv,
+    "Acrobot-v1": GymAcrobotVecEnv,
 }
 
 
@@ -358,19 +501,64 @@ VEC_ENVS: dict[str, type[ArrayVecEnv]] = {
 _CHECK_WRAPPERS = (gym.wrappers.OrderEnforcing, gym.wrappers.PassiveEnvChecker)
 
 
-def as_array_vec_env(env: gym.Env) -> ArrayVecEnv | None:
-    """The array VecEnv of a single task env, bare or as ``gymnasium.make`` returns it.
+def _record_in_monitor(monitor: Monitor, episode: dict[str, Any], episode_return: float) -> None:
+    """What SB3's ``Monitor.step`` records at an episode's end, for an env stepped without it."""
+    elapsed = time.time() - monitor.t_start
+    monitor.episode_returns.append(episode_return)
+    monitor.episode_lengths.append(episode["l"])
+    monitor.episode_times.append(elapsed)
+    monitor.total_steps += episode["l"]
+    if monitor.results_writer:
+        monitor.results_writer.write_row({"r": episode["r"], "l": episode["l"], "t": round(elapsed, 6)})
 
-    ``None`` for anything else: another env, a noisy puddle world, or an env with any wrapper
-    beyond make()'s API checks (a user's wrapper must keep running, so SB3's own stack is used).
-    """
-    inner = env
-    while isinstance(inner, _CHECK_WRAPPERS):
+
+def _unwrap(env: gym.Env) -> tuple[gym.Env, int | None, Monitor | None] | None:
+    """``(bare env, TimeLimit's cap, SB3 Monitor)`` of an env whose only wrappers are SB3's
+    ``Monitor`` (outermost, without ``info_keywords``), ``TimeLimit`` and make()'s API checks;
+    ``None`` when any other wrapper is in the way."""
+    monitor, limit, inner = None, None, env
+    if type(inner) is Monitor:
+        if inner.info_keywords or inner.needs_reset is False and inner.rewards:
+            return None  # it would record keys we do not produce, or is mid-episode
+        monitor, inner = inner, inner.env
+    if type(inner) is gym.wrappers.TimeLimit:
+        limit = inner._max_episode_steps
+        elapsed = inner._elapsed_steps
         inner = inner.env
+    else:
+        elapsed = None
+    while type(inner) in _CHECK_WRAPPERS:
+        inner = inner.env
+    if isinstance(inner, gym.Wrapper):
+        return None
+    if elapsed is not None and getattr(inner, "state", None) is not None:
+        inner._elapsed_steps = elapsed  # continue a started episode from where its TimeLimit is
+    return inner, limit, monitor
+
+
+def as_array_vec_env(env: gym.Env) -> ArrayVecEnv | None:
+    """The array VecEnv of a single env of a known task, bare or as ``gymnasium.make`` returns
+    it (for Gymnasium's CartPole-v1, MountainCar-v0 and Acrobot-v1 also inside SB3's ``Monitor``,
+    which keeps recording the episodes).
+
+    ``None`` for anything else: another env, a noisy puddle world, an option the compiled step
+    does not follow (Acrobot's torque noise), or an env with any other wrapper (a user's wrapper
+    must keep running, so SB3's own stack is used).
+    """
+    unwrapped = _unwrap(env)
+    if unwrapped is None:
+        return None
+    inner, limit, monitor = unwrapped
     vec_class = next((c for c in VEC_ENVS.values() if type(inner) is c.env_class), None)
     if vec_class is None or getattr(inner, "noise_std", 0.0) != 0.0:
         return None
-    return vec_class([lambda: inner])
+    if not issubclass(vec_class, ClassicControlVecEnv):
+        if limit is not None or monitor is not None:
+            return None  # the paper's envs cap their own episodes
+        return vec_class([lambda: inner])
+    if not vec_class.supports(inner):
+        return None
+    return vec_class([lambda: inner], max_steps=[limit], monitors=[monitor])
 
 
 def make_vec_env(
@@ -382,9 +570,11 @@ def make_vec_env(
 ) -> VecEnv:
     """``n_envs`` copies of ``env_id`` as one VecEnv, seeded as SB3's ``make_vec_env`` seeds.
 
-    The three tasks of the paper get their array VecEnv (noise-free puddle world only);
-    any other id, or extra arguments of SB3's ``make_vec_env`` (``wrapper_class``,
-    ``monitor_dir``, ...), give SB3's ``make_vec_env``.
+    The three tasks of the paper (noise-free puddle world only) and Gymnasium's CartPole-v1,
+    MountainCar-v0 and Acrobot-v1 get their array VecEnv (the episode cap is make()'s
+    ``TimeLimit``: the registered ``max_episode_steps``, or the one in ``env_kwargs``); any other
+    id, an option the compiled step does not follow, or extra arguments of SB3's
+    ``make_vec_env`` (``wrapper_class``, ``monitor_dir``, ...) give SB3's ``make_vec_env``.
     """
     env_kwargs = dict(env_kwargs or {})
     vec_class = VEC_ENVS.get(env_id)
@@ -401,6 +591,13 @@ def make_vec_env(
 
         return _init
 
-    venv = vec_class([make_env(i) for i in range(n_envs)])
+    if issubclass(vec_class, ClassicControlVecEnv):
+        limit = env_kwargs.get("max_episode_steps", gym.spec(env_id).max_episode_steps)
+        limit = None if limit == -1 else limit  # make()'s "no TimeLimit"
+        if not vec_class.supports(gym.make(env_id, **env_kwargs).unwrapped):
+            return env_util.make_vec_env(env_id, n_envs, seed=seed, env_kwargs=env_kwargs)
+        venv = vec_class([make_env(i) for i in range(n_envs)], max_steps=[limit] * n_envs)
+    else:
+        venv = vec_class([make_env(i) for i in range(n_envs)])
     venv.seed(seed)
     return venv
