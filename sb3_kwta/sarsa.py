@@ -18,7 +18,10 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import (
     BaseCallback,
     CallbackList,
+    CheckpointCallback,
     ConvertCallback,
+    EvalCallback,
+    EveryNTimesteps,
     ProgressBarCallback,
     StopTrainingOnMaxEpisodes,
 )
@@ -123,8 +126,11 @@ class SARSA(BaseAlgorithm):
         update, constant or linear schedules and episode-level callbacks (a callback is
         episode-level when its class sets ``episode_level = True``: the paper's epsilon,
         stopping, frozen-test and checkpoint callbacks; SB3's ``CallbackList``,
-        ``ProgressBarCallback`` and ``StopTrainingOnMaxEpisodes``); ``"auto"`` (default):
-        compiled whenever it can run, else Python. :attr:`engine_used` tells which ran.
+        ``ProgressBarCallback`` and ``StopTrainingOnMaxEpisodes``; SB3's ``EvalCallback``,
+        ``CheckpointCallback`` and ``EveryNTimesteps`` act on a schedule, and the compiled
+        stretch stops at the steps they act on); ``"auto"`` (default): compiled whenever it can
+        run, else Python (with ``verbose=1`` the log line says why). :attr:`engine_used` tells
+        which ran.
     :param stats_window_size: episodes averaged for the rollout logs
     :param policy_kwargs: arguments of the policy (``net``, ``n_hidden``, ``k``, ...)
     :param tensorboard_log: folder for TensorBoard logs (None: none)
@@ -423,7 +429,12 @@ class SARSA(BaseAlgorithm):
             self.engine_kernel = compiled.prepare(self)
         self.engine_used = "python" if compiled is None else "compiled"
         if self.verbose >= 1:
-            print(f"SARSA: {self.engine_used} engine{_kernel_note(self.engine_kernel)}")
+            why = (
+                f" ({compiled_engine_refusal(self, net, callback)})"
+                if compiled is None and self.engine == "auto"
+                else ""
+            )
+            print(f"SARSA: {self.engine_used} engine{_kernel_note(self.engine_kernel)}{why}")
         in_rollout, stopped = False, False
         while self.num_timesteps < total_timesteps:
             if not in_rollout:
@@ -718,7 +729,10 @@ def compiled_engine_refusal(model: SARSA, net: ClosedFormNet | None, callback: B
     if net is None:
         return "the update is not the closed form (gradient='autograd', or an optimizer other than plain SGD)"
     if type(model.env) not in VEC_ENVS.values():
-        return f"the env is not one of the paper's tasks stepped by its array VecEnv (got {type(model.env).__name__})"
+        return (
+            "the env is not stepped by an array VecEnv (the paper's three tasks and Gymnasium's CartPole-v1, "
+            f"MountainCar-v0 and Acrobot-v1, with no wrapper but gym.make's and SB3's Monitor; got {type(model.env).__name__})"
+        )
     if schedule_params(model.lr_schedule) is None:
         return f"the learning-rate schedule {model.lr_schedule!r} is neither constant nor SB3's LinearSchedule"
     if model.exploration_schedule is not None and schedule_params(model.exploration_schedule) is None:
@@ -729,8 +743,15 @@ def compiled_engine_refusal(model: SARSA, net: ClosedFormNet | None, callback: B
     return None
 
 
+#: SB3's callbacks that act on a schedule the compiled engine can foresee (these classes
+#: exactly: a subclass may act at any step). Their child callbacks (``callback_on_new_best``,
+#: ``callback_after_eval``, ``EveryNTimesteps``'s) run inside their parent's ``on_step``.
+_SCHEDULED_SB3_CALLBACKS = (EvalCallback, CheckpointCallback, EveryNTimesteps)
+
+
 def _step_level_callback(callback: BaseCallback) -> BaseCallback | None:
-    """The first callback in the tree that is not episode-level (see ``SARSA(engine=...)``)."""
+    """The first callback in the tree that is neither episode-level nor on a schedule the
+    compiled engine foresees (see ``SARSA(engine=...)``), or ``None``."""
     if isinstance(callback, CallbackList):
         if type(callback) is not CallbackList and not getattr(callback, "episode_level", False):
             return callback
@@ -739,9 +760,28 @@ def _step_level_callback(callback: BaseCallback) -> BaseCallback | None:
         callback, "episode_level", False
     ):
         return None
+    if type(callback) in _SCHEDULED_SB3_CALLBACKS:
+        return None
     if isinstance(callback, ConvertCallback) and callback.callback is None:  # learn(callback=None)
         return None
     return callback
+
+
+def _sb3_calls_to_next_event(callback: BaseCallback) -> int | None:
+    """``on_step`` calls until one of SB3's scheduled callbacks acts (``None``: never).
+
+    ``EvalCallback`` and ``CheckpointCallback`` act on the call where ``n_calls`` (incremented
+    first) is a multiple of their frequency; ``EveryNTimesteps`` on the first call after which
+    ``num_timesteps`` is at least ``n_steps`` past its last trigger (``n_envs`` steps a call).
+    """
+    if type(callback) is EvalCallback or type(callback) is CheckpointCallback:
+        every = callback.eval_freq if type(callback) is EvalCallback else callback.save_freq
+        return every - callback.n_calls % every if every > 0 else None
+    if type(callback) is EveryNTimesteps:
+        model = callback.model
+        missing = callback.n_steps - (model.num_timesteps - callback.last_time_trigger)
+        return max(1, -(-missing // model.n_envs))
+    return None
 
 
 def _kernel_note(kernel: tuple[float, str] | None) -> str:
@@ -757,7 +797,7 @@ def _kernel_note(kernel: tuple[float, str] | None) -> str:
 def _calls_until_needed(callback: BaseCallback) -> int | None:
     """Fewest ``on_step`` calls until some callback needs one (``steps_to_next_call()``), else ``None``."""
     own = getattr(callback, "steps_to_next_call", None)
-    needs = [own()] if own is not None else []
+    needs = [own()] if own is not None else [_sb3_calls_to_next_event(callback)]
     needs += [_calls_until_needed(cb) for cb in getattr(callback, "callbacks", ())]
     needs = [n for n in needs if n is not None]
     return min(needs) if needs else None

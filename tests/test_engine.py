@@ -55,6 +55,13 @@ class EpisodeRecorder(BaseCallback):
         return True
 
 
+class EveryStep(BaseCallback):
+    """A user's callback that may act at any step: it keeps the Python engine."""
+
+    def _on_step(self) -> bool:
+        return True
+
+
 def weights_hash(model: SARSA) -> str:
     digest = hashlib.sha256()
     for name, tensor in model.policy.state_dict().items():
@@ -146,8 +153,7 @@ def test_compiled_engine_matches_under_the_papers_episode_callbacks():
 def test_auto_takes_the_compiled_engine_only_where_it_can_run():
     env_id = "sb3_kwta/PuddleWorld-v0"
     assert trained("auto", env_id, "kwta", 200)[0].engine_used == "compiled"
-    eval_cb = EvalCallback(make_vec_env(env_id, 1), eval_freq=10**9)
-    assert trained("auto", env_id, "kwta", 200, callbacks=[eval_cb])[0].engine_used == "python"
+    assert trained("auto", env_id, "kwta", 200, callbacks=[EveryStep()])[0].engine_used == "python"
     assert trained("auto", env_id, "kwta", 200, gradient="autograd")[0].engine_used == "python"
     model = SARSA("KWTAPolicy", make_vec_env(env_id, 1), engine="auto", learning_rate=lambda p: 0.001 * p)
     model.learn(100)
@@ -172,11 +178,7 @@ def test_a_callback_that_sets_a_constant_learning_rate_at_training_start_gets_th
     [
         (dict(gradient="autograd"), [], "the update is not the closed form"),
         (dict(learning_rate=lambda p: 0.001 * p), [], "the learning-rate schedule"),
-        (
-            dict(),
-            [EvalCallback(make_vec_env("sb3_kwta/PuddleWorld-v0", 1), eval_freq=10**9)],
-            "callback EvalCallback is not episode-level",
-        ),
+        (dict(), [EveryStep()], "callback EveryStep is not episode-level"),
     ],
 )
 def test_compiled_refuses_with_the_reason(kwargs, callbacks, reason):
@@ -189,7 +191,7 @@ def test_compiled_refuses_an_env_it_cannot_step():
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
 
     model = SARSA("KWTAPolicy", sb3_make_vec_env("sb3_kwta/PuddleWorld-v0", 1), engine="compiled")
-    with pytest.raises(ValueError, match="the env is not one of the paper's tasks stepped by its array VecEnv"):
+    with pytest.raises(ValueError, match="the env is not stepped by an array VecEnv"):
         model.learn(10)
 
 
@@ -382,3 +384,62 @@ def test_the_kernel_is_made_ready_before_any_callback_starts_its_clock(monkeypat
     model.learn(200, callback=StartRecorder())
     assert model.engine_used == "compiled"
     assert events == ["kernel ready", "callback started"]
+
+
+class TimestepsSeen(BaseCallback):
+    """Child of EveryNTimesteps: the steps at which it fired."""
+
+    def __init__(self):
+        super().__init__()
+        self.at = []
+
+    def _on_step(self) -> bool:
+        self.at.append(self.model.num_timesteps)
+        return True
+
+
+def _with_sb3_callbacks(engine: str, folder, reward_threshold: float):
+    from stable_baselines3.common.callbacks import (
+        CheckpointCallback,
+        EveryNTimesteps,
+        StopTrainingOnNoModelImprovement,
+        StopTrainingOnRewardThreshold,
+    )
+    from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
+
+    model = SARSA("KWTAPolicy", make_vec_env("CartPole-v1", 2, seed=1), seed=2, engine=engine)
+    evaluation = EvalCallback(
+        sb3_make_vec_env("CartPole-v1", 1, seed=9),
+        eval_freq=450,
+        n_eval_episodes=2,
+        log_path=str(folder),
+        best_model_save_path=str(folder),
+        callback_on_new_best=StopTrainingOnRewardThreshold(reward_threshold),
+        callback_after_eval=StopTrainingOnNoModelImprovement(max_no_improvement_evals=50),
+    )
+    fired = TimestepsSeen()
+    callbacks = [evaluation, CheckpointCallback(700, str(folder / "checkpoints")), EveryNTimesteps(1500, fired)]
+    model.learn(8000, callback=callbacks)
+    return model, evaluation, fired
+
+
+@pytest.mark.parametrize("reward_threshold", [1e9, 60.0])
+def test_sb3s_scheduled_callbacks_run_on_the_compiled_engine_with_the_python_engines_results(
+    tmp_path, reward_threshold
+):
+    runs = {engine: _with_sb3_callbacks(engine, tmp_path / engine, reward_threshold) for engine in ("python", "auto")}
+    (py_model, py_eval, py_fired), (c_model, c_eval, c_fired) = runs["python"], runs["auto"]
+    assert c_model.engine_used == "compiled"
+    assert c_model.num_timesteps == py_model.num_timesteps
+    assert (c_model.num_timesteps < 8000) == (reward_threshold < 1e9)  # the new-best stop fired, at the same step
+    assert c_eval.evaluations_timesteps == py_eval.evaluations_timesteps and len(c_eval.evaluations_timesteps) > 0
+    np.testing.assert_array_equal(c_eval.evaluations_results, py_eval.evaluations_results)
+    assert c_fired.at == py_fired.at and len(c_fired.at) > 0
+    assert weights_hash(c_model) == weights_hash(py_model)
+    saved = sorted(p.name for p in (tmp_path / "python" / "checkpoints").iterdir())
+    assert saved and saved == sorted(p.name for p in (tmp_path / "auto" / "checkpoints").iterdir())
+    for name in saved:
+        got = SARSA.load(tmp_path / "auto" / "checkpoints" / name)
+        want = SARSA.load(tmp_path / "python" / "checkpoints" / name)
+        assert weights_hash(got) == weights_hash(want)
+    assert (tmp_path / "auto" / "best_model.zip").exists()
