@@ -89,7 +89,14 @@ AGENTS: dict[str, tuple[str, str | None, int]] = {
     "sarsa-regular": ("sarsa", "regular", 5),
     "sarsa-linear": ("sarsa", "linear", 5),
     "sarsa-kwta-tuned": ("sarsa", "kwta", 10),
+    "sarsa-tile-lambda": ("sarsa", "linear", 10),
+    "sarsa-linear-lambda": ("sarsa", "linear", 10),
+    "sarsa-regular-lambda": ("sarsa", "regular", 10),
+    "sarsa-kwta-lambda": ("sarsa", "kwta", 10),
 }
+#: Beyond the paper (issue 23), on Gymnasium's tasks only: the textbook's Sarsa(lambda)
+#: (Sutton & Barto, ch. 10 and 12). Hand-set from single-seed probes, not tuned.
+LAMBDA_AGENTS = ("sarsa-tile-lambda", "sarsa-linear-lambda", "sarsa-regular-lambda", "sarsa-kwta-lambda")
 AGENT_LABEL = {
     "sarsa-kwta": "SARSA kWTA (paper settings, untuned)",
     "sarsa-regular": "SARSA Regular (untuned)",
@@ -97,6 +104,10 @@ AGENT_LABEL = {
     "sarsa-kwta-tuned": "SARSA kWTA (tuned, Optuna)",
     "dqn": "DQN (zoo, tuned)",
     "ppo": "PPO (zoo)",
+    "sarsa-tile-lambda": "SARSA(lambda) Linear, tile code (hand-set)",
+    "sarsa-linear-lambda": "SARSA(lambda) Linear, Gaussian code (hand-set)",
+    "sarsa-regular-lambda": "SARSA(lambda) Regular (hand-set)",
+    "sarsa-kwta-lambda": "SARSA(lambda) kWTA (hand-set)",
 }
 
 N_EVALUATIONS = 20  # every 5 % of the budget
@@ -143,12 +154,45 @@ def tuned_file(task: str, out: Path = OUT) -> Path:
     return out / "tuning" / f"{task.replace('/', '-')}.json"
 
 
+def lambda_settings(task: str, agent: str) -> dict[str, Any]:
+    """The SARSA(lambda) agents' entry (zoo format) on a Gymnasium task.
+
+    lambda 0.9 and a normalised step (``normalize_step``: alpha / ||grad q||^2, alpha 0.5 on
+    the tile code as the textbook's 0.5 / n tilings, 0.1 for the networks). Under -1 rewards
+    (MountainCar-v0, Acrobot-v1) the textbook's exploration: gamma 1, epsilon 0 and optimistic
+    initial values (q_init 0); CartPole-v1 pays +1 a step, where 0 is not optimistic, so there it
+    keeps SARSA's default epsilon schedule (0.1 to 0 over half the budget) and gamma 0.99. The
+    tile code's defaults (8 tilings of 8 tiles per variable, hashed into 4096 features a tiling)
+    except on Acrobot-v1's six variables: 4 tiles each, so that a tiling's 4^6 tiles need no
+    hashing. Chosen from one seed each of a few settings (see the note of issue 23)."""
+    from sb3_kwta.paper.experiment import kwargs_to_str
+
+    optimistic = task != "CartPole-v1"
+    entry: dict[str, Any] = {"policy": "KWTAPolicy", "trace_lambda": 0.9, "normalize_step": True}
+    policy_kwargs: dict[str, Any] = {"net": AGENTS[agent][1], **_range_kwargs(task)}
+    if optimistic:
+        entry.update(gamma=1.0, exploration_initial_eps=0.0, exploration_final_eps=0.0)
+        policy_kwargs["q_init"] = 0.0
+    if agent == "sarsa-tile-lambda":
+        entry.update(learning_rate=0.5, trace_type="replacing")
+        policy_kwargs = {"net": "linear", "code": "tile", **({"q_init": 0.0, "bias": False} if optimistic else {})}
+        if task == "Acrobot-v1":
+            policy_kwargs["n_tiles"] = 4
+    else:
+        entry["learning_rate"] = 0.1
+    entry["policy_kwargs"] = kwargs_to_str(policy_kwargs)
+    return entry
+
+
 def agent_config(task: str, agent: str, out: Path = OUT) -> dict[str, Any]:
     """The run's settings as plain data: algorithm, entry (zoo format), where it came from."""
     from sb3_kwta.paper.experiment import eval_kwargs, kwargs_to_str
 
     algo, net, _ = AGENTS[agent]
-    if algo == "sarsa":
+    if agent in LAMBDA_AGENTS:
+        entry = lambda_settings(task, agent)
+        source = "benchmarks/learning.py lambda_settings (hand-set)"
+    elif algo == "sarsa":
         entry = copy.deepcopy(_load_yaml(SARSA_YML)[task])
         source = f"hyperparams/sarsa.yml[{task}]"
         if agent == "sarsa-kwta-tuned":
@@ -161,7 +205,7 @@ def agent_config(task: str, agent: str, out: Path = OUT) -> dict[str, Any]:
             source = f"{path.name} (best of {tuned['n_trials']} Optuna trials)"
         else:
             entry["callback"] = _without_stopping(entry.get("callback"))
-        entry.pop("env_wrapper", None)  # GoalInfo: _make_env wraps Gymnasium's tasks itself, under the Monitor
+        entry.pop("env_wrapper", None)  # GoalInfo: _make_env wraps the eval env of Gymnasium's tasks itself
         policy_kwargs = eval_kwargs(entry.get("policy_kwargs"))
         policy_kwargs["net"] = net
         entry["policy_kwargs"] = kwargs_to_str(policy_kwargs)
@@ -295,8 +339,10 @@ def train_and_evaluate(
             hp["train_freq"] = tuple(hp["train_freq"])
         hp.pop("callback", None)
         cls = {"dqn": DQN, "ppo": PPO}[algo]
-    if algo == "sarsa" and task in PAPER_TASKS and n_envs == 1:
-        env = gym.make(task, **env_kwargs)  # SARSA steps it with its array VecEnv
+    if algo == "sarsa" and n_envs == 1:
+        # SARSA steps it with its array VecEnv, the compiled engine's, as it does for a user
+        # (the same transitions as SB3's Monitor + DummyVecEnv; the training env's infos are not read)
+        env = gym.make(task, **env_kwargs)
     else:
         env = _make_env(task, n_envs, seed, env_kwargs)
     # the paper's tasks: the evaluation's episodes run side by side, one per env (SB3's
@@ -509,7 +555,7 @@ def queue(tasks=TASKS, agents=tuple(AGENTS), max_seed: int | None = None) -> lis
     for task in tasks:
         for agent in agents:
             n = AGENTS[agent][2] if max_seed is None else min(AGENTS[agent][2], max_seed)
-            if agent == "sarsa-kwta-tuned" and task not in GYM_TASKS:
+            if (agent == "sarsa-kwta-tuned" or agent in LAMBDA_AGENTS) and task not in GYM_TASKS:
                 continue
             for seed in range(n):
                 rank = seed + (3 if task in PAPER_TASKS else 0) + (3 if agent == "sarsa-kwta-tuned" else 0)
@@ -787,6 +833,10 @@ COLORS = {
     "sarsa-linear": "tab:olive",
     "dqn": "tab:blue",
     "ppo": "tab:green",
+    "sarsa-tile-lambda": "tab:cyan",
+    "sarsa-linear-lambda": "tab:gray",
+    "sarsa-regular-lambda": "tab:brown",
+    "sarsa-kwta-lambda": "tab:pink",
 }
 
 

@@ -120,17 +120,19 @@ class SARSA(BaseAlgorithm):
         removes at ``(s, a)`` (exactly so for the Linear network without traces; to first order with a
         hidden layer) and one value works across codes and network sizes: with ``n`` tilings and a
         bias it is ``alpha / (n + 1)``. Needs the closed-form update
-    :param engine: ``"python"``: every step in Python (:meth:`_sarsa_step`); ``"compiled"``: whole
+    :param engine: ``"python"``: every step in Python (:meth:`_sarsa_step`, whose arithmetic
+        calls the same compiled kernels on the closed-form path); ``"compiled"``: whole
         stretches of steps in compiled code (:mod:`sb3_kwta.engine`, the same arithmetic and
-        random draws), for one of the paper's tasks stepped by its array VecEnv, the closed-form
-        update, constant or linear schedules and episode-level callbacks (a callback is
-        episode-level when its class sets ``episode_level = True``: the paper's epsilon,
-        stopping, frozen-test and checkpoint callbacks; SB3's ``CallbackList``,
-        ``ProgressBarCallback`` and ``StopTrainingOnMaxEpisodes``; SB3's ``EvalCallback``,
-        ``CheckpointCallback`` and ``EveryNTimesteps`` act on a schedule, and the compiled
-        stretch stops at the steps they act on); ``"auto"`` (default): compiled whenever it can
-        run, else Python (with ``verbose=1`` the log line says why). :attr:`engine_used` tells
-        which ran.
+        random draws). It needs the closed-form update (plain SGD), an env stepped by an array
+        VecEnv (the paper's three tasks; Gymnasium's CartPole-v1, MountainCar-v0 and Acrobot-v1
+        from their id or ``gym.make``, bare or in SB3's ``Monitor``), constant or linear
+        schedules, and callbacks that are episode-level or on a schedule it foresees (a class
+        that sets ``episode_level = True``: the paper's epsilon, stopping, frozen-test and
+        checkpoint callbacks; SB3's ``CallbackList``, ``ProgressBarCallback``,
+        ``StopTrainingOnMaxEpisodes``, and ``EvalCallback``, ``CheckpointCallback`` and
+        ``EveryNTimesteps``, at whose steps a stretch stops). ``"auto"`` (default): compiled
+        whenever it can run, else Python (with ``verbose=1`` the log line says why).
+        :attr:`engine_used` tells which ran.
     :param stats_window_size: episodes averaged for the rollout logs
     :param policy_kwargs: arguments of the policy (``net``, ``n_hidden``, ``k``, ...)
     :param tensorboard_log: folder for TensorBoard logs (None: none)
@@ -590,9 +592,9 @@ class SARSA(BaseAlgorithm):
     ) -> CompiledRun | None:
         """The compiled engine for this ``learn()``, or ``None`` for the Python loop.
 
-        ``engine="auto"`` takes it when it can run: one of the paper's tasks stepped by its
-        array VecEnv, the closed-form update, schedules it can evaluate (constant or linear)
-        and only episode-level callbacks. ``engine="compiled"`` raises ``ValueError`` saying
+        ``engine="auto"`` takes it when it can run (see ``SARSA(engine=...)``): an env stepped
+        by an array VecEnv, the closed-form update, schedules it can evaluate (constant or
+        linear) and callbacks it can serve. ``engine="compiled"`` raises ``ValueError`` saying
         which of these fails (unless ``refuse_quietly``). ``built``: an engine made earlier in
         this ``learn()``, returned if the engine can still run.
         """
