@@ -18,6 +18,7 @@ from stable_baselines3 import DQN  # noqa: E402
 
 from sb3_kwta.encoding import GaussianEncoder  # noqa: E402
 from sb3_kwta.envs import AcrobotEnv, MountainCarEnv, PuddleWorldEnv  # noqa: E402
+from sb3_kwta.envs.vec_env import make_vec_env  # noqa: E402
 from sb3_kwta.kwta import KWTA, kwta  # noqa: E402
 from sb3_kwta.policies import (  # noqa: E402
     KWTAExtractor,
@@ -58,4 +59,5 @@ __all__ = [
     "PuddleWorldEnv",
     "RegularExtractor",
     "kwta",
+    "make_vec_env",
 ]

@@ -17,6 +17,13 @@ complete and override, so its ``low``/``high`` (needed for an unbounded observat
 space such as CartPole's), ``net``, ``shunt`` etc. stay. :mod:`sb3_kwta.zoo` passes
 them as ``policy_kwargs=`` (rl_zoo3's sampler signature has no place for them).
 
+Beyond the paper (issue 23) it also searches what the textbook's Sarsa(lambda) uses: the trace
+decay ``trace_lambda`` (0 to 0.95), a step normalised by the gradient's squared norm
+(``normalize_step``, with its own alpha range 0.01-1), optimistic initial values (``q_init=0``)
+and no exploration beyond them (epsilon 0). :mod:`sb3_kwta.zoo` scores a SARSA trial by the mean
+of all its evaluations (the area under its learning curve), so a trial that learns part of the
+task scores above one that never leaves the floor, and prunes on that running mean.
+
 The exploration schedule tuned here is SARSA's own linear one (``exploration_*``,
 task-independent); the paper's per-task schedules are callbacks in
 ``hyperparams/sarsa.yml`` and would overwrite it, so :mod:`sb3_kwta.zoo` drops the
@@ -63,6 +70,16 @@ def convert_sarsa_params(sampled_params: dict[str, Any], policy_kwargs: dict[str
     params = dict(sampled_params)
     net = _net(params, policy_kwargs)
     merged = {**(policy_kwargs or {}), "net": net}
+    # beyond the paper: the step normalised by ||grad q||^2 (its own alpha range), traces,
+    # optimistic initial values, no exploration beyond them
+    if "normalized_learning_rate" in params:
+        params["learning_rate"] = params.pop("normalized_learning_rate")
+        params["normalize_step"] = True
+    if params.pop("optimism", "none") == "zero":
+        merged["q_init"] = 0.0
+    if params.pop("exploration", "epsilon") == "none":
+        for name in ("exploration_initial_eps", "exploration_final_eps"):
+            params[name] = 0.0
     if "k_ratio" in params:
         merged.pop("k", None)  # a fixed k would override the tuned k_ratio
     for name in TUNED_NET_ARGS[net]:
@@ -92,23 +109,34 @@ def sample_sarsa_params(
     :return: keyword arguments of :class:`sb3_kwta.SARSA`
     """
     net = _net({}, policy_kwargs) if (policy_kwargs or {}).get("net") else "kwta"
-    sampled = {
-        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 0.05, log=True),
-        "one_minus_gamma": trial.suggest_float("one_minus_gamma", 1e-3, 0.1, log=True),
-    }
+    sampled: dict[str, Any] = {}
+    if trial.suggest_categorical("normalize_step", [False, True]):
+        # alpha as the fraction of the TD error one update removes (SARSA(normalize_step=True))
+        sampled["normalized_learning_rate"] = trial.suggest_float("normalized_learning_rate", 0.01, 1.0, log=True)
+    else:
+        sampled["learning_rate"] = trial.suggest_float("learning_rate", 1e-5, 0.05, log=True)
+    sampled["one_minus_gamma"] = trial.suggest_float("one_minus_gamma", 1e-4, 0.1, log=True)
+    sampled["trace_lambda"] = trial.suggest_categorical("trace_lambda", [0.0, 0.5, 0.8, 0.9, 0.95])
+    # optimism: every Q starts at 0 (optimistic under negative rewards, the textbook's device)
+    sampled["optimism"] = trial.suggest_categorical("optimism", ["none", "zero"])
     if net != "linear":
         sampled["n_hidden"] = trial.suggest_int("n_hidden", 32, 1024, log=True)
     if net == "kwta":
         sampled["k_ratio"] = trial.suggest_float("k_ratio", 0.02, 0.3)
         sampled["q"] = trial.suggest_float("q", 0.05, 0.95)
+    sampled["n_bins"] = trial.suggest_int("n_bins", 5, 60)
+    # epsilon-greedy, or none at all (greedy: optimism or ties must explore)
+    sampled["exploration"] = trial.suggest_categorical("exploration", ["epsilon", "none"])
     sampled.update(
-        n_bins=trial.suggest_int("n_bins", 5, 60),
         # initial above 0.01 and final below it, so epsilon never grows
         exploration_initial_eps=trial.suggest_float("exploration_initial_eps", 0.01, 0.3, log=True),
         exploration_final_eps=trial.suggest_float("exploration_final_eps", 1e-4, 0.01, log=True),
         exploration_fraction=trial.suggest_float("exploration_fraction", 0.05, 1.0),
     )
     hyperparams = convert_sarsa_params(sampled, {**(policy_kwargs or {}), "net": net})
+    chosen = hyperparams["policy_kwargs"]
+    if chosen.get("q_init") is not None and chosen["net"] != "linear" and chosen.get("bias") is False:
+        chosen["bias"] = True  # a hidden layer starts level through the head's bias
     trial.set_user_attr("gamma", hyperparams["gamma"])
     return hyperparams
 

@@ -334,6 +334,10 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
 
             HYPERPARAMS_SAMPLER["sarsa"] = partial(sample_sarsa_params, policy_kwargs=base)
             HYPERPARAMS_CONVERTER["sarsa"] = partial(convert_sarsa_params, policy_kwargs=base)
+            import rl_zoo3.exp_manager
+
+            # a trial's value: the mean of all its evaluations (see progress_trial_eval_callback)
+            rl_zoo3.exp_manager.TrialEvalCallback = progress_trial_eval_callback()
 
     dqn_kwta = ns.algo == "dqn" and user_params.get("policy", (entry or {}).get("policy")) == "KWTAPolicy"
     if dqn_kwta and (tuning or replaying):  # rl_zoo3's DQN sampler gives a net_arch KWTAPolicy does not take
@@ -360,6 +364,44 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
     params.update(user_params)  # the user's -params win over everything
     ns.hyperparams = params or None
     return setup
+
+
+def progress_trial_eval_callback() -> type:
+    """rl_zoo3's ``TrialEvalCallback`` scored by the mean of all the trial's evaluations so far.
+
+    rl_zoo3 scores a trial by its last evaluation and prunes on each evaluation's score. On a
+    task where most settings never reach the goal (MountainCar-v0, Acrobot-v1: every episode
+    scores the floor until the first success), that gives every trial the same value and the
+    sampler nothing to follow. The running mean (the area under the learning curve, scaled)
+    rises with any evaluation above the floor and still favours a trial that learns early and
+    keeps it; it is what is reported for pruning and what the trial returns. The class acts
+    every ``eval_freq`` calls and says so (``episode_level``, ``steps_to_next_call``), so SARSA
+    keeps its compiled engine while tuning.
+    """
+    import numpy as np
+    from rl_zoo3.callbacks import TrialEvalCallback
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    class ProgressTrialEvalCallback(TrialEvalCallback):
+        episode_level = True
+
+        def steps_to_next_call(self) -> int:
+            return self.eval_freq - self.n_calls % self.eval_freq
+
+        def _on_step(self) -> bool:
+            if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
+                return True
+            continue_training = EvalCallback._on_step(self)  # one evaluation: its mean in last_mean_reward
+            self.eval_idx += 1
+            self.evaluation_means = [*getattr(self, "evaluation_means", []), self.last_mean_reward]
+            self.last_mean_reward = float(np.mean(self.evaluation_means))  # rl_zoo3 returns this
+            self.trial.report(self.last_mean_reward, self.eval_idx)
+            if self.trial.should_prune():
+                self.is_pruned = True
+                return False
+            return continue_training
+
+    return ProgressTrialEvalCallback
 
 
 def _quoted_policy(arg: str) -> str:

@@ -17,8 +17,11 @@ from sb3_kwta.hyperparams_opt import convert_sarsa_params, sample_sarsa_params  
 ENV = "sb3_kwta/PuddleWorld-v0"
 
 TUNED = {
-    "learning_rate",
+    "normalize_step",
     "one_minus_gamma",
+    "trace_lambda",
+    "optimism",
+    "exploration",
     "n_hidden",
     "k_ratio",
     "q",
@@ -31,16 +34,26 @@ TUNED = {
 
 def test_sampler_tunes_the_issue_s_hyperparameters_and_builds_a_sarsa():
     study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
-    for _ in range(5):
+    seen = set()
+    for _ in range(12):
         trial = study.ask()
         kwargs = sample_sarsa_params(trial, n_actions=0, n_envs=1, additional_args={})
-        assert set(trial.params) == TUNED
+        step_size = "normalized_learning_rate" if trial.params["normalize_step"] else "learning_rate"
+        assert set(trial.params) == TUNED | {step_size}
+        assert kwargs["learning_rate"] == trial.params[step_size]
         assert kwargs["gamma"] == pytest.approx(1 - trial.params["one_minus_gamma"])
         assert kwargs["exploration_final_eps"] <= kwargs["exploration_initial_eps"]
+        if trial.params["exploration"] == "none":
+            assert kwargs["exploration_initial_eps"] == kwargs["exploration_final_eps"] == 0.0
         model = SARSA("KWTAPolicy", gym.make(ENV), **kwargs)
         assert model.policy.net == "kwta" and model.policy.n_hidden == trial.params["n_hidden"]
         assert model.policy.q == trial.params["q"] and model.policy.n_bins == trial.params["n_bins"]
+        assert model.trace_lambda == trial.params["trace_lambda"]
+        assert model.normalize_step == trial.params["normalize_step"]
+        assert model.policy.q_init == (0.0 if trial.params["optimism"] == "zero" else None)
+        seen |= {(name, trial.params[name]) for name in ("normalize_step", "optimism", "exploration")}
         study.tell(trial, 0.0)
+    assert len(seen) == 6  # both choices of each switch were tried
 
 
 def test_converter_rebuilds_the_sampled_arguments_from_trial_params():
@@ -67,7 +80,26 @@ def test_three_trial_study_on_sqlite_is_shared_by_two_processes_and_reports_its_
     study = optuna.load_study(study_name="puddle", storage=storage)
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
     assert len(complete) == 3
-    assert set(study.best_trial.params) == TUNED
+    best = study.best_trial.params
+    assert set(best) == TUNED | {"normalized_learning_rate" if best["normalize_step"] else "learning_rate"}
     assert "Number of finished trials:  3" in outputs[-1]
     assert f"Value:  {study.best_trial.value}" in outputs[-1]
     assert list((tmp_path / "logs" / "sarsa").glob("report_sb3_kwta-PuddleWorld-v0_1-trials-400-*.csv"))
+
+
+def test_a_sarsa_trial_is_scored_by_the_mean_of_its_evaluations_on_the_compiled_engine(tmp_path):
+    from sb3_kwta.envs.vec_env import make_vec_env
+    from sb3_kwta.zoo import progress_trial_eval_callback
+
+    trial = optuna.create_study().ask()
+    callback = progress_trial_eval_callback()(
+        make_vec_env("CartPole-v1", 1, seed=3), trial, n_eval_episodes=2, eval_freq=500, log_path=str(tmp_path)
+    )
+    model = SARSA("KWTAPolicy", "CartPole-v1", seed=1)
+    model.learn(2000, callback=callback)
+    assert model.engine_used == "compiled"
+    means = [sum(r) / len(r) for r in callback.evaluations_results]
+    assert len(means) == 4 and len(set(means)) > 1
+    running = [sum(means[: i + 1]) / (i + 1) for i in range(4)]
+    assert list(trial.storage.get_trial(trial._trial_id).intermediate_values.values()) == pytest.approx(running)
+    assert callback.last_mean_reward == pytest.approx(running[-1])  # what rl_zoo3's objective returns
