@@ -12,7 +12,7 @@ training episodes. Each of these is one callback here:
   the testing phase".
 
 All of them build on :class:`EpisodeStatsCallback`, which turns the per-step stream
-of an SB3 learn loop into per-episode statistics (mean |delta|, goal reached, length).
+of an SB3 learn loop into per-episode statistics (mean ``|delta|``, goal reached, length).
 They talk to the algorithm only through SB3's callback interface and work with
 ``sb3_kwta.SARSA`` (which hands over its TD errors as ``locals["td_errors"]``) and
 with SB3's ``DQN`` (whose one-step TD error is recomputed here, see
