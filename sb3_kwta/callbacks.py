@@ -231,13 +231,13 @@ class EpisodeStatsCallback(BaseCallback):
         policy = self.model.policy
         return one_step_td_error(
             policy,
-            self.model._last_obs,
+            self.model._last_obs,  # type: ignore[arg-type]  # observations are arrays (Box or discrete spaces), never dicts
             self.locals["actions"],
             self.locals["rewards"],
             self.locals["new_obs"],
             self.locals["dones"],
             self.locals["infos"],
-            self.model.gamma,
+            self.model.gamma,  # type: ignore[attr-defined]  # SARSA and DQN both have gamma
             next_q_net=getattr(policy, "q_net_target", None),
             vec_normalize_env=self.model.get_vec_normalize_env(),
         )
@@ -257,10 +257,10 @@ class EpisodeStatsCallback(BaseCallback):
             if from_infos:
                 length, mean_abs_td = int(info["td_error_steps"]), float(info["td_error"])
             else:
-                length = int(self.episode_length[env_index])
-                mean_abs_td = float(self.episode_abs_td_sum[env_index] / length)
-                self.episode_abs_td_sum[env_index] = 0.0
-                self.episode_length[env_index] = 0
+                length = int(self.episode_length[env_index])  # type: ignore[index]  # allocated at training start, before any step
+                mean_abs_td = float(self.episode_abs_td_sum[env_index] / length)  # type: ignore[index]  # allocated at training start, before any step
+                self.episode_abs_td_sum[env_index] = 0.0  # type: ignore[index]  # allocated at training start, before any step
+                self.episode_length[env_index] = 0  # type: ignore[index]  # allocated at training start, before any step
             reached_goal = bool(info.get("is_success", False))
             self.n_episodes += 1
             if self._on_episode_end(int(env_index), mean_abs_td, reached_goal, length) is False:
@@ -630,10 +630,18 @@ class FrozenTestCallback(EpisodeStatsCallback):
         try:
             obs = env.reset()
             while (counts < targets).any():
-                actions, _ = model.predict(obs, deterministic=True)
+                actions, _ = model.predict(obs, deterministic=True)  # type: ignore[arg-type]  # observations are arrays (Box or discrete spaces), never dicts
                 new_obs, rewards, dones, infos = env.step(actions)
                 delta = one_step_td_error(
-                    policy, obs, actions, rewards, new_obs, dones, infos, model.gamma, next_q_net=policy.q_net
+                    policy,
+                    obs,  # type: ignore[arg-type]  # observations are arrays (Box or discrete spaces)
+                    actions,
+                    rewards,
+                    new_obs,  # type: ignore[arg-type]  # the same
+                    dones,
+                    infos,
+                    model.gamma,  # type: ignore[attr-defined]  # SARSA and DQN both have gamma
+                    next_q_net=policy.q_net,  # type: ignore[arg-type]  # a module, typed by nn.Module.__getattr__
                 )
                 abs_td_sum += np.abs(delta)
                 steps += 1

@@ -368,11 +368,11 @@ def save_checkpoint(
     path = Path(path)
     if not isinstance(model, (SARSA, DQN)):
         raise ValueError(f"save_checkpoint writes resumable checkpoints of SARSA and DQN, got {type(model).__name__}")
-    _check_finite_weights(model)
+    _check_finite_weights(model)  # type: ignore[arg-type]  # the checkpointed model is SARSA or DQN
     # the plain-JSON description that load_weights reads is SARSA's (DQN's policies take classes)
     extra = {META_ENTRY: json.dumps(_metadata(model), indent=1).encode()} if isinstance(model, SARSA) else {}
     state = pickle.dumps(_resume_state(model, _flat_callbacks(callbacks), pending_episodes), pickle.HIGHEST_PROTOCOL)
-    _atomic_write(path, _model_zip(model, {**extra, RESUME_ENTRY: state}))
+    _atomic_write(path, _model_zip(model, {**extra, RESUME_ENTRY: state}))  # type: ignore[arg-type]  # the checkpointed model is SARSA or DQN
     return path
 
 
@@ -416,7 +416,7 @@ def load_checkpoint(
         env = SARSA._wrap_env(env)
     algorithm = state.get("algorithm", "SARSA")
     if algorithm != "SARSA":
-        return _load_dqn_checkpoint(path, state, env, callbacks, device)
+        return _load_dqn_checkpoint(path, state, env, callbacks, device)  # type: ignore[arg-type]  # a bare env was wrapped into a VecEnv just above
     # force_reset=True: the env's state, the observation, the actions and the carried pass are all
     # restored from the checkpoint below (force_reset=False would make load() take them from the env)
     model = SARSA.load(path, env=env, device=device, force_reset=True)
@@ -514,7 +514,7 @@ def load_weights(
                 raise ValueError(f"{str(path)!r}: {POLICY_ENTRY!r} is not a plain tensor state dict ({e})") from e
 
     def plain(key: str) -> Any:
-        value = data.get(key)
+        value = data.get(key)  # type: ignore[union-attr]  # data is read above before plain() is called
         return None if isinstance(value, dict) and ":serialized:" in value else value
 
     if meta is not None:
@@ -534,7 +534,7 @@ def load_weights(
             raise ValueError(
                 f"{str(path)!r} stores its policy_kwargs as a pickle: pass `policy_kwargs` to load its weights safely"
             )
-        obs_space = act_space = None
+        obs_space = act_space = None  # type: ignore[assignment]  # set below, before the model uses them
         algo = {k: plain(k) for k in ("gamma", "gradient") if plain(k) is not None}
         lr, eps, n_timesteps = plain("learning_rate"), plain("exploration_rate"), plain("num_timesteps") or 0
     if policy_kwargs is not None:
@@ -553,7 +553,7 @@ def load_weights(
         model = SARSA(
             "KWTAPolicy", None, learning_rate=lr, policy_kwargs=kwargs, device=device, _init_setup_model=False, **algo
         )
-        model.observation_space, model.action_space, model.n_envs = obs_space, act_space, 1
+        model.observation_space, model.action_space, model.n_envs = obs_space, act_space, 1  # type: ignore[assignment]  # set from the file above
         model._setup_model()
     try:
         model.policy.load_state_dict(weights, strict=True)
@@ -660,7 +660,7 @@ class ResumableCheckpointCallback(CallbackList):
         self.saved_at_call = self.n_calls
         self._count_wall_time()
         try:
-            path = save_checkpoint(self.model, self.path, callbacks=self, pending_episodes=pending_episodes)
+            path = save_checkpoint(self.model, self.path, callbacks=self, pending_episodes=pending_episodes)  # type: ignore[arg-type]  # the checkpointed model is SARSA or DQN
         except DivergenceError as exc:
             if isinstance(self.model, SARSA):
                 raise

@@ -119,7 +119,18 @@ class GaussianEncoder(nn.Module):
         (paper: 20 for puddle world and acrobot, 60 for mountain car)
     """
 
-    def __init__(self, low: Sequence[float], high: Sequence[float], n_bins: int | Sequence[int] = 20) -> None:
+    # buffers (register_buffer), declared as tensors for the type checker
+    centres: th.Tensor
+    inv_two_sigma2: th.Tensor
+    var_index: th.Tensor
+    clip_low: th.Tensor
+    clip_high: th.Tensor
+    _unit_low: th.Tensor
+    _unit_high: th.Tensor
+
+    def __init__(
+        self, low: Sequence[float] | np.ndarray, high: Sequence[float] | np.ndarray, n_bins: int | Sequence[int] = 20
+    ) -> None:
         super().__init__()
         low_arr = np.asarray(low, dtype=np.float64).reshape(-1)
         high_arr = np.asarray(high, dtype=np.float64).reshape(-1)
@@ -185,8 +196,8 @@ class GaussianEncoder(nn.Module):
         cls,
         observation_space: spaces.Space,
         n_bins: int | Sequence[int] = 20,
-        low: Sequence[float] | None = None,
-        high: Sequence[float] | None = None,
+        low: Sequence[float] | np.ndarray | None = None,
+        high: Sequence[float] | np.ndarray | None = None,
         code: str = "auto",
     ) -> GaussianEncoder:
         """The code of an observation space: ``"gaussian"`` for a 1-D ``Box`` (ranges from its
@@ -261,7 +272,12 @@ class TileCoder(nn.Module):
     code = "tile"
 
     def __init__(
-        self, low: Sequence[float], high: Sequence[float], n_tilings: int = 8, n_tiles: int = 8, tile_size: int = 4096
+        self,
+        low: Sequence[float] | np.ndarray,
+        high: Sequence[float] | np.ndarray,
+        n_tilings: int = 8,
+        n_tiles: int = 8,
+        tile_size: int = 4096,
     ) -> None:
         super().__init__()
         low_arr = np.asarray(low, dtype=np.float64).reshape(-1)
@@ -320,8 +336,8 @@ def input_code(
     observation_space: spaces.Space,
     code: str = "auto",
     n_bins: int | Sequence[int] = 20,
-    low: Sequence[float] | None = None,
-    high: Sequence[float] | None = None,
+    low: Sequence[float] | np.ndarray | None = None,
+    high: Sequence[float] | np.ndarray | None = None,
     n_tilings: int = 8,
     n_tiles: int = 8,
     tile_size: int = 4096,

@@ -266,11 +266,11 @@ def _prepare_kernel(args: tuple) -> tuple[float, str]:
     signature = tuple(numba.typeof(arg) for arg in args)
     if signature in run_steps.overloads:
         return 0.0, "memory"
-    hits = run_steps.stats.cache_hits[signature]
+    hits = run_steps.stats.cache_hits[signature]  # type: ignore[index]  # numba's cache_hits is keyed by signature tuples
     start = time.perf_counter()
     run_steps.compile(signature)
     seconds = time.perf_counter() - start
-    return seconds, "cache" if run_steps.stats.cache_hits[signature] > hits else "compiled"
+    return seconds, "cache" if run_steps.stats.cache_hits[signature] > hits else "compiled"  # type: ignore[index]  # numba's cache_hits is keyed by signature tuples
 
 
 class CompiledRun:
@@ -285,7 +285,7 @@ class CompiledRun:
         env: ArrayVecEnv = model.env
         self.env, self.net = env, net
         self.n_envs = n = env.num_envs
-        self.buffers = Buffers.allocate(n, env.observation_space.shape[0], net.n_inputs, net.n_hidden, net.n_actions)
+        self.buffers = Buffers.allocate(n, env.observation_space.shape[0], net.n_inputs, net.n_hidden, net.n_actions)  # type: ignore[index]  # a Box observation space: its shape is set
         self.counters = np.zeros(3 + 3 * n)
         self.max_steps = env.max_steps.astype(np.int64)
 
@@ -369,7 +369,7 @@ class CompiledRun:
         return Step(
             b.obs.copy(),
             b.actions.copy(),
-            new_obs,
+            new_obs,  # type: ignore[arg-type]  # observations are arrays (Box or discrete spaces), never dicts
             rewards,
             dones,
             infos,

@@ -33,8 +33,9 @@ NETS = ("linear", "regular", "kwta")
 class HiddenCache(NamedTuple):
     """What one forward pass leaves for the closed-form gradient: input code and hidden activity."""
 
-    x: th.Tensor
-    h: th.Tensor | None
+    # torch tensors on the autograd path, float32 arrays on the closed-form path
+    x: Any  # th.Tensor (autograd path) or float32 np.ndarray (closed-form path)
+    h: Any  # the same, or None for the Linear network
 
 
 class PopulationCodeExtractor(BaseFeaturesExtractor):
@@ -75,7 +76,7 @@ class PopulationCodeExtractor(BaseFeaturesExtractor):
         x = self.encoder(observations)
         if self.hidden is None:
             return HiddenCache(x, None)
-        return HiddenCache(x, self.activation(self.hidden(x)))
+        return HiddenCache(x, self.activation(self.hidden(x)))  # type: ignore[misc]  # activation is set whenever hidden is
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
         x, h = self.forward_cache(observations)
@@ -293,7 +294,7 @@ class KWTAPolicy(DQNPolicy):
         q_net = RawObservationQNetwork(**net_args).to(self.device)
         if not self.bias:  # SB3's QNetwork always gives its head a bias
             head = q_net.q_net[0]
-            q_net.q_net[0] = nn.Linear(head.in_features, head.out_features, bias=False)
+            q_net.q_net[0] = nn.Linear(head.in_features, head.out_features, bias=False)  # type: ignore[arg-type]  # a torch submodule or tensor attribute, typed by nn.Module.__getattr__
         return q_net
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -623,6 +624,9 @@ class ClosedFormNet:
     Build one per ``learn()`` call; it stays valid while the parameter tensors are
     updated in place (optimizer steps, ``load_state_dict``).
     """
+
+    w1: np.ndarray | None  # the hidden layer (None for the Linear network)
+    b1: np.ndarray | None
 
     def __init__(self, policy: KWTAPolicy) -> None:
         extractor, head = policy.extractor, policy.head

@@ -181,7 +181,7 @@ class SARSA(BaseAlgorithm):
         super().__init__(
             policy,
             env,
-            learning_rate,
+            learning_rate,  # type: ignore[arg-type]  # None is replaced by the default just after
             policy_kwargs=policy_kwargs,
             stats_window_size=stats_window_size,
             tensorboard_log=tensorboard_log,
@@ -238,7 +238,7 @@ class SARSA(BaseAlgorithm):
         # restores the saved attributes before calling _setup_model: keep them.)
         if "_rng" not in self.__dict__:
             self._rng = np.random.default_rng(self.seed)
-        self.policy = self.policy_class(
+        self.policy = self.policy_class(  # type: ignore[assignment]  # policy_aliases hold KWTAPolicy only
             self.observation_space, self.action_space, self.lr_schedule, **self.policy_kwargs
         ).to(self.device)
         self.policy.share_target_network()  # no target network in SARSA: store the weights once
@@ -291,7 +291,7 @@ class SARSA(BaseAlgorithm):
         if self.trace_lambda == 0.0 or net is None:
             self._traces = None
             return
-        fresh = net.new_traces(self.env.num_envs)
+        fresh = net.new_traces(self.env.num_envs)  # type: ignore[union-attr]  # the env is set before learn() steps
         if not keep or self._traces is None or [t.shape for t in self._traces] != [t.shape for t in fresh]:
             self._traces = fresh
 
@@ -361,8 +361,8 @@ class SARSA(BaseAlgorithm):
         n, n_actions = q_values.shape
         actions = q_values.argmax(axis=1)
         explore = self._rng.random(n) < self.exploration_rate
-        if explore.any():  # random actions are drawn only for the envs that explore
-            actions[explore] = self._rng.integers(n_actions, size=int(explore.sum()))
+        if explore.any():  # type: ignore[attr-defined]  # a numpy bool array -- random actions are drawn only for the envs that explore
+            actions[explore] = self._rng.integers(n_actions, size=int(explore.sum()))  # type: ignore[attr-defined]  # a numpy bool array
         return actions
 
     def _q_values(self, obs: np.ndarray, net: ClosedFormNet | None = None) -> np.ndarray:
@@ -421,7 +421,7 @@ class SARSA(BaseAlgorithm):
         self.engine_kernel = early.prepare(self) if early is not None else None
         callback.on_training_start(locals(), globals())  # the paper's epsilon callbacks set epsilon here
         if need_first_actions:
-            self._last_actions = self._epsilon_greedy(self._q_values(self._last_obs, net))
+            self._last_actions = self._epsilon_greedy(self._q_values(self._last_obs, net))  # type: ignore[arg-type]  # observations are arrays (Box or discrete spaces), never dicts
             self._carried = None
         # the choice itself: the callbacks may have set the schedules (either way round)
         compiled = self._compiled_run(net, callback, built=early)
@@ -472,24 +472,24 @@ class SARSA(BaseAlgorithm):
 
     def _sarsa_step(self, net: ClosedFormNet | None) -> Step:
         """One step of Algorithm 1 for every env: act, observe, choose a', update."""
-        n_envs = self.env.num_envs
+        n_envs = self.env.num_envs  # type: ignore[union-attr]  # the env is set before learn() steps
         obs, actions = self._last_obs, self._last_actions
-        new_obs, rewards, dones, infos = self.env.step(actions)
+        new_obs, rewards, dones, infos = self.env.step(actions)  # type: ignore[arg-type, union-attr]  # the env is set before learn() steps; actions are set at the loop's start
         self.num_timesteps += n_envs
         self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
 
         # s' of the TD target: the true final observation when an episode ended
         next_obs, terminated = new_obs, np.zeros(n_envs, dtype=bool)
         if dones.any():
-            next_obs = new_obs.copy()
+            next_obs = new_obs.copy()  # type: ignore[union-attr]  # observations are arrays (Box or discrete spaces), never dicts
             for i in np.flatnonzero(dones):
-                next_obs[i] = infos[i]["terminal_observation"]
+                next_obs[i] = infos[i]["terminal_observation"]  # type: ignore[index]  # numpy integers index as ints
                 terminated[i] = not infos[i].get("TimeLimit.truncated", False)
 
         lr = self.lr_schedule(self._current_progress_remaining)
         next_cache = None
         if self._carried is not None:  # carry_forward: the authors' loop, one pass per step
-            (q_s, cache), (q_next, next_cache) = self._carried, net.q_values_with_cache(next_obs)
+            (q_s, cache), (q_next, next_cache) = self._carried, net.q_values_with_cache(next_obs)  # type: ignore[arg-type, union-attr]  # the closed-form path: net is built; observations are arrays (Box or discrete spaces), never dicts
             q_np = q_next
         elif net is not None:
             q_np, cache = net.q_values_with_cache(np.concatenate([obs, next_obs]))
@@ -508,11 +508,11 @@ class SARSA(BaseAlgorithm):
 
         steps = lr * td_errors
         if self.normalize_step:  # alpha / ||grad q(s, a)||^2
-            steps = steps / net.gradient_norms(cache, actions)
+            steps = steps / net.gradient_norms(cache, actions)  # type: ignore[arg-type, union-attr]  # the closed-form path: net is built; the cache exists on this path
         if self._traces is not None:  # SARSA(lambda): e = gamma lambda e + grad q(s, a); w += alpha delta e
-            net.trace_update(self._traces, cache, actions, steps, self.trace_decay, self.trace_type == "replacing")
+            net.trace_update(self._traces, cache, actions, steps, self.trace_decay, self.trace_type == "replacing")  # type: ignore[arg-type, union-attr]  # the closed-form path: net is built; the cache and traces exist on this path
         elif net is not None:
-            net.td_update(cache, actions, steps)  # w += alpha delta grad q(s, a)
+            net.td_update(cache, actions, steps)  # type: ignore[arg-type]  # the cache exists on this path -- w += alpha delta grad q(s, a)
         else:
             delta_t = th.as_tensor(td_errors, dtype=th.float32, device=self.device)
             actions_t = th.as_tensor(actions, device=self.device)
@@ -526,7 +526,7 @@ class SARSA(BaseAlgorithm):
         self._ep_abs_td_sum += np.abs(td_errors)
         self._ep_td_sum += td_errors
         self._ep_steps += 1
-        return Step(obs, actions, new_obs, rewards, dones, infos, td_errors, next_actions, q_next, next_cache)
+        return Step(obs, actions, new_obs, rewards, dones, infos, td_errors, next_actions, q_next, next_cache)  # type: ignore[arg-type]  # observations are arrays (Box or discrete spaces), never dicts; the actions exist
 
     def _finish_step(
         self, step: Step, net: ClosedFormNet | None, callback: BaseCallback, log_interval: int | None
@@ -542,9 +542,9 @@ class SARSA(BaseAlgorithm):
             # drawn at the reset observation with the weights as they are now.
             done_idx = np.flatnonzero(dones)
             if self.carry_forward:  # the new episode's s: its pass at the updated weights is carried
-                q_reset, reset_cache = net.q_values_with_cache(new_obs[done_idx])
+                q_reset, reset_cache = net.q_values_with_cache(new_obs[done_idx])  # type: ignore[union-attr]  # the closed-form path: net is built
                 q_next[done_idx] = q_reset
-                for carried, fresh in zip(next_cache, reset_cache):
+                for carried, fresh in zip(next_cache, reset_cache):  # type: ignore[arg-type]  # the cache exists when carry_forward is on
                     if carried is not None:
                         carried[done_idx] = fresh
             else:
@@ -566,12 +566,12 @@ class SARSA(BaseAlgorithm):
             self._record_train_logs()
         self._last_obs, self._last_actions = new_obs, next_actions
         if self.carry_forward:
-            self._carried = (q_next, next_cache)
+            self._carried = (q_next, next_cache)  # type: ignore[assignment]  # the cache exists when carry_forward is on
 
         if self.exploration_schedule is not None:
             self.exploration_rate = float(self.exploration_schedule(self._current_progress_remaining))
         if n_steps > 1:  # a compiled stretch: the callbacks were not needed at its earlier steps
-            _skip_calls(callback, n_steps - 1, self.env.num_envs)
+            _skip_calls(callback, n_steps - 1, self.env.num_envs)  # type: ignore[union-attr]  # the env is set before learn() steps
         callback.update_locals(locals())
         if not callback.on_step():
             return False
@@ -602,7 +602,7 @@ class SARSA(BaseAlgorithm):
             return None
         reason = compiled_engine_refusal(self, net, callback)
         if reason is None:
-            return built if built is not None else CompiledRun(self, net)
+            return built if built is not None else CompiledRun(self, net)  # type: ignore[arg-type]  # the closed-form path: net is built
         if self.engine == "compiled" and not refuse_quietly:
             raise ConfigError(f"engine='compiled' cannot run here: {reason} (use engine='auto' or 'python')")
         return None
@@ -632,11 +632,11 @@ class SARSA(BaseAlgorithm):
         time_elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
         fps = int((self.num_timesteps - self._num_timesteps_at_start) / time_elapsed)
         self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
-        if len(self.ep_info_buffer) > 0:
-            self.logger.record("rollout/ep_rew_mean", safe_mean([ep["r"] for ep in self.ep_info_buffer]))
-            self.logger.record("rollout/ep_len_mean", safe_mean([ep["l"] for ep in self.ep_info_buffer]))
-        if len(self.ep_success_buffer) > 0:
-            self.logger.record("rollout/success_rate", safe_mean(self.ep_success_buffer))
+        if len(self.ep_info_buffer) > 0:  # type: ignore[arg-type]  # SB3 sets the buffers in _setup_learn
+            self.logger.record("rollout/ep_rew_mean", safe_mean([ep["r"] for ep in self.ep_info_buffer]))  # type: ignore[union-attr]  # SB3 sets the buffers in _setup_learn
+            self.logger.record("rollout/ep_len_mean", safe_mean([ep["l"] for ep in self.ep_info_buffer]))  # type: ignore[union-attr]  # SB3 sets the buffers in _setup_learn
+        if len(self.ep_success_buffer) > 0:  # type: ignore[arg-type]  # SB3 sets the buffers in _setup_learn
+            self.logger.record("rollout/success_rate", safe_mean(self.ep_success_buffer))  # type: ignore[arg-type]  # SB3 sets the buffers in _setup_learn
         self.logger.record("rollout/exploration_rate", self.exploration_rate)
         self._record_train_logs()
         self.logger.record("time/fps", fps)
@@ -658,7 +658,7 @@ class SARSA(BaseAlgorithm):
         """
         if not deterministic and np.random.rand() < self.exploration_rate:
             if self.policy.is_vectorized_observation(observation):
-                return np.array([self.action_space.sample() for _ in range(np.shape(observation)[0])]), state
+                return np.array([self.action_space.sample() for _ in range(np.shape(observation)[0])]), state  # type: ignore[arg-type]  # observations are arrays (Box or discrete spaces), never dicts
             return np.array(self.action_space.sample()), state
         return self.policy.predict(observation, state, episode_start, deterministic)
 
@@ -777,7 +777,7 @@ def _sb3_calls_to_next_event(callback: BaseCallback) -> int | None:
     ``num_timesteps`` is at least ``n_steps`` past its last trigger (``n_envs`` steps a call).
     """
     if type(callback) is EvalCallback or type(callback) is CheckpointCallback:
-        every = callback.eval_freq if type(callback) is EvalCallback else callback.save_freq
+        every = callback.eval_freq if type(callback) is EvalCallback else callback.save_freq  # type: ignore[union-attr]  # the type test picks the attribute
         return every - callback.n_calls % every if every > 0 else None
     if type(callback) is EveryNTimesteps:
         model = callback.model
@@ -802,7 +802,7 @@ def _calls_until_needed(callback: BaseCallback) -> int | None:
     needs = [own()] if own is not None else [_sb3_calls_to_next_event(callback)]
     needs += [_calls_until_needed(cb) for cb in getattr(callback, "callbacks", ())]
     needs = [n for n in needs if n is not None]
-    return min(needs) if needs else None
+    return min(needs) if needs else None  # type: ignore[type-var]  # the Nones are filtered out just above
 
 
 def _skip_calls(callback: BaseCallback, n_calls: int, n_envs: int) -> None:

@@ -128,7 +128,7 @@ class _ParserReady(Exception):
 @contextmanager
 def _parse_args_replaced(replacement: Callable[..., argparse.Namespace]) -> Iterator[None]:
     original = argparse.ArgumentParser.parse_args
-    argparse.ArgumentParser.parse_args = replacement  # type: ignore[method-assign]
+    argparse.ArgumentParser.parse_args = replacement  # type: ignore[method-assign, assignment]
     try:
         yield
     finally:
@@ -273,7 +273,7 @@ def _load_trial_params(ns: argparse.Namespace) -> dict[str, Any]:
 
     storage: Any = ns.storage
     if storage.endswith(".log"):  # as rl_zoo3 opens a journal file
-        storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(storage))
+        storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(storage))  # type: ignore[attr-defined]  # optuna.storages.journal is a submodule optuna imports
     try:
         study = optuna.load_study(study_name=ns.study_name, storage=storage)
     except KeyError as error:  # optuna's "Record does not exist"
@@ -337,7 +337,7 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
             import rl_zoo3.exp_manager
 
             # a trial's value: the mean of all its evaluations (see progress_trial_eval_callback)
-            rl_zoo3.exp_manager.TrialEvalCallback = progress_trial_eval_callback()
+            rl_zoo3.exp_manager.TrialEvalCallback = progress_trial_eval_callback()  # type: ignore[assignment, misc]  # rl_zoo3's table is replaced in place on purpose
 
     dqn_kwta = ns.algo == "dqn" and user_params.get("policy", (entry or {}).get("policy")) == "KWTAPolicy"
     if dqn_kwta and (tuning or replaying):  # rl_zoo3's DQN sampler gives a net_arch KWTAPolicy does not take

@@ -31,7 +31,7 @@ def new_figure(size: tuple[int, int] = FRAME_SIZE) -> Figure:
 def figure_to_rgb(fig: Figure) -> np.ndarray:
     """Draw ``fig`` and return its pixels as an ``(height, width, 3)`` uint8 array."""
     fig.canvas.draw()
-    rgba = np.asarray(fig.canvas.buffer_rgba())
+    rgba = np.asarray(fig.canvas.buffer_rgba())  # type: ignore[attr-defined]  # the Agg canvas of new_figure() has it
     return np.ascontiguousarray(rgba[..., :3], dtype=np.uint8)
 
 

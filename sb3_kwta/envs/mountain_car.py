@@ -148,6 +148,15 @@ class MountainCarEnv(gym.Env):
 
     START_DISTRIBUTIONS = ("uniform", "gymnasium", "grid")
 
+    # set in __init__; declared here for the type checker
+    min_position: float
+    max_position: float
+    n_bins: int
+    max_steps: int
+    force: float
+    start: str
+    _elapsed_steps: int
+
     def __init__(
         self,
         render_mode: str | None = None,

@@ -172,6 +172,18 @@ class PuddleWorldEnv(gym.Env):
     #: Grid displacement (di, dj) of each action.
     MOVES: tuple[Cell, ...] = ((0, 1), (0, -1), (1, 0), (-1, 0))
 
+    # set in __init__; declared here for the type checker
+    layout_name: str
+    layout: PuddleLayout
+    puddles: tuple[Puddle, ...]
+    _n: int
+    step_size: float
+    grid_size: int
+    max_steps: int
+    noise_std: float
+    _elapsed_steps: int
+    _start_cells: list[Cell]
+
     def __init__(
         self,
         render_mode: str | None = None,
@@ -277,7 +289,7 @@ class PuddleWorldEnv(gym.Env):
         di, dj = self.MOVES[int(action)]
         i, j = cell[0] + di, cell[1] + dj
         hit_wall = not (0 <= i < self.grid_size and 0 <= j < self.grid_size)
-        next_cell = tuple(cell) if hit_wall else (i, j)
+        next_cell: Cell = tuple(cell) if hit_wall else (i, j)  # type: ignore[assignment]  # a cell is a pair
         x, y = self.position_of(next_cell)
         return next_cell, self.reward_at(x, y, hit_wall), self.is_goal(x, y)
 
@@ -306,7 +318,7 @@ class PuddleWorldEnv(gym.Env):
                 raise ValueError(f"start must lie in [0, 1]^2, got {start!r}")
             if self.is_goal(*xy):
                 raise ValueError(f"start must lie outside the goal, got {start!r}")
-            cell = self.cell_of(*xy) if self.noise_std == 0.0 else None
+            cell = self.cell_of(*xy) if self.noise_std == 0.0 else None  # type: ignore[assignment]  # None only with noise, where the cell is not used
         if self.noise_std == 0.0:
             self._cell, self._xy = cell, None
         else:

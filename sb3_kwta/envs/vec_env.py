@@ -138,6 +138,8 @@ class ArrayVecEnv(DummyVecEnv):
     n_params: int = 3  #: columns of :attr:`params`
     reports_success: bool = True  #: the single env's info has ``is_success`` (a termination)
     extra_info: tuple[str, ...] = ()  #: per-step info keys the single env adds (from ``hit_wall``)
+    #: the wrapped envs: the concrete task classes, whose own attributes the subclasses read
+    envs: list[Any]
 
     def __init__(
         self,
@@ -175,9 +177,9 @@ class ArrayVecEnv(DummyVecEnv):
     def _step_arrays(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """Advance every env by its action: ``(obs float32, rewards, terminated, extra info arrays)``."""
         n = self.num_envs
-        obs = np.empty((n, self.observation_space.shape[0]), dtype=np.float32)
+        obs = np.empty((n, self.observation_space.shape[0]), dtype=np.float32)  # type: ignore[index]  # a Box observation space: its shape is set
         rewards, terminated, hit_wall = np.empty(n), np.empty(n, dtype=bool), np.empty(n, dtype=bool)
-        step_envs(self.task, actions.astype(np.int64), *self.engine_arrays()[1:], obs, rewards, terminated, hit_wall)
+        step_envs(self.task, actions.astype(np.int64), *self.engine_arrays()[1:], obs, rewards, terminated, hit_wall)  # type: ignore[call-arg]  # numba's dispatcher takes the kernel's own arguments
         return obs, rewards, terminated, {key: hit_wall for key in self.extra_info}
 
     def current_observations(self) -> np.ndarray | None:
@@ -192,7 +194,7 @@ class ArrayVecEnv(DummyVecEnv):
     @staticmethod
     def _own_step_limit(env: gym.Env) -> int | None:
         """The episode cap the env enforces itself (the paper's envs: ``max_steps``)."""
-        return env.max_steps
+        return env.max_steps  # type: ignore[attr-defined]  # the concrete env class (checked by supports()/type())
 
     def _observation(self, i: int) -> np.ndarray:
         """Env ``i``'s observation of its current state (float32), as its ``step`` returns it."""
@@ -257,16 +259,16 @@ class ArrayVecEnv(DummyVecEnv):
                 }
                 info["terminal_observation"] = obs[i].copy()
                 if self.monitors[i] is not None:
-                    _record_in_monitor(self.monitors[i], info["episode"], float(self.episode_returns[i]))
+                    _record_in_monitor(self.monitors[i], info["episode"], float(self.episode_returns[i]))  # type: ignore[arg-type]  # checked just above
                 # the env's own reset: its seeding, its start distribution
                 obs[i], self.reset_infos[i] = self.envs[i].reset()
-                self._reset_stats(i)
+                self._reset_stats(i)  # type: ignore[arg-type]  # numpy integers index as ints
         return obs, rewards, dones, infos
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
         # the episode statistics are recorded as Monitor records them
         if wrapper_class is Monitor:
-            return [True] * len(self._get_indices(indices))
+            return [True] * len(self._get_indices(indices))  # type: ignore[arg-type]  # SB3's _get_indices gives a list or range
         return super().env_is_wrapped(wrapper_class, indices)
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
@@ -444,7 +446,7 @@ class CartPoleVecEnv(ClassicControlVecEnv):
     param_names = classic_control.CARTPOLE_PARAMS
 
     def _flags(self, env: gym.Env) -> list[float]:
-        return [float(env.kinematics_integrator == "euler"), float(env._sutton_barto_reward)]
+        return [float(env.kinematics_integrator == "euler"), float(env._sutton_barto_reward)]  # type: ignore[attr-defined]  # the concrete env class (checked by supports()/type())
 
     def _store(self, i: int) -> None:
         super()._store(i)
@@ -472,12 +474,12 @@ class GymAcrobotVecEnv(ClassicControlVecEnv):
     param_names = classic_control.ACROBOT_PARAMS
 
     def _flags(self, env: gym.Env) -> list[float]:
-        return [float(env.book_or_nips != "nips"), 2.0]  # the "book" switch, the squares' exponent
+        return [float(env.book_or_nips != "nips"), 2.0]  # type: ignore[attr-defined]  # the concrete env class (checked by supports()/type()) -- the "book" switch, the squares' exponent
 
     @classmethod
     def supports(cls, env: gym.Env) -> bool:
         # torque noise draws from the env's generator at every step
-        return env.torque_noise_max == 0 and list(env.AVAIL_TORQUE) == [-1.0, 0.0, 1.0]
+        return env.torque_noise_max == 0 and list(env.AVAIL_TORQUE) == [-1.0, 0.0, 1.0]  # type: ignore[attr-defined]  # the concrete env class (checked by supports()/type())
 
     def _observation(self, i: int) -> np.ndarray:
         return self.envs[i]._get_ob()
@@ -528,7 +530,7 @@ def _unwrap(env: gym.Env) -> tuple[gym.Env, int | None, Monitor | None] | None:
     else:
         elapsed = None
     while type(inner) in _CHECK_WRAPPERS:
-        inner = inner.env
+        inner = inner.env  # type: ignore[attr-defined]  # the concrete env class (checked by supports()/type())
     if isinstance(inner, gym.Wrapper):
         return None
     if elapsed is not None and getattr(inner, "state", None) is not None:
@@ -598,6 +600,6 @@ def make_vec_env(
             return env_util.make_vec_env(env_id, n_envs, seed=seed, env_kwargs=env_kwargs)
         venv = vec_class([make_env(i) for i in range(n_envs)], max_steps=[limit] * n_envs)
     else:
-        venv = vec_class([make_env(i) for i in range(n_envs)])
+        venv = vec_class([make_env(i) for i in range(n_envs)])  # type: ignore[assignment]  # vec_class is an ArrayVecEnv subclass
     venv.seed(seed)
     return venv
