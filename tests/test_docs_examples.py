@@ -79,3 +79,18 @@ def test_code_block_runs(lang: str, code: str, reason: str | None, tmp_path: Pat
         pytest.skip(reason)
     monkeypatch.chdir(tmp_path)
     exec(compile(small_budget(code), "<example>", "exec"), {"__name__": "__example__"})
+
+
+def test_every_public_name_has_an_autodoc_entry() -> None:
+    """Each name of ``sb3_kwta.__all__`` is rendered by an autodoc directive of docs/*.md
+    (``.. autoclass:: sb3_kwta.<name>`` and the like); the build (-W) then fails if it cannot."""
+    import sb3_kwta
+
+    documented = {
+        m.group(1)
+        for path in sorted((ROOT / "docs").glob("*.md"))
+        for m in re.finditer(
+            r"^\.\. auto(?:class|function|exception|data):: sb3_kwta\.(\w+)\s*$", path.read_text(), re.M
+        )
+    }
+    assert set(sb3_kwta.__all__) - documented == set()
