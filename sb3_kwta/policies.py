@@ -58,8 +58,8 @@ class PopulationCodeExtractor(BaseFeaturesExtractor):
         self,
         observation_space: spaces.Space,
         n_bins: int | Sequence[int] = 20,
-        low: Sequence[float] | None = None,
-        high: Sequence[float] | None = None,
+        low: Sequence[float] | np.ndarray | None = None,
+        high: Sequence[float] | np.ndarray | None = None,
         n_hidden: int | None = None,
         activation: nn.Module | None = None,
         bias: bool = True,
@@ -90,8 +90,8 @@ class LinearExtractor(PopulationCodeExtractor):
         self,
         observation_space: spaces.Space,
         n_bins: int | Sequence[int] = 20,
-        low=None,
-        high=None,
+        low: Sequence[float] | np.ndarray | None = None,
+        high: Sequence[float] | np.ndarray | None = None,
         code: str = "auto",
         tile_kwargs: dict[str, int] | None = None,
     ) -> None:
@@ -106,8 +106,8 @@ class RegularExtractor(PopulationCodeExtractor):
         observation_space: spaces.Space,
         n_hidden: int = 220,
         n_bins: int | Sequence[int] = 20,
-        low=None,
-        high=None,
+        low: Sequence[float] | np.ndarray | None = None,
+        high: Sequence[float] | np.ndarray | None = None,
         bias: bool = True,
         code: str = "auto",
         tile_kwargs: dict[str, int] | None = None,
@@ -127,8 +127,8 @@ class KWTAExtractor(PopulationCodeExtractor):
         shunt: float = 1.0,
         zero_losers: bool = False,
         n_bins: int | Sequence[int] = 20,
-        low=None,
-        high=None,
+        low: Sequence[float] | np.ndarray | None = None,
+        high: Sequence[float] | np.ndarray | None = None,
         bias: bool = True,
         code: str = "auto",
         tile_kwargs: dict[str, int] | None = None,
@@ -210,8 +210,8 @@ class KWTAPolicy(DQNPolicy):
         q: float = 0.25,
         shunt: float = 1.0,
         zero_losers: bool = False,
-        low: Sequence[float] | None = None,
-        high: Sequence[float] | None = None,
+        low: Sequence[float] | np.ndarray | None = None,
+        high: Sequence[float] | np.ndarray | None = None,
         init_range: float = 0.05,
         bias: bool | None = None,
         code: str = "auto",
@@ -686,7 +686,13 @@ class ClosedFormNet:
         )
 
     def trace_update(
-        self, traces, cache: HiddenCache, actions: np.ndarray, step: np.ndarray, decay: float, replacing: bool = False
+        self,
+        traces: tuple[np.ndarray, ...],
+        cache: HiddenCache,
+        actions: np.ndarray,
+        step: np.ndarray,
+        decay: float,
+        replacing: bool = False,
     ) -> None:
         """SARSA(lambda)'s ``e <- decay e + grad q(s, a); w += step e`` (:func:`trace_update_into`)."""
         h = cache.x if cache.h is None else cache.h

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -262,27 +263,29 @@ class AcrobotEnv(gym.Env):
         self._elapsed_steps = 0
 
     # ---------------------------------------------------------------- physics
-    def accelerations(self, state, torque: float) -> tuple[float, float]:
+    def accelerations(self, state: Sequence[float] | np.ndarray, torque: float) -> tuple[float, float]:
         """(theta1'', theta2'') at ``state`` under ``torque`` on the second joint."""
         th1, th2, dth1, dth2 = (float(v) for v in state)
         return equations_of_motion(th1, th2, dth1, dth2, float(torque), self.dynamics == "book")
 
-    def integrate(self, state, torque: float) -> np.ndarray:
+    def integrate(self, state: Sequence[float] | np.ndarray, torque: float) -> np.ndarray:
         """The state one action (``SUBSTEPS`` x ``DT``) after ``state`` under ``torque``."""
         s = np.asarray(state, dtype=np.float64)
         return integrate(s, float(torque), self.dynamics == "book", self.integrator == "rk4")
 
     @classmethod
-    def tip_height(cls, state) -> float:
+    def tip_height(cls, state: Sequence[float] | np.ndarray) -> float:
         """Height of the tip above the bar: -l1 cos(theta1) - l2 cos(theta1 + theta2)."""
         return tip_height(float(state[0]), float(state[1]))
 
     @classmethod
-    def is_goal(cls, state) -> bool:
+    def is_goal(cls, state: Sequence[float] | np.ndarray) -> bool:
         return bool(cls.tip_height(state) > cls.GOAL_HEIGHT)
 
     # --------------------------------------------------------------- gym API
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         state = (options or {}).get("state")
         if state is not None:

@@ -200,7 +200,9 @@ class MountainCarEnv(gym.Env):
         self._elapsed_steps = 0
         self._trajectory: list[tuple[float, float]] = []
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         state = (options or {}).get("state")
         if state is not None:

@@ -306,7 +306,9 @@ class PuddleWorldEnv(gym.Env):
     def _obs(self) -> np.ndarray:
         return np.array(self.position, dtype=np.float32)
 
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         start = (options or {}).get("start")
         if start is None:
