@@ -417,3 +417,25 @@ def test_tensorboard_comes_with_an_extra_of_sb3s_requirement():
     assert extras["tensorboard"] == ["tensorboard>=2.9.1"]  # the requirement of stable-baselines3[extra]
     assert "tensorboard>=2.9.1" in extras["dev"]  # so the TensorBoard tests run in CI, not skip
     assert "seaborn" in extras["zoo"]  # rl_zoo3's plot scripts import it
+
+
+@pytest.mark.parametrize(
+    ("env_id", "policy_kwargs"),
+    [
+        ("sb3_kwta/PuddleWorld-v0", dict(net="kwta")),
+        ("CartPole-v1", dict(net="regular")),
+        ("MountainCar-v0", dict(net="linear", code="tile")),
+        ("Taxi-v4", {}),
+    ],
+)
+def test_predict_gives_the_torch_modules_greedy_actions(env_id, policy_kwargs):
+    """SARSA.predict takes the compiled forward pass; the actions are the torch module's arg max."""
+    model = SARSA("KWTAPolicy", env_id, seed=0, policy_kwargs=policy_kwargs)
+    model.learn(2000)
+    model.observation_space.seed(1)
+    obs = np.stack([model.observation_space.sample() for _ in range(500)])
+    actions, _ = model.predict(obs, deterministic=True)
+    torch_actions, _ = model.policy.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(actions, torch_actions)
+    single, _ = model.predict(obs[0], deterministic=True)
+    assert single.shape == () and single == torch_actions[0]
