@@ -340,8 +340,14 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
             rl_zoo3.exp_manager.TrialEvalCallback = progress_trial_eval_callback()  # type: ignore[assignment, misc]  # rl_zoo3's table is replaced in place on purpose
 
     dqn_kwta = ns.algo == "dqn" and user_params.get("policy", (entry or {}).get("policy")) == "KWTAPolicy"
-    if dqn_kwta and (tuning or replaying):  # rl_zoo3's DQN sampler gives a net_arch KWTAPolicy does not take
+    if dqn_kwta:
         base = _as_dict(user_params.get("policy_kwargs", (entry or {}).get("policy_kwargs")))
+        if "net_arch" in base:  # the DQN entry's MLP sizes: KWTAPolicy has n_hidden and k instead
+            print(f"sb3_kwta.zoo: KWTAPolicy takes no net_arch; dropped net_arch={base.pop('net_arch')!r}")
+            params["policy_kwargs"] = base
+            if "policy_kwargs" in user_params:
+                user_params["policy_kwargs"] = base
+    if dqn_kwta and (tuning or replaying):  # rl_zoo3's DQN sampler gives a net_arch KWTAPolicy does not take
 
         def setup() -> None:
             from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
@@ -404,6 +410,33 @@ def progress_trial_eval_callback() -> type:
     return ProgressTrialEvalCallback
 
 
+#: rl_zoo3's options whose ``key:value`` items its parser passes to ``eval`` (``StoreDict``)
+EVALUATED_OPTIONS = ("-params", "--hyperparams", "--env-kwargs", "--eval-env-kwargs")
+
+
+def _check_evaluated_options(args: Sequence[str]) -> None:
+    """Check every value of :data:`EVALUATED_OPTIONS` with the package's expression parser
+    (literals, ``dict(...)``, the named classes) before rl_zoo3's parser evaluates it, so that a
+    command line from someone else cannot run code; anything else is refused in one line."""
+    option = None
+    for arg in args:
+        if arg.startswith("-") and not arg[1:2].isdigit() and not arg.startswith("-."):
+            name, sep, inline = arg.partition("=")
+            option = name if name in EVALUATED_OPTIONS else None
+            if option is None or not sep:
+                continue
+            arg = inline
+        if option is None:
+            continue
+        key, sep, value = arg.partition(":")
+        if not sep:
+            continue  # rl_zoo3 reports the malformed item itself
+        try:
+            parse_expression(value)
+        except ExpressionError as exc:
+            raise SystemExit(f"sb3_kwta.zoo: error: {option} {key}: {exc}") from None
+
+
 def _quoted_policy(arg: str) -> str:
     """``policy:KWTAPolicy`` as rl_zoo3's ``-params`` needs it, ``policy:'KWTAPolicy'`` (it evaluates
     every value, and a bare class name is a NameError there)."""
@@ -426,6 +459,7 @@ def zoo_arguments(command: str, args: Sequence[str]) -> tuple[argparse.Namespace
     if command not in COMMANDS:
         raise ValueError(f"command must be one of {sorted(COMMANDS)}, got {command!r}")
     args = [_quoted_policy(a) for a in args]
+    _check_evaluated_options(args)
     parser = zoo_parser(command)
     ns = parser.parse_args(args)
     given = _given(parser, args)
@@ -508,6 +542,17 @@ def main(argv: Sequence[str] | None = None) -> None:
 
     :param argv: ``[command, *rl_zoo3 arguments]``; defaults to ``sys.argv[1:]``
     """
+    try:
+        _main(argv)
+    except SystemExit as stop:
+        if not isinstance(stop.code, str):
+            raise
+        # the bridge's own one-line errors: on stderr, status 2 (as the sb3-kwta command's)
+        print(stop.code, file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+def _main(argv: Sequence[str] | None) -> None:
     argv = list(sys.argv[1:] if argv is None else argv)
     usage = f"usage: python -m sb3_kwta.zoo {{{','.join(COMMANDS)}}} [rl_zoo3 arguments]\n{__doc__}"
     if argv[:1] in (["-h"], ["--help"]):

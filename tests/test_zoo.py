@@ -6,6 +6,7 @@ The end-to-end tests run rl_zoo3's real scripts in subprocesses, as a zoo user w
 from __future__ import annotations
 
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -149,33 +150,46 @@ def test_help_prints_the_usage_and_exits_with_status_0(argv, capsys):
 
 
 @pytest.mark.parametrize("argv", [[], ["fly"]])
-def test_a_missing_or_unknown_command_fails_with_the_usage(argv):
+def test_a_missing_or_unknown_command_fails_with_the_usage(argv, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(argv)
-    assert "usage: python -m sb3_kwta.zoo {train,enjoy," in str(exit_info.value.code)  # a message: status 1
+    assert exit_info.value.code == 2  # as argparse's usage errors
+    assert "usage: python -m sb3_kwta.zoo {train,enjoy," in capsys.readouterr().err
 
 
-def test_plots_without_seaborn_name_the_extra_that_installs_it(monkeypatch):
+def assert_one_line_exit(capsys, pattern: str) -> None:
+    """The bridge's own errors: one line on stderr, status 2."""
+    err = capsys.readouterr().err.strip()
+    assert re.search(pattern, err) and len(err.splitlines()) == 1, err
+
+
+def test_plots_without_seaborn_name_the_extra_that_installs_it(monkeypatch, capsys):
     for name in [m for m in sys.modules if m.startswith("rl_zoo3.plots")]:
         monkeypatch.delitem(sys.modules, name)
     monkeypatch.setitem(sys.modules, "seaborn", None)  # import seaborn -> ImportError
-    with pytest.raises(SystemExit, match=r"seaborn.*pip install 'sb3-kwta\[zoo\]'"):
+    with pytest.raises(SystemExit) as exit_info:
         main(["plot_train", "-a", "sarsa", "-e", ENV, "-f", "logs"])
+    assert exit_info.value.code == 2
+    assert_one_line_exit(capsys, r"seaborn.*pip install 'sb3-kwta\[zoo\]'")
 
 
 @pytest.mark.parametrize("command", ["record_video", "record_training"])
-def test_record_scripts_without_rl_zoo3_name_the_extra_that_installs_it(monkeypatch, command):
+def test_record_scripts_without_rl_zoo3_name_the_extra_that_installs_it(monkeypatch, command, capsys):
     for name in [m for m in sys.modules if m == "rl_zoo3" or m.startswith("rl_zoo3.")]:
         monkeypatch.delitem(sys.modules, name)
     monkeypatch.setitem(sys.modules, "rl_zoo3", None)  # import rl_zoo3 -> ImportError
-    with pytest.raises(SystemExit, match=r"rl_zoo3.*pip install 'sb3-kwta\[zoo\]'"):
+    with pytest.raises(SystemExit) as exit_info:
         main([command, "--algo", "sarsa", "--env", ENV, "-f", "logs"])
+    assert exit_info.value.code == 2
+    assert_one_line_exit(capsys, r"rl_zoo3.*pip install 'sb3-kwta\[zoo\]'")
 
 
-def test_record_training_without_ffmpeg_says_what_is_missing(monkeypatch):
+def test_record_training_without_ffmpeg_says_what_is_missing(monkeypatch, capsys):
     monkeypatch.setattr(shutil, "which", lambda name: None)
-    with pytest.raises(SystemExit, match="ffmpeg program, which is not on PATH"):
+    with pytest.raises(SystemExit) as exit_info:
         main(["record_training", "--algo", "sarsa", "--env", ENV, "-f", "logs"])
+    assert exit_info.value.code == 2
+    assert_one_line_exit(capsys, "ffmpeg program, which is not on PATH")
 
 
 # --- train, enjoy, videos, plots: rl_zoo3's real scripts -----------------------------------
@@ -469,3 +483,39 @@ def test_sampler_tunes_the_entrys_network_and_keeps_its_other_policy_kwargs(net,
     assert policy_kwargs["net"] == net and policy_kwargs["low"] == [0.0, 0.0] and policy_kwargs["shunt"] == 2.0
     assert ("k" in policy_kwargs) == (net != "kwta")  # a fixed k would override the tuned k_ratio
     assert convert_sarsa_params(trial.params, base) == kwargs
+
+
+# --- issue 27, found by trying every case as a user ----------------------------------------
+
+
+@pytest.mark.parametrize("option", ["-params", "--env-kwargs", "--eval-env-kwargs"])
+def test_options_rl_zoo3_evaluates_are_parsed_first_and_run_no_code(tmp_path, option):
+    marker = tmp_path / "MARKER"
+    gadget = f"__import__('os').system('touch {marker}')"
+    result = run_zoo(
+        "train", "--algo", "sarsa", "--env", ENV, "-n", "50", "-f", str(tmp_path / "logs"), option, f"x:{gadget}",
+        cwd=tmp_path, check=False,
+    )  # fmt: skip
+    assert result.returncode == 2 and not marker.exists()
+    assert result.stderr.strip().splitlines() == [
+        f"sb3_kwta.zoo: error: {option} x: calling __import__('os').system is not allowed in \"{gadget}\"; "
+        + result.stderr.split("; ", 1)[1].strip()
+    ]
+    assert "Traceback" not in result.stderr
+
+
+def test_dqn_with_the_bare_kwta_policy_name_drops_the_entrys_net_arch(tmp_path):
+    result = run_zoo(
+        "train", "--algo", "dqn", "--env", ENV, "-n", "100", "-f", str(tmp_path / "logs"), "-params",
+        "policy:KWTAPolicy", cwd=tmp_path,
+    )  # fmt: skip
+    assert "KWTAPolicy takes no net_arch; dropped net_arch=[256, 256]" in result.stdout
+    assert list((tmp_path / "logs" / "dqn").glob(f"{RUN}_*/{ENV.replace('/', '-')}.zip")) or list(
+        (tmp_path / "logs" / "dqn").rglob("*.zip")
+    )
+
+
+def test_the_bridges_one_line_errors_exit_with_status_2(tmp_path):
+    result = run_zoo("train", "--algo", "sarsa", "--env", ENV, "-n", "0", cwd=tmp_path, check=False)
+    assert result.returncode == 2
+    assert result.stderr.strip().startswith("sb3_kwta.zoo: error:") and len(result.stderr.strip().splitlines()) == 1
