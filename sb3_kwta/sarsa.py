@@ -857,12 +857,15 @@ def _check_args(
         and not (isinstance(learning_rate, (int, float)) and learning_rate > 0)
     ):
         raise ConfigError(f"learning_rate must be a float > 0 or a schedule, got {learning_rate!r}")
-    if not 0.0 <= gamma <= 1.0:
-        raise ConfigError(f"gamma must lie in [0, 1], got {gamma!r}")
-    for name, value in (("exploration_initial_eps", initial_eps), ("exploration_final_eps", final_eps)):
+    for name, value in (
+        ("gamma", gamma),
+        ("exploration_initial_eps", initial_eps),
+        ("exploration_final_eps", final_eps),
+        ("exploration_fraction", fraction),
+    ):
+        if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, bool):
+            raise ConfigError(f"{name} must be a number in [0, 1], got {value!r}")
         if not 0.0 <= value <= 1.0:
             raise ConfigError(f"{name} must lie in [0, 1], got {value!r}")
-    if not 0.0 <= fraction <= 1.0:
-        raise ConfigError(f"exploration_fraction must lie in [0, 1], got {fraction!r}")
     if gradient not in GRADIENT_MODES:
         raise ConfigError(f"gradient must be one of {GRADIENT_MODES}, got {gradient!r}")

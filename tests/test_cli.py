@@ -147,6 +147,22 @@ def test_cli_user_mistakes_exit_with_a_message_not_a_traceback(argv, capsys):
     assert "error" in err and "Traceback" not in err
 
 
+@pytest.mark.parametrize(
+    ("hyperparams", "message"),
+    [
+        ("env_kwargs:5", "env_kwargs must be a dict, got 5"),
+        ("gamma:[0.9]", "gamma must be a number in [0, 1], got [0.9]"),
+    ],
+)
+def test_a_wrong_type_in_hyperparams_names_the_parameter(tmp_path, capsys, hyperparams, message):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--n-episodes", "3", "--out", str(tmp_path / "run"), "--hyperparams", hyperparams])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert message in err and len(err.splitlines()) == 1, err
+    assert not (tmp_path / "run").exists()
+
+
 def test_train_writes_model_config_and_curves(tmp_path: Path):
     out = tmp_path / "run"
     main(

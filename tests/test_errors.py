@@ -200,6 +200,13 @@ CONSTRUCTION = [
     ("gamma < 0", lambda: sarsa(gamma=-0.1), ValueError, "gamma must lie in [0, 1], got -0.1"),
     ("gamma > 1", lambda: sarsa(gamma=1.5), ValueError, "gamma must lie in [0, 1], got 1.5"),
     ("gamma NaN", lambda: sarsa(gamma=float("nan")), ValueError, "gamma must lie in [0, 1], got nan"),
+    ("gamma a list", lambda: sarsa(gamma=[0.9]), ValueError, "gamma must be a number in [0, 1], got [0.9]"),
+    (
+        "epsilon a string",
+        lambda: sarsa(exploration_initial_eps="0.1"),
+        ValueError,
+        "exploration_initial_eps must be a number in [0, 1], got '0.1'",
+    ),
     (
         "unknown net",
         lambda: sarsa(policy_kwargs=dict(net="cnn")),

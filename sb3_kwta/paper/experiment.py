@@ -287,17 +287,17 @@ def parse_overrides(items: list[str] | None) -> dict[str, Any]:
     return out
 
 
-def eval_kwargs(value: str | dict[str, Any] | None) -> dict[str, Any]:
-    """A ``policy_kwargs`` value of the zoo (a ``"dict(...)"`` string or a dict) as a dict."""
+def eval_kwargs(value: str | dict[str, Any] | None, name: str = "policy_kwargs") -> dict[str, Any]:
+    """A ``policy_kwargs`` (or ``name``) value of the zoo (a ``"dict(...)"`` string or a dict) as a dict."""
     if value is None:
         return {}
     if isinstance(value, str):
         try:
             value = parse_expression(value)
         except ExpressionError as exc:
-            raise ConfigError(f"policy_kwargs: {exc}") from None
+            raise ConfigError(f"{name}: {exc}") from None
     if not isinstance(value, dict):
-        raise ConfigError(f"policy_kwargs must be a dict, got {value!r}")
+        raise ConfigError(f"{name} must be a dict, got {value!r}")
     return dict(value)
 
 
@@ -441,7 +441,10 @@ def resolve_config(
             raise ConfigError(f"unknown net {policy_kwargs['net']!r}; allowed: {', '.join(NETS)}")
         net = policy_kwargs.get("net", net) if (algo == "sarsa" or entry.get("policy") == "KWTAPolicy") else net
     if "env_kwargs" in overrides:
-        entry["env_kwargs"] = {**(entry.get("env_kwargs") or {}), **eval_kwargs(overrides.pop("env_kwargs"))}
+        entry["env_kwargs"] = {
+            **(entry.get("env_kwargs") or {}),
+            **eval_kwargs(overrides.pop("env_kwargs"), "env_kwargs"),
+        }
     entry.update(overrides)
     entry["policy_kwargs"] = kwargs_to_str(policy_kwargs)
 
