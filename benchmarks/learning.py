@@ -1066,6 +1066,7 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
     if verdicts:
         caveat = "" if len(runs) >= total_wanted else "; with n < 10 per cell these are provisional"
         lines += ["", f"In words (generated from the table above{caveat}):", "", *verdicts]
+    lines += lambda_section(by_cell, finals)
     lines += [
         "",
         "SARSA's untuned settings (from `hyperparams/sarsa.yml`; CartPole-v1 has no counterpart in the paper):",
@@ -1128,6 +1129,74 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
 
 
 BEGIN, END = "<!-- learning-benchmark:begin -->", "<!-- learning-benchmark:end -->"
+
+
+def lambda_section(by_cell: dict[tuple[str, str], dict[str, Any]], finals: dict[tuple[str, str], list]) -> list[str]:
+    """The SARSA(lambda) agents (issue 23): each network with lambda 0.9, the normalised step and
+    optimism against the same network with the paper's settings, kWTA's gain against Regular's,
+    and the tile-coded agent against issue 23's target (the zoo's DQN score within a quarter of
+    its budget, at no more than 0.01x DQN's training CPU)."""
+    if not any(agent in LAMBDA_AGENTS for _, agent in by_cell):
+        return []
+    lines = [
+        "",
+        "SARSA(lambda) (lambda 0.9, `normalize_step`, optimism and epsilon 0 under -1 rewards, KWTAPolicy's "
+        "default sizes: 220 hidden units, 20 bins; hand-set, see `lambda_settings`) against the same network "
+        "with the paper's settings (`hyperparams/sarsa.yml`: its sizes, alpha and epsilon rules), so a "
+        "difference is that of the whole setting, not of the traces alone (final return, difference of means "
+        "with a 95 % bootstrap CI, Welch p):",
+        "",
+        "| task | network | n lambda / paper | lambda − paper (95 % CI) | Welch p |",
+        "|---|---|---|---|---|",
+    ]
+    gains: dict[tuple[str, str], np.ndarray] = {}
+    for task in GYM_TASKS:
+        for net in ("linear", "regular", "kwta"):
+            new, old = (task, f"sarsa-{net}-lambda"), (task, f"sarsa-{net}")
+            if new not in by_cell or old not in by_cell:
+                continue
+            a, b = np.array(finals[new]), np.array(finals[old])
+            d = difference_ci(a, b)
+            gains[(task, net)] = (a, b)
+            lines.append(
+                f"| {task} | {net} | {len(a)} / {len(b)} | {_fmt(d['difference'])} ({_fmt(d['ci'][0])}, "
+                f"{_fmt(d['ci'][1])}) | {_fmt(d['welch_p'], 3)} |"
+            )
+    rng = np.random.default_rng(7)
+    words = []
+    for task in GYM_TASKS:
+        if (task, "kwta") not in gains or (task, "regular") not in gains:
+            continue
+        groups = [*gains[(task, "kwta")], *gains[(task, "regular")]]
+
+        def gap(k_new, k_old, r_new, r_old):
+            return (k_new.mean() - k_old.mean()) - (r_new.mean() - r_old.mean())
+
+        boots = [gap(*(g[rng.integers(len(g), size=len(g))] for g in groups)) for _ in range(N_BOOT)]
+        lo, hi = np.percentile(boots, [2.5, 97.5])
+        words.append(
+            f"- {task}: kWTA's gain from lambda and optimism minus Regular's: {gap(*groups):+.1f} "
+            f"(95 % bootstrap CI {lo:+.1f} to {hi:+.1f})."
+        )
+    if words:
+        lines += ["", "Does kWTA gain more from them than Regular?", "", *words]
+    target = []
+    for task in GYM_TASKS:
+        tile, dqn = by_cell.get((task, "sarsa-tile-lambda")), by_cell.get((task, "dqn"))
+        if tile is None or dqn is None:
+            continue
+        steps, cpu = tile.get("steps_to_score_median"), tile.get("cpu_s_to_score_median")
+        within = steps is not None and steps <= tile["budget"] / 4 and cpu is not None
+        within = within and cpu <= 0.01 * dqn["cpu_s_train_median"]
+        target.append(
+            f"- {task}: {tile['n_reached']} of {tile['n']} seeds reach the zoo's DQN score ({ZOO_DQN_SCORE[task]:g}) "
+            f"in an evaluation; median {_fmt(steps, 0)} steps (a quarter of the budget: {tile['budget'] // 4}) and "
+            f"{_fmt(cpu, 2)} training CPU s (0.01x DQN's: {0.01 * dqn['cpu_s_train_median']:.2f}): "
+            f"{'met' if within else 'not met'}."
+        )
+    if target:
+        lines += ["", "Issue 23's target for the tile-coded SARSA(lambda):", "", *target]
+    return lines
 
 
 def write_readme_section(text: str, readme: Path) -> None:
