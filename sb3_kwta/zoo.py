@@ -238,14 +238,18 @@ def check_entry(entry: dict[str, Any] | None, where: str, algo: str = "") -> Non
 
     :raises SystemExit: one line naming the file, the key and what is not allowed
     """
-    if algo == "sarsa" and entry:
+    if algo in ("sarsa", "dqn") and entry:
         import inspect
 
-        allowed = {*inspect.signature(SARSA.__init__).parameters, *ZOO_KEYS} - {"self", "env", "policy_kwargs"}
+        from stable_baselines3 import DQN
+
+        algorithm = SARSA if algo == "sarsa" else DQN
+        allowed = {*inspect.signature(algorithm.__init__).parameters, *ZOO_KEYS}
+        allowed -= {"self", "env", "policy_kwargs", "_init_setup_model"}
         unknown = sorted(set(entry) - allowed - {"policy", "policy_kwargs"})
         if unknown:
             raise SystemExit(
-                f"sb3_kwta.zoo: error: unknown key(s) {', '.join(unknown)} in {where}; SARSA takes: "
+                f"sb3_kwta.zoo: error: unknown key(s) {', '.join(unknown)} in {where}; {algorithm.__name__} takes: "
                 f"{', '.join(sorted(allowed))}"
             )
     for key in ZOO_EVALUATED:
@@ -309,6 +313,7 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
     params: dict[str, Any] = {}
     entry = _entry(ns.conf_file, ns.env)
     check_entry(entry, f"the {ns.env} entry of {ns.conf_file}", ns.algo)
+    check_entry(user_params, "-params", ns.algo)
     if (
         ns.env.startswith(OWN_ENV_PREFIX)
         and "monitor_kwargs" not in user_params
@@ -587,8 +592,19 @@ def _main(argv: Sequence[str] | None) -> None:
                     script()
             else:
                 script()
-    except UserError as error:  # the package's own checks (a bad model file, a bad value): one line
+    except (UserError, OSError) as error:  # the package's checks, path problems: one line
         if os.environ.get("SB3_KWTA_DEBUG", "") not in ("", "0"):
+            raise
+        raise SystemExit(f"sb3_kwta.zoo: error: {one_line(error)}") from None
+    except AssertionError as error:
+        # rl_zoo3 checks a user's paths with assert ("The trained_agent must be a valid path ...",
+        # "The ... folder was not found"): its message, in one line
+        frames = traceback.extract_tb(error.__traceback__)
+        if (
+            not str(error)
+            or "rl_zoo3" not in frames[-1].filename
+            or os.environ.get("SB3_KWTA_DEBUG", "") not in ("", "0")
+        ):
             raise
         raise SystemExit(f"sb3_kwta.zoo: error: {one_line(error)}") from None
     except ValueError as error:

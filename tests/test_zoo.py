@@ -519,3 +519,29 @@ def test_the_bridges_one_line_errors_exit_with_status_2(tmp_path):
     result = run_zoo("train", "--algo", "sarsa", "--env", ENV, "-n", "0", cwd=tmp_path, check=False)
     assert result.returncode == 2
     assert result.stderr.strip().startswith("sb3_kwta.zoo: error:") and len(result.stderr.strip().splitlines()) == 1
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["train", "--algo", "sarsa", "--env", ENV, "-n", "50", "-f", "afile"], "Not a directory: afile/sarsa"),
+        (["plot_from_file", "-i", "nothere.pkl"], "No such file or directory: nothere.pkl"),
+        (["enjoy", "--algo", "sarsa", "--env", ENV, "-f", "empty"], "The empty/sarsa folder was not found"),
+        (["train", "--algo", "sarsa", "--env", ENV, "-n", "50", "-i", "no.zip"], "trained_agent must be a valid path"),
+        (
+            ["train", "--algo", "dqn", "--env", ENV, "-n", "50", "-params", "learning_rat:0.1"],
+            "unknown key(s) learning_rat",
+        ),
+        (
+            ["train", "--algo", "sarsa", "--env", ENV, "-n", "50", "-params", "learning_rate:fast"],
+            "the name fast is not",
+        ),
+    ],
+)
+def test_path_and_value_mistakes_through_the_bridge_are_one_line(tmp_path, args, message):
+    (tmp_path / "afile").touch()
+    (tmp_path / "empty").mkdir()
+    result = run_zoo(*args, cwd=tmp_path, check=False)
+    assert result.returncode == 2, result.stderr[-2000:]
+    err = result.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("sb3_kwta.zoo: error:") and message in err[0], err
