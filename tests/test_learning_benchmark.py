@@ -95,7 +95,8 @@ def test_report_writes_tables_figures_and_one_readme_section(tiny, tmp_path):
 
 def test_the_queue_interleaves_seeds_across_agents_and_tasks():
     jobs = learning.queue()
-    first = jobs[: 3 * 5]  # seed 0 of the five untuned agents on the three Gymnasium tasks
+    untuned = [a for a in learning.AGENTS if a != "sarsa-kwta-tuned"]
+    first = jobs[: 3 * len(untuned)]  # seed 0 of every untuned agent on the three Gymnasium tasks
     assert {j[3] for j in first} == {0} and {j[1] for j in first} == set(learning.GYM_TASKS)
     assert jobs.index(("tune", "CartPole-v1", "sarsa-kwta-tuned", None)) < jobs.index(
         ("run", "CartPole-v1", "sarsa-kwta", 3)
