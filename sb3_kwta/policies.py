@@ -11,7 +11,7 @@ is SB3's own ``QNetwork`` with ``net_arch=[]``. So :class:`KWTAPolicy` is a
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any, NamedTuple
 
 import numpy as np
@@ -311,7 +311,7 @@ class KWTAPolicy(DQNPolicy):
         saved model or checkpoint stores the weights once. DQN keeps its own target network."""
         self.q_net_target = self.q_net
 
-    def load_state_dict(self, state_dict, strict: bool = True, assign: bool = False):
+    def load_state_dict(self, state_dict: Mapping[str, Any], strict: bool = True, assign: bool = False) -> Any:
         """``nn.Module.load_state_dict``; with a shared target network (:meth:`share_target_network`)
         the file's ``q_net_target`` entries are ignored in favour of its ``q_net`` ones (files saved
         before the sharing hold a stale copy there, which must not overwrite the loaded weights)."""

@@ -32,6 +32,7 @@ from stable_baselines3.common.utils import (
     safe_mean,
     update_learning_rate,
 )
+from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_kwta.encoding import RANGE_WARMUP_STEPS, infinite_bounds, observed_range, uses_one_hot
 from sb3_kwta.engine import CompiledRun, Step, schedule_params
@@ -335,7 +336,7 @@ class SARSA(BaseAlgorithm):
             print(f"SARSA: the code's range from {RANGE_WARMUP_STEPS} random steps: low={low}, high={high}")
 
     @staticmethod
-    def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True):
+    def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
         """SB3's wrapping, except that a single env of the three tasks (bare or straight from
         ``gymnasium.make``) is stepped by its array VecEnv, which gives the same transitions and
         Monitor's episode info at a fraction of the per-step cost (:mod:`sb3_kwta.envs.vec_env`)."""

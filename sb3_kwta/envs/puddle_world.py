@@ -360,7 +360,7 @@ class PuddleWorldEnv(gym.Env):
         axis = np.linspace(0.0, 1.0, resolution)
         return np.array([[self.reward_at(x, y) for x in axis] for y in axis])
 
-    def draw(self, ax, trajectory: list[tuple[float, float]] | None = None) -> None:
+    def draw(self, ax: Any, trajectory: list[tuple[float, float]] | None = None) -> None:
         """Draw the puddle map, the goal and a trajectory on a matplotlib ``ax``."""
         if not hasattr(self, "_map_cache"):
             self._map_cache = self.puddle_map()

@@ -280,7 +280,9 @@ class ArrayVecEnv(DummyVecEnv):
         super().set_attr(attr_name, value, indices)
         self._load_all()
 
-    def env_method(self, method_name: str, *method_args, indices: VecEnvIndices = None, **method_kwargs) -> list[Any]:
+    def env_method(
+        self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any
+    ) -> list[Any]:
         self._store_all()
         result = super().env_method(method_name, *method_args, indices=indices, **method_kwargs)
         self._load_all()

@@ -7,7 +7,7 @@ do not. :class:`GoalInfo` adds it and changes nothing else.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 
@@ -30,7 +30,7 @@ class GoalInfo(gym.Wrapper):
         super().__init__(env)
         self.goal_end = goal_end
 
-    def step(self, action: Any):
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         if terminated or truncated:
             success = terminated if self.goal_end == "terminated" else truncated and not terminated
