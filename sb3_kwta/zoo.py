@@ -256,9 +256,58 @@ def check_entry(entry: dict[str, Any] | None, where: str, algo: str = "") -> Non
         value = (entry or {}).get(key)
         if isinstance(value, str):
             try:
-                parse_expression(value)
+                value = parse_expression(value)
             except ExpressionError as exc:
                 raise SystemExit(f"sb3_kwta.zoo: error: {key} of {where}: {exc}") from None
+        if key != "normalize" and value is not None and not isinstance(value, dict):
+            raise SystemExit(
+                f"sb3_kwta.zoo: error: {key} of {where} must be a dict or a 'dict(...)' string, got {value!r}"
+            )
+    if algo in ("sarsa", "dqn"):
+        _check_types(entry or {}, where)
+
+
+#: Entry keys that rl_zoo3 or the algorithm read as numbers (a "lin_<x>" string is rl_zoo3's
+#: linear schedule, for the rates)
+NUMERIC_KEYS = (
+    "n_timesteps",
+    "learning_rate",
+    "gamma",
+    "exploration_fraction",
+    "exploration_initial_eps",
+    "exploration_final_eps",
+    "trace_lambda",
+    "buffer_size",
+    "learning_starts",
+    "batch_size",
+    "tau",
+    "gradient_steps",
+    "target_update_interval",
+    "max_grad_norm",
+)
+SCHEDULED_KEYS = ("learning_rate",)
+
+
+def _check_types(entry: dict[str, Any], where: str) -> None:
+    """Refuse, in one line, an entry value of the wrong type that rl_zoo3 or SB3 would meet deep in
+    a traceback (``learning_rate: fast``, ``gamma: [0.9]``, ``n_envs: two``, ``env_kwargs: 5``)."""
+    import re
+
+    for key in NUMERIC_KEYS:
+        if key not in entry:
+            continue
+        value = entry[key]
+        if isinstance(value, str) and key in SCHEDULED_KEYS and re.fullmatch(r"lin_[-+0-9.eE]+", value):
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            schedule = " (or 'lin_<start>' for a linear schedule)" if key in SCHEDULED_KEYS else ""
+            raise SystemExit(f"sb3_kwta.zoo: error: {key} of {where} must be a number{schedule}, got {value!r}")
+    n_envs = entry.get("n_envs", 1)
+    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
+        raise SystemExit(f"sb3_kwta.zoo: error: n_envs of {where} must be an integer >= 1, got {n_envs!r}")
+    env_kwargs = entry.get("env_kwargs")
+    if env_kwargs is not None and not isinstance(env_kwargs, (dict, str)):
+        raise SystemExit(f"sb3_kwta.zoo: error: env_kwargs of {where} must be a dict, got {env_kwargs!r}")
 
 
 def _study_defaults(ns: argparse.Namespace, entry: dict[str, Any] | None) -> None:

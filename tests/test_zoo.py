@@ -545,3 +545,29 @@ def test_path_and_value_mistakes_through_the_bridge_are_one_line(tmp_path, args,
     assert result.returncode == 2, result.stderr[-2000:]
     err = result.stderr.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("sb3_kwta.zoo: error:") and message in err[0], err
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"learning_rate": "fast"}, "learning_rate of the sb3_kwta/PuddleWorld-v0 entry of conf.yml must be a number"),
+        (
+            {"gamma": [0.9, 0.8]},
+            "gamma of the sb3_kwta/PuddleWorld-v0 entry of conf.yml must be a number, got [0.9, 0.8]",
+        ),
+        ({"n_envs": "two"}, "n_envs of the sb3_kwta/PuddleWorld-v0 entry of conf.yml must be an integer >= 1"),
+        ({"env_kwargs": 5}, "env_kwargs of the sb3_kwta/PuddleWorld-v0 entry of conf.yml must be a dict, got 5"),
+        ({"policy_kwargs": "[1, 2]"}, "policy_kwargs of the sb3_kwta/PuddleWorld-v0 entry of conf.yml must be a dict"),
+    ],
+)
+def test_a_wrong_type_in_a_conf_file_is_one_line_before_anything_runs(tmp_path, change, message):
+    entry = {**yaml.safe_load((HYPERPARAMS_DIR / "sarsa.yml").read_text())[ENV], **change}
+    (tmp_path / "conf.yml").write_text(yaml.safe_dump({ENV: entry}))
+    result = run_zoo(
+        "train", "--algo", "sarsa", "--env", ENV, "-n", "50", "-f", "logs", "--conf-file", "conf.yml",
+        cwd=tmp_path, check=False,
+    )  # fmt: skip
+    assert result.returncode == 2
+    err = result.stderr.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not (tmp_path / "logs").exists()
