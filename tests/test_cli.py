@@ -152,6 +152,7 @@ def test_cli_user_mistakes_exit_with_a_message_not_a_traceback(argv, capsys):
     [
         ("env_kwargs:5", "env_kwargs must be a dict, got 5"),
         ("gamma:[0.9]", "gamma must be a number in [0, 1], got [0.9]"),
+        ("n_envs:'two'", "n_envs must be an integer >= 1, got 'two'"),
     ],
 )
 def test_a_wrong_type_in_hyperparams_names_the_parameter(tmp_path, capsys, hyperparams, message):

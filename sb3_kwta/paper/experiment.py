@@ -447,6 +447,11 @@ def resolve_config(
         }
     entry.update(overrides)
     entry["policy_kwargs"] = kwargs_to_str(policy_kwargs)
+    if not isinstance(entry.get("env_kwargs") or {}, dict):
+        raise ConfigError(f"env_kwargs must be a dict, got {entry['env_kwargs']!r}")
+    n_envs = entry.get("n_envs", 1)
+    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
+        raise ConfigError(f"n_envs must be an integer >= 1, got {n_envs!r}")
 
     max_steps = int((entry.get("env_kwargs") or {}).get("max_steps", 0)) or None
     if n_episodes is not None:
