@@ -49,7 +49,7 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_kwta import SARSA
-from sb3_kwta.engine import DIVERGED, CompiledRun, run_steps
+from sb3_kwta.engine import DIVERGED, CompiledEngine, run_steps
 from sb3_kwta.envs import classic_control
 from sb3_kwta.envs.vec_env import GYM_ACROBOT, GYM_CARTPOLE
 from sb3_kwta.expressions import parse_expression
@@ -148,7 +148,7 @@ def bare_rate(env_id: str, net: str, n_steps: int, seed: int) -> float:
     """Env steps per CPU second of SARSA entirely in compiled code, from a briefly trained model."""
     model = sarsa(env_id, "compiled", net, seed)
     model.learn(2000)
-    run = CompiledRun(model, model.policy.closed_form_net())
+    run = CompiledEngine(model, model.policy.closed_form_net())
     run._load_state(model)
     args = run._call_arguments(model, 2**62, None)[:-1]
     _bare_loop(*args, 100, EPSILON)  # compiled (or loaded from numba's cache) and warm

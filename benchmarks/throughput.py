@@ -681,7 +681,7 @@ TARGETS = (
 
 #: Where learn()'s time goes: cumulative time of these functions (by name), the rest is the loop itself.
 PROFILE_PARTS = {
-    "compiled stretches and their hand-over (CompiledRun.run without the VecEnv part)": ("run",),
+    "compiled stretches and their hand-over (CompiledEngine.run without the VecEnv part)": ("run",),
     "the last step's VecEnv part (infos, resets)": ("complete_step",),
     "first actions of new episodes (forward pass, epsilon-greedy)": ("_q_values", "_epsilon_greedy"),
     "callback hand-off (locals(), on_step)": ("update_locals", "on_step"),

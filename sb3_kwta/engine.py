@@ -1,23 +1,31 @@
-"""Compiled stretches of SARSA (Algorithm 1) on the paper's three tasks.
+"""SARSA's two engines: the same steps of Algorithm 1, in Python or compiled.
 
-:meth:`sb3_kwta.SARSA.learn` runs each step of Algorithm 1 in Python: step the envs, one
-forward pass on ``[s; s']``, draw ``a'``, form ``delta``, apply the closed-form update. With
-the paper's small networks the interpreter costs more than the arithmetic. :func:`run_steps`
-is the same step compiled with numba, repeated until an episode ends (or a step limit), so
-``learn()`` returns to Python once per episode instead of once per step.
+:meth:`sb3_kwta.SARSA.learn` chooses one engine (:func:`choose_engine`) and calls its
+``run`` in a loop; each call takes one or more steps and returns the last one as a
+:class:`Step`, which ``learn()`` finishes the same way for both (episode ends, first actions,
+epsilon schedule, callbacks, logs: :meth:`SARSA._finish_step`).
 
-Nothing here is a second copy of the paper's equations: the envs are stepped by
-:func:`sb3_kwta.envs.vec_env.step_env` (the array VecEnv's own step, which calls each task's
-compiled dynamics), the network by :func:`sb3_kwta.policies.q_values_into` and
+- :class:`PythonEngine`, the reference: one step for every env per call, written out as
+  Algorithm 1 reads: step the envs, one forward pass on ``[s; s']``, draw ``a'``, form
+  ``delta``, update (the closed-form kernels of :mod:`sb3_kwta.policies`, or torch's autograd
+  for any other policy or optimizer).
+- :class:`CompiledEngine`: the same step compiled with numba (:func:`run_steps`), repeated
+  until an episode ends (or a step limit), so ``learn()`` returns to Python once per episode
+  instead of once per step. With the paper's small networks the interpreter costs more than
+  the arithmetic. Which callbacks it can serve and how their counters follow the steps it
+  does not call them at: :mod:`sb3_kwta.engine_callbacks`.
+
+Nothing in the compiled engine is a second copy of the paper's equations: the envs are
+stepped by :func:`sb3_kwta.envs.vec_env.step_env` (the array VecEnv's own step, which calls
+each task's compiled dynamics), the network by :func:`sb3_kwta.policies.q_values_into` and
 :func:`sb3_kwta.policies.td_update_into` (the closed-form path's kernels, which call the
 encoder's and kWTA's compiled arithmetic). The random draws use the algorithm's own
 ``numpy.random.Generator`` (numba shares its state), in the order of
 :meth:`SARSA._epsilon_greedy`, so both engines draw the same numbers.
 
-A stretch stops after the update of a step on which an episode ended, after ``max_steps``
-steps, at ``total_timesteps``, or before the update of a step whose TD error is not finite;
-``learn()`` finishes that last step in Python (resets, first actions, epsilon schedule,
-callbacks, logs) exactly as on the Python path.
+A compiled stretch stops after the update of a step on which an episode ended, after
+``max_steps`` steps, at ``total_timesteps``, or before the update of a step whose TD error is
+not finite.
 """
 
 from __future__ import annotations
@@ -27,14 +35,19 @@ from typing import Any, NamedTuple
 
 import numba
 import numpy as np
+import torch as th
 from numba import njit
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import (
     ConstantSchedule,
     FloatSchedule,
     LinearSchedule,
+    update_learning_rate,
 )
 
-from sb3_kwta.envs.vec_env import ArrayVecEnv, step_env
+from sb3_kwta.engine_callbacks import step_level_callback
+from sb3_kwta.envs.vec_env import VEC_ENVS, ArrayVecEnv, step_env
+from sb3_kwta.errors import ConfigError
 from sb3_kwta.policies import (
     LINEAR_NET,
     ClosedFormNet,
@@ -273,13 +286,15 @@ def _prepare_kernel(args: tuple) -> tuple[float, str]:
     return seconds, "cache" if run_steps.stats.cache_hits[signature] > hits else "compiled"  # type: ignore[index]  # numba's cache_hits is keyed by signature tuples
 
 
-class CompiledRun:
+class CompiledEngine:
     """The compiled engine of one ``learn()`` call: moves the model's state in and out of
     :func:`run_steps` and finishes the VecEnv's part of the stretch's last step.
 
     :param model: a ``SARSA`` whose env is an :class:`~sb3_kwta.envs.vec_env.ArrayVecEnv`
     :param net: its :class:`~sb3_kwta.policies.ClosedFormNet`
     """
+
+    name = "compiled"
 
     def __init__(self, model: Any, net: ClosedFormNet) -> None:
         env: ArrayVecEnv = model.env
@@ -379,3 +394,118 @@ class CompiledRun:
             cache,
             n_steps,
         )
+
+
+class PythonEngine:
+    """The reference engine: one step of Algorithm 1 for every env per :meth:`run`, in Python.
+
+    :param net: the policy's network as closed-form kernels (:meth:`KWTAPolicy.closed_form_net`),
+        or ``None`` for torch's autograd and the policy's optimizer (any policy)
+    """
+
+    name = "python"
+
+    def __init__(self, net: ClosedFormNet | None) -> None:
+        self.net = net
+
+    def prepare(self, model: Any) -> None:
+        """Nothing to make ready (the compiled engine compiles its kernel here)."""
+        return None
+
+    def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
+        """One step for every env: act, observe, choose a', update (``max_steps`` is always 1)."""
+        net = self.net
+        n_envs = model.env.num_envs
+        obs, actions = model._last_obs, model._last_actions
+        new_obs, rewards, dones, infos = model.env.step(actions)
+        model.num_timesteps += n_envs
+        model._update_current_progress_remaining(model.num_timesteps, model._total_timesteps)
+
+        # s' of the TD target: the true final observation when an episode ended
+        next_obs, terminated = new_obs, np.zeros(n_envs, dtype=bool)
+        if dones.any():
+            next_obs = new_obs.copy()
+            for i in np.flatnonzero(dones):
+                next_obs[i] = infos[i]["terminal_observation"]
+                terminated[i] = not infos[i].get("TimeLimit.truncated", False)
+
+        lr = model.lr_schedule(model._current_progress_remaining)
+        next_cache = None
+        if model._carried is not None:  # carry_forward: the authors' loop, one pass per step
+            (q_s, cache), (q_next, next_cache) = model._carried, net.q_values_with_cache(next_obs)  # type: ignore[union-attr]  # carry_forward needs the closed-form net
+            q_np = q_next
+        elif net is not None:
+            q_np, cache = net.q_values_with_cache(np.concatenate([obs, next_obs]))
+            q_s, q_next = q_np[:n_envs], q_np[n_envs:]
+            next_cache = HiddenCache(*(None if a is None else a[n_envs:] for a in cache))
+        else:
+            q_both = model.policy.q_net(th.as_tensor(np.concatenate([obs, next_obs]), device=model.device))
+            q_np = q_both.detach().cpu().numpy()
+            q_s, q_next = q_np[:n_envs], q_np[n_envs:]
+
+        next_actions = model._epsilon_greedy(q_next)  # a' chosen before the update
+        env_index = np.arange(n_envs)
+        td_errors = rewards + model.gamma * (~terminated) * q_next[env_index, next_actions] - q_s[env_index, actions]
+        if not np.all(np.isfinite(td_errors)):
+            model._raise_divergence(td_errors, q_np, lr)
+
+        steps = lr * td_errors
+        if model.normalize_step:  # alpha / ||grad q(s, a)||^2
+            steps = steps / net.gradient_norms(cache, actions)  # type: ignore[union-attr]  # normalize_step needs the closed-form net
+        if model._traces is not None:  # SARSA(lambda): e = gamma lambda e + grad q(s, a); w += alpha delta e
+            net.trace_update(model._traces, cache, actions, steps, model.trace_decay, model.trace_type == "replacing")  # type: ignore[union-attr]  # traces need the closed-form net
+        elif net is not None:
+            net.td_update(cache, actions, steps)  # w += alpha delta grad q(s, a)
+        else:
+            delta_t = th.as_tensor(td_errors, dtype=th.float32, device=model.device)
+            actions_t = th.as_tensor(actions, device=model.device)
+            update_learning_rate(model.policy.optimizer, lr)
+            q_sa = q_both[:n_envs].gather(1, actions_t.long().unsqueeze(1)).squeeze(1)
+            loss = -(delta_t * q_sa).sum()  # an SGD step on it is w += alpha delta grad q(s, a)
+            model.policy.optimizer.zero_grad()
+            loss.backward()
+            model.policy.optimizer.step()
+        model._n_updates += 1
+        model._ep_abs_td_sum += np.abs(td_errors)
+        model._ep_td_sum += td_errors
+        model._ep_steps += 1
+        return Step(obs, actions, new_obs, rewards, dones, infos, td_errors, next_actions, q_next, next_cache)
+
+
+def compiled_engine_refusal(model: Any, net: ClosedFormNet | None, callback: BaseCallback) -> str | None:
+    """Why the compiled engine cannot run this ``learn()``, or ``None`` when it can."""
+    if net is None:
+        return "the update is not the closed form (gradient='autograd', or an optimizer other than plain SGD)"
+    if type(model.env) not in VEC_ENVS.values():
+        return (
+            "the env is not stepped by an array VecEnv (the paper's three tasks and Gymnasium's CartPole-v1, "
+            f"MountainCar-v0 and Acrobot-v1, with no wrapper but gym.make's and SB3's Monitor; got {type(model.env).__name__})"
+        )
+    if schedule_params(model.lr_schedule) is None:
+        return f"the learning-rate schedule {model.lr_schedule!r} is neither constant nor SB3's LinearSchedule"
+    if model.exploration_schedule is not None and schedule_params(model.exploration_schedule) is None:
+        return f"the exploration schedule {model.exploration_schedule!r} is neither constant nor SB3's LinearSchedule"
+    step_level = step_level_callback(callback)
+    if step_level is not None:
+        return f"callback {type(step_level).__name__} is not episode-level (it may act at any step)"
+    return None
+
+
+def choose_engine(
+    model: Any, net: ClosedFormNet | None, callback: BaseCallback, ready: CompiledEngine | None = None
+) -> PythonEngine | CompiledEngine:
+    """The engine of this ``learn()``, from ``model.engine``: the one place it is chosen.
+
+    ``"auto"`` takes the compiled engine when it can run (:func:`compiled_engine_refusal`),
+    ``"compiled"`` raises :class:`~sb3_kwta.errors.ConfigError` saying why it cannot,
+    ``"python"`` always takes the Python engine. ``ready``: a compiled engine made earlier in
+    this ``learn()`` (its kernel prepared before the callbacks started), used if it can run.
+    """
+    if model.engine == "python":
+        return PythonEngine(net)
+    reason = compiled_engine_refusal(model, net, callback)
+    if reason is None:
+        return ready if ready is not None else CompiledEngine(model, net)  # type: ignore[arg-type]  # no refusal: net is the closed-form net
+    if model.engine == "compiled":
+        raise ConfigError(f"engine='compiled' cannot run here: {reason} (use engine='auto' or 'python')")
+    return PythonEngine(net)

@@ -15,28 +15,16 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.callbacks import (
-    BaseCallback,
-    CallbackList,
-    CheckpointCallback,
-    ConvertCallback,
-    EvalCallback,
-    EveryNTimesteps,
-    ProgressBarCallback,
-    StopTrainingOnMaxEpisodes,
-)
+from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
-from stable_baselines3.common.utils import (
-    LinearSchedule,
-    safe_mean,
-    update_learning_rate,
-)
+from stable_baselines3.common.utils import LinearSchedule, safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_kwta.encoding import RANGE_WARMUP_STEPS, infinite_bounds, observed_range, uses_one_hot
-from sb3_kwta.engine import CompiledRun, Step, schedule_params
-from sb3_kwta.envs.vec_env import VEC_ENVS, ArrayVecEnv, as_array_vec_env
+from sb3_kwta.engine import CompiledEngine, Step, choose_engine, compiled_engine_refusal
+from sb3_kwta.engine_callbacks import calls_until_needed, skip_calls
+from sb3_kwta.envs.vec_env import ArrayVecEnv, as_array_vec_env
 from sb3_kwta.errors import ConfigError, UserError
 from sb3_kwta.model_file import check_model_file
 from sb3_kwta.policies import ClosedFormNet, HiddenCache, KWTAPolicy
@@ -121,8 +109,8 @@ class SARSA(BaseAlgorithm):
         removes at ``(s, a)`` (exactly so for the Linear network without traces; to first order with a
         hidden layer) and one value works across codes and network sizes: with ``n`` tilings and a
         bias it is ``alpha / (n + 1)``. Needs the closed-form update
-    :param engine: ``"python"``: every step in Python (:meth:`_sarsa_step`, whose arithmetic
-        calls the same compiled kernels on the closed-form path); ``"compiled"``: whole
+    :param engine: ``"python"``: every step in Python (:class:`sb3_kwta.engine.PythonEngine`, whose
+        arithmetic calls the same compiled kernels on the closed-form path); ``"compiled"``: whole
         stretches of steps in compiled code (:mod:`sb3_kwta.engine`, the same arithmetic and
         random draws). It needs the closed-form update (plain SGD), an env stepped by an array
         VecEnv (the paper's three tasks; Gymnasium's CartPole-v1, MountainCar-v0 and Acrobot-v1
@@ -211,8 +199,9 @@ class SARSA(BaseAlgorithm):
         self._traces: tuple[np.ndarray, ...] | None = None
         self.engine = engine
         self.engine_used: str | None = None  # which engine the last learn() ran
-        #: the compiled engine's kernel at the last learn(): (seconds, "compiled" | "cache" | "memory")
-        self.engine_kernel: tuple[float, str] | None = None
+        #: how the last learn() made the compiled engine's kernel ready: (seconds, "compiled" |
+        #: "cache" | "memory"), ``None`` when the Python engine ran
+        self.kernel_preparation: tuple[float, str] | None = None
         self._carried: tuple[np.ndarray, HiddenCache] | None = None  # carry_forward: q(s, .) and its activity
         self._n_updates = 0
         self._last_actions: np.ndarray | None = None
@@ -383,9 +372,10 @@ class SARSA(BaseAlgorithm):
     ) -> SelfSARSA:
         """Train for ``total_timesteps`` environment steps (summed over envs).
 
-        Each step is :meth:`_sarsa_step` (Algorithm 1 in Python) or, when :attr:`engine` allows,
-        a compiled stretch of the same steps (:mod:`sb3_kwta.engine`); :meth:`_finish_step` then
-        handles episode ends, the epsilon schedule, the callbacks and the logs for both.
+        Set up, then loop: the engine chosen once (:func:`sb3_kwta.engine.choose_engine`) takes
+        one step of Algorithm 1 (:class:`~sb3_kwta.engine.PythonEngine`) or a compiled stretch of
+        the same steps (:class:`~sb3_kwta.engine.CompiledEngine`); :meth:`_finish_step` then handles
+        episode ends, the epsilon schedule, the callbacks and the logs for both.
 
         :param total_timesteps: environment steps to take
         :param callback: SB3 callback(s). ``on_step`` is called after every vectorised step, after
@@ -418,35 +408,29 @@ class SARSA(BaseAlgorithm):
         # numba's compile (or cache load) of the kernel comes before the callbacks start, so that
         # no callback's clock (the frozen tests' training CPU seconds) counts it
         steps_left = self.num_timesteps < total_timesteps  # learn(0) compiles nothing
-        early = self._compiled_run(net, callback, refuse_quietly=True) if steps_left else None
-        self.engine_kernel = early.prepare(self) if early is not None else None
+        ready = self._compiled_engine_if_possible(net, callback) if steps_left else None
+        self.kernel_preparation = ready.prepare(self) if ready is not None else None
         callback.on_training_start(locals(), globals())  # the paper's epsilon callbacks set epsilon here
         if need_first_actions:
             self._last_actions = self._epsilon_greedy(self._q_values(self._last_obs, net))  # type: ignore[arg-type]  # observations are arrays (Box or discrete spaces), never dicts
             self._carried = None
-        # the choice itself: the callbacks may have set the schedules (either way round)
-        compiled = self._compiled_run(net, callback, built=early)
-        if compiled is None:
-            self.engine_kernel = None
-        elif self.engine_kernel is None and steps_left:
-            self.engine_kernel = compiled.prepare(self)
-        self.engine_used = "python" if compiled is None else "compiled"
+        # the choice itself comes after on_training_start: the callbacks may have set the schedules
+        engine = choose_engine(self, net, callback, ready)
+        if engine.name == "python":
+            self.kernel_preparation = None
+        elif self.kernel_preparation is None and steps_left:
+            self.kernel_preparation = engine.prepare(self)
+        self.engine_used = engine.name
         if self.verbose >= 1:
-            why = (
-                f" ({compiled_engine_refusal(self, net, callback)})"
-                if compiled is None and self.engine == "auto"
-                else ""
-            )
-            print(f"SARSA: {self.engine_used} engine{_kernel_note(self.engine_kernel)}{why}")
+            refused = engine.name == "python" and self.engine == "auto"
+            why = f" ({compiled_engine_refusal(self, net, callback)})" if refused else ""
+            print(f"SARSA: {engine.name} engine{_kernel_note(self.kernel_preparation)}{why}")
         in_rollout, stopped = False, False
         while self.num_timesteps < total_timesteps:
             if not in_rollout:
                 callback.on_rollout_start()
                 in_rollout = True
-            if compiled is None:
-                step = self._sarsa_step(net)
-            else:
-                step = compiled.run(self, total_timesteps, _calls_until_needed(callback))
+            step = engine.run(self, total_timesteps, calls_until_needed(callback))
             if not self._finish_step(step, net, callback, log_interval):
                 stopped = True  # as in SB3, a callback's stop ends the rollout without on_rollout_end
                 break
@@ -470,64 +454,6 @@ class SARSA(BaseAlgorithm):
             self.logger.record("train/td_error", sum(window) / len(window))
         self.logger.record("train/learning_rate", self.lr_schedule(self._current_progress_remaining))
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-
-    def _sarsa_step(self, net: ClosedFormNet | None) -> Step:
-        """One step of Algorithm 1 for every env: act, observe, choose a', update."""
-        n_envs = self.env.num_envs  # type: ignore[union-attr]  # the env is set before learn() steps
-        obs, actions = self._last_obs, self._last_actions
-        new_obs, rewards, dones, infos = self.env.step(actions)  # type: ignore[arg-type, union-attr]  # the env is set before learn() steps; actions are set at the loop's start
-        self.num_timesteps += n_envs
-        self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
-
-        # s' of the TD target: the true final observation when an episode ended
-        next_obs, terminated = new_obs, np.zeros(n_envs, dtype=bool)
-        if dones.any():
-            next_obs = new_obs.copy()  # type: ignore[union-attr]  # observations are arrays (Box or discrete spaces), never dicts
-            for i in np.flatnonzero(dones):
-                next_obs[i] = infos[i]["terminal_observation"]  # type: ignore[index]  # numpy integers index as ints
-                terminated[i] = not infos[i].get("TimeLimit.truncated", False)
-
-        lr = self.lr_schedule(self._current_progress_remaining)
-        next_cache = None
-        if self._carried is not None:  # carry_forward: the authors' loop, one pass per step
-            (q_s, cache), (q_next, next_cache) = self._carried, net.q_values_with_cache(next_obs)  # type: ignore[arg-type, union-attr]  # the closed-form path: net is built; observations are arrays (Box or discrete spaces), never dicts
-            q_np = q_next
-        elif net is not None:
-            q_np, cache = net.q_values_with_cache(np.concatenate([obs, next_obs]))
-            q_s, q_next = q_np[:n_envs], q_np[n_envs:]
-            next_cache = HiddenCache(*(None if a is None else a[n_envs:] for a in cache))
-        else:
-            q_both = self.policy.q_net(th.as_tensor(np.concatenate([obs, next_obs]), device=self.device))
-            q_np = q_both.detach().cpu().numpy()
-            q_s, q_next = q_np[:n_envs], q_np[n_envs:]
-
-        next_actions = self._epsilon_greedy(q_next)  # a' chosen before the update
-        env_index = np.arange(n_envs)
-        td_errors = rewards + self.gamma * (~terminated) * q_next[env_index, next_actions] - q_s[env_index, actions]
-        if not np.all(np.isfinite(td_errors)):
-            self._raise_divergence(td_errors, q_np, lr)
-
-        steps = lr * td_errors
-        if self.normalize_step:  # alpha / ||grad q(s, a)||^2
-            steps = steps / net.gradient_norms(cache, actions)  # type: ignore[arg-type, union-attr]  # the closed-form path: net is built; the cache exists on this path
-        if self._traces is not None:  # SARSA(lambda): e = gamma lambda e + grad q(s, a); w += alpha delta e
-            net.trace_update(self._traces, cache, actions, steps, self.trace_decay, self.trace_type == "replacing")  # type: ignore[arg-type, union-attr]  # the closed-form path: net is built; the cache and traces exist on this path
-        elif net is not None:
-            net.td_update(cache, actions, steps)  # type: ignore[arg-type]  # the cache exists on this path -- w += alpha delta grad q(s, a)
-        else:
-            delta_t = th.as_tensor(td_errors, dtype=th.float32, device=self.device)
-            actions_t = th.as_tensor(actions, device=self.device)
-            update_learning_rate(self.policy.optimizer, lr)
-            q_sa = q_both[:n_envs].gather(1, actions_t.long().unsqueeze(1)).squeeze(1)
-            loss = -(delta_t * q_sa).sum()  # an SGD step on it is w += alpha delta grad q(s, a)
-            self.policy.optimizer.zero_grad()
-            loss.backward()
-            self.policy.optimizer.step()
-        self._n_updates += 1
-        self._ep_abs_td_sum += np.abs(td_errors)
-        self._ep_td_sum += td_errors
-        self._ep_steps += 1
-        return Step(obs, actions, new_obs, rewards, dones, infos, td_errors, next_actions, q_next, next_cache)  # type: ignore[arg-type]  # observations are arrays (Box or discrete spaces), never dicts; the actions exist
 
     def _finish_step(
         self, step: Step, net: ClosedFormNet | None, callback: BaseCallback, log_interval: int | None
@@ -572,7 +498,7 @@ class SARSA(BaseAlgorithm):
         if self.exploration_schedule is not None:
             self.exploration_rate = float(self.exploration_schedule(self._current_progress_remaining))
         if n_steps > 1:  # a compiled stretch: the callbacks were not needed at its earlier steps
-            _skip_calls(callback, n_steps - 1, self.env.num_envs)  # type: ignore[union-attr]  # the env is set before learn() steps
+            skip_calls(callback, n_steps - 1, self.env.num_envs)  # type: ignore[union-attr]  # the env is set before learn() steps
         callback.update_locals(locals())
         if not callback.on_step():
             return False
@@ -584,29 +510,12 @@ class SARSA(BaseAlgorithm):
                     self.dump_logs()
         return True
 
-    def _compiled_run(
-        self,
-        net: ClosedFormNet | None,
-        callback: BaseCallback,
-        built: CompiledRun | None = None,
-        refuse_quietly: bool = False,
-    ) -> CompiledRun | None:
-        """The compiled engine for this ``learn()``, or ``None`` for the Python loop.
-
-        ``engine="auto"`` takes it when it can run (see ``SARSA(engine=...)``): an env stepped
-        by an array VecEnv, the closed-form update, schedules it can evaluate (constant or
-        linear) and callbacks it can serve. ``engine="compiled"`` raises ``ValueError`` saying
-        which of these fails (unless ``refuse_quietly``). ``built``: an engine made earlier in
-        this ``learn()``, returned if the engine can still run.
-        """
-        if self.engine == "python":
+    def _compiled_engine_if_possible(self, net: ClosedFormNet | None, callback: BaseCallback) -> CompiledEngine | None:
+        """The compiled engine if it can run this ``learn()`` as the callbacks stand before
+        ``on_training_start`` (its kernel is then prepared before their clocks start), else ``None``."""
+        if self.engine == "python" or compiled_engine_refusal(self, net, callback) is not None:
             return None
-        reason = compiled_engine_refusal(self, net, callback)
-        if reason is None:
-            return built if built is not None else CompiledRun(self, net)  # type: ignore[arg-type]  # the closed-form path: net is built
-        if self.engine == "compiled" and not refuse_quietly:
-            raise ConfigError(f"engine='compiled' cannot run here: {reason} (use engine='auto' or 'python')")
-        return None
+        return CompiledEngine(self, net)  # type: ignore[arg-type]  # no refusal: net is the closed-form net
 
     def _reset_episode_stats(self, keep_td_window: bool = False) -> None:
         """Zero the per-env episode sums; start a new ``train/td_error`` window unless kept
@@ -746,73 +655,13 @@ class SARSA(BaseAlgorithm):
             "_ep_abs_td_sum",
             "_ep_td_sum",
             "_ep_steps",
-            "engine_kernel",
+            "kernel_preparation",
             "_traces",
             "_forward_net_cache",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []
-
-
-def compiled_engine_refusal(model: SARSA, net: ClosedFormNet | None, callback: BaseCallback) -> str | None:
-    """Why the compiled engine cannot run this ``learn()``, or ``None`` when it can."""
-    if net is None:
-        return "the update is not the closed form (gradient='autograd', or an optimizer other than plain SGD)"
-    if type(model.env) not in VEC_ENVS.values():
-        return (
-            "the env is not stepped by an array VecEnv (the paper's three tasks and Gymnasium's CartPole-v1, "
-            f"MountainCar-v0 and Acrobot-v1, with no wrapper but gym.make's and SB3's Monitor; got {type(model.env).__name__})"
-        )
-    if schedule_params(model.lr_schedule) is None:
-        return f"the learning-rate schedule {model.lr_schedule!r} is neither constant nor SB3's LinearSchedule"
-    if model.exploration_schedule is not None and schedule_params(model.exploration_schedule) is None:
-        return f"the exploration schedule {model.exploration_schedule!r} is neither constant nor SB3's LinearSchedule"
-    step_level = _step_level_callback(callback)
-    if step_level is not None:
-        return f"callback {type(step_level).__name__} is not episode-level (it may act at any step)"
-    return None
-
-
-#: SB3's callbacks that act on a schedule the compiled engine can foresee (these classes
-#: exactly: a subclass may act at any step). Their child callbacks (``callback_on_new_best``,
-#: ``callback_after_eval``, ``EveryNTimesteps``'s) run inside their parent's ``on_step``.
-_SCHEDULED_SB3_CALLBACKS = (EvalCallback, CheckpointCallback, EveryNTimesteps)
-
-
-def _step_level_callback(callback: BaseCallback) -> BaseCallback | None:
-    """The first callback in the tree that is neither episode-level nor on a schedule the
-    compiled engine foresees (see ``SARSA(engine=...)``), or ``None``."""
-    if isinstance(callback, CallbackList):
-        if type(callback) is not CallbackList and not getattr(callback, "episode_level", False):
-            return callback
-        return next((cb for cb in map(_step_level_callback, callback.callbacks) if cb is not None), None)
-    if isinstance(callback, (ProgressBarCallback, StopTrainingOnMaxEpisodes)) or getattr(
-        callback, "episode_level", False
-    ):
-        return None
-    if type(callback) in _SCHEDULED_SB3_CALLBACKS:
-        return None
-    if isinstance(callback, ConvertCallback) and callback.callback is None:  # learn(callback=None)
-        return None
-    return callback
-
-
-def _sb3_calls_to_next_event(callback: BaseCallback) -> int | None:
-    """``on_step`` calls until one of SB3's scheduled callbacks acts (``None``: never).
-
-    ``EvalCallback`` and ``CheckpointCallback`` act on the call where ``n_calls`` (incremented
-    first) is a multiple of their frequency; ``EveryNTimesteps`` on the first call after which
-    ``num_timesteps`` is at least ``n_steps`` past its last trigger (``n_envs`` steps a call).
-    """
-    if type(callback) is EvalCallback or type(callback) is CheckpointCallback:
-        every = callback.eval_freq if type(callback) is EvalCallback else callback.save_freq  # type: ignore[union-attr]  # the type test picks the attribute
-        return every - callback.n_calls % every if every > 0 else None
-    if type(callback) is EveryNTimesteps:
-        model = callback.model
-        missing = callback.n_steps - (model.num_timesteps - callback.last_time_trigger)
-        return max(1, -(-missing // model.n_envs))
-    return None
 
 
 def _kernel_note(kernel: tuple[float, str] | None) -> str:
@@ -823,25 +672,6 @@ def _kernel_note(kernel: tuple[float, str] | None) -> str:
     if source == "compiled":
         return f" (kernel compiled in {seconds:.1f} s, cached for later runs)"
     return f" (kernel loaded from numba's cache in {seconds:.2f} s)"
-
-
-def _calls_until_needed(callback: BaseCallback) -> int | None:
-    """Fewest ``on_step`` calls until some callback needs one (``steps_to_next_call()``), else ``None``."""
-    own = getattr(callback, "steps_to_next_call", None)
-    needs = [own()] if own is not None else [_sb3_calls_to_next_event(callback)]
-    needs += [_calls_until_needed(cb) for cb in getattr(callback, "callbacks", ())]
-    needs = [n for n in needs if n is not None]
-    return min(needs) if needs else None  # type: ignore[type-var]  # the Nones are filtered out just above
-
-
-def _skip_calls(callback: BaseCallback, n_calls: int, n_envs: int) -> None:
-    """Advance every callback's ``n_calls`` over ``n_calls`` steps it was not called at (the
-    compiled engine's), as calling ``on_step`` at each would have; the progress bar moves too."""
-    callback.n_calls += n_calls
-    if isinstance(callback, ProgressBarCallback):
-        callback.pbar.update(n_calls * n_envs)
-    for child in getattr(callback, "callbacks", ()):
-        _skip_calls(child, n_calls, n_envs)
 
 
 def _check_args(

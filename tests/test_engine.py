@@ -170,7 +170,7 @@ def test_a_callback_that_sets_a_constant_learning_rate_at_training_start_gets_th
         "KWTAPolicy", make_vec_env("sb3_kwta/PuddleWorld-v0", 1), engine=engine, learning_rate=lambda p: 0.001 * p
     )
     model.learn(100, callback=AuthorsAdaptiveRates())
-    assert model.engine_used == "compiled" and model.engine_kernel is not None
+    assert model.engine_used == "compiled" and model.kernel_preparation is not None
 
 
 @pytest.mark.parametrize(
@@ -346,9 +346,9 @@ def test_the_log_line_says_whether_the_kernel_was_compiled_or_loaded_from_numbas
         "from sb3_kwta.envs.vec_env import make_vec_env\n"
         "model = SARSA('KWTAPolicy', make_vec_env('sb3_kwta/PuddleWorld-v0', 1, seed=0), seed=0, verbose=1)\n"
         "model.learn(100)\n"
-        "print('kernel:', model.engine_kernel[1])\n"
+        "print('kernel:', model.kernel_preparation[1])\n"
         "model.learn(100)\n"
-        "print('again:', model.engine_kernel)\n"
+        "print('again:', model.kernel_preparation)\n"
         "from sb3_kwta.engine import run_steps\n"
         "print('compilations:', len(run_steps.overloads), sum(run_steps.stats.cache_misses.values()))\n"
     )
