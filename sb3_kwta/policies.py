@@ -722,3 +722,44 @@ class ClosedFormNet:
         """
         h = cache.x if cache.h is None else cache.h
         td_update_into(self.arrays, cache.x, h, np.asarray(actions, dtype=np.int64), np.asarray(step, dtype=np.float32))
+
+
+#: The arguments a policy's constructor gets from the algorithm, not from ``policy_kwargs``.
+_POLICY_ARGS_FROM_THE_ALGORITHM = frozenset({"observation_space", "action_space", "lr_schedule"})
+
+
+def check_policy_kwargs(
+    algorithm: type, policy: Any, policy_kwargs: Mapping[str, Any], where: str, policy_where: str = "policy"
+) -> None:
+    """Refuse, in one line, a policy the algorithm does not have or a ``policy_kwargs`` key the policy's
+    constructor does not take (``dict(n_hiden=10)``), before anything is built.
+
+    :param algorithm: the algorithm class (``SARSA``, ``DQN``): its ``policy_aliases`` name its policies
+    :param policy: the policy as a zoo entry gives it: an alias (``"KWTAPolicy"``, ``"MlpPolicy"``), a
+        class, or a dotted class name (the user's own class: not checked); ``None``: not checked
+    :param policy_kwargs: the keyword arguments for the policy
+    :param where: what the message calls ``policy_kwargs`` (the option, or the file and entry)
+    :param policy_where: what the message calls ``policy``
+    :raises ConfigError: an unknown policy name, or keys the policy does not take (the message names
+        them and the allowed ones)
+    """
+    import inspect
+
+    name = policy if isinstance(policy, str) else getattr(policy, "__name__", repr(policy))
+    if isinstance(policy, str) and "." not in policy:
+        aliases: dict[str, type] = getattr(algorithm, "policy_aliases", {})
+        if policy not in aliases:
+            raise ConfigError(
+                f"{policy_where}: {policy!r} is not a policy of {algorithm.__name__}; "
+                f"allowed: {', '.join(sorted(aliases))}"
+            )
+        policy = aliases[policy]
+    if not isinstance(policy, type):
+        return
+    parameters = inspect.signature(policy).parameters
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in parameters.values()):
+        return  # the constructor takes any key
+    allowed = sorted(set(parameters) - _POLICY_ARGS_FROM_THE_ALGORITHM)
+    unknown = sorted(set(policy_kwargs) - set(allowed))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)} for {name}; allowed: {', '.join(allowed)}")

@@ -55,7 +55,7 @@ import subprocess
 import sys
 import traceback
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -63,7 +63,7 @@ from typing import Any
 import yaml
 
 import sb3_kwta  # noqa: F401  (registers the environments)
-from sb3_kwta.errors import ExpressionError, UserError, one_line
+from sb3_kwta.errors import ConfigError, ExpressionError, UserError, one_line
 from sb3_kwta.expressions import parse_expression
 from sb3_kwta.hyperparams_opt import (
     convert_dqn_kwta_params,
@@ -71,6 +71,7 @@ from sb3_kwta.hyperparams_opt import (
     sample_dqn_kwta_params,
     sample_sarsa_params,
 )
+from sb3_kwta.policies import check_policy_kwargs
 from sb3_kwta.sarsa import SARSA
 
 __all__ = ["COMMANDS", "HYPERPARAMS_DIR", "main", "register", "zoo_arguments", "zoo_parser"]
@@ -310,21 +311,30 @@ def _check_types(entry: dict[str, Any], where: str) -> None:
         raise SystemExit(f"sb3_kwta.zoo: error: env_kwargs of {where} must be a dict, got {env_kwargs!r}")
 
 
-def _study_defaults(ns: argparse.Namespace, entry: dict[str, Any] | None) -> None:
+def _study_defaults(ns: argparse.Namespace, entry: dict[str, Any] | None) -> Path | None:
+    """Fill in ``--storage`` and ``--study-name``; return the folder the default storage needs (made
+    only once every check has passed), or None."""
+    folder = None
     if ns.storage is None:
         folder = Path(ns.log_folder) / ns.algo
-        folder.mkdir(parents=True, exist_ok=True)
         ns.storage = f"sqlite:///{folder / 'optuna.db'}"
     if ns.study_name is None:
         budget = ns.n_timesteps if ns.n_timesteps > 0 else (entry or {}).get("n_timesteps")
         label = "default-budget" if budget is None else f"{int(float(budget))}steps"
         ns.study_name = f"{ns.algo}_{ns.env.replace('/', '-')}_{label}"
+    return folder
 
 
 def _load_trial_params(ns: argparse.Namespace) -> dict[str, Any]:
     import optuna
 
     storage: Any = ns.storage
+    database = storage if storage.endswith(".log") else storage.partition("sqlite:///")[2]
+    if database and not Path(database).is_file():  # optuna would create an empty one
+        raise SystemExit(
+            f"sb3_kwta.zoo: error: --trial-id {ns.trial_id}: no study database {database} "
+            f"(--storage {ns.storage}); give --storage and --study-name of the study the trial came from"
+        )
     if storage.endswith(".log"):  # as rl_zoo3 opens a journal file
         storage = optuna.storages.JournalStorage(optuna.storages.journal.JournalFileBackend(storage))  # type: ignore[attr-defined]  # optuna.storages.journal is a submodule optuna imports
     try:
@@ -332,13 +342,13 @@ def _load_trial_params(ns: argparse.Namespace) -> dict[str, Any]:
     except KeyError as error:  # optuna's "Record does not exist"
         names = optuna.get_all_study_names(storage)
         raise SystemExit(
-            f"--trial-id {ns.trial_id}: no study {ns.study_name!r} in {ns.storage} (studies there: {names}); "
-            "give --storage and --study-name of the study the trial came from"
+            f"sb3_kwta.zoo: error: --trial-id {ns.trial_id}: no study {ns.study_name!r} in {ns.storage} "
+            f"(studies there: {names}); give --storage and --study-name of the study the trial came from"
         ) from error
     trials = {trial.number: trial for trial in study.trials}
     if ns.trial_id not in trials:
         raise SystemExit(
-            f"--trial-id {ns.trial_id}: study {ns.study_name!r} in {ns.storage} has trials "
+            f"sb3_kwta.zoo: error: --trial-id {ns.trial_id}: study {ns.study_name!r} in {ns.storage} has trials "
             f"{sorted(trials)} (give --storage/--study-name of the study the trial came from)"
         )
     return dict(trials[ns.trial_id].params)
@@ -371,16 +381,15 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
         params["monitor_kwargs"] = "dict(info_keywords=('is_success',))"  # as a zoo YAML writes it
 
     tuning, replaying = ns.optimize_hyperparameters, ns.trial_id is not None
-    setup: Callable[[], None] = lambda: None  # noqa: E731
-    if tuning or replaying:
-        _study_defaults(ns, entry)
+    prepare_tables: Callable[[], None] = lambda: None  # noqa: E731
+    study_folder = _study_defaults(ns, entry) if tuning or replaying else None
     if ns.algo == "sarsa" and (tuning or replaying):
         if "callback" not in user_params:
             print("sb3_kwta.zoo: SARSA's own epsilon schedule is tuned, so the YAML's callbacks are dropped")
             params["callback"] = None
         base = _as_dict(user_params.get("policy_kwargs", (entry or {}).get("policy_kwargs")))
 
-        def setup() -> None:
+        def prepare_tables() -> None:
             from rl_zoo3.hyperparams_opt import (
                 HYPERPARAMS_CONVERTER,
                 HYPERPARAMS_SAMPLER,
@@ -403,7 +412,7 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
                 user_params["policy_kwargs"] = base
     if dqn_kwta and (tuning or replaying):  # rl_zoo3's DQN sampler gives a net_arch KWTAPolicy does not take
 
-        def setup() -> None:
+        def prepare_tables() -> None:
             from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER, HYPERPARAMS_SAMPLER
 
             HYPERPARAMS_SAMPLER["dqn"] = partial(sample_dqn_kwta_params, policy_kwargs=base)
@@ -422,8 +431,119 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
         print(f"sb3_kwta.zoo: trial {ns.trial_id} of study {ns.study_name!r}: {converted}")
         params.update(converted)
     params.update(user_params)  # the user's -params win over everything
+    if ns.algo in ("sarsa", "dqn"):
+        _check_policy(ns, params, user_params, entry or {})
+    if ns.trained_agent:
+        _check_trained_agent(ns)
     ns.hyperparams = params or None
+
+    def setup() -> None:
+        prepare_tables()
+        if study_folder is not None and tuning:
+            study_folder.mkdir(parents=True, exist_ok=True)
+        _refused_setup_leaves_no_run_folder()
+
     return setup
+
+
+#: Arguments of an algorithm's constructor that SB3's ``save`` does not keep under their own name.
+_NOT_SAVED = frozenset({"policy", "env", "device", "_init_setup_model", "stats_window_size"})
+
+
+def _check_trained_agent(ns: argparse.Namespace) -> None:
+    """``-i``: a readable model zip (checked without unpickling) saved by the algorithm ``--algo`` names.
+
+    SB3 loads a DQN model as SARSA's (or the reverse) only to fail deep in a traceback or to go on
+    with the wrong network. A model fits an algorithm when its saved attributes (the zip's plain JSON
+    ``data``) include every argument of that algorithm's constructor; one that fits others but not
+    ``--algo`` is refused, in one line naming them. (A file that fits none, e.g. saved by an older
+    version with fewer arguments, is left to SB3's loader.)
+    """
+    import inspect
+    import json
+    import zipfile
+
+    from rl_zoo3.utils import ALGOS
+
+    from sb3_kwta.model_file import check_model_file
+
+    path = Path(ns.trained_agent)
+    if not (path.suffix == ".zip" and path.is_file()):
+        return  # rl_zoo3's own check says what -i must be
+    try:
+        check_model_file(path)
+        with zipfile.ZipFile(path) as archive:
+            saved = set(json.loads(archive.read("data")))
+    except ValueError as error:  # the package's ModelFileError, or data that is not JSON
+        raise SystemExit(f"sb3_kwta.zoo: error: -i/--trained-agent {path}: {one_line(error)}") from None
+    arguments = {algo: set(inspect.signature(cls).parameters) - _NOT_SAVED for algo, cls in ALGOS.items()}
+    fits = [algo for algo in ALGOS if arguments[algo] <= saved]
+    if fits and ns.algo not in fits:
+        most = max(len(arguments[algo]) for algo in fits)  # DDPG's arguments are all among DQN's attributes
+        fits = [algo for algo in fits if len(arguments[algo]) == most]
+        raise SystemExit(
+            f"sb3_kwta.zoo: error: -i/--trained-agent {path} holds a model of --algo {' or '.join(fits)}, "
+            f"not {ns.algo}: give that --algo, or a model trained with --algo {ns.algo}"
+        )
+
+
+def _refused_setup_leaves_no_run_folder() -> None:
+    """Make rl_zoo3's ``ExperimentManager.setup_experiment`` remove the run folder it made when it fails.
+
+    It makes the folder and the monitor files before it builds the model, so a setting the algorithm
+    refuses (``learning_rate:-1``, a space SARSA cannot code) left a folder holding only
+    ``0.monitor.csv``. The run's folder (rl_zoo3's ``save_path``, a new run number) is removed if it
+    did not exist before the call, then the log folders above it that the call made, if empty (another
+    process may have started a run in them meanwhile).
+    """
+    from rl_zoo3.exp_manager import ExperimentManager
+
+    original = ExperimentManager.setup_experiment
+    if getattr(original, "removes_a_refused_run", False):
+        return  # patched already (main called again in one process)
+
+    def setup_experiment(self: Any) -> Any:
+        run = Path(self.save_path)
+        made = [folder for folder in (run, *run.parents) if not folder.exists()]
+        try:
+            return original(self)
+        except BaseException:
+            if made and made[0] == run:
+                shutil.rmtree(run, ignore_errors=True)
+                for folder in made[1:]:
+                    with suppress(OSError):
+                        folder.rmdir()  # only if empty
+            raise
+
+    setup_experiment.removes_a_refused_run = True  # type: ignore[attr-defined]
+    ExperimentManager.setup_experiment = setup_experiment  # type: ignore[method-assign]  # rl_zoo3's class, patched in place on purpose
+
+
+def _check_policy(
+    ns: argparse.Namespace, params: dict[str, Any], user_params: dict[str, Any], entry: dict[str, Any]
+) -> None:
+    """Refuse, before rl_zoo3 builds anything, a policy the algorithm does not have or a
+    ``policy_kwargs`` key its constructor does not take (``dict(n_hiden=10)``), in one line
+    naming the allowed keys."""
+    from stable_baselines3 import DQN
+
+    policy = params.get("policy", entry.get("policy"))
+    if policy is None:
+        return  # rl_zoo3 reports the missing key
+
+    def source(key: str) -> str:
+        return "-params" if key in user_params else f"the {ns.env} entry of {ns.conf_file}"
+
+    try:
+        check_policy_kwargs(
+            SARSA if ns.algo == "sarsa" else DQN,
+            policy,
+            _as_dict(params.get("policy_kwargs", entry.get("policy_kwargs"))),
+            where=f"policy_kwargs of {source('policy_kwargs')}",
+            policy_where=f"policy of {source('policy')}",
+        )
+    except ConfigError as error:
+        raise SystemExit(f"sb3_kwta.zoo: error: {error}") from None
 
 
 def progress_trial_eval_callback() -> type:
@@ -524,6 +644,12 @@ def zoo_arguments(command: str, args: Sequence[str]) -> tuple[argparse.Namespace
         setup = _train_defaults(ns, given)
     elif "num_threads" in vars(ns) and "num_threads" not in given:
         ns.num_threads = 1
+    if command in ("record_video", "record_training") and _draws_with_pygame(env_id):
+        # the frames of Gymnasium's classic control, toy text and Box2D tasks are drawn with pygame
+        raise SystemExit(
+            f"sb3_kwta.zoo: error: {command} draws the frames of {env_id} with pygame, which is not installed: "
+            "pip install pygame (or replay it without frames: enjoy --no-render)"
+        )
     if command in ("enjoy", "record_video") and env_id.startswith(OWN_ENV_PREFIX) and "no_render" not in given:
         ns.no_render = True
     elif command == "enjoy" and "no_render" not in given and importlib.util.find_spec("pygame") is None:
@@ -534,6 +660,23 @@ def zoo_arguments(command: str, args: Sequence[str]) -> tuple[argparse.Namespace
         )
         ns.no_render = True
     return ns, setup
+
+
+#: Gymnasium's packages whose environments draw their frames (``human`` and ``rgb_array``) with pygame.
+PYGAME_PACKAGES = ("gymnasium.envs.classic_control", "gymnasium.envs.toy_text", "gymnasium.envs.box2d")
+
+
+def _draws_with_pygame(env_id: str) -> bool:
+    """Whether ``env_id`` is one of Gymnasium's tasks that need pygame to draw, and pygame is missing."""
+    if importlib.util.find_spec("pygame") is not None:
+        return False
+    import gymnasium as gym
+
+    try:
+        entry_point = gym.spec(env_id).entry_point
+    except gym.error.Error:
+        return False  # an unknown env: rl_zoo3 says so
+    return isinstance(entry_point, str) and entry_point.startswith(PYGAME_PACKAGES)
 
 
 #: rl_zoo3's scripts that end in ``plt.show()``

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import pandas as pd
@@ -162,6 +164,32 @@ def test_a_wrong_type_in_hyperparams_names_the_parameter(tmp_path, capsys, hyper
     err = capsys.readouterr().err.strip()
     assert message in err and len(err.splitlines()) == 1, err
     assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.parametrize(
+    ("algo", "where", "policy", "allowed"),
+    [
+        ("sarsa", "hyperparams", "KWTAPolicy", "bias, code, high, init_range, k, k_ratio, low, n_bins, n_hidden, "),
+        ("sarsa", "file", "KWTAPolicy", "bias, code, high, init_range, k, k_ratio, low, n_bins, n_hidden, "),
+        ("dqn", "hyperparams", "MlpPolicy", "activation_fn, features_extractor_class, features_extractor_kwargs, "),
+    ],
+)
+def test_a_misspelt_policy_kwargs_key_is_one_line_naming_the_allowed_keys(tmp_path, algo, where, policy, allowed):
+    argv = ["train", "--algo", algo, "--n-episodes", "3", "--out", "run", "--no-progress", "--no-eval"]
+    if where == "file":
+        entry = {**read_hyperparams(algo, "puddle_world"), "policy_kwargs": "dict(n_hiden=10)"}
+        (tmp_path / f"{algo}.yml").write_text(yaml.safe_dump({"sb3_kwta/PuddleWorld-v0": entry}))
+        argv += ["--hyperparams-dir", "."]
+    else:
+        argv += ["--hyperparams", "policy_kwargs:dict(n_hiden=10)"]
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_kwta", *argv], cwd=tmp_path, capture_output=True, text=True, timeout=600
+    )
+    source = "--hyperparams" if where == "hyperparams" else f"the sb3_kwta/PuddleWorld-v0 entry of {algo}.yml"
+    assert result.returncode == 2 and result.stderr.startswith(
+        f"sb3-kwta: error: policy_kwargs of {source}: unknown key(s) n_hiden for {policy}; allowed: {allowed}"
+    )
+    assert len(result.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
 
 
 def test_train_writes_model_config_and_curves(tmp_path: Path):

@@ -409,7 +409,8 @@ YAML_ERRORS = [
     ),
     (
         {"policy_kwargs": "dict(net='kwta', n_hidden=20, bogus=1)"},
-        "bad hyperparameters for sarsa: KWTAPolicy.__init__() got an unexpected keyword argument 'bogus'",
+        "policy_kwargs of the sb3_kwta/PuddleWorld-v0 entry of sarsa.yml: unknown key(s) bogus for KWTAPolicy; "
+        "allowed: bias, code, high, ",
     ),
     (
         {"env_kwargs": {"max_steps": 0}},

@@ -5,6 +5,7 @@ The end-to-end tests run rl_zoo3's real scripts in subprocesses, as a zoo user w
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import re
 import shutil
@@ -107,7 +108,12 @@ def test_users_hyperparams_survive_next_to_the_bridges_own(tmp_path, flag):
 
 
 def test_replaying_a_trial_of_a_study_that_is_not_there_says_which_studies_are(tmp_path):
-    with pytest.raises(SystemExit, match=rf"no study 'sarsa_{RUN}_400steps' in sqlite:///.*studies there: \[\]"):
+    storage = f"sqlite:///{tmp_path / 'sarsa' / 'optuna.db'}"
+    (tmp_path / "sarsa").mkdir()
+    optuna.create_study(study_name="another", storage=storage)
+    with pytest.raises(
+        SystemExit, match=rf"no study 'sarsa_{RUN}_400steps' in sqlite:///.*studies there: \['another'\]"
+    ):
         parsed("--algo", "sarsa", "--env", ENV, "-f", str(tmp_path), "-n", "400", "--trial-id", "0")
 
 
@@ -571,3 +577,88 @@ def test_a_wrong_type_in_a_conf_file_is_one_line_before_anything_runs(tmp_path, 
     err = result.stderr.strip().splitlines()
     assert len(err) == 1 and message in err[0], err
     assert not (tmp_path / "logs").exists()
+
+
+# --- issue 27: one line naming the parameter, nothing written --------------------------------
+
+
+def one_line_zoo_error(result: subprocess.CompletedProcess) -> str:
+    """The bridge's error: exactly one line on stderr, status 2, no traceback."""
+    assert result.returncode == 2, result.stdout[-2000:] + result.stderr[-3000:]
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("sb3_kwta.zoo: error: "), result.stderr[-3000:]
+    return lines[0]
+
+
+@pytest.mark.parametrize("where", ["conf", "params"])
+def test_a_misspelt_policy_kwargs_key_is_named_with_the_allowed_ones(tmp_path, where):
+    train = ["train", "--algo", "sarsa", "--env", ENV, "-n", "50", "-f", "logs"]
+    if where == "conf":
+        entry = {
+            **yaml.safe_load((HYPERPARAMS_DIR / "sarsa.yml").read_text())[ENV],
+            "policy_kwargs": "dict(n_hiden=10)",
+        }
+        (tmp_path / "conf.yml").write_text(yaml.safe_dump({ENV: entry}))
+        train += ["--conf-file", "conf.yml"]
+    else:
+        train += ["-params", "policy_kwargs:dict(n_hiden=10)"]
+    line = one_line_zoo_error(run_zoo(*train, cwd=tmp_path, check=False))
+    source = "-params" if where == "params" else f"the {ENV} entry of conf.yml"
+    assert line.startswith(f"sb3_kwta.zoo: error: policy_kwargs of {source}: unknown key(s) n_hiden for KWTAPolicy; ")
+    assert "allowed: bias, code, high, " in line and " n_hidden, " in line
+    assert not (tmp_path / "logs").exists()
+
+
+@pytest.mark.skipif(importlib.util.find_spec("pygame") is not None, reason="pygame is installed here")
+def test_record_video_of_a_gymnasium_task_without_pygame_says_pygame_is_needed(tmp_path):
+    line = one_line_zoo_error(
+        run_zoo("record_video", "--algo", "dqn", "--env", "CartPole-v1", "-f", "logs", "-n", "10", cwd=tmp_path,
+                check=False)
+    )  # fmt: skip
+    assert line == (
+        "sb3_kwta.zoo: error: record_video draws the frames of CartPole-v1 with pygame, which is not installed: "
+        "pip install pygame (or replay it without frames: enjoy --no-render)"
+    )
+
+
+def test_a_run_the_algorithm_refuses_leaves_no_log_folder(tmp_path):
+    (tmp_path / "kept").mkdir()
+    for folder in ("logs", "kept"):
+        result = run_zoo(
+            "train", "--algo", "sarsa", "--env", ENV, "-n", "50", "-f", folder, "-params", "learning_rate:-1",
+            cwd=tmp_path, check=False,
+        )  # fmt: skip
+        assert one_line_zoo_error(result).endswith("learning_rate must be a float > 0 or a schedule, got -1")
+    assert not (tmp_path / "logs").exists()  # rl_zoo3 had made logs/sarsa/<run>_1/0.monitor.csv
+    assert list((tmp_path / "kept").iterdir()) == []  # the folder the user had stays
+
+
+def test_a_trained_agent_of_another_algorithm_is_refused_in_one_line(tmp_path):
+    from stable_baselines3 import DQN
+
+    SARSA("KWTAPolicy", ENV, policy_kwargs={"n_hidden": 20}).save(tmp_path / "sarsa.zip")
+    DQN("MlpPolicy", ENV, buffer_size=100).save(tmp_path / "dqn.zip")
+    for algo, other in (("sarsa", "dqn"), ("dqn", "sarsa")):
+        result = run_zoo(
+            "train", "--algo", algo, "--env", ENV, "-n", "50", "-f", "logs", "-i", f"{other}.zip",
+            cwd=tmp_path, check=False,
+        )  # fmt: skip
+        held = "dqn or qrdqn" if other == "dqn" else "sarsa"
+        assert one_line_zoo_error(result) == (
+            f"sb3_kwta.zoo: error: -i/--trained-agent {other}.zip holds a model of --algo {held}, not {algo}: "
+            f"give that --algo, or a model trained with --algo {algo}"
+        )
+    assert not (tmp_path / "logs").exists()
+
+
+def test_replaying_a_trial_from_a_storage_file_that_does_not_exist_creates_none(tmp_path):
+    for storage in ([], ["--storage", "sqlite:///nothere.db"], ["--storage", "nothere.log"]):
+        result = run_zoo(
+            "train", "--algo", "sarsa", "--env", ENV, "-n", "50", "-f", "logs", "--trial-id", "0", *storage,
+            cwd=tmp_path, check=False,
+        )  # fmt: skip
+        database = storage[1].partition("sqlite:///")[2] or storage[1] if storage else "logs/sarsa/optuna.db"
+        assert one_line_zoo_error(result).startswith(
+            f"sb3_kwta.zoo: error: --trial-id 0: no study database {database} (--storage "
+        )
+    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no empty database, no folder

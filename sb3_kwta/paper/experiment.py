@@ -52,7 +52,7 @@ from sb3_kwta.envs.vec_env import VEC_ENVS, make_vec_env
 from sb3_kwta.errors import ConfigError, ExpressionError, ModelFileError, one_line
 from sb3_kwta.expressions import parse_expression
 from sb3_kwta.model_file import POLICY_ENTRY, check_model_file
-from sb3_kwta.policies import NETS
+from sb3_kwta.policies import NETS, check_policy_kwargs
 from sb3_kwta.provenance import code_provenance
 from sb3_kwta.sarsa import SARSA
 from sb3_kwta.strict_json import write_json
@@ -435,8 +435,10 @@ def resolve_config(
         raise ConfigError(
             f"unknown hyperparameter(s) {', '.join(map(repr, unknown))} for {algo}; allowed: {', '.join(allowed)}"
         )
+    override_kwargs: dict[str, Any] = {}
     if "policy_kwargs" in overrides:
-        policy_kwargs.update(eval_kwargs(overrides.pop("policy_kwargs")))
+        override_kwargs = eval_kwargs(overrides.pop("policy_kwargs"))
+        policy_kwargs.update(override_kwargs)
         if algo == "sarsa" and policy_kwargs.get("net", net) not in NETS:
             raise ConfigError(f"unknown net {policy_kwargs['net']!r}; allowed: {', '.join(NETS)}")
         net = policy_kwargs.get("net", net) if (algo == "sarsa" or entry.get("policy") == "KWTAPolicy") else net
@@ -446,6 +448,11 @@ def resolve_config(
             **eval_kwargs(overrides.pop("env_kwargs"), "env_kwargs"),
         }
     entry.update(overrides)
+    in_entry = f"the {env_id} entry of {algo}.yml"
+    policy_where = f"policy of {'--hyperparams' if 'policy' in overrides else in_entry}"
+    # the overrides' keys first, so that a misspelt one is named as the user's
+    for kwargs, where in ((override_kwargs, "--hyperparams"), (policy_kwargs, in_entry)):
+        check_policy_kwargs(ALGOS[algo], entry.get("policy"), kwargs, f"policy_kwargs of {where}", policy_where)
     entry["policy_kwargs"] = kwargs_to_str(policy_kwargs)
     if not isinstance(entry.get("env_kwargs") or {}, dict):
         raise ConfigError(f"env_kwargs must be a dict, got {entry['env_kwargs']!r}")
