@@ -322,7 +322,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         prog="python -m sb3_kwta.paper.representation", description=representation_report.__doc__
     )
-    parser.add_argument("out", help="a study folder with saved puddle-world SARSA models, e.g. results/medium20")
+    parser.add_argument("out", help="a study folder with saved puddle-world SARSA models, e.g. results/main")
     print(representation_report(parser.parse_args(argv).out))
 
 
