@@ -72,10 +72,39 @@ _OPTIMIZERS = {cls.__name__: cls for cls in (th.optim.SGD, th.optim.Adam, th.opt
 # --- files -------------------------------------------------------------------------------
 
 
+def _temp_path(path: Path, pid: int) -> Path:
+    """The file :func:`_atomic_write` writes ``path`` to in process ``pid`` before renaming it."""
+    return path.with_name(f".{path.name}.tmp-{pid}")
+
+
+def _remove_stale_temp_files(path: Path) -> None:
+    """Remove the temporary files of ``path`` whose writer was killed mid-write (SIGKILL, power loss).
+
+    A temporary file names its writer's pid (:func:`_temp_path`); one whose process is no longer
+    running is removed, one of a running process (another writer, or a pid reused) stays. Only on
+    POSIX, where ``os.kill(pid, 0)`` tests a pid without sending a signal.
+    """
+    if os.name != "posix" or not path.parent.is_dir():
+        return
+    prefix = _temp_path(path, 0).name[:-1]
+    for tmp in path.parent.iterdir():
+        pid = tmp.name.removeprefix(prefix)
+        if pid == tmp.name or not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            tmp.unlink(missing_ok=True)
+        except OSError:  # PermissionError: the process runs, as another user
+            pass
+
+
 def _atomic_write(path: Path, payload: bytes) -> None:
-    """Write ``payload`` to ``path`` so that ``path`` is always the old or the new file, whole."""
+    """Write ``payload`` to ``path`` so that ``path`` is always the old or the new file, whole (and remove
+    the temporary files that killed writers left, see :func:`_remove_stale_temp_files`)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    _remove_stale_temp_files(path)
+    tmp = _temp_path(path, os.getpid())
     try:
         with open(tmp, "wb") as f:
             f.write(payload)
@@ -388,7 +417,8 @@ def load_checkpoint(
     action-space generator are put back as well.
 
     Continue with ``model.learn(total - model.num_timesteps, callback=..., reset_num_timesteps=False)``.
-    **Unpickles the file: only for files you trust** (use :func:`load_weights` otherwise).
+    **Unpickles the file: only for files you trust** (use :func:`load_weights` otherwise). The
+    temporary file of a save killed mid-write (``.<name>.tmp-<pid>``, its process gone) is removed.
 
     :param path: the checkpoint
     :param env: an environment built as the checkpointed one was (same wrappers, same
@@ -401,6 +431,7 @@ def load_checkpoint(
         or env/callbacks that do not match the saved ones
     """
     path = check_model_file(path)
+    _remove_stale_temp_files(path)  # a save killed mid-write: its run resumes from here
     with zipfile.ZipFile(path) as archive:
         if RESUME_ENTRY not in archive.namelist():
             raise ValueError(

@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import sys
 import time
 from pathlib import Path
@@ -111,7 +112,7 @@ def _hang_in_save(n: int, marker: Path) -> None:
         calls[0] += 1
         if calls[0] < n:
             return real_write(path, payload)
-        tmp = path.with_name(f".{path.name}.tmp-crash")
+        tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")  # the name a real save writes to
         tmp.write_bytes(payload[: len(payload) // 2])
         marker.write_text("in save")
         time.sleep(3600)

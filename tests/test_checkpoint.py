@@ -112,12 +112,30 @@ def test_sigkill_during_a_save_keeps_the_last_checkpoint_and_a_new_process_resum
     wait_for(out.with_suffix(".hanging").exists, 120, process)
     process.send_signal(signal.SIGKILL)
     assert process.wait(10) == -signal.SIGKILL
-    assert (tmp_path / ".run.zip.tmp-crash").exists() and not out.exists()
+    assert (tmp_path / f".run.zip.tmp-{process.pid}").exists() and not out.exists()
     assert checkpoint_timesteps(path) == 2 * SAVE_FREQ * n_envs  # still the 2nd checkpoint, whole
 
     resume = run_driver(*args)
     assert resume.wait(120) == 0
     assert json.loads(out.read_text()) == json.loads(json.dumps(expected))  # bitwise, across processes
+    assert not list(tmp_path.glob(".run.zip.tmp-*"))  # the killed writer's half file is gone
+
+
+def test_a_save_removes_the_temporary_files_of_killed_writers_only(tmp_path):
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    path = tmp_path / "ckpt.zip"
+    stale, live = tmp_path / f".ckpt.zip.tmp-{dead.pid}", tmp_path / f".ckpt.zip.tmp-{os.getppid()}"
+    other = tmp_path / f".other.zip.tmp-{dead.pid}"
+    for file in (stale, live, other):
+        file.write_bytes(b"half a checkpoint")
+    model = build_model(build_env(1))
+    model.learn(20)
+    save_checkpoint(model, path)
+    assert not stale.exists() and live.exists() and other.exists()  # a running writer's and another file's stay
+    stale.write_bytes(b"half a checkpoint")
+    load_checkpoint(path, build_env(1))
+    assert not stale.exists() and sorted(tmp_path.iterdir()) == sorted([path, live, other])
 
 
 def test_a_failed_save_keeps_the_previous_checkpoint_and_leaves_no_temporary_file(tmp_path, monkeypatch):
