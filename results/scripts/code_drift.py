@@ -4,8 +4,8 @@
 
 For each network with a hidden layer: the fraction of the 22 most active units shared by
 the nearest and by the farthest pairs of puddle-world grid states, at initialisation
-(seeds 0-2, the paper's uniform +-0.05 weights) and after the quick study's training
-(results/quick, 2000 episodes), with the spread of the hidden biases and of the
+(seeds 0-2, the paper's uniform +-0.05 weights) and after the main job's training
+(results/main, 6000 episodes; it keeps every run's model), with the spread of the hidden biases and of the
 state-independent part of the net input (the per-unit mean of W x over states).
 """
 
@@ -50,8 +50,8 @@ def main() -> pd.DataFrame:
         for seed in range(3):
             env = gym.make("sb3_kwta/PuddleWorld-v0")
             rows.append(describe(SARSA("KWTAPolicy", env, seed=seed, policy_kwargs=dict(net=net)), net, "init", seed))
-            trained = HERE / f"quick/runs/puddle_world/sarsa-{net}/seed{seed}/model.zip"
-            rows.append(describe(SARSA.load(trained), net, "trained (2000 episodes)", seed))
+            trained = HERE / f"main/runs/puddle_world/sarsa-{net}/seed{seed}/model.zip"
+            rows.append(describe(SARSA.load(trained), net, "trained (6000 episodes)", seed))
     table = pd.DataFrame(rows)
     table.to_csv(HERE / "code_drift.csv", index=False, float_format="%.4g")
     print(table.groupby(["net", "stage"]).mean(numeric_only=True).drop(columns="seed").round(3).to_string())
