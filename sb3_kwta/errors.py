@@ -8,7 +8,10 @@ with status 2 for these and for path problems (a missing file, a file where a fo
 
 from __future__ import annotations
 
-__all__ = ["ConfigError", "ExpressionError", "ModelFileError", "UserError", "one_line"]
+import argparse
+from typing import NoReturn
+
+__all__ = ["ConfigError", "ExpressionError", "ModelFileError", "OneLineArgumentParser", "UserError", "one_line"]
 
 
 class UserError(ValueError):
@@ -28,8 +31,26 @@ class ModelFileError(UserError):
 
 
 def one_line(exc: BaseException) -> str:
-    """An error as the command line prints it: its message's first line, with the file for OS errors."""
+    """An error as the command line prints it: its message's first line, with the file for OS errors and the
+    line and column for YAML syntax errors."""
     if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
         return f"{exc.strerror}: {exc.filename}"
+    mark, problem = getattr(exc, "problem_mark", None), getattr(exc, "problem", None)
+    if mark is not None and problem:  # PyYAML's syntax errors: four lines, the problem on the third
+        context = getattr(exc, "context", None)
+        return f"{context + ': ' if context else ''}{problem} (line {mark.line + 1}, column {mark.column + 1})"
     text = str(exc).strip() or type(exc).__name__
     return text.splitlines()[0]
+
+
+class OneLineArgumentParser(argparse.ArgumentParser):
+    """``argparse``'s parser whose usage errors are one line, as the package's own errors: the message
+    (naming the option and what it allows) and where the options are listed, with status 2 (argparse
+    prints its whole usage first, 10-40 lines for the zoo's scripts). Its subparsers are of this class too."""
+
+    def error(self, message: str) -> NoReturn:
+        """Exit with status 2 after one line on stderr: ``<prog>: error: <message> (<prog> --help lists ...)``.
+
+        :param message: argparse's message (``argument --seeds: expected an integer >= 1, got 0``)
+        """
+        self.exit(2, f"{self.prog}: error: {message} ({self.prog} --help lists the options)\n")

@@ -63,7 +63,7 @@ from typing import Any
 import yaml
 
 import sb3_kwta  # noqa: F401  (registers the environments)
-from sb3_kwta.errors import ConfigError, ExpressionError, UserError, one_line
+from sb3_kwta.errors import ConfigError, ExpressionError, OneLineArgumentParser, UserError, one_line
 from sb3_kwta.expressions import parse_expression
 from sb3_kwta.hyperparams_opt import (
     convert_dqn_kwta_params,
@@ -194,11 +194,57 @@ def _given(parser: argparse.ArgumentParser, args: list[str]) -> set[str]:
 
 
 def _entry(conf_file: str | None, env_id: str) -> dict[str, Any] | None:
-    """The zoo-format entry of ``env_id`` in a YAML ``conf_file`` (its ``default`` if it has one)."""
+    """The zoo-format entry of ``env_id`` in a YAML ``conf_file`` (its ``default`` if it has one).
+
+    :raises SystemExit: one line: the file is not valid YAML, or has no entry for ``env_id`` (nor a
+        ``default``, nor rl_zoo3's ``atari`` entry); the message lists the entries it has
+    """
     if conf_file is None or not conf_file.endswith((".yml", ".yaml")) or not Path(conf_file).is_file():
         return None
-    entries = yaml.safe_load(Path(conf_file).read_text()) or {}
+    try:
+        entries = yaml.safe_load(Path(conf_file).read_text()) or {}
+    except yaml.YAMLError as error:
+        raise SystemExit(f"sb3_kwta.zoo: error: {conf_file} is not valid YAML: {one_line(error)}") from None
+    if not isinstance(entries, dict):
+        raise SystemExit(f"sb3_kwta.zoo: error: {conf_file} must map env ids to their entries")
+    if not entries.keys() & {env_id, "default", "atari"}:
+        raise SystemExit(
+            f"sb3_kwta.zoo: error: --env {env_id}: no entry in {conf_file}; it has entries for "
+            f"{', '.join(map(str, entries))} (give a --conf-file with an entry for it)"
+        )
     return entries.get(env_id, entries.get("default"))
+
+
+def _check_env(ns: argparse.Namespace) -> None:
+    """``--env`` must be registered (after ``--gym-packages`` are imported, as rl_zoo3 does), and the env
+    must accept the entry's and ``--env-kwargs``' arguments: built once here, so a wrong one is one line
+    before rl_zoo3 makes a log folder (it would stop with a traceback)."""
+    import difflib
+
+    import gymnasium as gym
+
+    for module in ns.gym_packages:
+        importlib.import_module(module)
+    if ns.env not in gym.registry:
+        close = difflib.get_close_matches(ns.env, list(gym.registry), n=3)
+        raise SystemExit(
+            f"sb3_kwta.zoo: error: --env {ns.env}: no such environment in Gymnasium's registry (with this "
+            "package's sb3_kwta/... envs and those of the --gym-packages modules)"
+            + (f"; did you mean {' or '.join(close)}?" if close else "")
+        )
+
+
+def _check_env_kwargs(ns: argparse.Namespace, entry: dict[str, Any] | None, user_params: dict[str, Any]) -> None:
+    """Build ``--env`` once with the arguments rl_zoo3 will give it (the entry's ``env_kwargs``, then
+    ``-params env_kwargs``, then ``--env-kwargs``), so that a wrong one is one line naming them."""
+    import gymnasium as gym
+
+    kwargs = {**_as_dict((entry or {}).get("env_kwargs")), **_as_dict(user_params.get("env_kwargs"))}
+    kwargs.update(ns.env_kwargs or {})
+    try:
+        gym.make(ns.env, **kwargs).close()
+    except (TypeError, ValueError) as error:
+        raise SystemExit(f"sb3_kwta.zoo: error: bad env_kwargs for {ns.env}: {one_line(error)}") from None
 
 
 def _as_dict(value: Any) -> dict[str, Any]:
@@ -287,6 +333,8 @@ NUMERIC_KEYS = (
     "max_grad_norm",
 )
 SCHEDULED_KEYS = ("learning_rate",)
+#: DQN's counts and their least value (SB3 takes ``buffer_size: -1`` or ``batch_size: 0`` and trains on)
+COUNT_KEYS = {"buffer_size": 1, "batch_size": 1, "learning_starts": 0, "target_update_interval": 1}
 
 
 def _check_types(entry: dict[str, Any], where: str) -> None:
@@ -303,6 +351,8 @@ def _check_types(entry: dict[str, Any], where: str) -> None:
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             schedule = " (or 'lin_<start>' for a linear schedule)" if key in SCHEDULED_KEYS else ""
             raise SystemExit(f"sb3_kwta.zoo: error: {key} of {where} must be a number{schedule}, got {value!r}")
+        if key in COUNT_KEYS and value < COUNT_KEYS[key]:
+            raise SystemExit(f"sb3_kwta.zoo: error: {key} of {where} must be >= {COUNT_KEYS[key]}, got {value!r}")
     n_envs = entry.get("n_envs", 1)
     if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
         raise SystemExit(f"sb3_kwta.zoo: error: n_envs of {where} must be an integer >= 1, got {n_envs!r}")
@@ -361,6 +411,7 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
             f"sb3_kwta.zoo: error: -n/--n-timesteps must be >= 1, got {ns.n_timesteps} "
             "(leave it out to train the entry's n_timesteps)"
         )
+    _check_env(ns)
     own_conf = HYPERPARAMS_DIR / f"{ns.algo}.yml"
     if "conf_file" not in given and own_conf.is_file():
         own_entries = yaml.safe_load(own_conf.read_text()) or {}
@@ -373,6 +424,7 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
     entry = _entry(ns.conf_file, ns.env)
     check_entry(entry, f"the {ns.env} entry of {ns.conf_file}", ns.algo)
     check_entry(user_params, "-params", ns.algo)
+    _check_env_kwargs(ns, entry, user_params)
     if (
         ns.env.startswith(OWN_ENV_PREFIX)
         and "monitor_kwargs" not in user_params
@@ -620,6 +672,23 @@ def _quoted_policy(arg: str) -> str:
     return arg
 
 
+#: rl_zoo3's counts that must be >= 1 when given: rl_zoo3 takes 0 or less silently (``enjoy -n 0`` replays
+#: nothing, ``--n-trials 0`` makes an empty study, ``--eval-episodes 0`` scores NaN) or fails in a traceback
+#: (``--n-eval-envs 0``). ``train -n`` has its own check (:func:`_train_defaults`).
+COUNTS = {
+    "train": ("n_trials", "eval_episodes", "n_eval_envs"),
+    "enjoy": ("n_timesteps", "n_envs"),
+    "record_video": ("n_timesteps", "n_envs"),
+}
+
+
+def _check_counts(command: str, parser: argparse.ArgumentParser, ns: argparse.Namespace, given: set[str]) -> None:
+    for action in parser._actions:
+        value = getattr(ns, action.dest, None)
+        if action.dest in COUNTS.get(command, ()) and action.dest in given and isinstance(value, int) and value < 1:
+            raise SystemExit(f"sb3_kwta.zoo: error: {'/'.join(action.option_strings)} must be >= 1, got {value}")
+
+
 def zoo_arguments(command: str, args: Sequence[str]) -> tuple[argparse.Namespace, Callable[[], None]]:
     """
     The arguments rl_zoo3's ``command`` runs with: ``args`` parsed by its own parser, plus
@@ -635,8 +704,10 @@ def zoo_arguments(command: str, args: Sequence[str]) -> tuple[argparse.Namespace
     args = [_quoted_policy(a) for a in args]
     _check_evaluated_options(args)
     parser = zoo_parser(command)
+    parser.error = partial(OneLineArgumentParser.error, parser)  # type: ignore[method-assign, arg-type]  # rl_zoo3's parser: its usage errors in one line
     ns = parser.parse_args(args)
     given = _given(parser, args)
+    _check_counts(command, parser, ns, given)
     setup: Callable[[], None] = lambda: None  # noqa: E731
     env_id = getattr(ns, "env", "")
     env_id = getattr(env_id, "gym_id", env_id)  # enjoy/record_*: an EnvironmentName ("/" as "-")
@@ -756,7 +827,10 @@ def _main(argv: Sequence[str] | None) -> None:
         print(usage)
         raise SystemExit(0)
     if not argv or argv[0] not in COMMANDS:
-        raise SystemExit(usage)
+        given = f"unknown command {argv[0]!r}" if argv else "a command is needed"
+        raise SystemExit(
+            f"sb3_kwta.zoo: error: {given}; allowed: {', '.join(COMMANDS)} (python -m sb3_kwta.zoo --help)"
+        )
     command, args = argv[0], argv[1:]
     script = _script(command)  # a missing extra is reported before anything else
     if command == "record_training" and shutil.which("ffmpeg") is None:
@@ -799,16 +873,28 @@ def _main(argv: Sequence[str] | None) -> None:
         ):
             raise
         raise SystemExit(f"sb3_kwta.zoo: error: {one_line(error)}") from None
-    except ValueError as error:
+    except (ValueError, TypeError) as error:
         frames = traceback.extract_tb(error.__traceback__)
-        if command == "plot_from_file" and "empty sequence" in str(error) and frames[-1].name == "plot_from_file":
+        value_error = isinstance(error, ValueError)
+        if (
+            value_error
+            and command == "plot_from_file"
+            and "empty sequence" in str(error)
+            and frames[-1].name == "plot_from_file"
+        ):
             # rl_zoo3's all_plots stores a single run's last evaluations as one number, which it then skips
             raise SystemExit(
                 "sb3_kwta.zoo: error: plot_from_file needs at least 2 runs (seeds) of each algorithm and env "
                 "in its file; this one holds a single run per entry (train another seed, then all_plots again)"
             ) from None
+        in_setup = any(f.name == "setup_experiment" and "rl_zoo3" in f.filename for f in frames)
+        debug = os.environ.get("SB3_KWTA_DEBUG", "") not in ("", "0")
+        if (in_setup or (value_error and "rl_zoo3" in frames[-1].filename)) and not debug:
+            # rl_zoo3's own checks of a user's settings ("Hyperparameters not found for <algo>-<env> in <file>"),
+            # and what SB3 or torch refuse as rl_zoo3 builds the model from them ("Invalid learning rate: -1.0")
+            raise SystemExit(f"sb3_kwta.zoo: error: {one_line(error)}") from None
         # optuna's study.best_trial, read by rl_zoo3's report after tuning, fails without a completed trial
-        if not any(f.name == "best_trial" and "optuna" in f.filename for f in frames):
+        if not value_error or not any(f.name == "best_trial" and "optuna" in f.filename for f in frames):
             raise
         raise SystemExit(
             "no trial of the study completed: each was pruned or failed (a diverging SARSA trial is pruned, "

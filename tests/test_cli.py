@@ -192,6 +192,69 @@ def test_a_misspelt_policy_kwargs_key_is_one_line_naming_the_allowed_keys(tmp_pa
     assert len(result.stderr.strip().splitlines()) == 1 and not (tmp_path / "run").exists()
 
 
+def sb3_kwta_error(*argv: str, cwd: Path) -> str:
+    """The one line ``python -m sb3_kwta ...`` prints on stderr when it refuses, with status 2."""
+    result = subprocess.run(
+        [sys.executable, "-m", "sb3_kwta", *argv], cwd=cwd, capture_output=True, text=True, timeout=600
+    )
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == 2 and len(lines) == 1, result.stderr[-3000:]
+    return lines[0]
+
+
+@pytest.mark.parametrize(
+    ("argv", "line"),
+    [
+        (
+            ["train", "--n-episodes", "0"],
+            "sb3-kwta train: error: argument --n-episodes: expected an integer >= 1, got 0 "
+            "(sb3-kwta train --help lists the options)",
+        ),
+        (
+            ["reproduce", "--workers", "0"],
+            "sb3-kwta reproduce: error: argument --workers: expected an integer >= 1, got 0 "
+            "(sb3-kwta reproduce --help lists the options)",
+        ),
+        (
+            ["nope"],
+            "sb3-kwta: error: argument command: invalid choice: 'nope' (choose from 'demo', 'train', 'evaluate', "
+            "'ablation', 'plot', 'reproduce') (sb3-kwta --help lists the options)",
+        ),
+    ],
+)
+def test_a_usage_error_is_one_line_naming_the_option_and_what_it_allows(tmp_path, argv, line):
+    assert sb3_kwta_error(*argv, cwd=tmp_path) == line
+
+
+def test_a_yaml_file_that_does_not_parse_is_one_line_naming_it_and_the_place(tmp_path):
+    (tmp_path / "hp").mkdir()
+    (tmp_path / "hp" / "sarsa.yml").write_text("sb3_kwta/PuddleWorld-v0:\n  gamma: [0.9\n")
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "model.zip").touch()
+    (tmp_path / "run" / "config.yml").write_text("algo: [sarsa\n")
+    problem = "is not valid YAML: while parsing a flow sequence: expected ',' or ']', but got '<stream end>'"
+    assert sb3_kwta_error("train", "--hyperparams-dir", "hp", "--out", "new", cwd=tmp_path) == (
+        f"sb3-kwta: error: hp/sarsa.yml {problem} (line 3, column 1)"
+    )
+    for command in ("evaluate", "plot"):
+        assert (
+            sb3_kwta_error(command, "run", cwd=tmp_path)
+            == f"sb3-kwta: error: run/config.yml {problem} (line 2, column 1)"
+        )
+    assert not (tmp_path / "new").exists()
+
+
+@pytest.mark.parametrize("count", ["buffer_size:-1", "batch_size:0", "learning_starts:-5", "target_update_interval:0"])
+def test_a_dqn_count_below_its_least_value_is_refused(tmp_path, count):
+    key, value = count.split(":")
+    least = 0 if key == "learning_starts" else 1
+    line = sb3_kwta_error(
+        "train", "--algo", "dqn", "--n-episodes", "3", "--out", "run", "--hyperparams", count, cwd=tmp_path
+    )
+    assert line == f"sb3-kwta: error: {key} must be a number >= {least}, got {value}"
+    assert not (tmp_path / "run").exists()
+
+
 def test_train_writes_model_config_and_curves(tmp_path: Path):
     out = tmp_path / "run"
     main(

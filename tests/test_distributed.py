@@ -130,3 +130,19 @@ def test_a_paused_runs_checkpoint_goes_to_a_worker_in_a_scratch_folder(local_ray
         got = executor.submit(reads_its_checkpoint, spec, str(tmp_path), 3).result(timeout=60)
     assert got["checkpoint"] == "paused at episode 3" and got["stop"] == 3
     assert got["out"] != str(tmp_path)  # it did run in a scratch folder
+
+
+def test_a_ray_address_without_a_cluster_is_one_line_naming_the_option(monkeypatch):
+    from sb3_kwta.errors import UserError
+    from sb3_kwta.paper.distributed import RayExecutor
+
+    def no_cluster(*args, **kwargs):
+        raise ConnectionError("Could not find any running Ray instance at nowhere:1")
+
+    monkeypatch.setattr(ray, "is_initialized", lambda: False)
+    monkeypatch.setattr(ray, "init", no_cluster)
+    with pytest.raises(UserError) as info:
+        RayExecutor(address="nowhere:1")._connect()
+    assert str(info.value) == (
+        "--ray-address nowhere:1: no Ray cluster to join: Could not find any running Ray instance at nowhere:1"
+    )

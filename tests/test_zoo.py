@@ -155,12 +155,15 @@ def test_help_prints_the_usage_and_exits_with_status_0(argv, capsys):
     assert "usage: python -m sb3_kwta.zoo {train,enjoy," in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("argv", [[], ["fly"]])
-def test_a_missing_or_unknown_command_fails_with_the_usage(argv, capsys):
+@pytest.mark.parametrize(("argv", "given"), [([], "a command is needed"), (["fly"], "unknown command 'fly'")])
+def test_a_missing_or_unknown_command_is_one_line_naming_the_commands(argv, given, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(argv)
     assert exit_info.value.code == 2  # as argparse's usage errors
-    assert "usage: python -m sb3_kwta.zoo {train,enjoy," in capsys.readouterr().err
+    assert capsys.readouterr().err == (
+        f"sb3_kwta.zoo: error: {given}; allowed: train, enjoy, record_video, record_training, plot_train, "
+        "plot_from_file, all_plots (python -m sb3_kwta.zoo --help)\n"
+    )
 
 
 def assert_one_line_exit(capsys, pattern: str) -> None:
@@ -662,3 +665,37 @@ def test_replaying_a_trial_from_a_storage_file_that_does_not_exist_creates_none(
             f"sb3_kwta.zoo: error: --trial-id 0: no study database {database} (--storage "
         )
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no empty database, no folder
+
+
+TRAIN = ["train", "--algo", "sarsa", "--env", ENV, "-n", "50", "-f", "logs"]
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (
+            ["train", "--algo", "nope", "--env", ENV],
+            "python -m sb3_kwta.zoo train: error: argument --algo: invalid choice: 'nope' (choose from 'a2c', ",
+        ),
+        (["train", "--algo", "sarsa", "--env", "CartPol-v1"], "--env CartPol-v1: no such environment in Gymnasium's"),
+        (
+            ["train", "--algo", "sarsa", "--env", "Pendulum-v1"],
+            f"--env Pendulum-v1: no entry in {HYPERPARAMS_DIR / 'sarsa.yml'}; it has entries for sb3_kwta/PuddleWorld-v0",
+        ),
+        ([*TRAIN, "--conf-file", "broken.yml"], "broken.yml is not valid YAML: while parsing a flow sequence: "),
+        ([*TRAIN, "--env-kwargs", "max_steps:0"], f"bad env_kwargs for {ENV}: max_steps must be an integer >= 1"),
+        ([*TRAIN, "-optimize", "--n-trials", "0"], "--n-trials must be >= 1, got 0"),
+        ([*TRAIN, "--n-eval-envs", "0"], "--n-eval-envs must be >= 1, got 0"),
+        ([*TRAIN, "--algo", "dqn", "-params", "buffer_size:-1"], "buffer_size of -params must be >= 1, got -1"),
+        ([*TRAIN, "--algo", "dqn", "-params", "learning_rate:-1"], "sb3_kwta.zoo: error: Invalid learning rate: -1.0"),
+        (["enjoy", "--algo", "sarsa", "--env", ENV, "-f", "logs", "-n", "0"], "-n/--n-timesteps must be >= 1, got 0"),
+        (["record_video", "--algo", "sarsa", "--env", ENV, "-n", "-1"], "-n/--n-timesteps must be >= 1, got -1"),
+    ],
+)
+def test_usage_env_and_count_mistakes_through_the_bridge_are_one_line(tmp_path, args, message):
+    (tmp_path / "broken.yml").write_text(f"{ENV}:\n  gamma: [0.9\n")
+    result = run_zoo(*args, cwd=tmp_path, check=False)
+    assert result.returncode == 2, result.stderr[-3000:]
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], result.stderr[-3000:]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.yml"]  # no log folder, no study

@@ -224,6 +224,7 @@ def _reproduce(args: argparse.Namespace) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from sb3_kwta.errors import OneLineArgumentParser
     from sb3_kwta.paper.ablation import SETTINGS
     from sb3_kwta.paper.experiment import (
         ALGO_NETS,
@@ -237,7 +238,7 @@ def build_parser() -> argparse.ArgumentParser:
     from sb3_kwta.paper.study import AGENTS, BUDGETS, SCORINGS
 
     envs = [*TASKS, *ENV_TASK]
-    parser = argparse.ArgumentParser(
+    parser = OneLineArgumentParser(
         prog="sb3-kwta", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     parser.add_argument(

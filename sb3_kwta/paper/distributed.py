@@ -36,6 +36,8 @@ from concurrent.futures import Executor, Future
 from pathlib import Path
 from typing import Any
 
+from sb3_kwta.errors import UserError, one_line
+
 __all__ = ["BACKENDS", "RayExecutor", "make_executor", "ray_available"]
 
 BACKENDS = ("local", "ray")
@@ -158,7 +160,12 @@ class RayExecutor(Executor):
                 ray.init(num_cpus=self.num_cpus or os.cpu_count(), include_dashboard=False)
                 self._started_ray = True
             else:
-                ray.init(address=self.address)
+                try:
+                    ray.init(address=self.address)
+                except Exception as error:  # ray's ConnectionError, its AuthenticationError, a bad address
+                    raise UserError(
+                        f"--ray-address {self.address}: no Ray cluster to join: {one_line(error)}"
+                    ) from error
         self._driver_node = ray.get_runtime_context().get_node_id()
         self._task = ray.remote(num_cpus=1, max_retries=self.max_retries, retry_exceptions=True)(_run_task)
 

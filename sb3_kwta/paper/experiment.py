@@ -56,7 +56,7 @@ from sb3_kwta.policies import NETS, check_policy_kwargs
 from sb3_kwta.provenance import code_provenance
 from sb3_kwta.sarsa import SARSA
 from sb3_kwta.strict_json import write_json
-from sb3_kwta.zoo import HYPERPARAMS_DIR
+from sb3_kwta.zoo import COUNT_KEYS, HYPERPARAMS_DIR
 
 ALGOS: dict[str, type] = {"sarsa": SARSA, "dqn": DQN}
 
@@ -213,13 +213,25 @@ def preset_hyperparams(preset: str, net: str) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------- the YAML files
+def read_yaml(path: str | Path) -> Any:
+    """A YAML file's content (``yaml.safe_load``).
+
+    :param path: the file
+    :raises ConfigError: the file is not valid YAML (the message names the file, the problem, its line and column)
+    """
+    try:
+        return yaml.safe_load(Path(path).read_text())
+    except yaml.YAMLError as error:
+        raise ConfigError(f"{path} is not valid YAML: {one_line(error)}") from None
+
+
 def yaml_env_ids(folder: str | Path | None = None) -> list[str]:
     """The env ids with an entry in ``sarsa.yml`` or ``dqn.yml`` of ``folder`` (default: the package's)."""
     ids: list[str] = []
     for algo in ALGOS:
         path = Path(folder or HYPERPARAMS_DIR) / f"{algo}.yml"
         if path.is_file():
-            ids += [k for k in (yaml.safe_load(path.read_text()) or {}) if k not in ids]
+            ids += [k for k in (read_yaml(path) or {}) if k not in ids]
     return ids
 
 
@@ -260,8 +272,9 @@ def read_hyperparams(algo: str, env: str, folder: str | Path | None = None) -> d
     path = Path(folder or HYPERPARAMS_DIR) / f"{algo}.yml"
     if not path.is_file():
         raise ConfigError(f"no hyperparameter file {path} (give the folder that holds {algo}.yml)")
-    with open(path) as f:
-        entries = yaml.safe_load(f)
+    entries = read_yaml(path) or {}
+    if not isinstance(entries, dict):
+        raise ConfigError(f"{path} must map env ids to their entries, got a {type(entries).__name__}")
     env_id = env_id_of(env, folder)
     if env_id not in entries:
         raise ConfigError(f"no entry for {env_id!r} in {path}; entries: {', '.join(entries)}")
@@ -459,6 +472,10 @@ def resolve_config(
     n_envs = entry.get("n_envs", 1)
     if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
         raise ConfigError(f"n_envs must be an integer >= 1, got {n_envs!r}")
+    for key, least in COUNT_KEYS.items():  # DQN's: SB3 trains on with buffer_size -1 or batch_size 0
+        value = entry.get(key, least)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or value < least:
+            raise ConfigError(f"{key} must be a number >= {least}, got {value!r}")
 
     max_steps = int((entry.get("env_kwargs") or {}).get("max_steps", 0)) or None
     if n_episodes is not None:
@@ -648,8 +665,12 @@ def write_yaml(path: Path, data: Any) -> None:
 
 
 def load_config(run_dir: str | Path) -> dict[str, Any]:
-    with open(Path(run_dir) / "config.yml") as f:
-        return yaml.safe_load(f)
+    """The run's ``config.yml``.
+
+    :raises FileNotFoundError: no ``config.yml`` in ``run_dir``
+    :raises ConfigError: it is not valid YAML
+    """
+    return read_yaml(Path(run_dir) / "config.yml")
 
 
 #: What :func:`run_folder_state` finds in a run folder.
