@@ -20,9 +20,14 @@ is not run twice: runs live under the set of differences that is *effective* for
 network, ``runs/e<episodes>/<differences or default>/<net>/seed<k>/``, so Regular's
 ``q_code`` cell is its default runs.
 
-Every run folder keeps ``model.zip`` (any run can be re-scored later), ``episodes.csv``,
-``authors_cells.csv`` and ``result.json``: both scorings, the epsilon trace's summary
-(first episode with epsilon <= 1e-3), interference and locality.
+Every run trains with the compiled kernels' strict arithmetic, as the main job does
+(:data:`sb3_kwta.paper.study.STRICT`): the same floats on any x86-64 CPU, so the default
+cells at 6,000 episodes are the main job's Regular and kWTA runs, and a rerun anywhere
+regenerates the tables. Every run folder keeps ``episodes.csv``, ``authors_cells.csv``,
+``evaluation_episodes.csv`` and ``result.json``: both scorings, the epsilon trace's summary
+(first episode with epsilon <= 1e-3), interference and locality, all computed from the final
+``model.zip`` when the run ends. The models stay on disk but are not committed
+(``results/ablation/.gitignore``): no table reads them, and a run retrains in seconds.
 """
 
 from __future__ import annotations
@@ -218,6 +223,7 @@ def run_one(run: AblationRun, out: str | Path) -> dict[str, Any]:
 
     from sb3_kwta.paper.evaluation import TabularReference
     from sb3_kwta.paper.experiment import resolve_config, train_run
+    from sb3_kwta.paper.study import STRICT
     from sb3_kwta.strict_json import write_json
 
     torch.set_num_threads(1)
@@ -228,6 +234,7 @@ def run_one(run: AblationRun, out: str | Path) -> dict[str, Any]:
         "puddle_world",
         run.net,
         seed=run.seed,
+        hyperparams=STRICT,
         differences=run.differences,
         n_episodes=run.n_episodes,
         eval_every=None,

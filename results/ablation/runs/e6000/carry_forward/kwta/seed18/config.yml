@@ -6,7 +6,7 @@ seed: 18
 hyperparams:
   n_timesteps: 480000
   policy: KWTAPolicy
-  policy_kwargs: dict(net='kwta', n_hidden=220, k_ratio=0.1, n_bins=20)
+  policy_kwargs: dict(net='kwta', n_hidden=220, k_ratio=0.1, n_bins=20, strict_arithmetic=True)
   learning_rate: 0.005
   gamma: 0.99
   n_envs: 1

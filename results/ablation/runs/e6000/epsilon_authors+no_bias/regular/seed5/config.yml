@@ -6,14 +6,15 @@ seed: 5
 hyperparams:
   n_timesteps: 480000
   policy: KWTAPolicy
-  policy_kwargs: dict(net='regular', n_hidden=220, k_ratio=0.1, n_bins=20, bias=False)
+  policy_kwargs: dict(net='regular', n_hidden=220, k_ratio=0.1, n_bins=20, bias=False,
+    strict_arithmetic=True)
   learning_rate: 0.005
   gamma: 0.99
   n_envs: 1
   env_kwargs:
     max_steps: 80
   callback:
-  - sb3_kwta.callbacks.AuthorsPuddleWorldEpsilon: {}
+  - sb3_kwta.paper.callbacks.AuthorsPuddleWorldEpsilon: {}
   - sb3_kwta.callbacks.StopOnConvergence:
       td_threshold: 0.01
       max_episodes: 6000
