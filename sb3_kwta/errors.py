@@ -9,6 +9,7 @@ with status 2 for these and for path problems (a missing file, a file where a fo
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import NoReturn
 
 __all__ = ["ConfigError", "ExpressionError", "ModelFileError", "OneLineArgumentParser", "UserError", "one_line"]
@@ -31,8 +32,14 @@ class ModelFileError(UserError):
 
 
 def one_line(exc: BaseException) -> str:
-    """An error as the command line prints it: its message's first line, with the file for OS errors and the
-    line and column for YAML syntax errors."""
+    """An error as the command line prints it: its message's first line, with the file for OS errors (the
+    file in the way where a folder is needed), and the line and column for YAML syntax errors."""
+    if isinstance(exc, (FileExistsError, NotADirectoryError)) and exc.filename is not None:
+        # a folder asked for (--out, -f) where a file is: name the file
+        path = Path(exc.filename)
+        file = next((p for p in (path, *path.parents) if p.is_file()), None)
+        if file is not None:
+            return f"{file} is a file where a folder is needed" + (f" (for {path})" if file != path else "")
     if isinstance(exc, OSError) and exc.filename is not None and exc.strerror:
         return f"{exc.strerror}: {exc.filename}"
     mark, problem = getattr(exc, "problem_mark", None), getattr(exc, "problem", None)

@@ -244,6 +244,22 @@ def test_a_yaml_file_that_does_not_parse_is_one_line_naming_it_and_the_place(tmp
     assert not (tmp_path / "new").exists()
 
 
+@pytest.mark.parametrize(
+    ("argv", "line"),
+    [
+        (["demo", "--out", "file"], "sb3-kwta: error: file is a file where a folder is needed"),
+        (
+            ["train", "--n-episodes", "3", "--out", "file/run"],
+            "sb3-kwta: error: file is a file where a folder is needed (for file/run)",
+        ),
+    ],
+)
+def test_an_out_that_is_a_file_is_named_as_the_file_in_the_way(tmp_path, argv, line):
+    (tmp_path / "file").write_text("mine")
+    assert sb3_kwta_error(*argv, cwd=tmp_path) == line
+    assert (tmp_path / "file").read_text() == "mine"
+
+
 @pytest.mark.parametrize("count", ["buffer_size:-1", "batch_size:0", "learning_starts:-5", "target_update_interval:0"])
 def test_a_dqn_count_below_its_least_value_is_refused(tmp_path, count):
     key, value = count.split(":")

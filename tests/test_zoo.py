@@ -533,7 +533,10 @@ def test_the_bridges_one_line_errors_exit_with_status_2(tmp_path):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["train", "--algo", "sarsa", "--env", ENV, "-n", "50", "-f", "afile"], "Not a directory: afile/sarsa"),
+        (
+            ["train", "--algo", "sarsa", "--env", ENV, "-n", "50", "-f", "afile"],
+            "afile is a file where a folder is needed (for afile/sarsa)",
+        ),
         (["plot_from_file", "-i", "nothere.pkl"], "No such file or directory: nothere.pkl"),
         (["enjoy", "--algo", "sarsa", "--env", ENV, "-f", "empty"], "The empty/sarsa folder was not found"),
         (["train", "--algo", "sarsa", "--env", ENV, "-n", "50", "-i", "no.zip"], "trained_agent must be a valid path"),
