@@ -9,10 +9,24 @@ with status 2 for these and for path problems (a missing file, a file where a fo
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import NoReturn
 
-__all__ = ["ConfigError", "ExpressionError", "ModelFileError", "OneLineArgumentParser", "UserError", "one_line"]
+__all__ = [
+    "ConfigError",
+    "ExpressionError",
+    "ModelFileError",
+    "OneLineArgumentParser",
+    "UserError",
+    "debug_requested",
+    "one_line",
+]
+
+
+def debug_requested() -> bool:
+    """Whether ``SB3_KWTA_DEBUG`` asks for tracebacks instead of one-line errors (set, and not ``0``)."""
+    return os.environ.get("SB3_KWTA_DEBUG", "") not in ("", "0")
 
 
 class UserError(ValueError):

@@ -63,7 +63,14 @@ from typing import Any
 import yaml
 
 import sb3_kwta  # noqa: F401  (registers the environments)
-from sb3_kwta.errors import ConfigError, ExpressionError, OneLineArgumentParser, UserError, one_line
+from sb3_kwta.errors import (
+    ConfigError,
+    ExpressionError,
+    OneLineArgumentParser,
+    UserError,
+    debug_requested,
+    one_line,
+)
 from sb3_kwta.expressions import parse_expression
 from sb3_kwta.hyperparams_opt import (
     convert_dqn_kwta_params,
@@ -859,18 +866,14 @@ def _main(argv: Sequence[str] | None) -> None:
             else:
                 script()
     except (UserError, OSError) as error:  # the package's checks, path problems: one line
-        if os.environ.get("SB3_KWTA_DEBUG", "") not in ("", "0"):
+        if debug_requested():
             raise
         raise SystemExit(f"sb3_kwta.zoo: error: {one_line(error)}") from None
     except AssertionError as error:
         # rl_zoo3 checks a user's paths with assert ("The trained_agent must be a valid path ...",
         # "The ... folder was not found"): its message, in one line
         frames = traceback.extract_tb(error.__traceback__)
-        if (
-            not str(error)
-            or "rl_zoo3" not in frames[-1].filename
-            or os.environ.get("SB3_KWTA_DEBUG", "") not in ("", "0")
-        ):
+        if not str(error) or "rl_zoo3" not in frames[-1].filename or debug_requested():
             raise
         raise SystemExit(f"sb3_kwta.zoo: error: {one_line(error)}") from None
     except (ValueError, TypeError) as error:
@@ -888,7 +891,7 @@ def _main(argv: Sequence[str] | None) -> None:
                 "in its file; this one holds a single run per entry (train another seed, then all_plots again)"
             ) from None
         in_setup = any(f.name == "setup_experiment" and "rl_zoo3" in f.filename for f in frames)
-        debug = os.environ.get("SB3_KWTA_DEBUG", "") not in ("", "0")
+        debug = debug_requested()
         if (in_setup or (value_error and "rl_zoo3" in frames[-1].filename)) and not debug:
             # rl_zoo3's own checks of a user's settings ("Hyperparameters not found for <algo>-<env> in <file>"),
             # and what SB3 or torch refuse as rl_zoo3 builds the model from them ("Invalid learning rate: -1.0")

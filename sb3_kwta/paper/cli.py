@@ -14,7 +14,6 @@ Commands, in the spirit of RL Baselines3 Zoo:
 from __future__ import annotations
 
 import argparse
-import os
 import shlex
 import sys
 from collections.abc import Callable, Sequence
@@ -465,13 +464,13 @@ def main(argv: Sequence[str] | None = None) -> None:
             f"sb3-kwta: error: the command line needs the paper extra ({missing} is not installed): "
             "pip install 'sb3-kwta[paper]'"
         )
-    from sb3_kwta.errors import UserError, one_line
+    from sb3_kwta.errors import UserError, debug_requested, one_line
 
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     args.argv = argv
-    debug = args.debug or os.environ.get("SB3_KWTA_DEBUG", "") not in ("", "0")
+    debug = args.debug or debug_requested()
     try:
         args.func(args)
     except (
