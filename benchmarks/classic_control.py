@@ -6,6 +6,9 @@ env steps per CPU second of:
 - ``python``: ``SARSA(engine="python")`` on SB3's own stack (``DummyVecEnv`` over ``Monitor``
   over ``gym.make``): what ``SARSA("KWTAPolicy", "CartPole-v1")`` ran before these tasks had a
   compiled step;
+- ``generic``: ``SARSA(engine="auto")`` on the same SB3 stack, which the compiled step does not
+  take over: the generic compiled engine (the env steps in Python through the ``DummyVecEnv``,
+  the rest of each step compiled), what any env a user brings gets;
 - ``compiled``: ``SARSA("KWTAPolicy", env_id)`` as a user writes it (``engine="auto"``, which now
   takes the compiled engine);
 - ``compiled_eval``: the same with SB3's ``EvalCallback`` every 5 % of the budget (5 episodes);
@@ -58,9 +61,9 @@ from sb3_kwta.policies import q_values_into
 HERE = Path(__file__).resolve().parent
 TASKS = ("CartPole-v1", "MountainCar-v0", "Acrobot-v1")
 NETS = ("linear", "regular", "kwta")
-MODES = ("python", "compiled", "compiled_eval", "bare", "dqn")
+MODES = ("python", "generic", "compiled", "compiled_eval", "bare", "dqn")
 #: env steps per measurement (the slow modes take fewer)
-STEPS = {"python": 10_000, "compiled": 60_000, "compiled_eval": 60_000, "bare": 60_000, "dqn": 5_000}
+STEPS = {"python": 10_000, "generic": 30_000, "compiled": 60_000, "compiled_eval": 60_000, "bare": 60_000, "dqn": 5_000}
 EPSILON = 0.1
 
 
@@ -161,8 +164,10 @@ def learn_rate(env_id: str, mode: str, net: str, n_steps: int, seed: int) -> flo
     """Env steps per CPU second of ``learn(n_steps)`` after a short warm-up (compile, first episodes)."""
     if mode == "dqn":
         model = zoo_dqn(env_id, seed)
-    elif mode == "python":
-        model = sarsa(DummyVecEnv([lambda: Monitor(gym.make(env_id))]), "python", net, seed)
+    elif mode in ("python", "generic"):
+        model = sarsa(
+            DummyVecEnv([lambda: Monitor(gym.make(env_id))]), "python" if mode == "python" else "auto", net, seed
+        )
     else:
         model = sarsa(env_id, "auto", net, seed)
     model.learn(1000)
@@ -173,8 +178,8 @@ def learn_rate(env_id: str, mode: str, net: str, n_steps: int, seed: int) -> flo
         start = time.process_time()
         model.learn(n_steps, callback=callback, reset_num_timesteps=False)
         seconds = time.process_time() - start - clock.seconds
-    if mode.startswith("compiled"):
-        assert model.engine_used == "compiled", (env_id, mode, net)
+    if mode.startswith("compiled") or mode == "generic":
+        assert model.engine_used == mode.split("_")[0], (env_id, mode, net)
     return n_steps / seconds
 
 
@@ -217,9 +222,11 @@ def ratio_table(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                     task=task,
                     net=net,
                     python=rate[(task, "python", net)],
+                    generic=rate[(task, "generic", net)],
                     compiled=compiled,
                     compiled_eval=rate[(task, "compiled_eval", net)],
                     bare=rate[(task, "bare", net)],
+                    generic_over_python=rate[(task, "generic", net)] / rate[(task, "python", net)],
                     compiled_over_python=compiled / rate[(task, "python", net)],
                     compiled_over_bare=compiled / rate[(task, "bare", net)],
                     eval_over_compiled=rate[(task, "compiled_eval", net)] / compiled,
@@ -232,12 +239,14 @@ def ratio_table(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
 def markdown(table: list[dict[str, Any]], rows: list[dict[str, Any]]) -> str:
     dqn = {r["task"]: r["steps_per_cpu_s"] for r in rows if r["mode"] == "dqn"}
     lines = [
-        "| task | net | Python loop | compiled | compiled / Python | compiled / bare loop | with EvalCallback / without | compiled / DQN |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
+        "| task | net | Python loop | generic | generic / Python | compiled | compiled / Python | compiled / bare loop "
+        "| with EvalCallback / without | compiled / DQN |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in table:
         lines.append(
-            f"| {r['task']} | {r['net']} | {r['python']:,.0f} | {r['compiled']:,.0f} | {r['compiled_over_python']:.1f}x "
+            f"| {r['task']} | {r['net']} | {r['python']:,.0f} | {r['generic']:,.0f} | {r['generic_over_python']:.1f}x "
+            f"| {r['compiled']:,.0f} | {r['compiled_over_python']:.1f}x "
             f"| {r['compiled_over_bare']:.2f} | {r['eval_over_compiled']:.2f} | {r['compiled_over_dqn']:.0f}x |"
         )
     lines.append("")

@@ -148,12 +148,14 @@ class Buffers(NamedTuple):
     draws: np.ndarray  # uniform draws of the epsilon-greedy choice
 
     @classmethod
-    def allocate(cls, n_envs: int, obs_dim: int, n_inputs: int, n_hidden: int, n_actions: int) -> Buffers:
+    def allocate(
+        cls, n_envs: int, obs_dim: int, n_inputs: int, n_hidden: int, n_actions: int, obs_dtype: Any = np.float32
+    ) -> Buffers:
         f32 = np.float32
         return cls(
-            obs=np.zeros((n_envs, obs_dim), f32),
+            obs=np.zeros((n_envs, obs_dim), obs_dtype),
             actions=np.zeros(n_envs, np.int64),
-            new_obs=np.zeros((n_envs, obs_dim), f32),
+            new_obs=np.zeros((n_envs, obs_dim), obs_dtype),
             next_actions=np.zeros(n_envs, np.int64),
             rewards=np.zeros(n_envs, f32),
             terminated=np.zeros(n_envs, bool),
@@ -170,6 +172,79 @@ class Buffers(NamedTuple):
             norms=np.ones(n_envs),
             draws=np.zeros(n_envs),
         )
+
+
+@njit(cache=True)
+def sarsa_update(net, encoder, buffers, traces, rng, settings, counters, s_ready, stop):
+    """The rest of one step of Algorithm 1 for every env, once the envs have stepped: q(s, .)
+    and q(s', .), a' chosen at s' before the update, delta, the update; then, unless the step
+    is the last of its stretch, the epsilon schedule and s', a' carried to the next step.
+
+    ``buffers`` holds the step's outcome (``new_obs`` = s', the terminal observation where an
+    episode ended; ``rewards``; ``terminated``); ``s_ready``: the pass on s was made with the
+    update of the step before (``carried_*``); ``stop``: the stretch ends after this step (an
+    episode ended or the step limit); it also ends at ``total_timesteps``.
+
+    :return: -1 when a TD error is not finite (nothing updated), else whether the pass on the
+        next step's s was made with this update (1) or not (0)
+    """
+    gamma, lr_params, eps_params, carry_forward, total_timesteps, use_traces, trace_decay, replacing, normalize = (
+        settings
+    )
+    b = buffers
+    n = b.obs.shape[0]
+    abs_td, td_sum, td_steps = counters[3 : 3 + n], counters[3 + n : 3 + 2 * n], counters[3 + 2 * n : 3 + 3 * n]
+    counters[0] += n
+    progress_remaining = 1.0 - counters[0] / total_timesteps
+    lr = _schedule_value(lr_params, progress_remaining)
+
+    # q(s, .) at the current weights (or carried from the last pass), q(s', .)
+    if s_ready or (carry_forward and counters[2] != 0.0):
+        b.x[:n], b.h[:n], b.q[:n] = b.carried_x, b.carried_h, b.carried_q
+        q_values_into(net, encoder, b.new_obs, b.x[n:], b.h[n:], b.q[n:])
+    else:
+        q_values_into(net, encoder, b.obs, b.x[:n], b.h[:n], b.q[:n])
+        q_values_into(net, encoder, b.new_obs, b.x[n:], b.h[n:], b.q[n:])
+    q_next = b.q[n:]
+    _epsilon_greedy_into(q_next, counters[1], rng, np.arange(n), b.next_actions, b.draws)  # a' before the update
+
+    if normalize:  # SARSA(normalize_step=True): alpha / ||grad q(s, a)||^2
+        gradient_norms_into(net, b.x[:n], b.h[:n], b.actions, b.norms)
+    finite = True
+    for i in range(n):
+        bootstrap = 0.0 if b.terminated[i] else 1.0
+        delta = np.float64(b.rewards[i]) + gamma * bootstrap * np.float64(q_next[i, b.next_actions[i]])
+        delta -= np.float64(b.q[i, b.actions[i]])
+        b.td_errors[i] = delta
+        finite = finite and np.isfinite(delta)
+        b.steps[i] = np.float32(lr * delta / b.norms[i]) if normalize else np.float32(lr * delta)
+    if not finite:
+        return -1
+    last = stop or counters[0] >= total_timesteps
+    fused = 0
+    if use_traces:  # SARSA(lambda): e = gamma lambda e + grad q(s, a); w += alpha delta e
+        trace_update_into(net, traces, b.x[:n], b.h[:n], b.actions, b.steps, trace_decay, replacing)
+    elif carry_forward or last:
+        td_update_into(net, b.x[:n], b.h[:n], b.actions, b.steps)  # w += alpha delta grad q(s, a)
+    else:  # the same update, and with it the pass on s' at the new weights: the next step's s
+        td_update_then_forward(net, b.x[:n], b.h[:n], b.actions, b.steps, b.x[n:], b.carried_h, b.carried_q)
+        b.carried_x[:] = b.x[n:]
+        fused = 1
+    for i in range(n):
+        abs_td[i] += abs(b.td_errors[i])
+        td_sum[i] += b.td_errors[i]
+        td_steps[i] += 1
+    if last:
+        return fused
+    # the rest of the step, as learn() does it: epsilon schedule, carry s', a' forward
+    if eps_params[0] >= 0:
+        counters[1] = _schedule_value(eps_params, progress_remaining)
+    b.obs[:] = b.new_obs
+    b.actions[:] = b.next_actions
+    if carry_forward:
+        b.carried_x[:], b.carried_h[:], b.carried_q[:] = b.x[n:], b.h[n:], b.q[n:]
+        counters[2] = 1.0
+    return fused
 
 
 @njit(cache=True)
@@ -191,13 +266,9 @@ def run_steps(env, episodes, net, encoder, buffers, traces, rng, settings, count
     """
     task, state, cell, params, table = env
     elapsed, step_limit, returns = episodes
-    gamma, lr_params, eps_params, carry_forward, total_timesteps, use_traces, trace_decay, replacing, normalize = (
-        settings
-    )
+    total_timesteps = settings[4]
     b = buffers
     n = b.obs.shape[0]
-    all_rows = np.arange(n)
-    abs_td, td_sum, td_steps = counters[3 : 3 + n], counters[3 + n : 3 + 2 * n], counters[3 + 2 * n : 3 + 3 * n]
     s_ready = False  # the pass on s was made with the update of the step before (fused)
     for t in range(max_steps):
         any_done = False
@@ -209,60 +280,16 @@ def run_steps(env, episodes, net, encoder, buffers, traces, rng, settings, count
             b.terminated[i], b.hit_wall[i] = terminated, hit_wall
             b.truncated[i] = not terminated and elapsed[i] >= step_limit[i]
             any_done = any_done or terminated or b.truncated[i]
-        counters[0] += n
-        progress_remaining = 1.0 - counters[0] / total_timesteps
-        lr = _schedule_value(lr_params, progress_remaining)
-
-        # q(s, .) at the current weights (or carried from the last pass), q(s', .)
-        if s_ready or (carry_forward and counters[2] != 0.0):
-            b.x[:n], b.h[:n], b.q[:n] = b.carried_x, b.carried_h, b.carried_q
-            q_values_into(net, encoder, b.new_obs, b.x[n:], b.h[n:], b.q[n:])
-        else:
-            q_values_into(net, encoder, b.obs, b.x[:n], b.h[:n], b.q[:n])
-            q_values_into(net, encoder, b.new_obs, b.x[n:], b.h[n:], b.q[n:])
-        q_next = b.q[n:]
-        _epsilon_greedy_into(q_next, counters[1], rng, all_rows, b.next_actions, b.draws)  # a' before the update
-
-        if normalize:  # SARSA(normalize_step=True): alpha / ||grad q(s, a)||^2
-            gradient_norms_into(net, b.x[:n], b.h[:n], b.actions, b.norms)
-        finite = True
-        for i in range(n):
-            bootstrap = 0.0 if b.terminated[i] else 1.0
-            delta = np.float64(b.rewards[i]) + gamma * bootstrap * np.float64(q_next[i, b.next_actions[i]])
-            delta -= np.float64(b.q[i, b.actions[i]])
-            b.td_errors[i] = delta
-            finite = finite and np.isfinite(delta)
-            b.steps[i] = np.float32(lr * delta / b.norms[i]) if normalize else np.float32(lr * delta)
-        if not finite:
+        status = sarsa_update(net, encoder, b, traces, rng, settings, counters, s_ready, any_done or t + 1 == max_steps)
+        if status < 0:
             return t + 1, DIVERGED
-        last = any_done or counters[0] >= total_timesteps or t + 1 == max_steps
-        if use_traces:  # SARSA(lambda): e = gamma lambda e + grad q(s, a); w += alpha delta e
-            trace_update_into(net, traces, b.x[:n], b.h[:n], b.actions, b.steps, trace_decay, replacing)
-        elif carry_forward or last:
-            td_update_into(net, b.x[:n], b.h[:n], b.actions, b.steps)  # w += alpha delta grad q(s, a)
-        else:  # the same update, and with it the pass on s' at the new weights: the next step's s
-            td_update_then_forward(net, b.x[:n], b.h[:n], b.actions, b.steps, b.x[n:], b.carried_h, b.carried_q)
-            b.carried_x[:] = b.x[n:]
-            s_ready = True
-        for i in range(n):
-            abs_td[i] += abs(b.td_errors[i])
-            td_sum[i] += b.td_errors[i]
-            td_steps[i] += 1
-
+        s_ready = status == 1
         if any_done:
             return t + 1, EPISODE_END
         if counters[0] >= total_timesteps:
             return t + 1, TOTAL_REACHED
         if t + 1 == max_steps:
             return t + 1, STEP_LIMIT
-        # the rest of the step, as learn() does it: epsilon schedule, carry s', a' forward
-        if eps_params[0] >= 0:
-            counters[1] = _schedule_value(eps_params, progress_remaining)
-        b.obs[:] = b.new_obs
-        b.actions[:] = b.next_actions
-        if carry_forward:
-            b.carried_x[:], b.carried_h[:], b.carried_q[:] = b.x[n:], b.h[n:], b.q[n:]
-            counters[2] = 1.0
     return max_steps, STEP_LIMIT
 
 
@@ -271,19 +298,20 @@ _UNLIMITED = 2**62
 _NO_SCHEDULE = (-1, 0.0, 0.0, 0.0)
 
 
-def _prepare_kernel(args: tuple) -> tuple[float, str]:
-    """Compile :func:`run_steps` for these arguments' types, or load it from numba's cache;
-    returns the seconds it took and which of the two (or "memory": nothing to do)."""
-    if not hasattr(run_steps, "overloads"):  # NUMBA_DISABLE_JIT=1: a plain Python function
+def _prepare_kernel(kernel: Any, args: tuple) -> tuple[float, str]:
+    """Compile ``kernel`` (:func:`run_steps` or :func:`sarsa_update`) for these arguments'
+    types, or load it from numba's cache; returns the seconds it took and which of the two (or
+    "memory": nothing to do)."""
+    if not hasattr(kernel, "overloads"):  # NUMBA_DISABLE_JIT=1: a plain Python function
         return 0.0, "memory"
     signature = tuple(numba.typeof(arg) for arg in args)
-    if signature in run_steps.overloads:
+    if signature in kernel.overloads:
         return 0.0, "memory"
-    hits = run_steps.stats.cache_hits[signature]  # type: ignore[index]  # numba's cache_hits is keyed by signature tuples
+    hits = kernel.stats.cache_hits[signature]
     start = time.perf_counter()
-    run_steps.compile(signature)
+    kernel.compile(signature)
     seconds = time.perf_counter() - start
-    return seconds, "cache" if run_steps.stats.cache_hits[signature] > hits else "compiled"  # type: ignore[index]  # numba's cache_hits is keyed by signature tuples
+    return seconds, "cache" if kernel.stats.cache_hits[signature] > hits else "compiled"
 
 
 class CompiledEngine:
@@ -297,17 +325,18 @@ class CompiledEngine:
     name = "compiled"
 
     def __init__(self, model: Any, net: ClosedFormNet) -> None:
-        env: ArrayVecEnv = model.env
+        env = model.env
         self.env, self.net = env, net
         self.n_envs = n = env.num_envs
-        self.buffers = Buffers.allocate(n, env.observation_space.shape[0], net.n_inputs, net.n_hidden, net.n_actions)  # type: ignore[index]  # a Box observation space: its shape is set
+        obs = np.asarray(model._last_obs).reshape(n, -1)  # a discrete observation: one integer per env
+        self.buffers = Buffers.allocate(n, obs.shape[1], net.n_inputs, net.n_hidden, net.n_actions, obs.dtype)
         self.counters = np.zeros(3 + 3 * n)
-        self.max_steps = env.max_steps.astype(np.int64)
+        self.max_steps = env.max_steps.astype(np.int64) if isinstance(env, ArrayVecEnv) else None
 
     def _load_state(self, model: Any) -> None:
         """Copy the model's state (observations, actions, carried pass, counters) into the buffers."""
         b, c, n = self.buffers, self.counters, self.n_envs
-        b.obs[:], b.actions[:] = model._last_obs, model._last_actions
+        b.obs[:], b.actions[:] = np.asarray(model._last_obs).reshape(n, -1), model._last_actions
         c[0], c[1], c[2] = model.num_timesteps, model.exploration_rate, model._carried is not None
         if model._carried is not None:
             q, cache = model._carried
@@ -316,10 +345,9 @@ class CompiledEngine:
                 b.carried_h[:] = cache.h
         c[3 : 3 + n], c[3 + n : 3 + 2 * n], c[3 + 2 * n :] = model._ep_abs_td_sum, model._ep_td_sum, model._ep_steps
 
-    def _call_arguments(self, model: Any, total_timesteps: int, max_steps: int | None) -> tuple:
-        """:func:`run_steps`'s arguments (their types do not depend on the model's state, so
-        :meth:`prepare` can use them before the first actions exist)."""
-        b, c = self.buffers, self.counters
+    def _learning_arguments(self, model: Any, total_timesteps: int) -> tuple:
+        """:func:`sarsa_update`'s arguments up to the counters (their types do not depend on the
+        model's state, so :meth:`prepare` can use them before the first actions exist)."""
         # read at every stretch: a callback may have replaced a schedule at an episode's end
         lr_params = schedule_params(model.lr_schedule)
         eps_params = _NO_SCHEDULE if model.exploration_schedule is None else schedule_params(model.exploration_schedule)
@@ -339,52 +367,47 @@ class CompiledEngine:
             model.trace_type == "replacing",
             bool(model.normalize_step),
         )
-        episodes = (self.env.elapsed_steps, self.max_steps, self.env.episode_returns)
-        return (
-            self.env.engine_arrays(),
-            episodes,
-            self.net.arrays,
-            self.net.encoder,
-            b,
-            self.net.new_traces(0) if model._traces is None else model._traces,
-            model._rng,
-            settings,
-            c,
-            _UNLIMITED if max_steps is None else max_steps,
-        )
+        traces = self.net.new_traces(0) if model._traces is None else model._traces
+        return (self.net.arrays, self.net.encoder, self.buffers, traces, model._rng, settings, self.counters)
+
+    def _call_arguments(self, model: Any, total_timesteps: int, max_steps: int | None) -> tuple:
+        """:func:`run_steps`'s arguments."""
+        env: ArrayVecEnv = self.env
+        episodes = (env.elapsed_steps, self.max_steps, env.episode_returns)
+        limit = _UNLIMITED if max_steps is None else max_steps
+        return (env.engine_arrays(), episodes, *self._learning_arguments(model, total_timesteps), limit)
 
     def prepare(self, model: Any) -> tuple[float, str]:
         """Make the kernel ready for this model's argument types, before the first stretch:
         ``(seconds, source)``, source "compiled" (a first run on this machine or after a source
         change), "cache" (loaded from numba's cache) or "memory" (already in this process)."""
-        return _prepare_kernel(self._call_arguments(model, model._total_timesteps, None))
+        return _prepare_kernel(run_steps, self._call_arguments(model, model._total_timesteps, None))
 
-    def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
-        """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps``."""
+    def _store_state(self, model: Any, n_steps: int, diverged: bool) -> None:
+        """Copy the counters back into the model after a stretch of ``n_steps`` steps (raising
+        :class:`~sb3_kwta.DivergenceError` as the Python engine does if its last TD error is not finite)."""
         b, c, n = self.buffers, self.counters, self.n_envs
-        self._load_state(model)
-        n_steps, why = run_steps(*self._call_arguments(model, total_timesteps, max_steps))
         model.num_timesteps = int(c[0])
         model._update_current_progress_remaining(model.num_timesteps, model._total_timesteps)
         model.exploration_rate = float(c[1])
         model._ep_abs_td_sum[:], model._ep_td_sum[:] = c[3 : 3 + n], c[3 + n : 3 + 2 * n]
         model._ep_steps[:] = c[3 + 2 * n :]
-        model._n_updates += n_steps - (why == DIVERGED)
-        if why == DIVERGED:
+        model._n_updates += n_steps - diverged
+        if diverged:
             model._raise_divergence(b.td_errors, b.q, model.lr_schedule(model._current_progress_remaining))
 
-        extra = {key: b.hit_wall.copy() for key in self.env.extra_info}
-        new_obs, rewards, dones, infos = self.env.complete_step(
-            b.new_obs.copy(), b.rewards.copy(), b.terminated.copy(), b.truncated.copy(), extra
-        )
+    def _step_record(self, model: Any, new_obs: np.ndarray, rewards, dones, infos, n_steps: int) -> Step:
+        """The stretch's last step as ``learn()`` finishes it."""
+        b, n = self.buffers, self.n_envs
         q_next, x_next, h_next = b.q[n:], b.x[n:], b.h[n:]
         if model.carry_forward:  # learn() keeps these as the carried pass: copies
             q_next, x_next, h_next = q_next.copy(), x_next.copy(), h_next.copy()
         cache = HiddenCache(x_next, None if self.net.kind == LINEAR_NET else h_next)
+        obs = b.obs.copy().reshape(np.shape(model._last_obs))
         return Step(
-            b.obs.copy(),
+            obs,
             b.actions.copy(),
-            new_obs,  # type: ignore[arg-type]  # observations are arrays (Box or discrete spaces), never dicts
+            new_obs,
             rewards,
             dones,
             infos,
@@ -394,6 +417,110 @@ class CompiledEngine:
             cache,
             n_steps,
         )
+
+    def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
+        """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps``."""
+        b = self.buffers
+        self._load_state(model)
+        n_steps, why = run_steps(*self._call_arguments(model, total_timesteps, max_steps))
+        self._store_state(model, n_steps, why == DIVERGED)
+        extra = {key: b.hit_wall.copy() for key in self.env.extra_info}
+        new_obs, rewards, dones, infos = self.env.complete_step(
+            b.new_obs.copy(), b.rewards.copy(), b.terminated.copy(), b.truncated.copy(), extra
+        )
+        return self._step_record(model, new_obs, rewards, dones, infos, n_steps)  # type: ignore[arg-type]  # observations are arrays (Box or discrete spaces), never dicts
+
+
+#: The generic engines whose stretch is running, by ``id``: how the compiled loop of
+#: :func:`run_generic_steps` reaches the VecEnv it steps (its object-mode block can only call a
+#: global function with numbers and arrays).
+_RUNNING: dict[int, GenericEngine] = {}
+
+
+def _step_running_env(key: int) -> bool:
+    """Step the VecEnv of the running generic engine ``key`` (:meth:`GenericEngine.step_env`)."""
+    return _RUNNING[key].step_env()
+
+
+@njit(cache=True)
+def run_generic_steps(key, net, encoder, buffers, traces, rng, settings, counters, max_steps):
+    """:func:`run_steps` for an env stepped in Python: each step leaves compiled code only for
+    the VecEnv's ``step`` (:func:`_step_running_env`, in numba's object mode); the rest of it is
+    :func:`sarsa_update`. Arguments as :func:`run_steps`'s (``key``: the generic engine)."""
+    total_timesteps = settings[4]
+    b = buffers
+    s_ready = False  # the pass on s was made with the update of the step before (fused)
+    for t in range(max_steps):
+        with numba.objmode(any_done="boolean"):
+            any_done = _step_running_env(key)  # reads b.actions, writes b.new_obs, b.rewards, b.terminated
+        status = sarsa_update(net, encoder, b, traces, rng, settings, counters, s_ready, any_done or t + 1 == max_steps)
+        if status < 0:
+            return t + 1, DIVERGED
+        s_ready = status == 1
+        if any_done:
+            return t + 1, EPISODE_END
+        if counters[0] >= total_timesteps:
+            return t + 1, TOTAL_REACHED
+        if t + 1 == max_steps:
+            return t + 1, STEP_LIMIT
+    return max_steps, STEP_LIMIT
+
+
+class GenericEngine(CompiledEngine):
+    """The compiled engine for any env: the env steps in Python through its VecEnv (SB3's
+    ``DummyVecEnv`` or ``SubprocVecEnv``, any wrapper), the rest of each step (code, forward
+    pass, kWTA, the epsilon-greedy draw, TD error, update, traces) in compiled code
+    (:func:`run_generic_steps`). Like :class:`CompiledEngine` it returns to ``learn()`` once per
+    episode end (or at a step a callback needs), so callbacks and logs cost nothing per step.
+
+    :param model: a ``SARSA`` on any VecEnv
+    :param net: its :class:`~sb3_kwta.policies.ClosedFormNet`
+    """
+
+    name = "generic"
+
+    def __init__(self, model: Any, net: ClosedFormNet) -> None:
+        super().__init__(model, net)
+        self.last_step: tuple[Any, np.ndarray, np.ndarray, list[dict[str, Any]]] | None = None
+
+    def _call_arguments(self, model: Any, total_timesteps: int, max_steps: int | None) -> tuple:
+        """:func:`run_generic_steps`'s arguments."""
+        limit = _UNLIMITED if max_steps is None else max_steps
+        return (id(self), *self._learning_arguments(model, total_timesteps), limit)
+
+    def prepare(self, model: Any) -> tuple[float, str]:
+        """:meth:`CompiledEngine.prepare` for :func:`run_generic_steps`."""
+        return _prepare_kernel(run_generic_steps, self._call_arguments(model, model._total_timesteps, None))
+
+    def step_env(self) -> bool:
+        """One ``VecEnv.step(a)`` with the buffers' actions; writes s' (the true final
+        observation where an episode ended, as the Python engine takes it), r and whether each
+        episode terminated (not truncated) into the buffers and keeps the VecEnv's return for
+        ``learn()``. Returns whether an episode ended."""
+        b, n = self.buffers, self.n_envs
+        obs, rewards, dones, infos = self.env.step(b.actions.copy())
+        self.last_step = (obs, rewards, dones, infos)
+        b.new_obs[:] = np.asarray(obs).reshape(n, -1)
+        b.rewards[:] = rewards
+        b.terminated[:] = False
+        if not dones.any():
+            return False
+        for i in np.flatnonzero(dones):
+            b.new_obs[i] = np.asarray(infos[i]["terminal_observation"]).reshape(-1)
+            b.terminated[i] = not infos[i].get("TimeLimit.truncated", False)
+        return True
+
+    def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
+        """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps``."""
+        self._load_state(model)
+        _RUNNING[id(self)] = self
+        try:
+            n_steps, why = run_generic_steps(*self._call_arguments(model, total_timesteps, max_steps))
+        finally:
+            del _RUNNING[id(self)]
+        self._store_state(model, n_steps, why == DIVERGED)
+        new_obs, rewards, dones, infos = self.last_step  # type: ignore[misc]  # a stretch takes at least one step
+        return self._step_record(model, new_obs, rewards, dones, infos, n_steps)
 
 
 class PythonEngine:
@@ -476,11 +603,6 @@ def compiled_engine_refusal(model: Any, net: ClosedFormNet | None, callback: Bas
     """Why the compiled engine cannot run this ``learn()``, or ``None`` when it can."""
     if net is None:
         return "the update is not the closed form (gradient='autograd', or an optimizer other than plain SGD)"
-    if type(model.env) not in VEC_ENVS.values():
-        return (
-            "the env is not stepped by an array VecEnv (the paper's three tasks and Gymnasium's CartPole-v1, "
-            f"MountainCar-v0 and Acrobot-v1, with no wrapper but gym.make's and SB3's Monitor; got {type(model.env).__name__})"
-        )
     if schedule_params(model.lr_schedule) is None:
         return f"the learning-rate schedule {model.lr_schedule!r} is neither constant nor SB3's LinearSchedule"
     if model.exploration_schedule is not None and schedule_params(model.exploration_schedule) is None:
@@ -489,6 +611,13 @@ def compiled_engine_refusal(model: Any, net: ClosedFormNet | None, callback: Bas
     if step_level is not None:
         return f"callback {type(step_level).__name__} is not episode-level (it may act at any step)"
     return None
+
+
+def compiled_engine(model: Any, net: ClosedFormNet) -> CompiledEngine:
+    """:class:`CompiledEngine` where an array VecEnv steps the env (the paper's three tasks,
+    Gymnasium's CartPole-v1, MountainCar-v0 and Acrobot-v1), else :class:`GenericEngine`."""
+    whole_step = type(model.env) in VEC_ENVS.values()
+    return CompiledEngine(model, net) if whole_step else GenericEngine(model, net)
 
 
 def choose_engine(
@@ -505,7 +634,7 @@ def choose_engine(
         return PythonEngine(net)
     reason = compiled_engine_refusal(model, net, callback)
     if reason is None:
-        return ready if ready is not None else CompiledEngine(model, net)  # type: ignore[arg-type]  # no refusal: net is the closed-form net
+        return ready if ready is not None else compiled_engine(model, net)  # type: ignore[arg-type]  # no refusal: net is the closed-form net
     if model.engine == "compiled":
         raise ConfigError(f"engine='compiled' cannot run here: {reason} (use engine='auto' or 'python')")
     return PythonEngine(net)

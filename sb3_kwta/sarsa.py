@@ -22,7 +22,7 @@ from stable_baselines3.common.utils import LinearSchedule, safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_kwta.encoding import RANGE_WARMUP_STEPS, infinite_bounds, observed_range, uses_one_hot
-from sb3_kwta.engine import CompiledEngine, Step, choose_engine, compiled_engine_refusal
+from sb3_kwta.engine import CompiledEngine, Step, choose_engine, compiled_engine, compiled_engine_refusal
 from sb3_kwta.engine_callbacks import calls_until_needed, skip_calls
 from sb3_kwta.envs.vec_env import ArrayVecEnv, as_array_vec_env
 from sb3_kwta.errors import ConfigError, UserError
@@ -112,15 +112,18 @@ class SARSA(BaseAlgorithm):
     :param engine: ``"python"``: every step in Python (:class:`sb3_kwta.engine.PythonEngine`, whose
         arithmetic calls the same compiled kernels on the closed-form path); ``"compiled"``: whole
         stretches of steps in compiled code (:mod:`sb3_kwta.engine`, the same arithmetic and
-        random draws). It needs the closed-form update (plain SGD), an env stepped by an array
-        VecEnv (the paper's three tasks; Gymnasium's CartPole-v1, MountainCar-v0 and Acrobot-v1
-        from their id or ``gym.make``, bare or in SB3's ``Monitor``), constant or linear
-        schedules, and callbacks that are episode-level or on a schedule it foresees (a class
-        that sets ``episode_level = True``: the paper's epsilon, stopping, frozen-test and
-        checkpoint callbacks; SB3's ``CallbackList``, ``ProgressBarCallback``,
-        ``StopTrainingOnMaxEpisodes``, and ``EvalCallback``, ``CheckpointCallback`` and
-        ``EveryNTimesteps``, at whose steps a stretch stops). ``"auto"`` (default): compiled
-        whenever it can run, else Python (with ``verbose=1`` the log line says why).
+        random draws). Where an array VecEnv steps the env (the paper's three tasks; Gymnasium's
+        CartPole-v1, MountainCar-v0 and Acrobot-v1 from their id or ``gym.make``, bare or in SB3's
+        ``Monitor``) the whole step is compiled (:class:`~sb3_kwta.engine.CompiledEngine`); on any
+        other env the env steps in Python through its VecEnv and the rest of each step is compiled
+        (:class:`~sb3_kwta.engine.GenericEngine`, ``engine_used == "generic"``). It needs the
+        closed-form update (plain SGD), constant or linear schedules, and callbacks that are
+        episode-level or on a schedule it foresees (a class that sets ``episode_level = True``:
+        the paper's epsilon, stopping, frozen-test and checkpoint callbacks; SB3's
+        ``CallbackList``, ``ProgressBarCallback``, ``StopTrainingOnMaxEpisodes``, and
+        ``EvalCallback``, ``CheckpointCallback`` and ``EveryNTimesteps``, at whose steps a stretch
+        stops). ``"auto"`` (default): compiled whenever it can run, else Python (with
+        ``verbose=1`` the log line says why).
         :attr:`engine_used` tells which ran.
     :param stats_window_size: episodes averaged for the rollout logs
     :param policy_kwargs: arguments of the policy (``net``, ``n_hidden``, ``k``, ...)
@@ -424,6 +427,10 @@ class SARSA(BaseAlgorithm):
         if self.verbose >= 1:
             refused = engine.name == "python" and self.engine == "auto"
             why = f" ({compiled_engine_refusal(self, net, callback)})" if refused else ""
+            if engine.name == "generic":
+                why = (
+                    f" (the env steps in Python through its {type(self.env).__name__}, the rest of each step compiled)"
+                )
             print(f"SARSA: {engine.name} engine{_kernel_note(self.kernel_preparation)}{why}")
         in_rollout, stopped = False, False
         while self.num_timesteps < total_timesteps:
@@ -515,7 +522,7 @@ class SARSA(BaseAlgorithm):
         ``on_training_start`` (its kernel is then prepared before their clocks start), else ``None``."""
         if self.engine == "python" or compiled_engine_refusal(self, net, callback) is not None:
             return None
-        return CompiledEngine(self, net)  # type: ignore[arg-type]  # no refusal: net is the closed-form net
+        return compiled_engine(self, net)  # type: ignore[arg-type]  # no refusal: net is the closed-form net
 
     def _reset_episode_stats(self, keep_td_window: bool = False) -> None:
         """Zero the per-env episode sums; start a new ``train/td_error`` window unless kept

@@ -122,7 +122,7 @@ def test_changed_constants_and_episode_caps_are_kept():
 def test_sarsa_on_the_env_id_runs_compiled_and_learns_what_sb3s_stack_learns(env_id, net):
     kwargs = dict(seed=4, policy_kwargs=dict(net=net, n_hidden=40, n_bins=5))
     compiled = SARSA("KWTAPolicy", env_id, **kwargs)
-    reference = SARSA("KWTAPolicy", DummyVecEnv([lambda: Monitor(gym.make(env_id))]), **kwargs)
+    reference = SARSA("KWTAPolicy", DummyVecEnv([lambda: Monitor(gym.make(env_id))]), engine="python", **kwargs)
     compiled.learn(3000)
     reference.learn(3000)
     assert compiled.engine_used == "compiled" and reference.engine_used == "python"

@@ -45,7 +45,7 @@ class EpisodeRecorder(BaseCallback):
                     int(i),
                     info["episode"]["r"],
                     info["episode"]["l"],
-                    info["is_success"],
+                    info.get("is_success"),  # only the paper's tasks report it
                     info["td_error"],
                     info["td_error_signed"],
                     self.n_calls,
@@ -185,14 +185,6 @@ def test_compiled_refuses_with_the_reason(kwargs, callbacks, reason):
     model = SARSA("KWTAPolicy", make_vec_env("sb3_kwta/PuddleWorld-v0", 1), engine="compiled", **kwargs)
     with pytest.raises(ValueError, match=f"^engine='compiled' cannot run here: {reason}"):
         model.learn(10, callback=callbacks)
-
-
-def test_compiled_refuses_an_env_it_cannot_step():
-    from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
-
-    model = SARSA("KWTAPolicy", sb3_make_vec_env("sb3_kwta/PuddleWorld-v0", 1), engine="compiled")
-    with pytest.raises(ValueError, match="the env is not stepped by an array VecEnv"):
-        model.learn(10)
 
 
 def test_engine_must_be_a_known_name():
@@ -374,7 +366,9 @@ def test_the_kernel_is_made_ready_before_any_callback_starts_its_clock(monkeypat
 
     events = []
     prepare = engine._prepare_kernel
-    monkeypatch.setattr(engine, "_prepare_kernel", lambda args: events.append("kernel ready") or prepare(args))
+    monkeypatch.setattr(
+        engine, "_prepare_kernel", lambda kernel, args: events.append("kernel ready") or prepare(kernel, args)
+    )
 
     class StartRecorder(EpisodeRecorder):
         def _on_training_start(self) -> None:
