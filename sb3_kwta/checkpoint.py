@@ -1,4 +1,4 @@
-"""Resumable checkpoints and safe loading of trained weights.
+"""Resumable checkpoints: a run resumed from one continues bit for bit.
 
 SB3's ``model.save`` keeps the weights, the optimizer and the algorithm's attributes,
 but a run resumed from it does not continue the way the uninterrupted run would: the
@@ -26,11 +26,9 @@ tensors only and is the way to load a model from a file you do not trust.
 
 from __future__ import annotations
 
-import io
 import json
 import os
 import pickle
-import random
 import time
 import warnings
 import zipfile
@@ -41,13 +39,32 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
-from gymnasium import spaces
 from stable_baselines3 import DQN
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
-from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
+from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_kwta.model_file import POLICY_ENTRY, check_model_file
+from sb3_kwta.atomic_file import atomic_write as _atomic_write
+from sb3_kwta.atomic_file import remove_stale_temp_files
+from sb3_kwta.model_file import check_model_file
+from sb3_kwta.run_state import (
+    callback_state,
+    flat_callbacks,
+    get_env_state,
+    global_rng_state,
+    restore_callback,
+    set_env_state,
+    set_global_rng_state,
+)
 from sb3_kwta.sarsa import SARSA, DivergenceError
+from sb3_kwta.weights import (
+    FORMAT_VERSION,
+    META_ENTRY,
+    check_finite_weights,
+    load_weights,
+    metadata,
+    model_zip,
+    save_model,
+)
 
 __all__ = [
     "ResumableCheckpointCallback",
@@ -60,242 +77,7 @@ __all__ = [
     "set_env_state",
 ]
 
-FORMAT_VERSION = 1
-META_ENTRY = "sb3_kwta.json"
 RESUME_ENTRY = "sb3_kwta_resume.pkl"
-
-# Attributes that link an environment layer to the next one or to an open file: never state.
-_ENV_LINKS = frozenset({"env", "envs", "venv", "results_writer"})
-_OPTIMIZERS = {cls.__name__: cls for cls in (th.optim.SGD, th.optim.Adam, th.optim.AdamW, th.optim.RMSprop)}
-
-
-# --- files -------------------------------------------------------------------------------
-
-
-def _temp_path(path: Path, pid: int) -> Path:
-    """The file :func:`_atomic_write` writes ``path`` to in process ``pid`` before renaming it."""
-    return path.with_name(f".{path.name}.tmp-{pid}")
-
-
-def _remove_stale_temp_files(path: Path) -> None:
-    """Remove the temporary files of ``path`` whose writer was killed mid-write (SIGKILL, power loss).
-
-    A temporary file names its writer's pid (:func:`_temp_path`); one whose process is no longer
-    running is removed, one of a running process (another writer, or a pid reused) stays. Only on
-    POSIX, where ``os.kill(pid, 0)`` tests a pid without sending a signal.
-    """
-    if os.name != "posix" or not path.parent.is_dir():
-        return
-    prefix = _temp_path(path, 0).name[:-1]
-    for tmp in path.parent.iterdir():
-        pid = tmp.name.removeprefix(prefix)
-        if pid == tmp.name or not pid.isdigit() or int(pid) == os.getpid():
-            continue
-        try:
-            os.kill(int(pid), 0)
-        except ProcessLookupError:
-            tmp.unlink(missing_ok=True)
-        except OSError:  # PermissionError: the process runs, as another user
-            pass
-
-
-def _atomic_write(path: Path, payload: bytes) -> None:
-    """Write ``payload`` to ``path`` so that ``path`` is always the old or the new file, whole (and remove
-    the temporary files that killed writers left, see :func:`_remove_stale_temp_files`)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    _remove_stale_temp_files(path)
-    tmp = _temp_path(path, os.getpid())
-    try:
-        with open(tmp, "wb") as f:
-            f.write(payload)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    try:  # make the rename itself durable
-        dir_fd = os.open(path.parent, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(dir_fd)
-    finally:
-        os.close(dir_fd)
-
-
-# --- what SB3 does not save ------------------------------------------------------------
-
-
-def _pickled_attributes(obj: Any, skip: frozenset[str]) -> bytes:
-    state = {k: v for k, v in vars(obj).items() if k not in skip and not isinstance(v, io.IOBase)}
-    try:
-        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
-    except Exception as e:
-        for key, value in state.items():
-            try:
-                pickle.dumps(value)
-            except Exception:
-                raise TypeError(
-                    f"cannot checkpoint {type(obj).__name__}: its attribute {key!r} ({type(value).__name__}) "
-                    f"cannot be pickled ({e})"
-                ) from e
-        raise
-
-
-def _gym_layers(env: gym.Env) -> list[gym.Env]:
-    layers = [env]
-    while isinstance(layers[-1], gym.Wrapper):
-        layers.append(layers[-1].env)
-    return layers
-
-
-def _vec_layers(venv: VecEnv) -> list[VecEnv]:
-    layers = [venv]
-    while isinstance(layers[-1], VecEnvWrapper):
-        layers.append(layers[-1].venv)
-    return layers
-
-
-def get_env_state(env: VecEnv | gym.Env) -> dict[str, Any]:
-    """The internal state of an environment, all its wrappers and (for a VecEnv) all its envs.
-
-    Each layer's attributes are pickled, so ``np_random`` generators, a ``Monitor``'s
-    episode sums and a ``DummyVecEnv``'s buffers are included; links between layers
-    and open files (a ``Monitor``'s CSV writer) are not.
-
-    :param env: a ``VecEnv`` whose base exposes ``.envs`` (``DummyVecEnv``, or any
-        in-process VecEnv), or a Gymnasium env
-    :raises ValueError: for a VecEnv whose envs live in other processes
-    """
-    if isinstance(env, gym.Env):
-        return {
-            "kind": "gym",
-            "layers": [(type(e).__name__, _pickled_attributes(e, _ENV_LINKS)) for e in _gym_layers(env)],
-        }
-    layers = _vec_layers(env)
-    base = layers[-1]
-    envs = getattr(base, "envs", None)
-    if envs is None and not hasattr(base, "np_random") and not hasattr(base, "_np_random"):
-        raise ValueError(
-            f"cannot checkpoint the environments of a {type(base).__name__}: their state lives outside this "
-            "process; use a DummyVecEnv (or an in-process VecEnv) for resumable training"
-        )
-    return {
-        "kind": "vec",
-        "layers": [(type(v).__name__, _pickled_attributes(v, _ENV_LINKS)) for v in layers],
-        "envs": None if envs is None else [get_env_state(e) for e in envs],
-    }
-
-
-def set_env_state(env: VecEnv | gym.Env, state: dict[str, Any]) -> None:
-    """Put back a state from :func:`get_env_state` into an environment of the same structure.
-
-    :raises ValueError: the wrappers, env classes or number of envs differ
-    """
-    if state["kind"] == "gym":
-        layers: list[Any] = _gym_layers(env) if isinstance(env, gym.Env) else []
-    else:
-        layers = _vec_layers(env) if isinstance(env, VecEnv) else []
-    saved_names = [name for name, _ in state["layers"]]
-    names = [type(e).__name__ for e in layers]
-    if names != saved_names:
-        raise ValueError(
-            f"the checkpoint's environment is {' > '.join(saved_names)} but the given one is {' > '.join(names) or type(env).__name__}"
-        )
-    if state["kind"] == "vec":
-        envs = getattr(layers[-1], "envs", None)
-        if (envs is None) != (state["envs"] is None) or (envs is not None and len(envs) != len(state["envs"])):
-            n_saved = None if state["envs"] is None else len(state["envs"])
-            raise ValueError(
-                f"the checkpoint has {n_saved} envs, the given VecEnv has {None if envs is None else len(envs)}"
-            )
-        for sub_env, sub_state in zip(envs or [], state["envs"] or []):
-            set_env_state(sub_env, sub_state)
-    for layer, (_, blob) in zip(layers, state["layers"]):
-        vars(layer).update(pickle.loads(blob))
-
-
-def _flat_callbacks(callbacks: BaseCallback | Iterable[BaseCallback] | None) -> list[BaseCallback]:
-    if callbacks is None:
-        return []
-    if isinstance(callbacks, BaseCallback):
-        callbacks = [callbacks]
-    flat: list[BaseCallback] = []
-    for cb in callbacks:
-        flat.append(cb)
-        if isinstance(cb, CallbackList):
-            flat.extend(_flat_callbacks(cb.callbacks))
-    return flat
-
-
-def _callback_state(cb: BaseCallback) -> dict[str, Any]:
-    state = cb.state_dict() if hasattr(cb, "state_dict") else {"n_calls": cb.n_calls, "num_timesteps": cb.num_timesteps}
-    envs = {k: get_env_state(v) for k, v in vars(cb).items() if isinstance(v, (VecEnv, gym.Env))}
-    return {"class": type(cb).__name__, "state": state, "envs": envs}
-
-
-def _restore_callback(cb: BaseCallback, saved: dict[str, Any]) -> None:
-    if saved["class"] != type(cb).__name__:
-        raise ValueError(
-            f"the checkpoint holds a {saved['class']} where the given callbacks have a {type(cb).__name__}"
-        )
-    if hasattr(cb, "load_state_dict"):
-        cb.load_state_dict(saved["state"])
-    else:
-        cb.n_calls, cb.num_timesteps = saved["state"]["n_calls"], saved["state"]["num_timesteps"]
-    for name, env_state in saved["envs"].items():
-        set_env_state(getattr(cb, name), env_state)
-
-
-def _space_to_json(space: spaces.Space) -> dict[str, Any]:
-    if isinstance(space, spaces.Box):
-        return {
-            "type": "Box",
-            "low": space.low.tolist(),
-            "high": space.high.tolist(),
-            "shape": list(space.shape),
-            "dtype": str(space.dtype),
-        }
-    if isinstance(space, spaces.Discrete):
-        return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
-    raise ValueError(f"cannot describe a {type(space).__name__} space in JSON (only Box and Discrete)")
-
-
-def _space_from_json(d: dict[str, Any]) -> spaces.Space:
-    if d.get("type") == "Box":
-        return spaces.Box(np.array(d["low"], dtype=d["dtype"]), np.array(d["high"], dtype=d["dtype"]), dtype=d["dtype"])
-    if d.get("type") == "Discrete":
-        return spaces.Discrete(int(d["n"]), start=int(d.get("start", 0)))
-    raise ValueError(f"unknown space description {d!r}")
-
-
-def _metadata(model: SARSA) -> dict[str, Any]:
-    """Everything :func:`load_weights` needs, as plain JSON."""
-    policy_kwargs = {
-        k: v
-        for k, v in model.policy._get_constructor_parameters().items()
-        if k not in ("observation_space", "action_space", "lr_schedule")
-    }
-    optimizer = policy_kwargs.pop("optimizer_class")
-    if optimizer.__name__ not in _OPTIMIZERS:
-        raise ValueError(f"cannot describe optimizer {optimizer!r} in JSON (only {sorted(_OPTIMIZERS)})")
-    policy_kwargs["optimizer_class"] = optimizer.__name__
-    lr = model.learning_rate
-    return {
-        "format_version": FORMAT_VERSION,
-        "algorithm": type(model).__name__,
-        "policy_class": type(model.policy).__name__,
-        "policy_kwargs": policy_kwargs,
-        "observation_space": _space_to_json(model.observation_space),
-        "action_space": _space_to_json(model.action_space),
-        "learning_rate": float(lr) if isinstance(lr, (int, float)) else None,
-        "gamma": float(model.gamma),
-        "gradient": model.gradient,
-        "exploration_rate": float(model.exploration_rate),
-        "num_timesteps": int(model.num_timesteps),
-        "seed": model.seed,
-    }
 
 
 def _resume_state(model: SARSA | DQN, callbacks: list[BaseCallback], pending_episodes: int) -> dict[str, Any]:
@@ -303,9 +85,9 @@ def _resume_state(model: SARSA | DQN, callbacks: list[BaseCallback], pending_epi
     common = {
         "format_version": FORMAT_VERSION,
         "algorithm": type(model).__name__,
-        "global_rng": (random.getstate(), np.random.get_state(), th.get_rng_state()),
+        "global_rng": global_rng_state(),
         "env": None if env is None else get_env_state(env),
-        "callbacks": [_callback_state(cb) for cb in callbacks],
+        "callbacks": [callback_state(cb) for cb in callbacks],
     }
     if isinstance(model, DQN):
         # SB3's save keeps the counters, _last_obs, the episode buffers and the schedules; it
@@ -337,41 +119,6 @@ def _resume_state(model: SARSA | DQN, callbacks: list[BaseCallback], pending_epi
     }
 
 
-def _check_finite_weights(model: SARSA) -> None:
-    for name, param in model.policy.state_dict().items():
-        if param.is_floating_point() and not bool(th.isfinite(param).all()):
-            bad = float(param[~th.isfinite(param)].flatten()[0])
-            raise DivergenceError(
-                f"{type(model).__name__} diverged by timestep {model.num_timesteps}: the weights {name!r} hold {bad} "
-                "(NaN or infinite), so no checkpoint was written (the last one is kept). The learning rate "
-                f"{model.lr_schedule(model._current_progress_remaining):g} is probably too large for this network; "
-                "lower `learning_rate`."
-            )
-
-
-def _model_zip(model: SARSA, extra: dict[str, bytes]) -> bytes:
-    buffer = io.BytesIO()
-    model.save(buffer)
-    with zipfile.ZipFile(buffer, mode="a", compression=zipfile.ZIP_DEFLATED) as archive:
-        for name, payload in extra.items():
-            archive.writestr(name, payload)
-    return buffer.getvalue()
-
-
-def save_model(model: SARSA, path: str | os.PathLike) -> Path:
-    """``model.save`` plus the JSON :func:`load_weights` reads, written atomically.
-
-    :param model: a trained SARSA model
-    :param path: the ``.zip`` file to write
-    :return: the path written
-    """
-    path = Path(path)
-    _check_finite_weights(model)
-    meta = json.dumps(_metadata(model), indent=1).encode()
-    _atomic_write(path, _model_zip(model, {META_ENTRY: meta}))
-    return path
-
-
 def save_checkpoint(
     model: SARSA | DQN,
     path: str | os.PathLike,
@@ -397,11 +144,11 @@ def save_checkpoint(
     path = Path(path)
     if not isinstance(model, (SARSA, DQN)):
         raise ValueError(f"save_checkpoint writes resumable checkpoints of SARSA and DQN, got {type(model).__name__}")
-    _check_finite_weights(model)  # type: ignore[arg-type]  # the checkpointed model is SARSA or DQN
+    check_finite_weights(model)  # type: ignore[arg-type]  # the checkpointed model is SARSA or DQN
     # the plain-JSON description that load_weights reads is SARSA's (DQN's policies take classes)
-    extra = {META_ENTRY: json.dumps(_metadata(model), indent=1).encode()} if isinstance(model, SARSA) else {}
-    state = pickle.dumps(_resume_state(model, _flat_callbacks(callbacks), pending_episodes), pickle.HIGHEST_PROTOCOL)
-    _atomic_write(path, _model_zip(model, {**extra, RESUME_ENTRY: state}))  # type: ignore[arg-type]  # the checkpointed model is SARSA or DQN
+    extra = {META_ENTRY: json.dumps(metadata(model), indent=1).encode()} if isinstance(model, SARSA) else {}
+    state = pickle.dumps(_resume_state(model, flat_callbacks(callbacks), pending_episodes), pickle.HIGHEST_PROTOCOL)
+    _atomic_write(path, model_zip(model, {**extra, RESUME_ENTRY: state}))  # type: ignore[arg-type]  # the checkpointed model is SARSA or DQN
     return path
 
 
@@ -431,7 +178,7 @@ def load_checkpoint(
         or env/callbacks that do not match the saved ones
     """
     path = check_model_file(path)
-    _remove_stale_temp_files(path)  # a save killed mid-write: its run resumes from here
+    remove_stale_temp_files(path)  # a save killed mid-write: its run resumes from here
     with zipfile.ZipFile(path) as archive:
         if RESUME_ENTRY not in archive.namelist():
             raise ValueError(
@@ -474,22 +221,19 @@ def load_checkpoint(
 def _restore_globals_env_and_callbacks(model: Any, state: dict[str, Any], callbacks: Any, path: Path) -> None:
     """Put back the global generators, the env's state and the callbacks' (the callbacks are
     checked first: a mismatch raises before they or the env are changed)."""
-    flat = _flat_callbacks(callbacks)
+    flat = flat_callbacks(callbacks)
     if len(flat) != len(state["callbacks"]):
         raise ValueError(
             f"the checkpoint holds the state of {len(state['callbacks'])} callbacks "
             f"({[c['class'] for c in state['callbacks']]}), {len(flat)} were given ({[type(c).__name__ for c in flat]})"
         )
-    py_state, np_state, th_state = state["global_rng"]
-    random.setstate(py_state)
-    np.random.set_state(np_state)
-    th.set_rng_state(th_state)
+    set_global_rng_state(state["global_rng"])
     if model.get_env() is not None:
         if state["env"] is None:
             raise ValueError(f"{str(path)!r} was saved without an environment")
         set_env_state(model.get_env(), state["env"])
     for cb, saved in zip(flat, state["callbacks"]):
-        _restore_callback(cb, saved)
+        restore_callback(cb, saved)
 
 
 def _load_dqn_checkpoint(
@@ -507,92 +251,6 @@ def _load_dqn_checkpoint(
     # SB3's load re-runs _setup_model, which re-seeds the action space: put its generator back
     model.action_space.np_random.bit_generator.state = state["action_space_rng"]
     _restore_globals_env_and_callbacks(model, state, callbacks, path)
-    return model
-
-
-def load_weights(
-    path: str | os.PathLike,
-    env: gym.Env | VecEnv | str | None = None,
-    policy_kwargs: dict[str, Any] | None = None,
-    device: th.device | str = "cpu",
-) -> SARSA:
-    """Build a SARSA model from a saved file's weights **without unpickling anything**.
-
-    Safe for untrusted files: reads only the plain-JSON ``sb3_kwta.json`` entry (or,
-    for a plain ``model.save`` zip, the JSON-native entries of SB3's ``data``) and the
-    network's tensors with ``torch.load(weights_only=True)``. The model gets the
-    saved weights, ``gamma``, learning rate and exploration rate; the optimizer state,
-    episode statistics and random generators are not restored.
-
-    :param path: a file of :func:`save_model`, :func:`save_checkpoint` (of SARSA) or ``SARSA.save``
-    :param env: an environment for the model; required for a plain ``SARSA.save`` zip
-        (whose spaces are stored only as pickles)
-    :param policy_kwargs: the policy's arguments, for a plain zip whose ``data`` stores
-        them as a pickle (e.g. with an ``optimizer_class``)
-    :param device: torch device
-    :raises FileNotFoundError, ValueError: missing file, not a model, or too little
-        plain information to rebuild the network
-    """
-    path = check_model_file(path)
-    with zipfile.ZipFile(path) as archive:
-        names = archive.namelist()
-        meta = json.loads(archive.read(META_ENTRY)) if META_ENTRY in names else None
-        data = json.loads(archive.read("data")) if meta is None else None
-        with archive.open(POLICY_ENTRY) as f:
-            try:
-                weights = th.load(f, map_location=device, weights_only=True)
-            except Exception as e:
-                raise ValueError(f"{str(path)!r}: {POLICY_ENTRY!r} is not a plain tensor state dict ({e})") from e
-
-    def plain(key: str) -> Any:
-        value = data.get(key)  # type: ignore[union-attr]  # data is read above before plain() is called
-        return None if isinstance(value, dict) and ":serialized:" in value else value
-
-    if meta is not None:
-        kwargs = dict(meta["policy_kwargs"])
-        kwargs["optimizer_class"] = _OPTIMIZERS[kwargs["optimizer_class"]]
-        obs_space, act_space = _space_from_json(meta["observation_space"]), _space_from_json(meta["action_space"])
-        algo = {k: meta[k] for k in ("gamma", "gradient") if meta.get(k) is not None}
-        lr, eps, n_timesteps = meta.get("learning_rate"), meta.get("exploration_rate"), meta.get("num_timesteps", 0)
-    else:
-        if env is None:
-            raise ValueError(
-                f"{str(path)!r} was saved by SARSA.save, which stores the spaces only as pickles: pass `env` "
-                "(or save with sb3_kwta.checkpoint.save_model) to load its weights safely"
-            )
-        kwargs = policy_kwargs if policy_kwargs is not None else plain("policy_kwargs")
-        if kwargs is None:
-            raise ValueError(
-                f"{str(path)!r} stores its policy_kwargs as a pickle: pass `policy_kwargs` to load its weights safely"
-            )
-        obs_space = act_space = None  # type: ignore[assignment]  # set below, before the model uses them
-        algo = {k: plain(k) for k in ("gamma", "gradient") if plain(k) is not None}
-        lr, eps, n_timesteps = plain("learning_rate"), plain("exploration_rate"), plain("num_timesteps") or 0
-    if policy_kwargs is not None:
-        kwargs = dict(policy_kwargs)
-    if not isinstance(lr, (int, float)):
-        lr = 0.005  # a schedule was saved; the weights do not depend on it
-
-    if env is not None:
-        model = SARSA("KWTAPolicy", env, learning_rate=lr, policy_kwargs=kwargs, device=device, **algo)
-        if obs_space is not None and (model.observation_space != obs_space or model.action_space != act_space):
-            raise ValueError(
-                f"the env's spaces {model.observation_space}, {model.action_space} differ from the saved "
-                f"{obs_space}, {act_space}"
-            )
-    else:
-        model = SARSA(
-            "KWTAPolicy", None, learning_rate=lr, policy_kwargs=kwargs, device=device, _init_setup_model=False, **algo
-        )
-        model.observation_space, model.action_space, model.n_envs = obs_space, act_space, 1  # type: ignore[assignment]  # set from the file above
-        model._setup_model()
-    try:
-        model.policy.load_state_dict(weights, strict=True)
-    except RuntimeError as e:
-        raise ValueError(f"the weights in {str(path)!r} do not fit the network described with them: {e}") from e
-    if isinstance(eps, (int, float)):
-        model.exploration_rate = float(eps)
-    model.num_timesteps = int(n_timesteps)
     return model
 
 
