@@ -1,0 +1,24 @@
+algo: dqn
+env_id: sb3_kwta/PuddleWorld-v0
+task: puddle_world
+net: kwta
+seed: 0
+hyperparams:
+  n_timesteps: 100000
+  policy: KWTAPolicy
+  policy_kwargs: dict(net='kwta', n_hidden=220, k_ratio=0.1, n_bins=20, optimizer_class=th.optim.Adam)
+  learning_rate: 0.00063
+  batch_size: 128
+  buffer_size: 50000
+  learning_starts: 0
+  gamma: 0.99
+  target_update_interval: 250
+  train_freq: 4
+  gradient_steps: -1
+  exploration_fraction: 0.12
+  exploration_final_eps: 0.1
+  n_envs: 1
+  env_kwargs:
+    max_steps: 80
+eval_every: null
+n_test_episodes: 10
