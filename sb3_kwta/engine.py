@@ -132,7 +132,7 @@ class Buffers(NamedTuple):
     actions: np.ndarray  # a, int64 (n,)
     new_obs: np.ndarray  # s' of the last step (the terminal observation where it ended)
     next_actions: np.ndarray  # a' drawn at s'
-    rewards: np.ndarray  # r of the last step, float32 (what the VecEnv returns)
+    rewards: np.ndarray  # r of the last step, as the VecEnv returns it (float32; the generic engine: float64)
     terminated: np.ndarray
     truncated: np.ndarray
     hit_wall: np.ndarray
@@ -149,7 +149,14 @@ class Buffers(NamedTuple):
 
     @classmethod
     def allocate(
-        cls, n_envs: int, obs_dim: int, n_inputs: int, n_hidden: int, n_actions: int, obs_dtype: Any = np.float32
+        cls,
+        n_envs: int,
+        obs_dim: int,
+        n_inputs: int,
+        n_hidden: int,
+        n_actions: int,
+        obs_dtype: Any = np.float32,
+        reward_dtype: Any = np.float32,
     ) -> Buffers:
         f32 = np.float32
         return cls(
@@ -157,7 +164,7 @@ class Buffers(NamedTuple):
             actions=np.zeros(n_envs, np.int64),
             new_obs=np.zeros((n_envs, obs_dim), obs_dtype),
             next_actions=np.zeros(n_envs, np.int64),
-            rewards=np.zeros(n_envs, f32),
+            rewards=np.zeros(n_envs, reward_dtype),
             terminated=np.zeros(n_envs, bool),
             truncated=np.zeros(n_envs, bool),
             hit_wall=np.zeros(n_envs, bool),
@@ -323,13 +330,17 @@ class CompiledEngine:
     """
 
     name = "compiled"
+    #: the rewards' type in the buffers: the array VecEnvs' (float32)
+    reward_dtype: Any = np.float32
 
     def __init__(self, model: Any, net: ClosedFormNet) -> None:
         env = model.env
         self.env, self.net = env, net
         self.n_envs = n = env.num_envs
         obs = np.asarray(model._last_obs).reshape(n, -1)  # a discrete observation: one integer per env
-        self.buffers = Buffers.allocate(n, obs.shape[1], net.n_inputs, net.n_hidden, net.n_actions, obs.dtype)
+        self.buffers = Buffers.allocate(
+            n, obs.shape[1], net.n_inputs, net.n_hidden, net.n_actions, obs.dtype, self.reward_dtype
+        )
         self.counters = np.zeros(3 + 3 * n)
         self.max_steps = env.max_steps.astype(np.int64) if isinstance(env, ArrayVecEnv) else None
 
@@ -478,6 +489,9 @@ class GenericEngine(CompiledEngine):
     """
 
     name = "generic"
+    #: float64 holds any VecEnv's rewards exactly (DummyVecEnv's are float32, SubprocVecEnv's
+    #: float64); the TD error is formed in float64 from them, as the Python engine forms it
+    reward_dtype = np.float64
 
     def __init__(self, model: Any, net: ClosedFormNet) -> None:
         super().__init__(model, net)
@@ -510,12 +524,29 @@ class GenericEngine(CompiledEngine):
             b.terminated[i] = not infos[i].get("TimeLimit.truncated", False)
         return True
 
+    def _store_interrupted(self, model: Any, n_steps: int) -> None:
+        """The model's state after ``n_steps`` finished steps of a stretch that the env's ``step``
+        (or Ctrl-C) broke off: counters, and s and a of the step under way (no episode ended in
+        the stretch, so they are the buffers'), as the Python engine leaves them."""
+        b = self.buffers
+        self._store_state(model, n_steps, False)
+        if n_steps == 0:
+            return
+        model._last_obs = b.obs.copy().reshape(np.shape(model._last_obs))
+        model._last_actions = b.actions.copy()
+        if model.carry_forward:
+            model._carried = (b.carried_q.copy(), HiddenCache(b.carried_x.copy(), b.carried_h.copy()))
+
     def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
         """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps``."""
         self._load_state(model)
+        start = model.num_timesteps
         _RUNNING[id(self)] = self
         try:
             n_steps, why = run_generic_steps(*self._call_arguments(model, total_timesteps, max_steps))
+        except BaseException:  # the env raised, or Ctrl-C: the model as the Python engine leaves it
+            self._store_interrupted(model, (int(self.counters[0]) - start) // self.n_envs)
+            raise
         finally:
             del _RUNNING[id(self)]
         self._store_state(model, n_steps, why == DIVERGED)

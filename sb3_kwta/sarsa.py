@@ -189,6 +189,12 @@ class SARSA(BaseAlgorithm):
             self.learning_rate = DEFAULT_LEARNING_RATES["one_hot" if one_hot else "gaussian"]
         if getattr(self, "action_space", None) is not None and not isinstance(self.action_space, spaces.Discrete):
             raise SpaceError(f"SARSA needs a gymnasium.spaces.Discrete action space, got {self.action_space!r}")
+        if getattr(self, "action_space", None) is not None and int(self.action_space.start) != 0:  # type: ignore[attr-defined]  # a Discrete space, checked just above
+            # SB3's algorithms act 0 .. n-1 (its env checker warns about a non-zero start)
+            raise SpaceError(
+                f"SARSA acts 0 .. n-1, as SB3's algorithms do, so it needs a Discrete action space that starts at 0; "
+                f"got {self.action_space!r} (wrap the env to shift its actions)"
+            )
         self.gamma = gamma
         self.exploration_initial_eps = exploration_initial_eps
         self.exploration_final_eps = exploration_final_eps
@@ -425,13 +431,15 @@ class SARSA(BaseAlgorithm):
             self.kernel_preparation = engine.prepare(self)
         self.engine_used = engine.name
         if self.verbose >= 1:
-            refused = engine.name == "python" and self.engine == "auto"
-            why = f" ({compiled_engine_refusal(self, net, callback)})" if refused else ""
+            notes = [_kernel_note(self.kernel_preparation)]
+            if engine.name == "python" and self.engine == "auto":
+                notes.append(str(compiled_engine_refusal(self, net, callback)))
             if engine.name == "generic":
-                why = (
-                    f" (the env steps in Python through its {type(self.env).__name__}, the rest of each step compiled)"
+                notes.append(
+                    f"the env steps in Python through its {type(self.env).__name__}, the rest of each step compiled"
                 )
-            print(f"SARSA: {engine.name} engine{_kernel_note(self.kernel_preparation)}{why}")
+            note = "; ".join(n for n in notes if n)
+            print(f"SARSA: {engine.name} engine" + (f" ({note})" if note else ""))
         in_rollout, stopped = False, False
         while self.num_timesteps < total_timesteps:
             if not in_rollout:
@@ -672,13 +680,13 @@ class SARSA(BaseAlgorithm):
 
 
 def _kernel_note(kernel: tuple[float, str] | None) -> str:
-    """The log line's account of how the compiled kernel was made ready."""
+    """The log line's account of how the compiled kernel was made ready ("" when there is none to give)."""
     if kernel is None or kernel[1] == "memory":
         return ""
     seconds, source = kernel
     if source == "compiled":
-        return f" (kernel compiled in {seconds:.1f} s, cached for later runs)"
-    return f" (kernel loaded from numba's cache in {seconds:.2f} s)"
+        return f"kernel compiled in {seconds:.1f} s, cached for later runs"
+    return f"kernel loaded from numba's cache in {seconds:.2f} s"
 
 
 def _check_args(

@@ -161,3 +161,61 @@ def test_the_generic_kernel_is_made_ready_before_any_callback_starts_its_clock(m
     model.learn(200, callback=StartRecorder())
     assert model.engine_used == "generic"
     assert events == ["run_generic_steps", "callback started"]
+
+
+def test_rewards_of_a_subprocvecenv_keep_their_float64_digits():
+    """SubprocVecEnv stacks the envs' Python floats as float64 (DummyVecEnv keeps float32): the TD
+    error takes them as they come, on both engines (puddle world's reward -11.7157... has more
+    digits than float32)."""
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    def run(engine):
+        env = sb3_make_vec_env(PuddleWorldEnv, 2, seed=1, vec_env_cls=SubprocVecEnv)  # a class: picklable
+        try:
+            return trained(engine, env, 2000)
+        finally:
+            env.close()
+
+    assert_same_run(run("python"), run("compiled"))
+
+
+def test_an_interrupted_stretch_leaves_the_model_as_the_python_engine_does():
+    """The env fails mid-episode (or Ctrl-C): the weights, counters, epsilon, episode sums and the
+    step under way's s and a are those of the Python engine, which a caller may save."""
+
+    class FailsAt(gym.Wrapper):
+        def __init__(self, env, at):
+            super().__init__(env)
+            self.calls, self.at = 0, at
+
+        def step(self, action):
+            self.calls += 1
+            if self.calls == self.at:
+                raise KeyboardInterrupt
+            return self.env.step(action)
+
+    models = {}
+    for engine in ("python", "compiled"):
+        model = SARSA("KWTAPolicy", FailsAt(PuddleWorldEnv(), at=777), seed=0, engine=engine)
+        with pytest.raises(KeyboardInterrupt):
+            model.learn(3000)
+        models[engine] = model
+    python, generic = models["python"], models["compiled"]
+    assert generic.engine_used == "generic"
+    assert weights_hash(generic) == weights_hash(python)
+    assert generic.num_timesteps == python.num_timesteps == 776 and generic._n_updates == python._n_updates
+    assert generic.exploration_rate == python.exploration_rate
+    np.testing.assert_array_equal(generic._ep_steps, python._ep_steps)
+    np.testing.assert_array_equal(generic._ep_abs_td_sum, python._ep_abs_td_sum)
+    np.testing.assert_array_equal(generic._last_obs, python._last_obs)
+    np.testing.assert_array_equal(generic._last_actions, python._last_actions)
+
+
+def test_a_discrete_action_space_must_start_at_zero():
+    class ShiftedActions(gym.Wrapper):
+        def __init__(self, env):
+            super().__init__(env)
+            self.action_space = gym.spaces.Discrete(4, start=1)
+
+    with pytest.raises(ValueError, match=r"needs a Discrete action space that starts at 0; got Discrete\(4, start=1\)"):
+        SARSA("KWTAPolicy", ShiftedActions(PuddleWorldEnv()))
