@@ -2,7 +2,11 @@
 
 For each env and setting, train ``--seeds`` seeds for the env's budget, then score the greedy
 policy with SB3's ``evaluate_policy`` (``--eval-episodes`` episodes on a fresh, seeded copy of the
-env). Writes ``benchmarks/results/defaults.json`` and prints a Markdown table (mean and range of
+env). The settings: SARSA's defaults (on a one-hot code that is tabular SARSA, the discrete tasks'
+baseline), the kWTA and Regular networks on the same code, the textbook's tile-coded
+Sarsa(lambda) on a Box, and SB3's ``DQN("MlpPolicy")`` with SB3's own defaults (the zoo tunes no
+DQN for these tasks; SB3 feeds it a Discrete observation one-hot), each at the same budget.
+Writes ``benchmarks/results/defaults.json`` and prints a Markdown table (mean and range of
 the seeds' scores, the env's reward threshold where Gymnasium gives one, CPU seconds per run).
 
     python benchmarks/defaults.py                      # every env x setting below
@@ -18,10 +22,12 @@ from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
+import torch as th
+from stable_baselines3 import DQN
 from stable_baselines3.common.envs import IdentityEnv
 from stable_baselines3.common.evaluation import evaluate_policy
 
-from sb3_kwta import SARSA
+from sb3_kwta import SARSA, DivergenceError
 
 #: env -> training steps
 BUDGETS = {
@@ -45,11 +51,17 @@ SETTINGS: dict[str, tuple[dict, str]] = {
     "default": ({}, "any"),
     # the best kWTA setting of a first probe on the discrete tasks (zero_losers keeps the code sparse)
     "kwta-zero-losers": (dict(learning_rate=0.1, policy_kwargs=dict(net="kwta", zero_losers=True)), "any"),
+    # the Regular network (220 sigmoid units) on the same code; at kWTA's alpha 0.1 it diverges
+    # (alpha |h|^2 is about 5 with 220 active units), so with the step scaled to the code:
+    # normalize_step removes 0.3 of each TD error at (s, a), as the tabular default's alpha does
+    "regular": (dict(learning_rate=0.3, normalize_step=True, policy_kwargs=dict(net="regular")), "any"),
     # the textbook's tile-coded linear Sarsa(lambda) (Sutton & Barto, ch. 10 and 12)
     "tile-sarsa-lambda": (
         dict(learning_rate=0.5, normalize_step=True, trace_lambda=0.9, policy_kwargs=dict(net="linear", code="tile")),
         "box",
     ),
+    # SB3's DQN with its defaults (gamma as the env's SARSA runs use)
+    "dqn": ({}, "any"),
 }
 
 
@@ -64,8 +76,14 @@ def applies(env_id: str, setting: str) -> bool:
 def run(env_id: str, setting: str, seed: int, eval_episodes: int) -> dict:
     start = time.process_time()
     kwargs = {**ENV_SARSA_KWARGS.get(env_id, {}), **SETTINGS[setting][0]}
-    model = SARSA("KWTAPolicy", make_env(env_id), seed=seed, **kwargs)
-    model.learn(BUDGETS[env_id])
+    if setting == "dqn":
+        model = DQN("MlpPolicy", make_env(env_id), seed=seed, device="cpu", **kwargs)
+    else:
+        model = SARSA("KWTAPolicy", make_env(env_id), seed=seed, **kwargs)
+    try:
+        model.learn(BUDGETS[env_id])
+    except DivergenceError as exc:  # a result too: recorded, not scored
+        return dict(env=env_id, setting=setting, seed=seed, steps=BUDGETS[env_id], score=None, diverged=str(exc))
     train_cpu = time.process_time() - start
     eval_env = make_env(env_id)
     eval_env.reset(seed=10_000 + seed)
@@ -78,7 +96,7 @@ def run(env_id: str, setting: str, seed: int, eval_episodes: int) -> dict:
         score=float(mean),
         score_std=float(std),
         train_cpu_s=round(train_cpu, 2),
-        engine=model.engine_used,
+        engine=getattr(model, "engine_used", "torch"),
     )
 
 
@@ -86,11 +104,17 @@ def table(rows: list[dict]) -> str:
     lines = ["| env | setting | score: mean (min, max) over seeds | threshold | CPU s / run |", "|---|---|---|---|---|"]
     keys = sorted({(r["env"], r["setting"]) for r in rows}, key=lambda k: (k[0], list(SETTINGS).index(k[1])))
     for env_id, setting in keys:
-        scores = [r["score"] for r in rows if (r["env"], r["setting"]) == (env_id, setting)]
-        cpu = np.mean([r["train_cpu_s"] for r in rows if (r["env"], r["setting"]) == (env_id, setting)])
+        cell = [r for r in rows if (r["env"], r["setting"]) == (env_id, setting)]
+        scores = [r["score"] for r in cell if r["score"] is not None]
+        diverged = len(cell) - len(scores)
+        if not scores:
+            lines.append(f"| {env_id} | {setting} | diverged in all {diverged} seeds | | |")
+            continue
+        cpu = np.mean([r["train_cpu_s"] for r in cell if r["score"] is not None])
         threshold = THRESHOLDS[env_id] if env_id in THRESHOLDS else gym.spec(env_id).reward_threshold
         lines.append(
-            f"| {env_id} | {setting} | {np.mean(scores):.2f} ({min(scores):.2f}, {max(scores):.2f}) | "
+            f"| {env_id} | {setting} | {np.mean(scores):.2f} ({min(scores):.2f}, {max(scores):.2f})"
+            f"{f'; {diverged} diverged' if diverged else ''} | "
             f"{'' if threshold is None else threshold} | {cpu:.1f} |"
         )
     return "\n".join(lines)
@@ -104,6 +128,8 @@ def main() -> None:
     parser.add_argument("--eval-episodes", type=int, default=50)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "defaults.json")
     args = parser.parse_args()
+    # one torch thread (DQN): with torch's default of one per core, DQN ran 6x slower on this busy 2-core machine
+    th.set_num_threads(1)
     rows = []
     for env_id in args.envs:
         for setting in [s for s in args.settings if applies(env_id, s)]:
