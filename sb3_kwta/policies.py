@@ -147,6 +147,53 @@ class RawObservationQNetwork(QNetwork):
         return features_extractor(obs)
 
 
+def _resolved_arguments(
+    observation_space: spaces.Space,
+    net: str | None,
+    n_hidden: int,
+    k: int | None,
+    k_ratio: float,
+    init_range: float,
+    bias: bool | None,
+    strict_arithmetic: bool,
+    code: str,
+    q_init: float | None,
+) -> tuple[str, bool, int]:
+    """:class:`KWTAPolicy`'s arguments checked (a :class:`~sb3_kwta.errors.ConfigError` naming the
+    parameter and its allowed values), and its defaults that depend on the code resolved:
+    ``(net, bias, k)``."""
+    one_hot = uses_one_hot(observation_space, code)
+    if net is None:
+        net = "linear" if one_hot else "kwta"
+    if bias is None:
+        bias = not (one_hot and net == "linear")
+    if net not in NETS:
+        raise ConfigError(f"net must be one of {NETS}, got {net!r}")
+    if not (isinstance(n_hidden, int) and n_hidden >= 1):
+        raise ConfigError(f"n_hidden must be an integer >= 1, got {n_hidden!r}")
+    if k is None:
+        if not 0.0 < k_ratio < 1.0:
+            raise ConfigError(f"k_ratio must lie in the open interval (0, 1), got {k_ratio!r}")
+        k = max(1, round(k_ratio * n_hidden))
+    if not init_range > 0:
+        raise ConfigError(f"init_range must be > 0, got {init_range!r}")
+    if not isinstance(bias, (bool, np.bool_)):
+        raise ConfigError(f"bias must be True or False, got {bias!r}")
+    if not isinstance(strict_arithmetic, (bool, np.bool_)):
+        raise ConfigError(f"strict_arithmetic must be True or False, got {strict_arithmetic!r}")
+    if code not in CODES:
+        raise ConfigError(f"code must be one of {CODES}, got {code!r}")
+    if q_init is not None:
+        if not (isinstance(q_init, (int, float, np.floating, np.integer)) and np.isfinite(q_init)):
+            raise ConfigError(f"q_init must be a finite number or None, got {q_init!r}")
+        if not bias and net != "linear":
+            raise ConfigError(
+                f"q_init with bias=False needs net='linear' on a one-hot or tile code (got net={net!r}): the Regular "
+                "and kWTA networks start level through a zeroed head and its bias (bias=True)"
+            )
+    return net, bool(bias), k
+
+
 class KWTAPolicy(DQNPolicy):
     """Q-value policy with the paper's Linear, Regular or kWTA network.
 
@@ -226,35 +273,18 @@ class KWTAPolicy(DQNPolicy):
     ) -> None:
         if not isinstance(action_space, spaces.Discrete):
             raise ConfigError(f"KWTAPolicy needs a gymnasium.spaces.Discrete action space, got {action_space!r}")
-        one_hot = uses_one_hot(observation_space, code)
-        if net is None:
-            net = "linear" if one_hot else "kwta"
-        if bias is None:
-            bias = not (one_hot and net == "linear")
-        if net not in NETS:
-            raise ConfigError(f"net must be one of {NETS}, got {net!r}")
-        if not (isinstance(n_hidden, int) and n_hidden >= 1):
-            raise ConfigError(f"n_hidden must be an integer >= 1, got {n_hidden!r}")
-        if k is None:
-            if not 0.0 < k_ratio < 1.0:
-                raise ConfigError(f"k_ratio must lie in the open interval (0, 1), got {k_ratio!r}")
-            k = max(1, round(k_ratio * n_hidden))
-        if not init_range > 0:
-            raise ConfigError(f"init_range must be > 0, got {init_range!r}")
-        if not isinstance(bias, (bool, np.bool_)):
-            raise ConfigError(f"bias must be True or False, got {bias!r}")
-        if not isinstance(strict_arithmetic, (bool, np.bool_)):
-            raise ConfigError(f"strict_arithmetic must be True or False, got {strict_arithmetic!r}")
-        if code not in CODES:
-            raise ConfigError(f"code must be one of {CODES}, got {code!r}")
-        if q_init is not None:
-            if not (isinstance(q_init, (int, float, np.floating, np.integer)) and np.isfinite(q_init)):
-                raise ConfigError(f"q_init must be a finite number or None, got {q_init!r}")
-            if not bias and net != "linear":
-                raise ConfigError(
-                    f"q_init with bias=False needs net='linear' on a one-hot or tile code (got net={net!r}): the Regular "
-                    "and kWTA networks start level through a zeroed head and its bias (bias=True)"
-                )
+        net, bias, k = _resolved_arguments(
+            observation_space,
+            net,
+            n_hidden,
+            k,
+            k_ratio,
+            init_range,
+            bias,
+            strict_arithmetic,
+            code,
+            q_init,
+        )
         self.strict_arithmetic = bool(strict_arithmetic)
         self.code, self.q_init = code, None if q_init is None else float(q_init)
         self.n_tilings, self.n_tiles, self.tile_size = n_tilings, n_tiles, tile_size

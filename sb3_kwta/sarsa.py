@@ -431,15 +431,7 @@ class SARSA(BaseAlgorithm):
             self.kernel_preparation = engine.prepare(self)
         self.engine_used = engine.name
         if self.verbose >= 1:
-            notes = [_kernel_note(self.kernel_preparation)]
-            if engine.name == "python" and self.engine == "auto":
-                notes.append(str(compiled_engine_refusal(self, net, callback)))
-            if engine.name == "generic":
-                notes.append(
-                    f"the env steps in Python through its {type(self.env).__name__}, the rest of each step compiled"
-                )
-            note = "; ".join(n for n in notes if n)
-            print(f"SARSA: {engine.name} engine" + (f" ({note})" if note else ""))
+            print(self._engine_log_line(engine.name, net, callback))
         in_rollout, stopped = False, False
         while self.num_timesteps < total_timesteps:
             if not in_rollout:
@@ -460,6 +452,18 @@ class SARSA(BaseAlgorithm):
         self._record_train_logs()
         callback.on_training_end()
         return self
+
+    def _engine_log_line(self, engine: str, net: ClosedFormNet | None, callback: BaseCallback) -> str:
+        """``verbose=1``'s first line: the engine, how its kernel was made ready, and why not compiled."""
+        notes = [_kernel_note(self.kernel_preparation)]
+        if engine == "python" and self.engine == "auto":
+            notes.append(str(compiled_engine_refusal(self, net, callback)))
+        if engine == "generic":
+            notes.append(
+                f"the env steps in Python through its {type(self.env).__name__}, the rest of each step compiled"
+            )
+        note = "; ".join(n for n in notes if n)
+        return f"SARSA: {engine} engine" + (f" ({note})" if note else "")
 
     def _record_train_logs(self) -> None:
         """Record SB3's ``train/*`` keys (and ``train/td_error``): at each episode end, where the

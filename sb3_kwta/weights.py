@@ -122,6 +122,20 @@ def save_model(model: SARSA, path: str | os.PathLike) -> Path:
     return path
 
 
+def _read_plainly(path: Path, device: th.device | str) -> tuple[dict | None, dict | None, dict[str, th.Tensor]]:
+    """A model file's ``sb3_kwta.json`` (or, without it, SB3's JSON ``data``) and its policy's
+    tensors, with nothing unpickled."""
+    with zipfile.ZipFile(path) as archive:
+        meta = json.loads(archive.read(META_ENTRY)) if META_ENTRY in archive.namelist() else None
+        data = json.loads(archive.read("data")) if meta is None else None
+        with archive.open(POLICY_ENTRY) as f:
+            try:
+                weights = th.load(f, map_location=device, weights_only=True)
+            except Exception as e:
+                raise ValueError(f"{str(path)!r}: {POLICY_ENTRY!r} is not a plain tensor state dict ({e})") from e
+    return meta, data, weights
+
+
 def load_weights(
     path: str | os.PathLike,
     env: gym.Env | VecEnv | str | None = None,
@@ -146,15 +160,7 @@ def load_weights(
         plain information to rebuild the network
     """
     path = check_model_file(path)
-    with zipfile.ZipFile(path) as archive:
-        names = archive.namelist()
-        meta = json.loads(archive.read(META_ENTRY)) if META_ENTRY in names else None
-        data = json.loads(archive.read("data")) if meta is None else None
-        with archive.open(POLICY_ENTRY) as f:
-            try:
-                weights = th.load(f, map_location=device, weights_only=True)
-            except Exception as e:
-                raise ValueError(f"{str(path)!r}: {POLICY_ENTRY!r} is not a plain tensor state dict ({e})") from e
+    meta, data, weights = _read_plainly(path, device)
 
     def plain(key: str) -> Any:
         value = data.get(key)  # type: ignore[union-attr]  # data is read above before plain() is called
