@@ -59,8 +59,8 @@ from sb3_kwta.policies import (
     trace_update_into,
 )
 
-#: Why a stretch stopped.
-STEP_LIMIT, EPISODE_END, TOTAL_REACHED, DIVERGED = 0, 1, 2, 3
+#: Why a stretch stopped (GO_ON: it has not).
+STEP_LIMIT, EPISODE_END, TOTAL_REACHED, DIVERGED, GO_ON = 0, 1, 2, 3, -1
 #: Schedule kinds of :func:`schedule_params`.
 CONSTANT, LINEAR = 0, 1
 
@@ -255,6 +255,20 @@ def sarsa_update(net, encoder, buffers, traces, rng, settings, counters, s_ready
 
 
 @njit(cache=True)
+def _why_stop(status, any_done, steps_taken, num_timesteps, total_timesteps, max_steps):
+    """Why a stretch stops after its ``steps_taken``-th step (``status``: :func:`sarsa_update`'s), or :data:`GO_ON`."""
+    if status < 0:
+        return DIVERGED
+    if any_done:
+        return EPISODE_END
+    if num_timesteps >= total_timesteps:
+        return TOTAL_REACHED
+    if steps_taken == max_steps:
+        return STEP_LIMIT
+    return GO_ON
+
+
+@njit(cache=True)
 def run_steps(env, episodes, net, encoder, buffers, traces, rng, settings, counters, max_steps):
     """Up to ``max_steps`` SARSA steps of all envs; returns ``(steps taken, why it stopped)``.
 
@@ -288,15 +302,10 @@ def run_steps(env, episodes, net, encoder, buffers, traces, rng, settings, count
             b.truncated[i] = not terminated and elapsed[i] >= step_limit[i]
             any_done = any_done or terminated or b.truncated[i]
         status = sarsa_update(net, encoder, b, traces, rng, settings, counters, s_ready, any_done or t + 1 == max_steps)
-        if status < 0:
-            return t + 1, DIVERGED
+        why = _why_stop(status, any_done, t + 1, counters[0], total_timesteps, max_steps)
+        if why != GO_ON:
+            return t + 1, why
         s_ready = status == 1
-        if any_done:
-            return t + 1, EPISODE_END
-        if counters[0] >= total_timesteps:
-            return t + 1, TOTAL_REACHED
-        if t + 1 == max_steps:
-            return t + 1, STEP_LIMIT
     return max_steps, STEP_LIMIT
 
 
@@ -465,15 +474,10 @@ def run_generic_steps(key, net, encoder, buffers, traces, rng, settings, counter
         with numba.objmode(any_done="boolean"):
             any_done = _step_running_env(key)  # reads b.actions, writes b.new_obs, b.rewards, b.terminated
         status = sarsa_update(net, encoder, b, traces, rng, settings, counters, s_ready, any_done or t + 1 == max_steps)
-        if status < 0:
-            return t + 1, DIVERGED
+        why = _why_stop(status, any_done, t + 1, counters[0], total_timesteps, max_steps)
+        if why != GO_ON:
+            return t + 1, why
         s_ready = status == 1
-        if any_done:
-            return t + 1, EPISODE_END
-        if counters[0] >= total_timesteps:
-            return t + 1, TOTAL_REACHED
-        if t + 1 == max_steps:
-            return t + 1, STEP_LIMIT
     return max_steps, STEP_LIMIT
 
 
