@@ -411,6 +411,32 @@ def _load_trial_params(ns: argparse.Namespace) -> dict[str, Any]:
     return dict(trials[ns.trial_id].params)
 
 
+def _own_conf_file(algo: str, env: str) -> str | None:
+    """This project's ``hyperparams/<algo>.yml`` where it has the entry (all of SARSA's), else
+    ``None`` (rl_zoo3's own file of that algorithm)."""
+    own_conf = HYPERPARAMS_DIR / f"{algo}.yml"
+    if not own_conf.is_file():
+        return None
+    own_entries = yaml.safe_load(own_conf.read_text()) or {}
+    return str(own_conf) if algo == "sarsa" or env in own_entries else None
+
+
+def _replayed_trial(ns: argparse.Namespace, base: dict[str, Any] | None, dqn_kwta: bool) -> dict[str, Any]:
+    """The hyperparameters of trial ``ns.trial_id`` of an Optuna study, converted as its sampler
+    made them (``base``: the entry's policy_kwargs, for SARSA and DQN with KWTAPolicy)."""
+    from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER
+
+    trial_params = _load_trial_params(ns)
+    if ns.algo == "sarsa":
+        converted = convert_sarsa_params(trial_params, policy_kwargs=base)
+    elif dqn_kwta:
+        converted = convert_dqn_kwta_params(trial_params, policy_kwargs=base)
+    else:
+        converted = HYPERPARAMS_CONVERTER[ns.algo](trial_params)
+    print(f"sb3_kwta.zoo: trial {ns.trial_id} of study {ns.study_name!r}: {converted}")
+    return converted
+
+
 def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], None]:
     """Adjust a parsed ``train`` namespace in place; return what to set up before the run."""
     if "n_timesteps" in given and ns.n_timesteps < 1:  # rl_zoo3 would train the YAML's whole budget
@@ -419,11 +445,8 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
             "(leave it out to train the entry's n_timesteps)"
         )
     _check_env(ns)
-    own_conf = HYPERPARAMS_DIR / f"{ns.algo}.yml"
-    if "conf_file" not in given and own_conf.is_file():
-        own_entries = yaml.safe_load(own_conf.read_text()) or {}
-        if ns.algo == "sarsa" or ns.env in own_entries:
-            ns.conf_file = str(own_conf)  # else: rl_zoo3's own file of that algorithm
+    if "conf_file" not in given:
+        ns.conf_file = _own_conf_file(ns.algo, ns.env) or ns.conf_file
     if "num_threads" not in given:
         ns.num_threads = 1
     user_params = dict(ns.hyperparams or {})
@@ -478,17 +501,7 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
             HYPERPARAMS_CONVERTER["dqn"] = partial(convert_dqn_kwta_params, policy_kwargs=base)
 
     if replaying:
-        from rl_zoo3.hyperparams_opt import HYPERPARAMS_CONVERTER
-
-        trial_params = _load_trial_params(ns)
-        if ns.algo == "sarsa":
-            converted = convert_sarsa_params(trial_params, policy_kwargs=base)
-        elif dqn_kwta:
-            converted = convert_dqn_kwta_params(trial_params, policy_kwargs=base)
-        else:
-            converted = HYPERPARAMS_CONVERTER[ns.algo](trial_params)
-        print(f"sb3_kwta.zoo: trial {ns.trial_id} of study {ns.study_name!r}: {converted}")
-        params.update(converted)
+        params.update(_replayed_trial(ns, base if ns.algo == "sarsa" or dqn_kwta else None, dqn_kwta))
     params.update(user_params)  # the user's -params win over everything
     if ns.algo in ("sarsa", "dqn"):
         _check_policy(ns, params, user_params, entry or {})
