@@ -108,6 +108,21 @@ def _epsilon_greedy_into(q, epsilon, rng, rows, actions, draws):
             actions[r] = rng.integers(0, n_actions)
 
 
+def td_target_observations(new_obs: Any, dones: np.ndarray, infos: list[dict[str, Any]]) -> tuple[Any, np.ndarray]:
+    """s' of each env's TD target and whether its episode terminated, from a ``VecEnv.step``:
+    the observation it returns, or where an episode ended the true final observation
+    (``terminal_observation``); terminated unless the time limit truncated it (a truncated step
+    still bootstraps). The one place of this rule for both engines that step a VecEnv."""
+    terminated = np.zeros(len(dones), dtype=bool)
+    if not dones.any():
+        return new_obs, terminated
+    next_obs = new_obs.copy()
+    for i in np.flatnonzero(dones):
+        next_obs[i] = infos[i]["terminal_observation"]
+        terminated[i] = not infos[i].get("TimeLimit.truncated", False)
+    return next_obs, terminated
+
+
 class Step(NamedTuple):
     """One step of Algorithm 1 for every env, up to and including the update, as ``learn()``
     hands it to ``SARSA._finish_step`` (the last step of a stretch for the compiled engine)."""
@@ -315,7 +330,7 @@ _NO_SCHEDULE = (-1, 0.0, 0.0, 0.0)
 
 
 def _prepare_kernel(kernel: Any, args: tuple) -> tuple[float, str]:
-    """Compile ``kernel`` (:func:`run_steps` or :func:`sarsa_update`) for these arguments'
+    """Compile ``kernel`` (:func:`run_steps` or :func:`run_generic_steps`) for these arguments'
     types, or load it from numba's cache; returns the seconds it took and which of the two (or
     "memory": nothing to do)."""
     if not hasattr(kernel, "overloads"):  # NUMBA_DISABLE_JIT=1: a plain Python function
@@ -518,15 +533,11 @@ class GenericEngine(CompiledEngine):
         b, n = self.buffers, self.n_envs
         obs, rewards, dones, infos = self.env.step(b.actions.copy())
         self.last_step = (obs, rewards, dones, infos)
-        b.new_obs[:] = np.asarray(obs).reshape(n, -1)
+        next_obs, terminated = td_target_observations(obs, dones, infos)
+        b.new_obs[:] = np.asarray(next_obs).reshape(n, -1)
         b.rewards[:] = rewards
-        b.terminated[:] = False
-        if not dones.any():
-            return False
-        for i in np.flatnonzero(dones):
-            b.new_obs[i] = np.asarray(infos[i]["terminal_observation"]).reshape(-1)
-            b.terminated[i] = not infos[i].get("TimeLimit.truncated", False)
-        return True
+        b.terminated[:] = terminated
+        return bool(dones.any())
 
     def _store_interrupted(self, model: Any, n_steps: int) -> None:
         """The model's state after ``n_steps`` finished steps of a stretch that the env's ``step``
@@ -583,13 +594,7 @@ class PythonEngine:
         model.num_timesteps += n_envs
         model._update_current_progress_remaining(model.num_timesteps, model._total_timesteps)
 
-        # s' of the TD target: the true final observation when an episode ended
-        next_obs, terminated = new_obs, np.zeros(n_envs, dtype=bool)
-        if dones.any():
-            next_obs = new_obs.copy()
-            for i in np.flatnonzero(dones):
-                next_obs[i] = infos[i]["terminal_observation"]
-                terminated[i] = not infos[i].get("TimeLimit.truncated", False)
+        next_obs, terminated = td_target_observations(new_obs, dones, infos)
 
         lr = model.lr_schedule(model._current_progress_remaining)
         next_cache = None
