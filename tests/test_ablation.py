@@ -11,6 +11,7 @@ from scipy import stats
 
 from sb3_kwta.paper import ablation
 from sb3_kwta.paper.experiment import ConfigError, difference_hyperparams, resolve_config
+from sb3_kwta.paper.stats import bootstrap_difference_ci
 
 
 def test_a_difference_that_does_not_change_regular_reuses_its_default_runs():
@@ -74,10 +75,10 @@ def test_epsilon_summary_finds_the_first_episode_at_the_floor_and_the_decay_onse
 def test_bootstrap_interval_covers_the_difference_of_means_and_shrinks_with_spread():
     rng = np.random.default_rng(1)
     a, b = rng.normal(1.0, 0.1, 20), rng.normal(0.0, 0.1, 20)
-    low, high = ablation.bootstrap_ci(a, b)
+    low, high = bootstrap_difference_ci(a, b)
     assert low < a.mean() - b.mean() < high
     assert 0.05 < high - low < 0.2  # about 2 x 1.96 x sqrt(0.01/20 + 0.01/20) = 0.12
-    assert np.isnan(ablation.bootstrap_ci([1.0], b)[0])
+    assert np.isnan(bootstrap_difference_ci([1.0], b)[0])
 
 
 def test_vectorised_student_t_is_scipys():
@@ -105,11 +106,12 @@ def test_run_selection_drops_the_authors_ten_runs_by_their_1_based_numbers():
 
 def test_one_run_keeps_its_model_and_both_scorings_and_the_report_builds(tmp_path):
     from sb3_kwta.paper.experiment import load_config
-    from sb3_kwta.paper.study import evaluate_run
+    from sb3_kwta.paper.runner import run_one
+    from sb3_kwta.paper.scoring import evaluate_run
 
     ablation.ensure_reference(tmp_path)
     run = ablation.run_of("epsilon_authors", "kwta", 0, 3)
-    result = ablation.run_one(run, tmp_path)
+    result = run_one(run, tmp_path)
     folder = run.folder(tmp_path)
     assert folder == tmp_path / "runs" / "e3" / "epsilon_authors" / "kwta" / "seed0"
     assert (folder / "model.zip").exists() and (folder / "authors_cells.csv").exists()
@@ -135,7 +137,7 @@ def test_one_run_keeps_its_model_and_both_scorings_and_the_report_builds(tmp_pat
 
 
 def test_evaluate_run_rejects_an_unknown_scoring(tmp_path):
-    from sb3_kwta.paper.study import evaluate_run
+    from sb3_kwta.paper.scoring import evaluate_run
 
     with pytest.raises(ValueError, match="scoring"):
         evaluate_run(tmp_path, {}, scoring="matlab")

@@ -272,7 +272,8 @@ def test_the_figures_bands_stay_in_the_values_range_and_cover_only_what_every_se
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sb3_kwta.paper.control import _band, bootstrap_mean_ci
+    from sb3_kwta.paper.control import plot_band
+    from sb3_kwta.paper.stats import bootstrap_mean_ci
 
     rates = np.array([0.0, 1.0, 1.0, 1.0, 0.0])
     low, high = bootstrap_mean_ci(rates)
@@ -288,8 +289,8 @@ def test_the_figures_bands_stay_in_the_values_range_and_cover_only_what_every_se
         }
     )
     fig, axes = plt.subplots(1, 2)
-    _band(axes[0], df, "episodes", "test_success_rate", "a")
-    _band(axes[1], df, "timesteps", "test_success_rate", "a")
+    plot_band(axes[0], df, "episodes", "test_success_rate", "a")
+    plot_band(axes[1], df, "timesteps", "test_success_rate", "a")
     episodes, mean = axes[0].lines[0].get_data()
     assert list(episodes) == [100, 200, 300] and mean == pytest.approx([0.1, 0.45, 0.8])
     steps, _ = axes[1].lines[0].get_data()
@@ -298,8 +299,7 @@ def test_the_figures_bands_stay_in_the_values_range_and_cover_only_what_every_se
 
 
 def test_dqn_runs_of_the_control_study_train_the_zoos_step_budget_not_an_episode_cap():
-    from sb3_kwta.paper.control import CONTROL_BUDGET
-    from sb3_kwta.paper.study import plan
+    from sb3_kwta.paper.budgets import CONTROL_BUDGET, plan
 
     expected = {
         ("mountain_car", "dqn-mlp"): 120_000,
@@ -408,21 +408,21 @@ def test_kwta_against_an_agent_whose_seeds_all_score_the_same_is_tested_without_
 
     from scipy import stats
 
-    from sb3_kwta.paper.control import _kwta_vs
+    from sb3_kwta.paper.control import kwta_vs_p_text
 
     kwta, dqn = np.array([0.4, 0.6, 0.8, 0.6, 1.0]), np.ones(5)  # every DQN seed succeeds
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        text = _kwta_vs(kwta, dqn)
+        text = kwta_vs_p_text(kwta, dqn)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         welch = stats.ttest_ind(kwta, dqn, equal_var=False).pvalue
     assert text == f"{welch:.2g} / {stats.mannwhitneyu(kwta, dqn).pvalue:.2g}"
-    assert _kwta_vs(np.ones(3), np.ones(3)) == "n/a"  # neither varies: no test is defined
+    assert kwta_vs_p_text(np.ones(3), np.ones(3)) == "n/a"  # neither varies: no test is defined
 
 
 def test_a_figure_title_says_partial_only_while_some_of_its_runs_are_unfinished():
-    from sb3_kwta.paper.control import _partial
+    from sb3_kwta.paper.control import partial_runs_warning
 
     # two tests per run; a run's status is that of its summary.json (None while it trains)
     tests = pd.DataFrame(
@@ -432,9 +432,9 @@ def test_a_figure_title_says_partial_only_while_some_of_its_runs_are_unfinished(
             "status": ["ok", "ok", "diverged", "diverged", None, None],
         }
     )
-    assert _partial(tests) == " -- PARTIAL: 1 of 3 runs unfinished"
-    assert _partial(tests[tests["agent"] == "sarsa-kwta"]) == ""
-    assert _partial(pd.DataFrame()) == ""
+    assert partial_runs_warning(tests) == " -- PARTIAL: 1 of 3 runs unfinished"
+    assert partial_runs_warning(tests[tests["agent"] == "sarsa-kwta"]) == ""
+    assert partial_runs_warning(pd.DataFrame()) == ""
 
 
 def test_dqn_seeds_tested_at_different_episode_counts_are_interpolated_onto_one_axis():
@@ -443,7 +443,7 @@ def test_dqn_seeds_tested_at_different_episode_counts_are_interpolated_onto_one_
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sb3_kwta.paper.control import _band
+    from sb3_kwta.paper.control import plot_band
 
     # DQN tests every N steps: its seeds have done different numbers of episodes at each test
     df = pd.DataFrame(
@@ -454,7 +454,7 @@ def test_dqn_seeds_tested_at_different_episode_counts_are_interpolated_onto_one_
         }
     )
     fig, ax = plt.subplots()
-    _band(ax, df, "episodes", "test_steps", "dqn")
+    plot_band(ax, df, "episodes", "test_steps", "dqn")
     episodes, mean = ax.lines[0].get_data()
     assert episodes.min() >= 20 and episodes.max() <= 90  # where both seeds have data
     expected = (
@@ -696,14 +696,14 @@ def test_a_dqn_run_killed_after_a_checkpoint_resumes_exactly(tmp_path, monkeypat
 
 
 def _fake_study(monkeypatch, behaviour):
-    """``run_rounds`` on threads, with ``run_one`` replaced by ``behaviour(spec, stop)`` around
+    """``run_study`` on threads, with ``run_one`` replaced by ``behaviour(spec, stop)`` around
     the run folder's bookkeeping (summary + checkpoint at a pause, result.json at the end).
     Returns the log of ``("start"|"end", agent, seed, stop)`` and the list of overlaps seen."""
     import threading
     from concurrent.futures import ThreadPoolExecutor
     from pathlib import Path
 
-    from sb3_kwta.paper import control
+    from sb3_kwta.paper import runner
 
     calls, overlaps, busy, lock = [], [], set(), threading.Lock()
 
@@ -726,13 +726,13 @@ def _fake_study(monkeypatch, behaviour):
             calls.append(("end", spec.agent, spec.seed, stop))
         return {"status": "partial" if stop is not None else "ok", "episodes": stop}
 
-    monkeypatch.setattr(control, "run_one", run_one)
-    monkeypatch.setattr(control, "ProcessPoolExecutor", lambda max_workers, **_: ThreadPoolExecutor(max_workers))
+    monkeypatch.setattr(runner, "run_one", run_one)
+    monkeypatch.setattr(runner, "ProcessPoolExecutor", lambda max_workers, **_: ThreadPoolExecutor(max_workers))
     return calls, overlaps
 
 
 def _budget(rounds, seeds=3):
-    from sb3_kwta.paper.study import Budget, TaskBudget
+    from sb3_kwta.paper.budgets import Budget, TaskBudget
 
     agents = ("sarsa-linear", "sarsa-kwta")
     return Budget("t", "t", {"mountain_car": TaskBudget(agents, seeds=seeds, n_episodes=300)}, rounds=rounds)
@@ -741,7 +741,7 @@ def _budget(rounds, seeds=3):
 def test_a_worker_free_at_a_rounds_end_starts_the_next_round(tmp_path, monkeypatch):
     import threading
 
-    from sb3_kwta.paper.control import run_rounds
+    from sb3_kwta.paper.runner import run_study
 
     next_round_started = threading.Event()
 
@@ -753,7 +753,7 @@ def test_a_worker_free_at_a_rounds_end_starts_the_next_round(tmp_path, monkeypat
 
     calls, overlaps = _fake_study(monkeypatch, behaviour)
     rounds = [("mountain_car", ("sarsa-kwta",), None), ("mountain_car", ("sarsa-linear",), None)]
-    run_rounds(_budget(rounds), tmp_path, workers=2, seeds=3, progress=False)
+    run_study(_budget(rounds), tmp_path, workers=2, seeds=3, progress=False)
     assert next_round_started.is_set()
     assert calls.index(("start", "sarsa-linear", 0, None)) < calls.index(("end", "sarsa-kwta", 0, None))
     started = [c[1:3] for c in calls if c[0] == "start"]
@@ -765,7 +765,7 @@ def test_a_worker_free_at_a_rounds_end_starts_the_next_round(tmp_path, monkeypat
 def test_a_runs_next_stage_waits_for_its_previous_one_while_other_runs_go_ahead(tmp_path, monkeypatch):
     import threading
 
-    from sb3_kwta.paper.control import run_rounds
+    from sb3_kwta.paper.runner import run_study
 
     other_run_finished = threading.Event()
 
@@ -777,7 +777,7 @@ def test_a_runs_next_stage_waits_for_its_previous_one_while_other_runs_go_ahead(
 
     calls, overlaps = _fake_study(monkeypatch, behaviour)
     budget = _budget([("mountain_car", ("sarsa-kwta",), 100), ("mountain_car", ("sarsa-kwta",), None)], seeds=2)
-    run_rounds(budget, tmp_path, workers=3, seeds=2, progress=False)
+    run_study(budget, tmp_path, workers=3, seeds=2, progress=False)
     assert other_run_finished.is_set()
     assert overlaps == []
     # run 1 goes through both its stages while run 0's first goes on; run 0's second waits for it
@@ -788,7 +788,7 @@ def test_a_runs_next_stage_waits_for_its_previous_one_while_other_runs_go_ahead(
 def test_a_runs_stages_go_in_round_order_and_finished_runs_are_skipped(tmp_path, monkeypatch):
     from concurrent.futures import ThreadPoolExecutor
 
-    from sb3_kwta.paper.control import run_rounds
+    from sb3_kwta.paper.runner import run_study
 
     calls, overlaps = _fake_study(monkeypatch, lambda spec, stop: None)
     budget = _budget(
@@ -799,7 +799,7 @@ def test_a_runs_stages_go_in_round_order_and_finished_runs_are_skipped(tmp_path,
     done.mkdir(parents=True)
     (done / "result.json").write_text("{}")
     with ThreadPoolExecutor(3) as executor:  # an executor of the caller's (as --backend ray passes one)
-        results = run_rounds(budget, tmp_path, workers=3, seeds=2, progress=False, executor=executor)
+        results = run_study(budget, tmp_path, workers=3, seeds=2, progress=False, executor=executor)
     starts = [c[1:] for c in calls if c[0] == "start"]
     assert ("sarsa-kwta", 1, 100) not in starts and ("sarsa-kwta", 1, None) not in starts
     for agent, seed in [("sarsa-linear", 0), ("sarsa-linear", 1), ("sarsa-kwta", 0)]:
@@ -808,12 +808,12 @@ def test_a_runs_stages_go_in_round_order_and_finished_runs_are_skipped(tmp_path,
     assert overlaps == []
     # rerun: everything is finished, nothing is trained again
     calls.clear()
-    assert run_rounds(budget, tmp_path, workers=3, seeds=2, progress=False) == []
+    assert run_study(budget, tmp_path, workers=3, seeds=2, progress=False) == []
     assert calls == []
 
 
 def test_a_stage_that_crashes_is_recorded_and_the_study_goes_on(tmp_path, monkeypatch):
-    from sb3_kwta.paper.control import run_rounds
+    from sb3_kwta.paper.runner import run_study
 
     def behaviour(spec, stop):
         if spec.seed == 0 and stop == 100:
@@ -821,7 +821,7 @@ def test_a_stage_that_crashes_is_recorded_and_the_study_goes_on(tmp_path, monkey
 
     calls, _ = _fake_study(monkeypatch, behaviour)
     budget = _budget([("mountain_car", ("sarsa-kwta",), 100), ("mountain_car", ("sarsa-kwta",), None)], seeds=2)
-    results = run_rounds(budget, tmp_path, workers=2, seeds=2, progress=False)
+    results = run_study(budget, tmp_path, workers=2, seeds=2, progress=False)
     failed = tmp_path / "runs" / "mountain_car" / "sarsa-kwta" / "seed0" / "failed.txt"
     assert "worker out of memory" in failed.read_text()
     # the crashed run is tried again at its next stage (it resumes from its last checkpoint), the other is unaffected

@@ -10,8 +10,9 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
+from sb3_kwta.paper.budgets import BUDGETS, Budget, RunSpec, TaskBudget, plan  # noqa: E402
 from sb3_kwta.paper.distributed import RayExecutor, make_executor  # noqa: E402
-from sb3_kwta.paper.study import BUDGETS, Budget, RunSpec, TaskBudget, plan, run_study  # noqa: E402
+from sb3_kwta.paper.runner import run_study  # noqa: E402
 
 TINY = BUDGETS["tiny"]  # puddle world, SARSA Linear and kWTA, 2 seeds x 5 episodes
 KWTA_ONLY = ["sarsa-kwta"]  # 2 runs: enough to compare, short enough for CI

@@ -15,7 +15,9 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from sb3_kwta.paper.study import BUDGETS, RUN_INFO, SARSA_AGENTS, plan, run_one, summarize
+from sb3_kwta.paper.budgets import BUDGETS, SARSA_AGENTS, plan
+from sb3_kwta.paper.runner import run_one
+from sb3_kwta.paper.study import RUN_INFO, summarize
 
 MAIN = Path(__file__).resolve().parents[1] / "results" / "main"
 REGENERATE = (

@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from sb3_kwta.paper.budgets import BUDGETS, plan
+from sb3_kwta.paper.runner import run_one, run_study
 from sb3_kwta.paper.stats import mean_sem, welch_df, welch_ttest
-from sb3_kwta.paper.study import BUDGETS, collect, plan, run_one, run_study, summarize, summary_table, ttest_table
+from sb3_kwta.paper.study import collect, summarize, summary_table, ttest_table
 
 
 def test_welch_ttest_matches_scipy_on_known_numbers():
@@ -91,7 +93,7 @@ def test_a_killed_study_takes_its_worker_processes_with_it():
     import os
     import signal
 
-    from sb3_kwta.paper.study import workers_end_with_the_study
+    from sb3_kwta.paper.runner import workers_end_with_the_study
 
     before = signal.getsignal(signal.SIGTERM)
     worker = multiprocessing.get_context("spawn").Process(target=_sleep_forever)

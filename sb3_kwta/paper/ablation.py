@@ -21,7 +21,7 @@ network, ``runs/e<episodes>/<differences or default>/<net>/seed<k>/``, so Regula
 ``q_code`` cell is its default runs.
 
 Every run trains with the compiled kernels' strict arithmetic, as the main job does
-(:data:`sb3_kwta.paper.study.STRICT`): the same floats on any x86-64 CPU, so the default
+(:data:`sb3_kwta.paper.budgets.STRICT`): the same floats on any x86-64 CPU, so the default
 cells at 6,000 episodes are the main job's Regular and kWTA runs, and a rerun anywhere
 regenerates the tables. Every run folder keeps ``episodes.csv``, ``authors_cells.csv``,
 ``evaluation_episodes.csv`` and ``result.json``: both scorings, the epsilon trace's summary
@@ -34,9 +34,7 @@ from __future__ import annotations
 
 import functools
 import json
-import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,6 +43,7 @@ import numpy as np
 import pandas as pd
 
 from sb3_kwta.paper.experiment import DIFFERENCES, PRESETS, ConfigError, effective_differences
+from sb3_kwta.paper.tables import markdown_table, number_text, p_value_text
 from sb3_kwta.strict_json import write_json
 
 NETS = ("regular", "kwta")
@@ -95,6 +94,42 @@ class AblationRun:
 
     def folder(self, out: Path) -> Path:
         return Path(out) / "runs" / f"e{self.n_episodes}" / combo_name(self.differences) / self.net / f"seed{self.seed}"
+
+    # what :func:`sb3_kwta.paper.runner.run_one` asks of a run
+    #: the scores of a run whose network diverged (it reached no goal)
+    failed_scores = {"success_rate": 0.0, "authors_success_rate": 0.0}
+
+    def config(self) -> dict[str, Any]:
+        from sb3_kwta.paper.budgets import STRICT
+        from sb3_kwta.paper.experiment import resolve_config
+
+        return resolve_config(
+            "sarsa",
+            "puddle_world",
+            self.net,
+            seed=self.seed,
+            hyperparams=STRICT,
+            differences=self.differences,
+            n_episodes=self.n_episodes,
+            eval_every=None,
+        )
+
+    def train_options(self, stop_at_episodes: int | None) -> dict[str, Any]:
+        return {"save_model": True}  # the scores read the final model
+
+    def record(self) -> dict[str, Any]:
+        return {
+            "differences": list(self.differences),
+            "combo": combo_name(self.differences),
+            "net": self.net,
+            "seed": self.seed,
+            "n_episodes": self.n_episodes,
+        }
+
+    def score(self, folder: Path, config: dict[str, Any], out: Path) -> dict[str, Any]:
+        from sb3_kwta.paper.evaluation import TabularReference
+
+        return score_run(folder, config, TabularReference.load(reference_path(out)))
 
 
 def run_of(setting: str, net: str, seed: int, n_episodes: int) -> AblationRun:
@@ -217,45 +252,6 @@ def score_run(folder: Path, config: dict[str, Any], reference) -> dict[str, Any]
     return result
 
 
-def run_one(run: AblationRun, out: str | Path) -> dict[str, Any]:
-    """Train, score and write ``result.json`` for one run (in a worker process)."""
-    import torch
-
-    from sb3_kwta.paper.evaluation import TabularReference
-    from sb3_kwta.paper.experiment import resolve_config, train_run
-    from sb3_kwta.paper.study import STRICT
-    from sb3_kwta.strict_json import write_json
-
-    torch.set_num_threads(1)
-    out = Path(out)
-    folder = run.folder(out)
-    config = resolve_config(
-        "sarsa",
-        "puddle_world",
-        run.net,
-        seed=run.seed,
-        hyperparams=STRICT,
-        differences=run.differences,
-        n_episodes=run.n_episodes,
-        eval_every=None,
-    )
-    summary = train_run(config, folder, save_model=True)
-    result: dict[str, Any] = {
-        "differences": list(run.differences),
-        "combo": combo_name(run.differences),
-        "net": run.net,
-        "seed": run.seed,
-        "n_episodes": run.n_episodes,
-        **summary,
-    }
-    if summary["status"] == "ok":
-        result.update(score_run(folder, config, TabularReference.load(reference_path(out))))
-    else:
-        result.update({"success_rate": 0.0, "authors_success_rate": 0.0})
-    write_json(folder / "result.json", result)
-    return result
-
-
 def run_stage(
     stage: int,
     out: str | Path,
@@ -269,7 +265,7 @@ def run_stage(
 ) -> list[dict[str, Any]]:
     """Run every unfinished run of a stage on ``workers`` processes; skip (and list) runs this
     version cannot make (an option the policy lacks)."""
-    from sb3_kwta.paper.study import record_failure
+    from sb3_kwta.paper.runner import run_stages
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -282,28 +278,10 @@ def run_stage(
         f"{len(blocked)} blocked (this version lacks an option they need: "
         f"{sorted({combo_name(r.differences) for r in blocked})})"
     )
-    results: list[dict[str, Any]] = []
     if not todo:
-        return results
+        return []
     started = time.time()
-    bar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        bar = tqdm(total=len(todo), unit="run", desc=f"stage {stage}", dynamic_ncols=True)
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(max_workers=max(1, min(workers, len(todo))), mp_context=ctx) as pool:
-        futures = {pool.submit(run_one, r, str(out)): r for r in todo}
-        for future in as_completed(futures):
-            run = futures[future]
-            try:
-                results.append(future.result())
-            except Exception as exc:  # one crashed run: recorded, retried on the next call
-                record_failure(run.folder(out), exc)
-            if bar is not None:
-                bar.update(1)
-    if bar is not None:
-        bar.close()
+    results = run_stages([(0, run, None) for run in todo], out, workers=workers, progress=progress)
     _log_stage(out, stage, len(todo), time.time() - started, workers)
     return results
 
@@ -346,35 +324,13 @@ def cell_runs(results: pd.DataFrame, setting: str, net: str, n_episodes: int) ->
     return results[mask].sort_values("seed")
 
 
-def bootstrap_ci(a, b, n_resamples: int = 10_000, confidence: float = 0.95, seed: int = 0) -> tuple[float, float]:
-    """95 % percentile bootstrap interval of ``mean(a) - mean(b)`` (``scipy.stats.bootstrap``,
-    the two samples resampled independently); NaNs if either sample has fewer than 2 values."""
-    from scipy import stats
-
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
-    if a.size < 2 or b.size < 2:
-        return float("nan"), float("nan")
-    res = stats.bootstrap(
-        (a, b),
-        lambda x, y, axis=-1: np.mean(x, axis=axis) - np.mean(y, axis=axis),
-        n_resamples=n_resamples,
-        confidence_level=confidence,
-        method="percentile",
-        random_state=np.random.default_rng(seed),
-        vectorized=True,
-    )
-    return float(res.confidence_interval.low), float(res.confidence_interval.high)
-
-
 def compare(kwta: pd.Series, regular: pd.Series) -> dict[str, float]:
     """kWTA minus Regular: difference of means, Welch's t, df and p, the 95 % bootstrap CI; the
     two medians and the Mann-Whitney U test's two-sided p (NaN with fewer than 2 runs a side)."""
-    from sb3_kwta.paper.stats import mann_whitney_p, welch_ttest
+    from sb3_kwta.paper.stats import bootstrap_difference_ci, mann_whitney_p, welch_ttest
 
     t = welch_ttest(kwta, regular)
-    low, high = bootstrap_ci(kwta, regular)
+    low, high = bootstrap_difference_ci(kwta, regular)
     k, r = (np.asarray(x, dtype=float) for x in (kwta, regular))
     k, r = k[np.isfinite(k)], r[np.isfinite(r)]
     # rank-based, so one outlying run cannot decide it (a mean difference can be one run's)
@@ -633,28 +589,17 @@ def selection_figure(selection: dict[str, Any], path: Path, paper_t: float = 6.6
 
 
 # -------------------------------------------------------------------------- report
-def _fmt(v: Any, fmt: str = ".3g") -> str:
-    if isinstance(v, (float, np.floating)):
-        return "n/a" if not np.isfinite(v) else format(v, fmt)
-    return str(v)
-
-
-def _p(p: float) -> str:
-    return "n/a" if not np.isfinite(p) else ("< 0.001" if p < 0.001 else f"{p:.3f}")
-
-
-def _pair(table: pd.DataFrame, metric: str, fmt: str = ".3g", scale: float | None = None) -> list[str]:
+def regular_kwta_cells(table: pd.DataFrame, metric: str, fmt: str = ".3g", scale: float | None = None) -> list[str]:
     """One "Regular / kWTA" column: ``metric``'s two per-network columns side by side (counts stay integers
     unless a ``scale`` is given)."""
 
     def cell(v: Any) -> str:
-        return _fmt(v if scale is None else scale * v, fmt)
+        return number_text(v if scale is None else scale * v, fmt)
 
     return [f"{cell(r)} / {cell(k)}" for r, k in zip(table[f"{metric}_regular"], table[f"{metric}_kwta"])]
 
 
 def markdown_cells(table: pd.DataFrame) -> list[str]:
-    from sb3_kwta.paper.study import markdown_table
 
     if table.empty:
         return ["(no finished runs)", ""]
@@ -662,42 +607,43 @@ def markdown_cells(table: pd.DataFrame) -> list[str]:
         {
             "setting": table["setting"],
             "seeds R/K": [f"{a}/{b}" for a, b in zip(table["n_regular"], table["n_kwta"])],
-            "success % R/K (paper's)": _pair(table, "success_rate", ".1f", scale=100),
-            "success % R/K (authors')": _pair(table, "authors_success_rate", ".1f", scale=100),
-            "MSE R/K (paper's)": _pair(table, "mse"),
-            "MSE R/K (authors')": _pair(table, "authors_mse"),
-            "runs never reaching the goal R/K": _pair(table, "failed"),
-            "frozen R/K": _pair(table, "frozen", ".2f"),
+            "success % R/K (paper's)": regular_kwta_cells(table, "success_rate", ".1f", scale=100),
+            "success % R/K (authors')": regular_kwta_cells(table, "authors_success_rate", ".1f", scale=100),
+            "MSE R/K (paper's)": regular_kwta_cells(table, "mse"),
+            "MSE R/K (authors')": regular_kwta_cells(table, "authors_mse"),
+            "runs never reaching the goal R/K": regular_kwta_cells(table, "failed"),
+            "frozen R/K": regular_kwta_cells(table, "frozen", ".2f"),
             "kWTA MSE frozen / other runs": [
-                f"{_fmt(a)} / {_fmt(b)}" for a, b in zip(table["mse_frozen_kwta"], table["mse_unfrozen_kwta"])
+                f"{number_text(a)} / {number_text(b)}"
+                for a, b in zip(table["mse_frozen_kwta"], table["mse_unfrozen_kwta"])
             ],
-            "median decay onset (episode) R/K": _pair(table, "decay_onset", ".0f"),
-            f"decay before ep. {EARLY_DECAY_EPISODE} R/K": _pair(table, "early_decay", ".2f"),
+            "median decay onset (episode) R/K": regular_kwta_cells(table, "decay_onset", ".0f"),
+            f"decay before ep. {EARLY_DECAY_EPISODE} R/K": regular_kwta_cells(table, "early_decay", ".2f"),
         }
     )
     diffs = pd.DataFrame({"setting": table["setting"]})
     for metric, label in (("mse", "paper's"), ("authors_mse", "authors'")):
         if f"{metric}_diff" in table:
             diffs[f"K-R MSE ({label}) [95 % CI]"] = [
-                f"{_fmt(d)} [{_fmt(lo)}, {_fmt(hi)}]"
+                f"{number_text(d)} [{number_text(lo)}, {number_text(hi)}]"
                 for d, lo, hi in zip(table[f"{metric}_diff"], table[f"{metric}_ci_low"], table[f"{metric}_ci_high"])
             ]
             diffs[f"Welch t (df), p ({label})"] = [
-                f"{_fmt(t, '.2f')} ({_fmt(df, '.1f')}), {_p(p)}"
+                f"{number_text(t, '.2f')} ({number_text(df, '.1f')}), {p_value_text(p)}"
                 for t, df, p in zip(table[f"{metric}_t"], table[f"{metric}_df"], table[f"{metric}_p"])
             ]
             diffs[f"median R/K, Mann-Whitney p ({label})"] = [
-                f"{pair}, {_p(p)}"
-                for pair, p in zip(_pair(table, f"{metric}_median"), table[f"{metric}_p_mannwhitney"])
+                f"{pair}, {p_value_text(p)}"
+                for pair, p in zip(regular_kwta_cells(table, f"{metric}_median"), table[f"{metric}_p_mannwhitney"])
             ]
     rep = pd.DataFrame(
         {
             "setting": table["setting"],
-            "interference near R/K": _pair(table, "interference_near"),
-            "interference far R/K": _pair(table, "interference_far"),
-            "shared top-k near R/K": _pair(table, "shared_near", ".2f"),
-            "shared top-k far R/K": _pair(table, "shared_far", ".2f"),
-            "units in top-k at > half the states R/K": _pair(table, "majority_units", ".1f"),
+            "interference near R/K": regular_kwta_cells(table, "interference_near"),
+            "interference far R/K": regular_kwta_cells(table, "interference_far"),
+            "shared top-k near R/K": regular_kwta_cells(table, "shared_near", ".2f"),
+            "shared top-k far R/K": regular_kwta_cells(table, "shared_far", ".2f"),
+            "units in top-k at > half the states R/K": regular_kwta_cells(table, "majority_units", ".1f"),
         }
     )
     return [markdown_table(main), "", markdown_table(diffs), "", markdown_table(rep), ""]
@@ -712,7 +658,7 @@ def claims_table(results: pd.DataFrame, n_episodes: int) -> pd.DataFrame:
     d, a = t.iloc[0], t.iloc[1]
 
     def pct(v: float) -> str:
-        return _fmt(100 * v, ".1f")
+        return number_text(100 * v, ".1f")
 
     rows = [
         (
@@ -724,29 +670,29 @@ def claims_table(results: pd.DataFrame, n_episodes: int) -> pd.DataFrame:
         (
             "MSE kWTA vs Regular",
             "kWTA lower, t(38) = 6.663",
-            f"K - R = {_fmt(d.get('mse_diff', np.nan))}, Welch t = {_fmt(d.get('mse_t', np.nan), '.2f')}, p {_p(d.get('mse_p', np.nan))}",
-            f"K - R = {_fmt(a.get('authors_mse_diff', np.nan))}, Welch t = {_fmt(a.get('authors_mse_t', np.nan), '.2f')}, "
-            f"p {_p(a.get('authors_mse_p', np.nan))}",
+            f"K - R = {number_text(d.get('mse_diff', np.nan))}, Welch t = {number_text(d.get('mse_t', np.nan), '.2f')}, p {p_value_text(d.get('mse_p', np.nan))}",
+            f"K - R = {number_text(a.get('authors_mse_diff', np.nan))}, Welch t = {number_text(a.get('authors_mse_t', np.nan), '.2f')}, "
+            f"p {p_value_text(a.get('authors_mse_p', np.nan))}",
         ),
         (
             "kWTA less than one reward point from optimal",
             "yes (bar chart)",
-            f"RMSE {_fmt(np.sqrt(d['mse_kwta']))}",
-            f"RMSE {_fmt(np.sqrt(a['authors_mse_kwta']))} (vs the tabular run)",
+            f"RMSE {number_text(np.sqrt(d['mse_kwta']))}",
+            f"RMSE {number_text(np.sqrt(a['authors_mse_kwta']))} (vs the tabular run)",
         ),
         (
             "sparse local codes (kWTA)",
             "shown as code maps",
-            f"shared top-k near/far {_fmt(d['shared_near_kwta'], '.2f')}/{_fmt(d['shared_far_kwta'], '.2f')}, "
-            f"{_fmt(d['majority_units_kwta'], '.1f')} units win at > half the states",
-            f"{_fmt(a['shared_near_kwta'], '.2f')}/{_fmt(a['shared_far_kwta'], '.2f')}, "
-            f"{_fmt(a['majority_units_kwta'], '.1f')} units",
+            f"shared top-k near/far {number_text(d['shared_near_kwta'], '.2f')}/{number_text(d['shared_far_kwta'], '.2f')}, "
+            f"{number_text(d['majority_units_kwta'], '.1f')} units win at > half the states",
+            f"{number_text(a['shared_near_kwta'], '.2f')}/{number_text(a['shared_far_kwta'], '.2f')}, "
+            f"{number_text(a['majority_units_kwta'], '.1f')} units",
         ),
         (
             "less interference (kWTA vs Regular)",
             "argued, not measured",
-            f"far-state ratio K/R {_fmt(d['interference_far_kwta'])}/{_fmt(d['interference_far_regular'])}",
-            f"{_fmt(a['interference_far_kwta'])}/{_fmt(a['interference_far_regular'])}",
+            f"far-state ratio K/R {number_text(d['interference_far_kwta'])}/{number_text(d['interference_far_regular'])}",
+            f"{number_text(a['interference_far_kwta'])}/{number_text(a['interference_far_regular'])}",
         ),
     ]
     return pd.DataFrame(
@@ -762,7 +708,6 @@ def claims_table(results: pd.DataFrame, n_episodes: int) -> pd.DataFrame:
 
 def summarize(out: str | Path, command: str | None = None) -> Path:
     """Write ``cells_<episodes>.csv``, ``run_selection.csv``, the figures and ``REPORT.md``."""
-    from sb3_kwta.paper.study import markdown_table
 
     out = Path(out)
     results = collect(out)
@@ -787,7 +732,7 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
         ]
     lines += [
         f"Generated {time.strftime('%Y-%m-%d %H:%M')}; {len(results)} finished runs, "
-        f"{_fmt(wall, '.2f')} h of training in all (sum over runs). R = Regular, K = kWTA; means over seeds. "
+        f"{number_text(wall, '.2f')} h of training in all (sum over runs). R = Regular, K = kWTA; means over seeds. "
         f"Frozen: epsilon reached {FROZEN_EPSILON:g} within {FROZEN_BY_EPISODE} episodes (reaching it before "
         f"episode 2000 is impossible: at most one x0.999 per episode gives 0.1 x 0.999^2000 = 0.0135). "
         f"Decay onset: the first episode with epsilon below its start. The cells use the seeds run for both "
@@ -842,7 +787,7 @@ def summarize(out: str | Path, command: str | None = None) -> Path:
                     markdown_table(sel["table"]),
                     "",
                     f"Random 20 of {len(kwta)} ({metric}): Student's t 2.5 / 50 / 97.5 percentiles "
-                    + " / ".join(_fmt(v, ".2f") for v in pct),
+                    + " / ".join(number_text(v, ".2f") for v in pct),
                     "",
                 ]
                 fig = selection_figure(sel, out / "figures" / f"run_selection_{metric}.png")

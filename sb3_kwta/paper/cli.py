@@ -111,7 +111,7 @@ def _train(args: argparse.Namespace) -> None:
 
 
 def _print_evaluation(run_dir: Path, config: dict, scoring: str = "paper", trust_pickle: bool = False) -> None:
-    from sb3_kwta.paper.study import evaluate_run
+    from sb3_kwta.paper.scoring import evaluate_run
     from sb3_kwta.strict_json import dumps
 
     result = evaluate_run(run_dir, config, scoring=scoring, trust_pickle=trust_pickle)
@@ -192,7 +192,9 @@ def _plot(args: argparse.Namespace) -> None:
 
 
 def _reproduce(args: argparse.Namespace) -> None:
-    from sb3_kwta.paper.study import BUDGETS, run_study, summarize
+    from sb3_kwta.paper.budgets import BUDGETS
+    from sb3_kwta.paper.runner import run_study
+    from sb3_kwta.paper.study import summarize
 
     budget = BUDGETS["quick" if args.quick else args.budget]
     out = Path(args.out or ("results/quick" if budget.name == "quick" else f"results/{budget.name}"))
@@ -212,7 +214,7 @@ def _reproduce(args: argparse.Namespace) -> None:
             executor=executor,
             engine=args.engine,
         )
-    if budget.rounds is not None:  # the control study: its tables and figures read its own test logs
+    if budget.report == "control":  # the control study: its tables and figures read its own test logs
         from sb3_kwta.paper.control import report as control_report
 
         print(control_report(out))
@@ -225,6 +227,7 @@ def _reproduce(args: argparse.Namespace) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from sb3_kwta.errors import OneLineArgumentParser
     from sb3_kwta.paper.ablation import SETTINGS
+    from sb3_kwta.paper.budgets import AGENTS, BUDGETS
     from sb3_kwta.paper.experiment import (
         ALGO_NETS,
         ALGOS,
@@ -234,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
         TASKS,
         yaml_env_ids,
     )
-    from sb3_kwta.paper.study import AGENTS, BUDGETS, SCORINGS
+    from sb3_kwta.paper.scoring import SCORINGS
 
     envs = [*TASKS, *ENV_TASK]
     parser = OneLineArgumentParser(

@@ -1,7 +1,7 @@
 """The control-task study: mountain car and acrobot at budgets that test the paper's claims.
 
-``sb3-kwta reproduce --budget control`` runs :data:`CONTROL_BUDGET` in *rounds*
-(:func:`run_rounds`): every unfinished mountain-car SARSA run is trained to 1000 episodes, then
+``sb3-kwta reproduce --budget control`` runs :data:`~sb3_kwta.paper.budgets.CONTROL_BUDGET` in *rounds*
+(:func:`~sb3_kwta.paper.runner.run_stages`): every unfinished mountain-car SARSA run is trained to 1000 episodes, then
 all to 3000, then to the cap, so a study stopped at any moment has informative partial
 results for every network and seed; acrobot's runs (whose checkpoints are 2-4 times larger)
 go to their end one after another, seed-major, DQN first. The rounds set the order in which
@@ -22,303 +22,31 @@ uniform random states, the same for every run), with max_a Q against the tabular
 and the greedy policy on a 41 x 41 grid; acrobot from rest.
 
 Agents: SARSA Linear / Regular / kWTA with the paper's settings; the authors' code's settings
-(:data:`AUTHORS_VARIANT`) for Regular and kWTA; SB3's DQN (zoo-derived settings of
+(:data:`~sb3_kwta.paper.budgets.AUTHORS_VARIANT`) for Regular and kWTA; SB3's DQN (zoo-derived settings of
 ``hyperparams/dqn.yml``) with MlpPolicy and with the kWTA network at the zoo's budgets, and at
-5e5 steps (acrobot: MlpPolicy only, see :data:`_ACROBOT`).
+5e5 steps (acrobot: MlpPolicy only, see :data:`~sb3_kwta.paper.budgets.ACROBOT_AGENTS`).
 """
 
 from __future__ import annotations
 
 import json
-import multiprocessing
-import os
 import re
-from concurrent.futures import (
-    FIRST_COMPLETED,
-    Executor,
-    Future,
-    ProcessPoolExecutor,
-    wait,
-)
-from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from sb3_kwta.paper.callbacks import mountain_car_test_starts
-from sb3_kwta.paper.study import (
-    BUDGETS,
+from sb3_kwta.paper.budgets import (
+    AUTHORS_AGENTS,
+    CONTROL_AGENTS,
     SARSA_AGENTS,
-    Budget,
-    RunSpec,
-    TaskBudget,
-    plan,
-    record_failure,
-    run_one,
-    seed_folders,
-    workers_end_with_the_study,
 )
-from sb3_kwta.strict_json import write_json
+from sb3_kwta.paper.stats import bootstrap_mean_ci
+from sb3_kwta.paper.study import seed_folders
 
-AUTHORS_AGENTS = ("sarsa-regular-authors", "sarsa-kwta-authors")
-DQN_ZOO = ("dqn-mlp", "dqn-kwta")
-DQN_LONG = ("dqn-mlp-5e5", "dqn-kwta-5e5")
-
-#: The authors' code (root-master/td-sparse at a70aebe; NOTES.md "The authors' code, read line by
-#: line") where it differs from the paper's text: no hidden/output biases, the carried loop
-#: (q(s', .) from the pass before the update), the adaptive epsilon and alpha rules; mountain car on
-#: [-1.5, 0.6] with grid starts and 2605 hidden units; acrobot's book dynamics and 16,800 hidden units.
-AUTHORS_VARIANT: dict[str, dict[str, Any]] = {
-    "mountain_car": {
-        "policy_kwargs": "dict(n_hidden=2605, bias=False)",
-        "carry_forward": True,
-        "env_kwargs": "dict(min_position=-1.5, max_position=0.6, start='grid')",
-        "callback": [
-            {"sb3_kwta.paper.callbacks.AuthorsAdaptiveRates": {}},
-            {"sb3_kwta.callbacks.StopOnConvergence": {"td_threshold": 0.05}},
-        ],
-    },
-    "acrobot": {
-        "policy_kwargs": "dict(n_hidden=16800, bias=False)",
-        "carry_forward": True,
-        "env_kwargs": "dict(dynamics='book')",
-        "callback": [
-            {
-                "sb3_kwta.paper.callbacks.AuthorsAdaptiveRates": {
-                    "epsilon_bounds": [1e-4, 0.05],
-                    "epsilon_success": 0.99,
-                    "epsilon_failure": 1.01,
-                    "alpha_bounds": [1e-5, 1e-4],
-                    "alpha_success": 0.99,
-                    "alpha_failure": 1.01,
-                }
-            },
-            {"sb3_kwta.callbacks.StopOnConvergence": {"td_threshold": 0.05}},
-        ],
-    },
-}
-
-#: DQN's budget is in steps: it is tested every ``every_steps`` environment steps instead.
-MOUNTAIN_CAR_TEST = {"starts": mountain_car_test_starts().tolist(), "grid_size": 41, "every_steps": 10_000}
-ACROBOT_TEST = {"starts": [[0.0, 0.0, 0.0, 0.0]], "grid_size": 0, "every_steps": 10_000}
-#: Issue 25: interference and shared winners on a fixed probe grid
-#: (:func:`~sb3_kwta.paper.representation.interference_probe`) at these training episodes, in
-#: SARSA runs, during the test phase (``interference.csv``). Acrobot's seeds from 5 on have it
-#: (seeds 0-4 were trained before it existed); a run folder's config says whether it has.
-PROBE_EPISODES = [500, 1000, 1500, 3000, 5000]
-ACROBOT_PROBED_TEST = {**ACROBOT_TEST, "interference": {"episodes": PROBE_EPISODES, "points": 4}}
-
-_ALL = (*SARSA_AGENTS, *AUTHORS_AGENTS, *DQN_ZOO, *DQN_LONG)
-#: Acrobot leaves out DQN-kWTA at 5e5 steps: 35 CPU ms per env step while it learns (8400 hidden
-#: units, a gradient step of batch 128 per env step), 4.8 CPU hours per seed, 14 for 3 seeds
-#: (benchmarks/kwta_selection.py; the 1e5-step runs then took 0.79-0.86 h, so about 12 for 3);
-#: its 5 seeds at the zoo's 1e5 steps stay.
-_ACROBOT = tuple(a for a in _ALL if a != "dqn-kwta-5e5")
-_SARSA_ALL = (*SARSA_AGENTS, *AUTHORS_AGENTS)
 #: A run's ``summary.json`` status once it has ended (a diverged run is a legitimate outcome).
 _FINISHED = ("ok", "diverged")
-
-CONTROL_BUDGET = Budget(
-    "control",
-    "mountain car: SARSA Linear/Regular/kWTA 5 seeds x 10,000 episodes (or the paper's stopping rule), the authors' "
-    "settings for Regular/kWTA 3 seeds, DQN MlpPolicy/kWTA 5 seeds x 1.2e5 steps and 3 seeds x 5e5; acrobot: the "
-    "same nets x 5,000 episodes (2.5 % of the paper's cap), DQN MlpPolicy/kWTA 5 x 1e5, MlpPolicy 3 x 5e5; a "
-    "frozen greedy test every 100 episodes; mountain car trained in rounds (all runs to 1000 episodes, then 3000, "
-    "then the cap), acrobot run by run; resumable",
-    {
-        "mountain_car": TaskBudget(
-            _ALL,
-            seeds=5,
-            n_episodes=10_000,
-            eval_every=100,
-            n_test_episodes=10,
-            agent_hyperparams={a: AUTHORS_VARIANT["mountain_car"] for a in AUTHORS_AGENTS},
-            agent_seeds={**{a: 3 for a in AUTHORS_AGENTS}, **{a: 3 for a in DQN_LONG}},
-            agent_timesteps={a: 500_000 for a in DQN_LONG},
-            checkpoint_every=100_000,
-            dqn_checkpoint_every=10_000,
-            test=MOUNTAIN_CAR_TEST,
-        ),
-        "acrobot": TaskBudget(
-            _ACROBOT,
-            seeds=5,
-            n_episodes=5_000,
-            eval_every=100,
-            n_test_episodes=1,
-            agent_hyperparams={a: AUTHORS_VARIANT["acrobot"] for a in AUTHORS_AGENTS},
-            agent_seeds={**{a: 3 for a in AUTHORS_AGENTS}, **{a: 3 for a in DQN_LONG}},
-            agent_timesteps={a: 500_000 for a in DQN_LONG},
-            checkpoint_every=100_000,
-            dqn_checkpoint_every=10_000,
-            test=ACROBOT_PROBED_TEST,
-        ),
-    },
-    rounds=[
-        ("mountain_car", _SARSA_ALL, 1000),
-        ("mountain_car", ("dqn-mlp",), None),
-        ("mountain_car", _SARSA_ALL, 3000),
-        ("mountain_car", _SARSA_ALL, None),
-        # acrobot: each SARSA run to its end, one after another. Rounds would leave every run
-        # paused with a checkpoint of 3-6 MB (8400 / 16,800 hidden units) to commit each session.
-        ("acrobot", ("dqn-mlp",), None),
-        ("acrobot", _SARSA_ALL, None),
-        # DQN with the paper's kWTA network (2604 / 8400 hidden units, torch autograd) costs
-        # 0.2 (mountain car) and 0.9 (acrobot) CPU hours per seed at the zoo's budgets
-        # (benchmarks/kwta_selection.py; mountain car's first seeds took 29 minutes, against
-        # DQN-MLP's 6): after the SARSA runs of both tasks, which test the paper's claims
-        ("mountain_car", ("dqn-kwta",), None),
-        ("acrobot", ("dqn-kwta",), None),
-        ("mountain_car", DQN_LONG, None),
-        ("acrobot", DQN_LONG, None),
-    ],
-)
-
-
-BUDGETS[CONTROL_BUDGET.name] = CONTROL_BUDGET  # also when this module is imported first
-
-
-def run_state(spec: RunSpec, out: Path) -> tuple[bool, int]:
-    """``(finished, training episodes so far)`` of a run folder."""
-    folder = spec.folder(out)
-    if (folder / "result.json").exists():
-        return True, -1
-    summary = folder / "summary.json"
-    if summary.exists() and (folder / "checkpoint.zip").exists():
-        return False, int(json.loads(summary.read_text()).get("episodes", 0))
-    return False, 0
-
-
-def interleaved(specs: list[RunSpec]) -> list[RunSpec]:
-    """Seed-major order, the agents of one seed together: partial results cover every agent."""
-    order = {a: i for i, a in enumerate(_ALL)}
-    return sorted(specs, key=lambda s: (s.seed, order.get(s.agent, 99)))
-
-
-def record_call(path: Path, call: dict[str, Any]) -> None:
-    """Write ``study.json``; a later call on the same budget that runs other seeds, tasks or
-    agents (e.g. more acrobot seeds) is added to its ``"extended"`` list instead of replacing it."""
-    previous = json.loads(path.read_text()) if path.exists() else None
-    if previous is not None and previous.get("budget") == call["budget"]:
-        keys = ("seeds", "tasks", "agents", "engine")
-        if all(previous.get(k) == call[k] for k in keys):
-            return
-        extension = {k: call[k] for k in (*keys, "n_runs")}
-        if extension not in previous.setdefault("extended", []):
-            previous["extended"].append(extension)
-        call = previous
-    write_json(path, call)
-
-
-def run_rounds(
-    budget: Budget,
-    out: str | Path,
-    workers: int | None = None,
-    seeds: int | None = None,
-    tasks: list[str] | None = None,
-    agents: list[str] | None = None,
-    progress: bool = True,
-    executor: Executor | None = None,
-    engine: str | None = None,
-) -> list[dict]:
-    """Run a budget with :attr:`Budget.rounds` (see the module doc); returns the finished runs' results.
-
-    Each round is a list of *stages* (a run trained to the round's episode count). Stages start
-    in round order, a run's next stage when its previous one has ended; a free worker takes the
-    first stage whose run is not training, so a round may begin while an earlier round's last
-    runs finish, and no worker sits idle. At most ``workers`` stages are in flight (an
-    executor with a ``capacity()``, such as :class:`~sb3_kwta.paper.distributed.RayExecutor`: that
-    many), so the order holds on a cluster too. The local pool gives each stage a fresh process,
-    and is remade if a worker dies (its stages are recorded as failed, as any crash is; a rerun
-    retries them).
-    """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    specs = interleaved(plan(budget, seeds, tasks, agents, engine))
-    record_call(
-        out / "study.json",
-        {
-            "budget": budget.name,
-            "description": budget.description,
-            "n_runs": len(specs),
-            "seeds": seeds,
-            "tasks": tasks,
-            "agents": agents,
-            "engine": engine,
-            "rounds": budget.rounds,
-        },
-    )
-    n_done = sum(run_state(s, out)[0] for s in specs)
-    print(
-        f"{len(specs)} runs, {n_done} already finished, {len(specs) - n_done} to run, in {len(budget.rounds)} rounds",
-        flush=True,
-    )
-    stages = [
-        (r, spec, episodes)
-        for r, (task, round_agents, episodes) in enumerate(budget.rounds)
-        for spec in specs
-        if spec.task == task and spec.agent in round_agents
-    ]
-    workers = workers or os.cpu_count() or 1
-
-    def local_pool() -> ProcessPoolExecutor:
-        return ProcessPoolExecutor(
-            max_workers=workers, mp_context=multiprocessing.get_context("spawn"), max_tasks_per_child=1
-        )
-
-    own_executor = executor is None
-    pool = local_pool() if own_executor else executor
-    in_flight = pool.capacity() if callable(getattr(pool, "capacity", None)) else workers
-    results: list[dict] = []
-    running: dict[Future, tuple[RunSpec, Executor]] = {}
-    announced: set[int] = set()
-    try:
-        with workers_end_with_the_study():
-            while stages or running:
-                for stage in list(stages):
-                    if len(running) >= in_flight:
-                        break
-                    r, spec, episodes = stage
-                    if any(spec == busy for busy, _ in running.values()):
-                        continue  # its earlier stage is training; this one waits for it
-                    stages.remove(stage)
-                    finished, so_far = run_state(spec, out)
-                    if finished or (episodes is not None and so_far >= episodes):
-                        continue
-                    if r not in announced:
-                        announced.add(r)
-                        print(
-                            f"round {r + 1}/{len(budget.rounds)}: {budget.rounds[r][0]}, runs to "
-                            f"{episodes if episodes is not None else 'the end'}",
-                            flush=True,
-                        )
-                    stop = episodes if episodes is not None and spec.n_episodes and episodes < spec.n_episodes else None
-                    running[pool.submit(run_one, spec, str(out), stop)] = (spec, pool)
-                if not running:
-                    break
-                done, _ = wait(running, return_when=FIRST_COMPLETED)
-                for future in done:
-                    spec, its_pool = running.pop(future)
-                    try:
-                        res = future.result()
-                        if res.get("status") != "partial":
-                            results.append(res)
-                        if progress:
-                            print(
-                                f"  {spec.task}/{spec.agent}/seed{spec.seed}: {res.get('status')}, "
-                                f"{res.get('episodes')} episodes, {res.get('wall_time_s', 0):.0f} s",
-                                flush=True,
-                            )
-                    except Exception as exc:  # one run's crash: record it, keep going, retry on rerun
-                        record_failure(spec.folder(out), exc)
-                        if own_executor and isinstance(exc, BrokenProcessPool) and its_pool is pool:
-                            pool.shutdown(wait=False, cancel_futures=True)
-                            pool = local_pool()  # a worker died (killed, out of memory): go on with a new pool
-    finally:
-        if own_executor:
-            pool.shutdown(cancel_futures=True)
-    return results
 
 
 # ------------------------------------------------------------------ progress (partial) report
@@ -353,23 +81,12 @@ def collect_tests(out: str | Path) -> pd.DataFrame:
     return pd.concat(rows, ignore_index=True) if rows else pd.DataFrame()
 
 
-def bootstrap_mean_ci(values: np.ndarray, n_boot: int = 2000, seed: int = 0) -> tuple[float, float]:
-    """95 % percentile-bootstrap interval of the mean over seeds. Unlike a t-interval it stays
-    inside the values' range (a success rate's band stays in [0, 1], test steps stay positive)."""
-    values = np.asarray(values, dtype=float)
-    if values.size < 2:
-        return float(values.mean()), float(values.mean())
-    means = np.random.default_rng(seed).choice(values, size=(n_boot, values.size)).mean(axis=1)
-    low, high = np.percentile(means, [2.5, 97.5])
-    return float(low), float(high)
-
-
 def agent_color(agent: str) -> str:
     """One colour per agent in every figure of the study."""
-    return f"C{_ALL.index(agent) % 10}" if agent in _ALL else "0.5"
+    return f"C{CONTROL_AGENTS.index(agent) % 10}" if agent in CONTROL_AGENTS else "0.5"
 
 
-def _band(ax, df, x, y, label, color=None):
+def plot_band(ax, df, x, y, label, color=None):
     """Mean over seeds and a 95 % bootstrap band, drawn only where every seed has data. Where
     the seeds are measured at the same x (SARSA's tests, every 100 episodes, some seeds further
     than others) those points;
@@ -400,7 +117,7 @@ def _band(ax, df, x, y, label, color=None):
     ax.fill_between(wide.index, bands[:, 0], bands[:, 1], alpha=0.2, color=line.get_color())
 
 
-def _partial(tests: pd.DataFrame) -> str:
+def partial_runs_warning(tests: pd.DataFrame) -> str:
     """A figure title's warning when some of the runs it draws are unfinished, else ``""``."""
     if tests.empty:
         return ""
@@ -436,13 +153,13 @@ def progress_figures(out: str | Path) -> list[Path]:
             panels += [("episodes", "value_rmse"), ("episodes", "policy_change")]
         fig, axes = plt.subplots(1, len(panels), figsize=(4.2 * len(panels), 3.6), constrained_layout=True)
         for ax, (x, y) in zip(np.atleast_1d(axes), panels):
-            for agent in [a for a in _ALL if a in set(df["agent"])]:
+            for agent in [a for a in CONTROL_AGENTS if a in set(df["agent"])]:
                 sub = df[df["agent"] == agent]
                 if y not in sub or sub[y].isna().all():
                     continue
                 # the authors' mountain car spans [-1.5, 0.6]: its RMSE is against that range's optimum
                 own = " (own range)" if y == "value_rmse" and agent in AUTHORS_AGENTS else ""
-                _band(ax, sub.dropna(subset=[y]), x, y, agent + own, color=agent_color(agent))
+                plot_band(ax, sub.dropna(subset=[y]), x, y, agent + own, color=agent_color(agent))
             ax.set_xlabel(
                 {
                     "episodes": "training episodes",
@@ -459,7 +176,8 @@ def progress_figures(out: str | Path) -> list[Path]:
                 ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
         np.atleast_1d(axes)[0].legend(fontsize=7)
         fig.suptitle(
-            f"{task.replace('_', ' ')}: frozen greedy tests (mean, 95 % bootstrap CI over seeds)" + _partial(df)
+            f"{task.replace('_', ' ')}: frozen greedy tests (mean, 95 % bootstrap CI over seeds)"
+            + partial_runs_warning(df)
         )
         paths.append(save_figure(fig, out / "figures" / f"{task}_progress.png"))
     return paths
@@ -556,9 +274,9 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
             ax = axes[row, col]
             ax.set_title(f"{label}: training (per 100 episodes)")
             if not curves.empty:
-                _band(ax, curves, "episodes", "td_error", "mean |TD error|", color="tab:blue")
+                plot_band(ax, curves, "episodes", "td_error", "mean |TD error|", color="tab:blue")
                 twin = ax.twinx()
-                _band(twin, curves, "episodes", "steps", "steps", color="tab:orange")
+                plot_band(twin, curves, "episodes", "steps", "steps", color="tab:orange")
                 twin.set_yscale("log")
                 twin.set_ylabel("steps per episode", color="tab:orange")
             ax.set_ylabel("mean |TD error|", color="tab:blue")
@@ -567,7 +285,7 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
             ax.set_title(f"{label}: frozen greedy test")
             sub = task_tests[task_tests["agent"] == agent] if not task_tests.empty else task_tests
             if len(sub):
-                _band(ax, sub, "episodes", "test_steps", "test steps", color="tab:green")
+                plot_band(ax, sub, "episodes", "test_steps", "test steps", color="tab:green")
                 ax.set_yscale("log")
             ax.set_ylabel("test steps (mean over starts)")
             ax.set_xlabel("training episodes")
@@ -595,7 +313,7 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
             for agent in SARSA_AGENTS:
                 sub = task_tests[task_tests["agent"] == agent] if not task_tests.empty else task_tests
                 if len(sub) and "value_rmse" in sub and sub["value_rmse"].notna().any():
-                    _band(
+                    plot_band(
                         ax, sub.dropna(subset=["value_rmse"]), "episodes", "value_rmse", agent, color=agent_color(agent)
                     )
             ax.set_ylabel("RMSE")
@@ -605,8 +323,8 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
             axes[0, 3].axis("off")
         ax = axes[rows - 1, 3]
         ax.set_title("test steps, every network and DQN")
-        for agent in [a for a in _ALL if not task_tests.empty and a in set(task_tests["agent"])]:
-            _band(
+        for agent in [a for a in CONTROL_AGENTS if not task_tests.empty and a in set(task_tests["agent"])]:
+            plot_band(
                 ax, task_tests[task_tests["agent"] == agent], "episodes", "test_steps", agent, color=agent_color(agent)
             )
         ax.set_yscale("log")
@@ -617,7 +335,7 @@ def paper_figures(out: str | Path, resolution: int = 61) -> list[Path]:
         ax.legend(fontsize=7)
         fig.suptitle(
             f"{task.replace('_', ' ')}: the paper's figure with every seed (mean, 95 % bootstrap band)"
-            + _partial(task_tests)
+            + partial_runs_warning(task_tests)
         )
         paths.append(save_figure(fig, out / "figures" / f"{task}_paper_figure.png", dpi=100))
     return paths
@@ -688,7 +406,7 @@ def cost_table(out: str | Path) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _kwta_vs(k: np.ndarray, v: np.ndarray) -> str:
+def kwta_vs_p_text(k: np.ndarray, v: np.ndarray) -> str:
     """Welch's t and Mann-Whitney p of kWTA's per-seed values against another agent's; "n/a" when
     neither group varies (every seed 1.0, say), where no test is defined."""
     from sb3_kwta.paper.stats import mann_whitney_p, welch_ttest
@@ -698,13 +416,13 @@ def _kwta_vs(k: np.ndarray, v: np.ndarray) -> str:
     return f"{welch_ttest(k, v).p:.2g} / {mann_whitney_p(k, v):.2g}"
 
 
-def _summarise(per_seed: pd.DataFrame, first: dict[str, Any], kwta_of) -> pd.DataFrame:
+def per_agent_summary(per_seed: pd.DataFrame, first: dict[str, Any], kwta_of) -> pd.DataFrame:
     """One row per agent of ``per_seed`` (index agent, seed; a column per metric): ``first``, the
     seeds, each metric's mean over seeds with its 95 % bootstrap interval, and the tests of the
     agent ``kwta_of(agent)`` against this one where that is another agent of the table."""
     import pandas as pd
 
-    agents = [a for a in _ALL if a in per_seed.index.get_level_values(0)]
+    agents = [a for a in CONTROL_AGENTS if a in per_seed.index.get_level_values(0)]
     rows = []
     for agent in agents:
         values = per_seed.loc[agent]
@@ -719,7 +437,7 @@ def _summarise(per_seed: pd.DataFrame, first: dict[str, Any], kwta_of) -> pd.Dat
             if kwta != agent and kwta in agents:
                 k = per_seed.loc[kwta][m].dropna().to_numpy()
                 if k.size >= 2 and v.size >= 2:
-                    row[f"{m}: kWTA vs this, Welch p / MW p"] = _kwta_vs(k, v)
+                    row[f"{m}: kWTA vs this, Welch p / MW p"] = kwta_vs_p_text(k, v)
         rows.append(row)
     return pd.DataFrame(rows)
 
@@ -745,7 +463,7 @@ def metrics_at(
     reached = tests.groupby(["agent", "seed"])["episodes"].transform("max") >= episodes
     window_rows = tests[reached & (tests["episodes"] > episodes - window) & (tests["episodes"] <= episodes)]
     per_seed = window_rows.groupby(["agent", "seed"])[[m for m in metrics if m in tests]].mean()
-    return _summarise(per_seed, {"task": task, "episodes": episodes}, lambda agent: "sarsa-kwta")
+    return per_agent_summary(per_seed, {"task": task, "episodes": episodes}, lambda agent: "sarsa-kwta")
 
 
 def dqn_metrics(
@@ -780,7 +498,7 @@ def dqn_metrics(
         .mean()
     )
     # the kWTA agent of each one's budget: dqn-kwta for dqn-mlp, dqn-kwta-5e5 for dqn-mlp-5e5
-    return _summarise(per_seed, {"task": task}, lambda agent: agent.replace("mlp", "kwta"))
+    return per_agent_summary(per_seed, {"task": task}, lambda agent: agent.replace("mlp", "kwta"))
 
 
 def _training_success(folder: Path, windows: list[int | tuple[int, int]]) -> list[float]:
@@ -864,9 +582,8 @@ def seeds_that_learn(
     the runs were seen), a Mann-Whitney test of kWTA's last-``train_window`` shares against this
     agent's."""
     import pandas as pd
-    from scipy import stats
 
-    from sb3_kwta.paper.stats import mann_whitney_p
+    from sb3_kwta.paper.stats import binomial_ci, fisher_p, mann_whitney_p
 
     tests = _finished_sarsa_tests(out, task)
     if tests.empty:
@@ -875,12 +592,12 @@ def seeds_that_learn(
     counts: dict[str, tuple[int, int]] = {}
     shares: dict[str, np.ndarray] = {}
     rows = []
-    for agent in [a for a in _ALL if a in set(tests["agent"])]:
+    for agent in [a for a in CONTROL_AGENTS if a in set(tests["agent"])]:
         df = tests[tests["agent"] == agent]
         learned = int(verdicts.loc[verdicts["agent"] == agent, "learns"].sum())
         n = int(df["seed"].nunique())
         counts[agent] = (learned, n)
-        ci = stats.binomtest(learned, n).proportion_ci(method="exact")
+        ci_low, ci_high = binomial_ci(learned, n)
         firsts = df[df["test_success_rate"] > 0.5].groupby("seed")["episodes"].min()
         # the training stream's view: the share of each seed's last episodes that reach the goal
         folders = [Path(out) / "runs" / task / agent / f"seed{seed}" for seed in sorted(df["seed"].unique())]
@@ -893,7 +610,7 @@ def seeds_that_learn(
                 "agent": agent,
                 "seeds": n,
                 "learn": learned,
-                "fraction [95 % CI]": f"{learned / n:.2g} [{ci.low:.2g}, {ci.high:.2g}]",
+                "fraction [95 % CI]": f"{learned / n:.2g} [{ci_low:.2g}, {ci_high:.2g}]",
                 "first successful test (median episode, over seeds with one)": float(firsts.median())
                 if len(firsts)
                 else np.nan,
@@ -910,7 +627,7 @@ def seeds_that_learn(
         kwta = "sarsa-kwta-authors" if row["agent"].endswith("-authors") else "sarsa-kwta"
         if kwta in counts and row["agent"] != kwta:
             (k, nk), (o, no) = counts[kwta], counts[row["agent"]]
-            row["kWTA vs this, Fisher p"] = float(stats.fisher_exact([[k, nk - k], [o, no - o]]).pvalue)
+            row["kWTA vs this, Fisher p"] = fisher_p(k, nk, o, no)
             # exploratory (chosen after the runs were seen): the training shares, seed by seed
             kt, ot = shares[kwta][~np.isnan(shares[kwta])], shares[row["agent"]][~np.isnan(shares[row["agent"]])]
             if len(kt) and len(ot):
@@ -935,7 +652,7 @@ def learners_figure(out: str | Path, task: str = "acrobot", last: int = 5, min_s
         return None
     verdicts = learning_by_rule(tests, last, min_successes)
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
-    for agent in [a for a in _ALL if a in set(verdicts["agent"])]:
+    for agent in [a for a in CONTROL_AGENTS if a in set(verdicts["agent"])]:
         wide = (
             verdicts[verdicts["agent"] == agent]
             .pivot_table(index="episodes", columns="seed", values="learns")
@@ -948,7 +665,7 @@ def learners_figure(out: str | Path, task: str = "acrobot", last: int = 5, min_s
         training = episode_curves(out, task, agent)
         training = training[training["seed"].isin(wide.columns)] if not training.empty else training
         if "success" in training:
-            _band(right, training, "episodes", "success", agent, color=agent_color(agent))
+            plot_band(right, training, "episodes", "success", agent, color=agent_color(agent))
     left.set(
         xlabel="training episodes",
         ylabel="share of seeds that learn",
@@ -971,7 +688,7 @@ def report(out: str | Path) -> str:
     ``metrics_<task>_e<N>.csv`` (SARSA at fixed budgets), ``dqn_<task>.csv`` (DQN at the end of its
     budget), ``cost.csv`` (training CPU per agent), ``learners_acrobot.csv`` and its figure;
     returns their tables (markdown) and the figures' paths as text."""
-    from sb3_kwta.paper.study import markdown_table
+    from sb3_kwta.paper.tables import markdown_table
 
     out = Path(out)
     paths = progress_figures(out) + paper_figures(out)

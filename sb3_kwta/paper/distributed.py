@@ -1,7 +1,7 @@
 """The study's runs as Ray tasks: on an embedded local Ray, or on a Ray cluster.
 
 :class:`RayExecutor` is a :class:`concurrent.futures.Executor` that
-:func:`sb3_kwta.paper.study.run_study` uses in place of its local process pool
+:func:`sb3_kwta.paper.runner.run_study` uses in place of its local process pool
 (``run_study(..., executor=RayExecutor(...))``; on the command line
 ``python -m sb3_kwta reproduce --backend ray [--ray-address ADDRESS]``). Everything
 else is the study's: which runs are still to do, the run folders
@@ -173,7 +173,7 @@ class RayExecutor(Executor):
         """
         Start one run; the future's result is ``fn``'s, once its folder is in place.
 
-        :param fn: the run, e.g. :func:`sb3_kwta.paper.study.run_one`
+        :param fn: the run, e.g. :func:`sb3_kwta.paper.runner.run_one`
         :param args: ``(spec, out, *rest)``: the run's spec (with ``folder(out)``), the study
             folder, and what else ``fn`` takes (``run_one``: the episode count to pause at)
         :return: a future of the run's result

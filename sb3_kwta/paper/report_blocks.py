@@ -32,13 +32,15 @@ BLOCK = re.compile(r"(<!-- generated: (?P<spec>[^>]*?) -->\n)(?P<body>.*?)(<!-- 
 
 
 def _study_table(root: Path, folder: str, task: str) -> str:
-    from sb3_kwta.paper.study import collect, display_table, markdown_table, summary_table
+    from sb3_kwta.paper.study import collect, display_table, summary_table
+    from sb3_kwta.paper.tables import markdown_table
 
     return markdown_table(display_table(summary_table(collect(root / folder), task), task))
 
 
 def _study_ttests(root: Path, folder: str, task: str) -> str:
-    from sb3_kwta.paper.study import collect, markdown_table, ttest_table
+    from sb3_kwta.paper.study import collect, ttest_table
+    from sb3_kwta.paper.tables import markdown_table
 
     tests = ttest_table(collect(root / folder), task)
     show = tests[["metric", "a", "b", "report", "paper_t38"]].copy()
@@ -48,7 +50,7 @@ def _study_ttests(root: Path, folder: str, task: str) -> str:
 
 def _poor_policies(root: Path, folder: str) -> str:
     from sb3_kwta.paper.poor_policies import poor_policy_table, poor_runs
-    from sb3_kwta.paper.study import markdown_table
+    from sb3_kwta.paper.tables import markdown_table
 
     return markdown_table(poor_policy_table(poor_runs(root / folder)), floatfmt=".3g")
 

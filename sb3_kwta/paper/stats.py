@@ -1,4 +1,4 @@
-"""Statistics of the studies: mean +- s.e.m. over seeds, Welch's t-test and the Mann-Whitney test.
+"""Statistics of the studies: mean +- s.e.m., Welch's t, Mann-Whitney, Fisher, bootstrap intervals.
 
 The paper reports Student's t with 38 degrees of freedom (20 runs per network,
 ``n1 + n2 - 2``). :func:`welch_ttest` gives Welch's test (unequal variances, the
@@ -117,3 +117,48 @@ def mann_whitney_p(a, b) -> float:
     if a.size < 2 or b.size < 2:
         return float("nan")
     return float(stats.mannwhitneyu(a, b, alternative="two-sided").pvalue)
+
+
+def binomial_ci(successes: int, n: int) -> tuple[float, float]:
+    """Exact (Clopper-Pearson) 95 % interval of a success fraction ``successes / n``."""
+    ci = stats.binomtest(successes, n).proportion_ci(method="exact")
+    return float(ci.low), float(ci.high)
+
+
+def fisher_p(successes_a: int, n_a: int, successes_b: int, n_b: int) -> float:
+    """Two-sided p of Fisher's exact test of two success counts (``k`` of ``n`` seeds learn, say)."""
+    table = [[successes_a, n_a - successes_a], [successes_b, n_b - successes_b]]
+    return float(stats.fisher_exact(table).pvalue)
+
+
+def bootstrap_difference_ci(
+    a, b, n_resamples: int = 10_000, confidence: float = 0.95, seed: int = 0
+) -> tuple[float, float]:
+    """95 % percentile bootstrap interval of ``mean(a) - mean(b)`` (``scipy.stats.bootstrap``,
+    the two samples resampled independently); NaNs if either sample has fewer than 2 values."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if a.size < 2 or b.size < 2:
+        return float("nan"), float("nan")
+    res = stats.bootstrap(
+        (a, b),
+        lambda x, y, axis=-1: np.mean(x, axis=axis) - np.mean(y, axis=axis),
+        n_resamples=n_resamples,
+        confidence_level=confidence,
+        method="percentile",
+        random_state=np.random.default_rng(seed),
+        vectorized=True,
+    )
+    return float(res.confidence_interval.low), float(res.confidence_interval.high)
+
+
+def bootstrap_mean_ci(values: np.ndarray, n_boot: int = 2000, seed: int = 0) -> tuple[float, float]:
+    """95 % percentile-bootstrap interval of the mean over seeds. Unlike a t-interval it stays
+    inside the values' range (a success rate's band stays in [0, 1], test steps stay positive)."""
+    values = np.asarray(values, dtype=float)
+    if values.size < 2:
+        return float(values.mean()), float(values.mean())
+    means = np.random.default_rng(seed).choice(values, size=(n_boot, values.size)).mean(axis=1)
+    low, high = np.percentile(means, [2.5, 97.5])
+    return float(low), float(high)
