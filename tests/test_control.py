@@ -197,6 +197,20 @@ def test_a_paused_and_resumed_run_ends_where_the_uninterrupted_run_ends(tmp_path
     )
 
 
+def test_a_paused_run_resumed_without_checkpoints_is_refused_and_left_as_it_was(tmp_path):
+    from sb3_kwta.errors import ConfigError
+    from sb3_kwta.paper.experiment import RunConfig
+
+    train_run(small_tested_config(), tmp_path / "run", checkpoint_every=500, resume=True, stop_at_episodes=5)
+    checkpoint = (tmp_path / "run" / "checkpoint.zip").read_bytes()
+    # resuming with no checkpoint_every would train from scratch over the paused run's files
+    with pytest.raises(ConfigError, match="needs checkpoint_every >= 1"):
+        train_run(RunConfig.of(small_tested_config()), tmp_path / "run", checkpoint_every=None, resume=True)
+    assert (tmp_path / "run" / "checkpoint.zip").read_bytes() == checkpoint
+    with pytest.raises(ConfigError, match="unknown key.*'n_episode'.*allowed: algo"):
+        RunConfig.of({**small_tested_config(), "n_episode": 3})
+
+
 def test_both_engines_step_the_authors_range_alike():
     """The compiled engine reads the range from the VecEnv's params (the one definition of the
     dynamics), so it gives the Python loop's run on [-1.5, 0.6] with grid starts too."""

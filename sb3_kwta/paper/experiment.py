@@ -30,7 +30,7 @@ import time
 import warnings
 import zipfile
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -534,18 +534,22 @@ def build_callbacks(entry: dict[str, Any]) -> list[BaseCallback]:
 
 
 def make_env(
-    config: dict[str, Any], n_envs: int | None = None, seed: int | None = None, monitor_dir: str | None = None
+    config: RunConfig | dict[str, Any],
+    n_envs: int | None = None,
+    seed: int | None = None,
+    monitor_dir: str | None = None,
 ):
     """The run's VecEnv: the array VecEnv of one of the paper's tasks (SARSA's compiled engine
     steps it; ``episodes.csv`` is the per-episode log), else SB3's ``make_vec_env`` with each env
     in a Monitor recording success into ``monitor_dir``, under the entry's ``env_wrapper``s (as
     rl_zoo3 stacks them: the Monitor then sees no ``is_success``, so it records none)."""
-    entry = config["hyperparams"]
+    run = RunConfig.of(config)
+    entry = run.hyperparams
     n_envs = int(entry.get("n_envs", 1)) if n_envs is None else n_envs
     if n_envs < 1:
         raise ConfigError(f"n_envs must be an integer >= 1, got {n_envs!r}")
     wrap = env_wrapper_of(entry)
-    if config["env_id"] in VEC_ENVS:
+    if run.env_id in VEC_ENVS:
         monitor: dict[str, Any] = {}
     elif wrap is None:
         monitor = {"monitor_dir": monitor_dir, "monitor_kwargs": {"info_keywords": ("is_success",)}}
@@ -553,14 +557,14 @@ def make_env(
         monitor = {"monitor_dir": monitor_dir, "wrapper_class": wrap}
     try:
         return make_vec_env(
-            config["env_id"],
+            run.env_id,
             n_envs=n_envs,
-            seed=config["seed"] if seed is None else seed,
+            seed=run.seed if seed is None else seed,
             env_kwargs=dict(entry.get("env_kwargs") or {}),
             **monitor,
         )
     except (TypeError, ValueError) as exc:  # the environment's own check of its env_kwargs
-        raise ConfigError(f"bad env_kwargs for {config['env_id']}: {exc}") from None
+        raise ConfigError(f"bad env_kwargs for {run.env_id}: {exc}") from None
 
 
 def env_wrapper_of(entry: dict[str, Any]) -> Callable[[gym.Env], gym.Env] | None:
@@ -582,9 +586,9 @@ def env_wrapper_of(entry: dict[str, Any]) -> Callable[[gym.Env], gym.Env] | None
     return wrap
 
 
-def algorithm_kwargs(config: dict[str, Any]) -> dict[str, Any]:
+def algorithm_kwargs(config: RunConfig | dict[str, Any]) -> dict[str, Any]:
     """The entry without the zoo's own keys, with ``policy_kwargs`` evaluated."""
-    entry = config["hyperparams"]
+    entry = RunConfig.of(config).hyperparams
     kwargs = {k: v for k, v in entry.items() if k not in ZOO_KEYS}
     kwargs["policy"] = entry["policy"]
     kwargs["policy_kwargs"] = eval_kwargs(entry.get("policy_kwargs"))
@@ -593,20 +597,20 @@ def algorithm_kwargs(config: dict[str, Any]) -> dict[str, Any]:
     return kwargs
 
 
-def build_model(config: dict[str, Any], env, tensorboard_log: str | None = None):
+def build_model(config: RunConfig | dict[str, Any], env, tensorboard_log: str | None = None):
     """The algorithm of ``config`` on ``env``, seeded with the run's seed."""
-    cls = ALGOS[config["algo"]]
+    run = RunConfig.of(config)
     try:
-        return cls(
+        return ALGOS[run.algo](
             env=env,
-            seed=config["seed"],
+            seed=run.seed,
             verbose=0,
             device="cpu",
             tensorboard_log=tensorboard_log,
-            **algorithm_kwargs(config),
+            **algorithm_kwargs(run),
         )
     except (TypeError, ValueError) as exc:  # the constructors' own checks name the parameter
-        raise ConfigError(f"bad hyperparameters for {config['algo']}: {exc}") from None
+        raise ConfigError(f"bad hyperparameters for {run.algo}: {exc}") from None
 
 
 def tensorboard_available() -> bool:
@@ -745,8 +749,52 @@ def load_model(run_dir: str | Path, trust_pickle: bool = False):
     return model
 
 
+@dataclass
+class RunConfig:
+    """One run's settings, typed: what :func:`resolve_config` makes and ``config.yml`` keeps.
+
+    As CleanRL's ``Args`` makes a script's settings visible, this names what a run reads;
+    :func:`train_run` takes it or its dict (:meth:`as_dict`, the ``config.yml`` form).
+    """
+
+    algo: str  #: ``"sarsa"`` or ``"dqn"``
+    env_id: str
+    task: str  #: the short name (``puddle_world``, ...) or, for another env, its id
+    net: str
+    seed: int
+    hyperparams: dict[str, Any]  #: the zoo entry: n_timesteps, policy, policy_kwargs, callback, ...
+    eval_every: int | None  #: a frozen test every this many training episodes, or none
+    n_test_episodes: int
+    #: fixed-start greedy tests instead of FrozenTestCallback's episodes
+    #: (``{"starts": [...], "grid_size": n, ...}``, see :func:`fixed_starts_test`)
+    test: dict[str, Any] | None = None
+
+    @classmethod
+    def of(cls, config: RunConfig | dict[str, Any]) -> RunConfig:
+        if isinstance(config, RunConfig):
+            return config
+        names = [f.name for f in fields(cls)]
+        unknown = sorted(set(config) - set(names))
+        if unknown:
+            raise ConfigError(
+                f"unknown key(s) {', '.join(map(repr, unknown))} in the run config; allowed: {', '.join(names)}"
+            )
+        return cls(**copy.deepcopy(config))
+
+    def as_dict(self) -> dict[str, Any]:
+        """The plain, YAML-able dict (``config.yml``; ``test`` only when set)."""
+        config = asdict(self)
+        if config["test"] is None:
+            del config["test"]
+        return config
+
+    @property
+    def n_timesteps(self) -> int:
+        return int(self.hyperparams["n_timesteps"])
+
+
 def train_run(
-    config: dict[str, Any],
+    config: RunConfig | dict[str, Any],
     out_dir: str | Path,
     progress_bar: bool = False,
     save_model: bool = True,
@@ -771,107 +819,59 @@ def train_run(
 
     :return: the run's summary (also ``summary.json``)
     """
+    run = RunConfig.of(config)
     if tensorboard and not tensorboard_available():
         raise ImportError("tensorboard=True needs the tensorboard package: pip install 'sb3-kwta[tensorboard]'")
-    if stop_at_episodes is not None and config["algo"] != "sarsa":
+    if stop_at_episodes is not None and run.algo != "sarsa":
         # DQN can only stop cleanly between rollouts, and its budget is in steps
-        raise ValueError(f"stop_at_episodes pauses SARSA runs only, got algo={config['algo']!r}")
+        raise ValueError(f"stop_at_episodes pauses SARSA runs only, got algo={run.algo!r}")
     out = Path(out_dir)
     state, _ = run_folder_state(out)
-    checkpoint_path = out / "checkpoint.zip"
-    resuming = resume and state == "checkpoint"
-    if resuming and (out / "config.yml").exists() and load_config(out) != json.loads(json.dumps(config)):
-        raise ConfigError(f"cannot resume {out}: its config.yml differs from this command's settings")
     if state == "finished":
-        if resume:  # nothing to continue: the run's files stay as they are
-            return json.loads((out / "summary.json").read_text())
+        return _finished_run(out, resume)
+    resuming = resume and state == "checkpoint"
+    if resuming and not checkpoint_every:
         raise ConfigError(
-            f"{out} holds a finished run (model.zip, summary.json); it is not overwritten: "
-            "choose another folder, or delete this one to train it again"
+            f"resuming {out} from its checkpoint.zip needs checkpoint_every >= 1, got {checkpoint_every!r}"
         )
-    entry = config["hyperparams"]
-    created = not out.exists()
-    out.mkdir(parents=True, exist_ok=True)
-    try:  # every check of the settings, before the run writes anything
-        env = make_env(config, monitor_dir=str(out / "monitor"))
-        tb = str(out / "tensorboard") if tensorboard else None
-        model = build_model(config, env, tensorboard_log=tb)
-        callbacks = build_callbacks(entry)
-    except BaseException:
-        if created:
-            shutil.rmtree(out, ignore_errors=True)
-        raise
-    write_yaml(out / "config.yml", config)
+    if resuming and (out / "config.yml").exists() and load_config(out) != json.loads(json.dumps(run.as_dict())):
+        raise ConfigError(f"cannot resume {out}: its config.yml differs from this command's settings")
+
+    env, model, callbacks = _build_run(run, out, tensorboard)
+    write_yaml(out / "config.yml", run.as_dict())
     stop = next((cb for cb in callbacks if isinstance(cb, StopOnConvergence)), None)
-    log = EpisodeLogCallback(total_episodes=max_episodes_of(entry), progress_bar=progress_bar)
-    test = None
-    if config.get("eval_every") and config.get("test"):
-        test = fixed_starts_test(config)
-        callbacks.append(test)
-    elif config.get("eval_every"):
-        test_config = {**config, "hyperparams": {**entry, "n_envs": 1}}
-        test = FrozenTestCallback(
-            make_env(test_config, n_envs=1, seed=config["seed"] + 10_000),
-            eval_every_episodes=int(config["eval_every"]),
-            n_test_episodes=int(config["n_test_episodes"]),
-        )
+    log = EpisodeLogCallback(total_episodes=max_episodes_of(run.hyperparams), progress_bar=progress_bar)
+    test = _test_callback(run)
+    if test is not None:
         callbacks.append(test)
     run_callback: BaseCallback = CallbackList([log, *callbacks])
-    saved_wall: float | None = None
+    previous_wall = 0.0  # training wall time before this call
     if checkpoint_every:
-        from sb3_kwta.checkpoint import ResumableCheckpointCallback, load_checkpoint
-
-        run_callback = checkpointing = ResumableCheckpointCallback(checkpoint_every, checkpoint_path, [log, *callbacks])
-        if resuming:
-            model = load_checkpoint(checkpoint_path, env, callbacks=checkpointing)
-            saved_wall = checkpointing.wall_time_s
-        if stop_at_episodes is not None:  # outside the checkpointed callbacks: each call sets its own
-            run_callback = CallbackList([run_callback, _PauseAtEpisodes(log, int(stop_at_episodes))])
-    # training wall time before this session: up to the checkpoint (a killed session's steps after
-    # it are trained again), or the paused run's summary for a checkpoint that does not keep it
-    previous_wall = 0.0
-    if saved_wall is not None:
-        previous_wall = float(saved_wall)
-    elif resuming and (out / "summary.json").exists():
-        previous_wall = float(json.loads((out / "summary.json").read_text()).get("wall_time_s", 0.0))
+        model, run_callback, previous_wall = _checkpointed(
+            model, env, out, checkpoint_every, [log, *callbacks], resuming, stop_at_episodes, log
+        )
 
     start = time.perf_counter()
-    status = "ok"
-    error = None
+    status, error = "ok", None
     try:
         model.learn(
-            int(entry["n_timesteps"]) - model.num_timesteps,
+            run.n_timesteps - model.num_timesteps,
             callback=run_callback,
             reset_num_timesteps=model.num_timesteps == 0,
-            log_interval=None if tb is None else 100,
+            log_interval=None if not tensorboard else 100,
             progress_bar=progress_bar and log.total_episodes is None,
         )
     except sb3_kwta.DivergenceError as exc:  # a legitimate outcome: the network diverged
         status, error = "diverged", str(exc)
     wall = previous_wall + time.perf_counter() - start
-    paused = (
-        status == "ok"
-        and stop_at_episodes is not None
-        and log.n_episodes >= int(stop_at_episodes)
-        and checkpoint_every
-        and config["algo"] == "sarsa"
-        and not (stop is not None and stop.stop_reason)
-    )
-    if paused:
-        status = "partial"
+    stopped_by_rule = stop is not None and bool(stop.stop_reason)
+    if status == "ok" and stop_at_episodes is not None and checkpoint_every and not stopped_by_rule:
+        if run.algo == "sarsa" and log.n_episodes >= int(stop_at_episodes):
+            status = "partial"  # paused: a later call resumes
 
     if save_model and status == "ok":
         model.save(out / "model.zip")
-    # float32's 7 significant digits: the logs keep what the float32 networks computed, at half the size
-    pd.DataFrame(log.rows).to_csv(out / "episodes.csv", index=False, float_format="%.7g")
-    if test is not None:
-        pd.DataFrame(test.results).to_csv(out / "test.csv", index=False, float_format="%.7g")
-        if hasattr(test, "start_steps"):
-            pd.DataFrame(test.start_steps, index=[r["episodes"] for r in test.results]).to_csv(
-                out / "test_starts.csv", index_label="episodes"
-            )
-        if getattr(test, "probe_results", None):
-            pd.DataFrame(test.probe_results).to_csv(out / "interference.csv", index=False, float_format="%.7g")
+    _write_logs(out, log, test)
     summary = {
         "status": status,
         "error": error,
@@ -882,7 +882,7 @@ def train_run(
         if status == "partial"
         else (None if stop is None else (stop.stop_reason or "n_timesteps")),
         "converged": None if stop is None else bool(stop.converged),
-        "tensorboard": tb is not None,
+        "tensorboard": tensorboard,
         "engine": getattr(model, "engine_used", None),  # SARSA: which engine ran
         "final_epsilon": float(getattr(model, "exploration_rate", float("nan"))),
         # the compiled kernels' arithmetic (KWTAPolicy); None for a torch-only policy (DQN's MlpPolicy)
@@ -890,10 +890,88 @@ def train_run(
         "code": code_provenance(),
     }
     write_json(out / "summary.json", summary)
-    if status != "partial" and checkpoint_path.exists() and (out / "model.zip").exists():
-        checkpoint_path.unlink()  # finished: the model and the logs are the result
+    if status != "partial" and (out / "checkpoint.zip").exists() and (out / "model.zip").exists():
+        (out / "checkpoint.zip").unlink()  # finished: the model and the logs are the result
     env.close()
     return summary
+
+
+def _finished_run(out: Path, resume: bool) -> dict[str, Any]:
+    """A folder whose run has ended: its summary when resuming (nothing to continue), else an error."""
+    if resume:
+        return json.loads((out / "summary.json").read_text())
+    raise ConfigError(
+        f"{out} holds a finished run (model.zip, summary.json); it is not overwritten: "
+        "choose another folder, or delete this one to train it again"
+    )
+
+
+def _build_run(run: RunConfig, out: Path, tensorboard: bool) -> tuple[Any, Any, list[BaseCallback]]:
+    """The env, model and the entry's callbacks: every check of the settings, before the run writes
+    anything (a folder this call created is removed again when one fails)."""
+    created = not out.exists()
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        env = make_env(run, monitor_dir=str(out / "monitor"))
+        model = build_model(run, env, tensorboard_log=str(out / "tensorboard") if tensorboard else None)
+        return env, model, build_callbacks(run.hyperparams)
+    except BaseException:
+        if created:
+            shutil.rmtree(out, ignore_errors=True)
+        raise
+
+
+def _test_callback(run: RunConfig) -> BaseCallback | None:
+    """The run's frozen tests every ``eval_every`` episodes: from fixed starts (a ``test`` entry) or
+    :class:`~sb3_kwta.callbacks.FrozenTestCallback`'s episodes; None without ``eval_every``."""
+    if not run.eval_every:
+        return None
+    if run.test:
+        return fixed_starts_test(run)
+    one_env = replace(run, hyperparams={**run.hyperparams, "n_envs": 1})
+    return FrozenTestCallback(
+        make_env(one_env, n_envs=1, seed=run.seed + 10_000),
+        eval_every_episodes=int(run.eval_every),
+        n_test_episodes=int(run.n_test_episodes),
+    )
+
+
+def _checkpointed(
+    model, env, out: Path, every: int, callbacks: list[BaseCallback], resuming: bool, stop_at_episodes, log
+) -> tuple[Any, BaseCallback, float]:
+    """The run's callbacks inside :class:`~sb3_kwta.checkpoint.ResumableCheckpointCallback`, the model
+    resumed from ``checkpoint.zip`` when ``resuming``, and the training wall time before this call
+    (up to the checkpoint: a killed session's steps after it are trained again; or the paused
+    run's summary for a checkpoint that does not keep it)."""
+    from sb3_kwta.checkpoint import ResumableCheckpointCallback, load_checkpoint
+
+    checkpointing = ResumableCheckpointCallback(every, out / "checkpoint.zip", callbacks)
+    run_callback: BaseCallback = checkpointing
+    previous_wall = 0.0
+    if resuming:
+        model = load_checkpoint(out / "checkpoint.zip", env, callbacks=checkpointing)
+        if checkpointing.wall_time_s is not None:
+            previous_wall = float(checkpointing.wall_time_s)
+        elif (out / "summary.json").exists():
+            previous_wall = float(json.loads((out / "summary.json").read_text()).get("wall_time_s", 0.0))
+    if stop_at_episodes is not None:  # outside the checkpointed callbacks: each call sets its own
+        run_callback = CallbackList([run_callback, _PauseAtEpisodes(log, int(stop_at_episodes))])
+    return model, run_callback, previous_wall
+
+
+def _write_logs(out: Path, log: EpisodeLogCallback, test: BaseCallback | None) -> None:
+    """``episodes.csv`` and the tests' ``test.csv``, ``test_starts.csv``, ``interference.csv``."""
+    # float32's 7 significant digits: the logs keep what the float32 networks computed, at half the size
+    pd.DataFrame(log.rows).to_csv(out / "episodes.csv", index=False, float_format="%.7g")
+    if test is None:
+        return
+    pd.DataFrame(test.results).to_csv(out / "test.csv", index=False, float_format="%.7g")
+    if hasattr(test, "start_steps"):
+        pd.DataFrame(test.start_steps, index=[r["episodes"] for r in test.results]).to_csv(
+            out / "test_starts.csv", index_label="episodes"
+        )
+    if getattr(test, "probe_results", None):
+        pd.DataFrame(test.probe_results).to_csv(out / "interference.csv", index=False, float_format="%.7g")
 
 
 class _PauseAtEpisodes(BaseCallback):
@@ -909,28 +987,29 @@ class _PauseAtEpisodes(BaseCallback):
         return self.counter.n_episodes < self.target
 
 
-def fixed_starts_test(config: dict[str, Any]) -> BaseCallback:
+def fixed_starts_test(config: RunConfig | dict[str, Any]) -> BaseCallback:
     """The :class:`~sb3_kwta.paper.callbacks.GreedyStartsTestCallback` of a config with a ``"test"`` entry
     (mountain car also scores max_a Q against the tabular optimum of its env's range and force)."""
     from sb3_kwta.paper.callbacks import GreedyStartsTestCallback
 
-    spec = config["test"]
-    env_kwargs = dict(config["hyperparams"].get("env_kwargs") or {})
+    run = RunConfig.of(config)
+    spec = run.test or {}
+    env_kwargs = dict(run.hyperparams.get("env_kwargs") or {})
     optimum = None
-    if config["task"] == "mountain_car":
+    if run.task == "mountain_car":
         from sb3_kwta.paper.mountain_car_optimum import optimum_for
 
-        gamma = float(config["hyperparams"].get("gamma", 0.99))
+        gamma = float(run.hyperparams.get("gamma", 0.99))
         optimum = lambda states: optimum_for(env_kwargs, gamma).value(states[:, 0], states[:, 1])  # noqa: E731
 
     def make_test_env(n: int):
-        return make_vec_env(config["env_id"], n_envs=n, seed=config["seed"] + 10_000, env_kwargs=env_kwargs)
+        return make_vec_env(run.env_id, n_envs=n, seed=run.seed + 10_000, env_kwargs=env_kwargs)
 
     probe, probe_episodes = None, ()
-    if spec.get("interference") and config["algo"] == "sarsa":
+    if spec.get("interference") and run.algo == "sarsa":
         from sb3_kwta.paper.representation import interference_probe, probe_grid
 
-        space = gym.make(config["env_id"], **env_kwargs).observation_space
+        space = gym.make(run.env_id, **env_kwargs).observation_space
         grid = probe_grid(space.low, space.high, int(spec["interference"]["points"]))
         probe = lambda model: interference_probe(model, grid)  # noqa: E731
         probe_episodes = spec["interference"]["episodes"]
@@ -938,10 +1017,10 @@ def fixed_starts_test(config: dict[str, Any]) -> BaseCallback:
     return GreedyStartsTestCallback(
         make_test_env,
         np.asarray(spec["starts"], dtype=np.float64),
-        eval_every_episodes=int(config["eval_every"]),
+        eval_every_episodes=int(run.eval_every),
         grid_size=int(spec.get("grid_size", 0)),
         optimum=optimum,
-        eval_every_steps=spec.get("every_steps") if config["algo"] == "dqn" else None,
+        eval_every_steps=spec.get("every_steps") if run.algo == "dqn" else None,
         probe=probe,
         probe_episodes=probe_episodes,
     )
