@@ -19,7 +19,7 @@
 
 # The authors' 2015 Matlab code differs from the paper's text in several choices for puddle
 # world; `sb3-kwta train --preset authors2015` (or `--differences NAME ...`) switches them on
-# (sb3_kwta.paper.experiment.DIFFERENCES and PRESETS; README, "The authors' code, difference by difference").
+# (sb3_kwta.paper.differences.DIFFERENCES and PRESETS; README, "The authors' code, difference by difference").
 sb3_kwta/PuddleWorld-v0:
   n_timesteps: 3528000            # 44,100 episodes x T = 80
   policy: KWTAPolicy

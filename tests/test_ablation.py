@@ -10,7 +10,9 @@ import pytest
 from scipy import stats
 
 from sb3_kwta.paper import ablation
-from sb3_kwta.paper.experiment import ConfigError, difference_hyperparams, resolve_config
+from sb3_kwta.paper.differences import difference_hyperparams
+from sb3_kwta.paper.experiment import ConfigError
+from sb3_kwta.paper.run_config import resolve_config
 from sb3_kwta.paper.stats import bootstrap_difference_ci
 
 

@@ -403,7 +403,8 @@ def test_a_dqn_checkpoint_with_non_finite_weights_is_skipped_and_training_goes_o
 
 
 def test_a_dqn_run_cannot_be_paused_at_an_episode_count(tmp_path):
-    from sb3_kwta.paper.experiment import resolve_config, train_run
+    from sb3_kwta.paper.experiment import train_run
+    from sb3_kwta.paper.run_config import resolve_config
 
     config = resolve_config("dqn", "puddle_world", "mlp", seed=0, n_timesteps=100)
     with pytest.raises(ValueError, match="stop_at_episodes pauses SARSA runs only, got algo='dqn'"):

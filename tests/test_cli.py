@@ -13,21 +13,23 @@ import yaml
 
 from sb3_kwta.paper.cli import main
 from sb3_kwta.paper.experiment import (
-    HYPERPARAMS_DIR,
-    TASKS,
     ConfigError,
     algorithm_kwargs,
     build_callbacks,
     build_model,
-    eval_kwargs,
-    kwargs_to_str,
     load_config,
     load_model,
     make_env,
+)
+from sb3_kwta.paper.run_config import (
+    TASKS,
+    eval_kwargs,
+    kwargs_to_str,
     parse_overrides,
     read_hyperparams,
     resolve_config,
 )
+from sb3_kwta.zoo import HYPERPARAMS_DIR
 
 
 def _zoo_callback_names(entry):

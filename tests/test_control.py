@@ -16,7 +16,8 @@ from sb3_kwta.envs import MountainCarEnv
 from sb3_kwta.envs.mountain_car import mountain_car_step
 from sb3_kwta.envs.vec_env import make_vec_env
 from sb3_kwta.paper.callbacks import AuthorsAdaptiveRates, GreedyStartsTestCallback, mountain_car_test_starts
-from sb3_kwta.paper.experiment import resolve_config, train_run
+from sb3_kwta.paper.experiment import train_run
+from sb3_kwta.paper.run_config import resolve_config
 
 MC = "sb3_kwta/MountainCar-v0"
 SMALL = "dict(n_hidden=40, n_bins=8)"
@@ -199,7 +200,7 @@ def test_a_paused_and_resumed_run_ends_where_the_uninterrupted_run_ends(tmp_path
 
 def test_a_paused_run_resumed_without_checkpoints_is_refused_and_left_as_it_was(tmp_path):
     from sb3_kwta.errors import ConfigError
-    from sb3_kwta.paper.experiment import RunConfig
+    from sb3_kwta.paper.run_config import RunConfig
 
     train_run(small_tested_config(), tmp_path / "run", checkpoint_every=500, resume=True, stop_at_episodes=5)
     checkpoint = (tmp_path / "run" / "checkpoint.zip").read_bytes()

@@ -6,7 +6,8 @@ import numpy as np
 import pytest
 
 from sb3_kwta.paper import figures
-from sb3_kwta.paper.experiment import resolve_config, train_run
+from sb3_kwta.paper.experiment import train_run
+from sb3_kwta.paper.run_config import resolve_config
 
 
 @pytest.fixture(scope="module")

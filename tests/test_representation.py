@@ -64,8 +64,9 @@ def test_locality_of_the_input_code_has_no_majority_units():
 
 
 def test_a_study_folders_saved_models_are_all_measured(tmp_path):
-    from sb3_kwta.paper.experiment import resolve_config, train_run
+    from sb3_kwta.paper.experiment import train_run
     from sb3_kwta.paper.representation import representation_report
+    from sb3_kwta.paper.run_config import resolve_config
 
     for agent, net in (("sarsa-linear", "linear"), ("sarsa-kwta", "kwta")):
         for seed in (0, 1):

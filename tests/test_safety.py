@@ -159,7 +159,8 @@ def test_resume_without_a_checkpoint_refuses_and_a_finished_run_is_left_as_it_is
 
 
 def test_a_real_resume_says_from_which_step(tmp_path):
-    from sb3_kwta.paper.experiment import resolve_config, train_run
+    from sb3_kwta.paper.experiment import train_run
+    from sb3_kwta.paper.run_config import resolve_config
 
     out = tmp_path / "run"  # a run killed after a checkpoint: one paused mid-run is the same folder
     config = resolve_config("sarsa", "puddle_world", "linear", seed=0, n_episodes=400)

@@ -23,7 +23,7 @@ optuna = pytest.importorskip("optuna")
 
 from sb3_kwta import SARSA  # noqa: E402
 from sb3_kwta.hyperparams_opt import convert_sarsa_params  # noqa: E402
-from sb3_kwta.paper.experiment import eval_kwargs  # noqa: E402
+from sb3_kwta.paper.run_config import eval_kwargs  # noqa: E402
 from sb3_kwta.zoo import HYPERPARAMS_DIR, main, register, zoo_arguments  # noqa: E402
 
 ENV = "sb3_kwta/PuddleWorld-v0"

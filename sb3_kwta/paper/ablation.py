@@ -1,7 +1,7 @@
 """The ablation study of issue 11: which of the authors' code's choices explain the gap.
 
 Puddle world, SARSA with the Regular and kWTA networks. Every difference between the
-paper's text and the authors' 2015 Matlab code (:data:`sb3_kwta.paper.experiment.DIFFERENCES`)
+paper's text and the authors' 2015 Matlab code (:data:`sb3_kwta.paper.differences.DIFFERENCES`)
 is switched on alone, all together (the ``authors2015`` preset) and all but one
 (leave-one-out), each for 20 seeds, and every run is scored twice: by the paper's text
 (:func:`~sb3_kwta.paper.evaluation.evaluate_puddle_world`) and by the authors' code
@@ -42,7 +42,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sb3_kwta.paper.experiment import DIFFERENCES, PRESETS, ConfigError, effective_differences
+from sb3_kwta.paper.differences import DIFFERENCES, PRESETS, effective_differences
+from sb3_kwta.paper.experiment import ConfigError
 from sb3_kwta.paper.tables import markdown_table, number_text, p_value_text
 from sb3_kwta.strict_json import write_json
 
@@ -101,7 +102,7 @@ class AblationRun:
 
     def config(self) -> dict[str, Any]:
         from sb3_kwta.paper.budgets import STRICT
-        from sb3_kwta.paper.experiment import resolve_config
+        from sb3_kwta.paper.run_config import resolve_config
 
         return resolve_config(
             "sarsa",
@@ -177,7 +178,7 @@ def plan_stage(
 
 def runnable(run: AblationRun) -> bool:
     """False when this version lacks a policy argument one of the run's differences needs."""
-    from sb3_kwta.paper.experiment import difference_hyperparams
+    from sb3_kwta.paper.differences import difference_hyperparams
 
     try:
         difference_hyperparams(run.differences, run.net)

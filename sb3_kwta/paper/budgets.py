@@ -9,6 +9,7 @@ control study's (:data:`CONTROL_BUDGET`, see :mod:`sb3_kwta.paper.control`).
 from __future__ import annotations
 
 import json
+import re
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -149,7 +150,7 @@ class RunSpec:
 
     def config(self) -> dict[str, Any]:
         """The run's resolved config (``config.yml``)."""
-        from sb3_kwta.paper.experiment import resolve_config
+        from sb3_kwta.paper.run_config import resolve_config
 
         config = resolve_config(
             self.algo,
@@ -185,6 +186,13 @@ class RunSpec:
         from sb3_kwta.paper.scoring import evaluate_run
 
         return evaluate_run(folder, config)
+
+
+def seed_folders(agent_dir: str | Path) -> list[Path]:
+    """The ``seed<n>`` run folders of one agent, by n (anything else there, e.g. a
+    ``seed0.bak`` copy, is not a run)."""
+    folders = [p for p in Path(agent_dir).glob("seed*") if p.is_dir() and re.fullmatch(r"seed\d+", p.name)]
+    return sorted(folders, key=lambda p: int(p.name[4:]))
 
 
 def plan(

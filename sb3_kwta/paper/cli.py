@@ -48,12 +48,8 @@ def _demo(args: argparse.Namespace) -> None:
 def _train(args: argparse.Namespace) -> None:
     from sb3_kwta.errors import ConfigError
     from sb3_kwta.model_file import check_model_file
-    from sb3_kwta.paper.experiment import (
-        parse_overrides,
-        resolve_config,
-        run_folder_state,
-        train_run,
-    )
+    from sb3_kwta.paper.experiment import run_folder_state, train_run
+    from sb3_kwta.paper.run_config import parse_overrides, resolve_config
     from sb3_kwta.strict_json import dumps
 
     config = resolve_config(
@@ -228,15 +224,8 @@ def build_parser() -> argparse.ArgumentParser:
     from sb3_kwta.errors import OneLineArgumentParser
     from sb3_kwta.paper.ablation import SETTINGS
     from sb3_kwta.paper.budgets import AGENTS, BUDGETS
-    from sb3_kwta.paper.experiment import (
-        ALGO_NETS,
-        ALGOS,
-        DIFFERENCES,
-        ENV_TASK,
-        PRESETS,
-        TASKS,
-        yaml_env_ids,
-    )
+    from sb3_kwta.paper.differences import DIFFERENCES, PRESETS
+    from sb3_kwta.paper.run_config import ALGO_NETS, ALGOS, ENV_TASK, TASKS, yaml_env_ids
     from sb3_kwta.paper.scoring import SCORINGS
 
     envs = [*TASKS, *ENV_TASK]

@@ -41,9 +41,9 @@ from sb3_kwta.paper.budgets import (
     AUTHORS_AGENTS,
     CONTROL_AGENTS,
     SARSA_AGENTS,
+    seed_folders,
 )
 from sb3_kwta.paper.stats import bootstrap_mean_ci
-from sb3_kwta.paper.study import seed_folders
 
 #: A run's ``summary.json`` status once it has ended (a diverged run is a legitimate outcome).
 _FINISHED = ("ok", "diverged")
@@ -210,7 +210,8 @@ def episode_curves(out: str | Path, task: str, agent: str, bin_size: int = 100) 
 def _value_map(folder: Path, xs: np.ndarray, vs: np.ndarray) -> np.ndarray | None:
     """max_a Q of a run's final model (or its latest checkpoint) on the grid ``xs x vs``."""
     from sb3_kwta.paper.evaluation import q_values
-    from sb3_kwta.paper.experiment import ALGOS, load_config
+    from sb3_kwta.paper.experiment import load_config
+    from sb3_kwta.paper.run_config import ALGOS
 
     path = next((folder / name for name in ("model.zip", "checkpoint.zip") if (folder / name).exists()), None)
     if path is None:

@@ -25,9 +25,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from sb3_kwta.paper.budgets import SARSA_AGENTS
+from sb3_kwta.paper.budgets import SARSA_AGENTS, seed_folders
 from sb3_kwta.paper.stats import mann_whitney_p
-from sb3_kwta.paper.study import seed_folders
 
 #: Reward points below the optimal return from which a start counts as far below the optimum
 #: (one start at 10 below adds 100 / 386 = 0.26 to the MSE; a detour around a puddle costs more).

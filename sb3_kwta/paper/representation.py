@@ -251,8 +251,8 @@ def study_representation(out: str | Path, agents: tuple[str, ...] = STUDY_AGENTS
         :func:`locality`), and the interference curves (``agent``, ``seed``, ``distance``,
         ``ratio``)
     """
+    from sb3_kwta.paper.budgets import seed_folders
     from sb3_kwta.paper.experiment import load_config, load_model
-    from sb3_kwta.paper.study import seed_folders
 
     rows, curves = [], []
     for agent in agents:

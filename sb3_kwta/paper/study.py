@@ -11,14 +11,13 @@ numbers.
 from __future__ import annotations
 
 import json
-import re
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from sb3_kwta.paper.budgets import AGENTS, SARSA_AGENTS
+from sb3_kwta.paper.budgets import AGENTS, SARSA_AGENTS, seed_folders
 from sb3_kwta.paper.tables import markdown_table, mean_sem_cells
 
 #: The paper's puddle-world numbers (NOTES.md; 20 runs per network).
@@ -156,13 +155,6 @@ def display_table(table: pd.DataFrame, task: str) -> pd.DataFrame:
     out["env steps"] = mean_sem_cells(table, "env_steps", fmt=".4g")
     out["diverged"] = table["diverged"]
     return out
-
-
-def seed_folders(agent_dir: str | Path) -> list[Path]:
-    """The ``seed<n>`` run folders of one agent, by n (anything else there, e.g. a
-    ``seed0.bak`` copy, is not a run)."""
-    folders = [p for p in Path(agent_dir).glob("seed*") if p.is_dir() and re.fullmatch(r"seed\d+", p.name)]
-    return sorted(folders, key=lambda p: int(p.name[4:]))
 
 
 def representative_runs(out: Path, task: str, agents=SARSA_AGENTS) -> dict[str, Path]:
