@@ -56,7 +56,7 @@ from sb3_kwta.engine import DIVERGED, CompiledEngine, run_steps
 from sb3_kwta.envs import classic_control
 from sb3_kwta.envs.vec_env import GYM_ACROBOT, GYM_CARTPOLE
 from sb3_kwta.expressions import parse_expression
-from sb3_kwta.policies import q_values_into
+from sb3_kwta.q_kernels import q_values_into
 
 HERE = Path(__file__).resolve().parent
 TASKS = ("CartPole-v1", "MountainCar-v0", "Acrobot-v1")

@@ -165,7 +165,7 @@ def lambda_settings(task: str, agent: str) -> dict[str, Any]:
     tile code's defaults (8 tilings of 8 tiles per variable, hashed into 4096 features a tiling)
     except on Acrobot-v1's six variables: 4 tiles each, so that a tiling's 4^6 tiles need no
     hashing. Chosen from one seed each of a few settings (see the note of issue 23)."""
-    from sb3_kwta.paper.experiment import kwargs_to_str
+    from sb3_kwta.paper.run_config import kwargs_to_str
 
     optimistic = task != "CartPole-v1"
     entry: dict[str, Any] = {"policy": "KWTAPolicy", "trace_lambda": 0.9, "normalize_step": True}
@@ -186,7 +186,7 @@ def lambda_settings(task: str, agent: str) -> dict[str, Any]:
 
 def agent_config(task: str, agent: str, out: Path = OUT) -> dict[str, Any]:
     """The run's settings as plain data: algorithm, entry (zoo format), where it came from."""
-    from sb3_kwta.paper.experiment import eval_kwargs, kwargs_to_str
+    from sb3_kwta.paper.run_config import eval_kwargs, kwargs_to_str
 
     algo, net, _ = AGENTS[agent]
     if agent in LAMBDA_AGENTS:
@@ -312,7 +312,8 @@ def train_and_evaluate(
 
     import sb3_kwta  # noqa: F401  (registers the paper's environments)
     from sb3_kwta import SARSA
-    from sb3_kwta.paper.experiment import build_callbacks, eval_kwargs
+    from sb3_kwta.paper.experiment import build_callbacks
+    from sb3_kwta.paper.run_config import eval_kwargs
 
     th.set_num_threads(1)
     cpu_start, wall_start = time.process_time(), time.perf_counter()
@@ -469,7 +470,7 @@ def tune(task: str, out: Path = OUT, n_trials: int = TUNE_TRIALS, budget: int | 
     import optuna
 
     from sb3_kwta.hyperparams_opt import convert_sarsa_params
-    from sb3_kwta.paper.experiment import eval_kwargs, kwargs_to_str
+    from sb3_kwta.paper.run_config import eval_kwargs, kwargs_to_str
 
     study = optuna.load_study(study_name=study_name, storage=storage)
     complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
@@ -511,7 +512,7 @@ def _display(arg: str, logs: str) -> str:
 
 
 def _range_kwargs(task: str) -> dict[str, Any]:
-    from sb3_kwta.paper.experiment import eval_kwargs
+    from sb3_kwta.paper.run_config import eval_kwargs
 
     pk = eval_kwargs(_load_yaml(SARSA_YML)[task].get("policy_kwargs"))
     return {k: pk[k] for k in ("low", "high") if k in pk}

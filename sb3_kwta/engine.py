@@ -17,8 +17,8 @@ epsilon schedule, callbacks, logs: :meth:`SARSA._finish_step`).
 
 Nothing in the compiled engine is a second copy of the paper's equations: the envs are
 stepped by :func:`sb3_kwta.envs.vec_env.step_env` (the array VecEnv's own step, which calls
-each task's compiled dynamics), the network by :func:`sb3_kwta.policies.q_values_into` and
-:func:`sb3_kwta.policies.td_update_into` (the closed-form path's kernels, which call the
+each task's compiled dynamics), the network by :func:`sb3_kwta.q_kernels.q_values_into` and
+:func:`sb3_kwta.q_kernels.td_update_into` (the closed-form path's kernels, which call the
 encoder's and kWTA's compiled arithmetic). The random draws use the algorithm's own
 ``numpy.random.Generator`` (numba shares its state), in the order of
 :meth:`SARSA._epsilon_greedy`, so both engines draw the same numbers.
@@ -48,7 +48,7 @@ from stable_baselines3.common.utils import (
 from sb3_kwta.engine_callbacks import step_level_callback
 from sb3_kwta.envs.vec_env import VEC_ENVS, ArrayVecEnv, step_env
 from sb3_kwta.errors import ConfigError
-from sb3_kwta.policies import (
+from sb3_kwta.q_kernels import (
     LINEAR_NET,
     ClosedFormNet,
     HiddenCache,
@@ -350,7 +350,7 @@ class CompiledEngine:
     :func:`run_steps` and finishes the VecEnv's part of the stretch's last step.
 
     :param model: a ``SARSA`` whose env is an :class:`~sb3_kwta.envs.vec_env.ArrayVecEnv`
-    :param net: its :class:`~sb3_kwta.policies.ClosedFormNet`
+    :param net: its :class:`~sb3_kwta.q_kernels.ClosedFormNet`
     """
 
     name = "compiled"
@@ -504,7 +504,7 @@ class GenericEngine(CompiledEngine):
     episode end (or at a step a callback needs), so callbacks and logs cost nothing per step.
 
     :param model: a ``SARSA`` on any VecEnv
-    :param net: its :class:`~sb3_kwta.policies.ClosedFormNet`
+    :param net: its :class:`~sb3_kwta.q_kernels.ClosedFormNet`
     """
 
     name = "generic"

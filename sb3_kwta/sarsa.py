@@ -27,7 +27,8 @@ from sb3_kwta.engine_callbacks import calls_until_needed, skip_calls
 from sb3_kwta.envs.vec_env import ArrayVecEnv, as_array_vec_env
 from sb3_kwta.errors import ConfigError, UserError
 from sb3_kwta.model_file import check_model_file
-from sb3_kwta.policies import ClosedFormNet, HiddenCache, KWTAPolicy
+from sb3_kwta.policies import KWTAPolicy
+from sb3_kwta.q_kernels import ClosedFormNet, HiddenCache
 
 SelfSARSA = TypeVar("SelfSARSA", bound="SARSA")
 
