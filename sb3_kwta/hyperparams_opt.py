@@ -170,3 +170,41 @@ def convert_dqn_kwta_params(params: dict[str, Any], policy_kwargs: dict[str, Any
     converted = convert_offpolicy_params(params)
     converted["policy_kwargs"] = {**dict(policy_kwargs or {}), **sizes}
     return converted
+
+
+def progress_trial_eval_callback() -> type:
+    """rl_zoo3's ``TrialEvalCallback`` scored by the mean of all the trial's evaluations so far.
+
+    rl_zoo3 scores a trial by its last evaluation and prunes on each evaluation's score. On a
+    task where most settings never reach the goal (MountainCar-v0, Acrobot-v1: every episode
+    scores the floor until the first success), that gives every trial the same value and the
+    sampler nothing to follow. The running mean (the area under the learning curve, scaled)
+    rises with any evaluation above the floor and still favours a trial that learns early and
+    keeps it; it is what is reported for pruning and what the trial returns. The class acts
+    every ``eval_freq`` calls and says so (``episode_level``, ``steps_to_next_call``), so SARSA
+    keeps its compiled engine while tuning.
+    """
+    import numpy as np
+    from rl_zoo3.callbacks import TrialEvalCallback
+    from stable_baselines3.common.callbacks import EvalCallback
+
+    class ProgressTrialEvalCallback(TrialEvalCallback):
+        episode_level = True
+
+        def steps_to_next_call(self) -> int:
+            return self.eval_freq - self.n_calls % self.eval_freq
+
+        def _on_step(self) -> bool:
+            if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
+                return True
+            continue_training = EvalCallback._on_step(self)  # one evaluation: its mean in last_mean_reward
+            self.eval_idx += 1
+            self.evaluation_means = [*getattr(self, "evaluation_means", []), self.last_mean_reward]
+            self.last_mean_reward = float(np.mean(self.evaluation_means))  # rl_zoo3 returns this
+            self.trial.report(self.last_mean_reward, self.eval_idx)
+            if self.trial.should_prune():
+                self.is_pruned = True
+                return False
+            return continue_training
+
+    return ProgressTrialEvalCallback

@@ -48,10 +48,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.util
-import os
 import runpy
 import shutil
-import subprocess
 import sys
 import traceback
 from collections.abc import Callable, Iterator, Sequence
@@ -64,22 +62,32 @@ import yaml
 
 import sb3_kwta  # noqa: F401  (registers the environments)
 from sb3_kwta.errors import (
-    ConfigError,
-    ExpressionError,
     OneLineArgumentParser,
     UserError,
     debug_requested,
     one_line,
 )
-from sb3_kwta.expressions import parse_expression
 from sb3_kwta.hyperparams_opt import (
     convert_dqn_kwta_params,
     convert_sarsa_params,
+    progress_trial_eval_callback,
     sample_dqn_kwta_params,
     sample_sarsa_params,
 )
-from sb3_kwta.policies import check_policy_kwargs
 from sb3_kwta.sarsa import SARSA
+from sb3_kwta.zoo_checks import (
+    as_dict,
+    check_counts,
+    check_entry,
+    check_env,
+    check_env_kwargs,
+    check_evaluated_options,
+    check_policy,
+    check_trained_agent,
+    entry_of,
+    quoted_policy,
+)
+from sb3_kwta.zoo_display import draws_with_pygame, figures_saved_when_headless, record_video_through_sb3_kwta
 
 __all__ = ["COMMANDS", "HYPERPARAMS_DIR", "main", "register", "zoo_arguments", "zoo_parser"]
 
@@ -200,174 +208,6 @@ def _given(parser: argparse.ArgumentParser, args: list[str]) -> set[str]:
 # --- the bridge's defaults -----------------------------------------------------------------
 
 
-def _entry(conf_file: str | None, env_id: str) -> dict[str, Any] | None:
-    """The zoo-format entry of ``env_id`` in a YAML ``conf_file`` (its ``default`` if it has one).
-
-    :raises SystemExit: one line: the file is not valid YAML, or has no entry for ``env_id`` (nor a
-        ``default``, nor rl_zoo3's ``atari`` entry); the message lists the entries it has
-    """
-    if conf_file is None or not conf_file.endswith((".yml", ".yaml")) or not Path(conf_file).is_file():
-        return None
-    try:
-        entries = yaml.safe_load(Path(conf_file).read_text()) or {}
-    except yaml.YAMLError as error:
-        raise SystemExit(f"sb3_kwta.zoo: error: {conf_file} is not valid YAML: {one_line(error)}") from None
-    if not isinstance(entries, dict):
-        raise SystemExit(f"sb3_kwta.zoo: error: {conf_file} must map env ids to their entries")
-    if not entries.keys() & {env_id, "default", "atari"}:
-        raise SystemExit(
-            f"sb3_kwta.zoo: error: --env {env_id}: no entry in {conf_file}; it has entries for "
-            f"{', '.join(map(str, entries))} (give a --conf-file with an entry for it)"
-        )
-    return entries.get(env_id, entries.get("default"))
-
-
-def _check_env(ns: argparse.Namespace) -> None:
-    """``--env`` must be registered (after ``--gym-packages`` are imported, as rl_zoo3 does), and the env
-    must accept the entry's and ``--env-kwargs``' arguments: built once here, so a wrong one is one line
-    before rl_zoo3 makes a log folder (it would stop with a traceback)."""
-    import difflib
-
-    import gymnasium as gym
-
-    for module in ns.gym_packages:
-        importlib.import_module(module)
-    if ns.env not in gym.registry:
-        close = difflib.get_close_matches(ns.env, list(gym.registry), n=3)
-        raise SystemExit(
-            f"sb3_kwta.zoo: error: --env {ns.env}: no such environment in Gymnasium's registry (with this "
-            "package's sb3_kwta/... envs and those of the --gym-packages modules)"
-            + (f"; did you mean {' or '.join(close)}?" if close else "")
-        )
-
-
-def _check_env_kwargs(ns: argparse.Namespace, entry: dict[str, Any] | None, user_params: dict[str, Any]) -> None:
-    """Build ``--env`` once with the arguments rl_zoo3 will give it (the entry's ``env_kwargs``, then
-    ``-params env_kwargs``, then ``--env-kwargs``), so that a wrong one is one line naming them."""
-    import gymnasium as gym
-
-    kwargs = {**_as_dict((entry or {}).get("env_kwargs")), **_as_dict(user_params.get("env_kwargs"))}
-    kwargs.update(ns.env_kwargs or {})
-    try:
-        gym.make(ns.env, **kwargs).close()
-    except (TypeError, ValueError) as error:
-        raise SystemExit(f"sb3_kwta.zoo: error: bad env_kwargs for {ns.env}: {one_line(error)}") from None
-
-
-def _as_dict(value: Any) -> dict[str, Any]:
-    """``policy_kwargs``/``monitor_kwargs`` as rl_zoo3 reads them: a dict or a ``dict(...)`` string."""
-    if value is None:
-        return {}
-    if isinstance(value, str):  # parsed, not evaluated (rl_zoo3 evaluates them)
-        value = parse_expression(value)
-    return dict(value)
-
-
-#: Keys of a zoo entry that rl_zoo3 itself reads (not the algorithm's arguments).
-ZOO_KEYS = (
-    "n_timesteps",
-    "n_envs",
-    "env_wrapper",
-    "callback",
-    "frame_stack",
-    "normalize",
-    "policy",
-    "monitor_kwargs",
-    "vec_env_wrapper",
-    "env_kwargs",
-    "replay_buffer_kwargs",
-)
-
-#: The entry's strings that rl_zoo3 2.9 passes to ``eval`` (``exp_manager.py``, ``utils.py``).
-ZOO_EVALUATED = ("policy_kwargs", "replay_buffer_kwargs", "monitor_kwargs", "normalize")
-
-
-def check_entry(entry: dict[str, Any] | None, where: str, algo: str = "") -> None:
-    """Refuse, before rl_zoo3 reads them, a SARSA entry's unknown keys and entry strings that are not
-    plain expressions.
-
-    rl_zoo3 runs ``eval`` on :data:`ZOO_EVALUATED` strings of a hyperparameter file; each must
-    parse with :func:`~sb3_kwta.expressions.parse_expression` (literals, ``dict(...)``, the
-    named activation and optimizer classes), whose evaluation cannot have side effects.
-
-    :raises SystemExit: one line naming the file, the key and what is not allowed
-    """
-    if algo in ("sarsa", "dqn") and entry:
-        import inspect
-
-        from stable_baselines3 import DQN
-
-        algorithm = SARSA if algo == "sarsa" else DQN
-        allowed = {*inspect.signature(algorithm.__init__).parameters, *ZOO_KEYS}
-        allowed -= {"self", "env", "policy_kwargs", "_init_setup_model"}
-        unknown = sorted(set(entry) - allowed - {"policy", "policy_kwargs"})
-        if unknown:
-            raise SystemExit(
-                f"sb3_kwta.zoo: error: unknown key(s) {', '.join(unknown)} in {where}; {algorithm.__name__} takes: "
-                f"{', '.join(sorted(allowed))}"
-            )
-    for key in ZOO_EVALUATED:
-        value = (entry or {}).get(key)
-        if isinstance(value, str):
-            try:
-                value = parse_expression(value)
-            except ExpressionError as exc:
-                raise SystemExit(f"sb3_kwta.zoo: error: {key} of {where}: {exc}") from None
-        if key != "normalize" and value is not None and not isinstance(value, dict):
-            raise SystemExit(
-                f"sb3_kwta.zoo: error: {key} of {where} must be a dict or a 'dict(...)' string, got {value!r}"
-            )
-    if algo in ("sarsa", "dqn"):
-        _check_types(entry or {}, where)
-
-
-#: Entry keys that rl_zoo3 or the algorithm read as numbers (a "lin_<x>" string is rl_zoo3's
-#: linear schedule, for the rates)
-NUMERIC_KEYS = (
-    "n_timesteps",
-    "learning_rate",
-    "gamma",
-    "exploration_fraction",
-    "exploration_initial_eps",
-    "exploration_final_eps",
-    "trace_lambda",
-    "buffer_size",
-    "learning_starts",
-    "batch_size",
-    "tau",
-    "gradient_steps",
-    "target_update_interval",
-    "max_grad_norm",
-)
-SCHEDULED_KEYS = ("learning_rate",)
-#: DQN's counts and their least value (SB3 takes ``buffer_size: -1`` or ``batch_size: 0`` and trains on)
-COUNT_KEYS = {"buffer_size": 1, "batch_size": 1, "learning_starts": 0, "target_update_interval": 1}
-
-
-def _check_types(entry: dict[str, Any], where: str) -> None:
-    """Refuse, in one line, an entry value of the wrong type that rl_zoo3 or SB3 would meet deep in
-    a traceback (``learning_rate: fast``, ``gamma: [0.9]``, ``n_envs: two``, ``env_kwargs: 5``)."""
-    import re
-
-    for key in NUMERIC_KEYS:
-        if key not in entry:
-            continue
-        value = entry[key]
-        if isinstance(value, str) and key in SCHEDULED_KEYS and re.fullmatch(r"lin_[-+0-9.eE]+", value):
-            continue
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            schedule = " (or 'lin_<start>' for a linear schedule)" if key in SCHEDULED_KEYS else ""
-            raise SystemExit(f"sb3_kwta.zoo: error: {key} of {where} must be a number{schedule}, got {value!r}")
-        if key in COUNT_KEYS and value < COUNT_KEYS[key]:
-            raise SystemExit(f"sb3_kwta.zoo: error: {key} of {where} must be >= {COUNT_KEYS[key]}, got {value!r}")
-    n_envs = entry.get("n_envs", 1)
-    if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
-        raise SystemExit(f"sb3_kwta.zoo: error: n_envs of {where} must be an integer >= 1, got {n_envs!r}")
-    env_kwargs = entry.get("env_kwargs")
-    if env_kwargs is not None and not isinstance(env_kwargs, (dict, str)):
-        raise SystemExit(f"sb3_kwta.zoo: error: env_kwargs of {where} must be a dict, got {env_kwargs!r}")
-
-
 def _study_defaults(ns: argparse.Namespace, entry: dict[str, Any] | None) -> Path | None:
     """Fill in ``--storage`` and ``--study-name``; return the folder the default storage needs (made
     only once every check has passed), or None."""
@@ -444,17 +284,17 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
             f"sb3_kwta.zoo: error: -n/--n-timesteps must be >= 1, got {ns.n_timesteps} "
             "(leave it out to train the entry's n_timesteps)"
         )
-    _check_env(ns)
+    check_env(ns)
     if "conf_file" not in given:
         ns.conf_file = _own_conf_file(ns.algo, ns.env) or ns.conf_file
     if "num_threads" not in given:
         ns.num_threads = 1
     user_params = dict(ns.hyperparams or {})
     params: dict[str, Any] = {}
-    entry = _entry(ns.conf_file, ns.env)
+    entry = entry_of(ns.conf_file, ns.env)
     check_entry(entry, f"the {ns.env} entry of {ns.conf_file}", ns.algo)
     check_entry(user_params, "-params", ns.algo)
-    _check_env_kwargs(ns, entry, user_params)
+    check_env_kwargs(ns, entry, user_params)
     if (
         ns.env.startswith(OWN_ENV_PREFIX)
         and "monitor_kwargs" not in user_params
@@ -469,7 +309,7 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
         if "callback" not in user_params:
             print("sb3_kwta.zoo: SARSA's own epsilon schedule is tuned, so the YAML's callbacks are dropped")
             params["callback"] = None
-        base = _as_dict(user_params.get("policy_kwargs", (entry or {}).get("policy_kwargs")))
+        base = as_dict(user_params.get("policy_kwargs", (entry or {}).get("policy_kwargs")))
 
         def prepare_tables() -> None:
             from rl_zoo3.hyperparams_opt import (
@@ -486,7 +326,7 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
 
     dqn_kwta = ns.algo == "dqn" and user_params.get("policy", (entry or {}).get("policy")) == "KWTAPolicy"
     if dqn_kwta:
-        base = _as_dict(user_params.get("policy_kwargs", (entry or {}).get("policy_kwargs")))
+        base = as_dict(user_params.get("policy_kwargs", (entry or {}).get("policy_kwargs")))
         if "net_arch" in base:  # the DQN entry's MLP sizes: KWTAPolicy has n_hidden and k instead
             print(f"sb3_kwta.zoo: KWTAPolicy takes no net_arch; dropped net_arch={base.pop('net_arch')!r}")
             params["policy_kwargs"] = base
@@ -504,9 +344,9 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
         params.update(_replayed_trial(ns, base if ns.algo == "sarsa" or dqn_kwta else None, dqn_kwta))
     params.update(user_params)  # the user's -params win over everything
     if ns.algo in ("sarsa", "dqn"):
-        _check_policy(ns, params, user_params, entry or {})
+        check_policy(ns, params, user_params, entry or {})
     if ns.trained_agent:
-        _check_trained_agent(ns)
+        check_trained_agent(ns)
     ns.hyperparams = params or None
 
     def setup() -> None:
@@ -516,47 +356,6 @@ def _train_defaults(ns: argparse.Namespace, given: set[str]) -> Callable[[], Non
         _refused_setup_leaves_no_run_folder()
 
     return setup
-
-
-#: Arguments of an algorithm's constructor that SB3's ``save`` does not keep under their own name.
-_NOT_SAVED = frozenset({"policy", "env", "device", "_init_setup_model", "stats_window_size"})
-
-
-def _check_trained_agent(ns: argparse.Namespace) -> None:
-    """``-i``: a readable model zip (checked without unpickling) saved by the algorithm ``--algo`` names.
-
-    SB3 loads a DQN model as SARSA's (or the reverse) only to fail deep in a traceback or to go on
-    with the wrong network. A model fits an algorithm when its saved attributes (the zip's plain JSON
-    ``data``) include every argument of that algorithm's constructor; one that fits others but not
-    ``--algo`` is refused, in one line naming them. (A file that fits none, e.g. saved by an older
-    version with fewer arguments, is left to SB3's loader.)
-    """
-    import inspect
-    import json
-    import zipfile
-
-    from rl_zoo3.utils import ALGOS
-
-    from sb3_kwta.model_file import check_model_file
-
-    path = Path(ns.trained_agent)
-    if not (path.suffix == ".zip" and path.is_file()):
-        return  # rl_zoo3's own check says what -i must be
-    try:
-        check_model_file(path)
-        with zipfile.ZipFile(path) as archive:
-            saved = set(json.loads(archive.read("data")))
-    except ValueError as error:  # the package's ModelFileError, or data that is not JSON
-        raise SystemExit(f"sb3_kwta.zoo: error: -i/--trained-agent {path}: {one_line(error)}") from None
-    arguments = {algo: set(inspect.signature(cls).parameters) - _NOT_SAVED for algo, cls in ALGOS.items()}
-    fits = [algo for algo in ALGOS if arguments[algo] <= saved]
-    if fits and ns.algo not in fits:
-        most = max(len(arguments[algo]) for algo in fits)  # DDPG's arguments are all among DQN's attributes
-        fits = [algo for algo in fits if len(arguments[algo]) == most]
-        raise SystemExit(
-            f"sb3_kwta.zoo: error: -i/--trained-agent {path} holds a model of --algo {' or '.join(fits)}, "
-            f"not {ns.algo}: give that --algo, or a model trained with --algo {ns.algo}"
-        )
 
 
 def _refused_setup_leaves_no_run_folder() -> None:
@@ -591,124 +390,6 @@ def _refused_setup_leaves_no_run_folder() -> None:
     ExperimentManager.setup_experiment = setup_experiment  # type: ignore[method-assign]  # rl_zoo3's class, patched in place on purpose
 
 
-def _check_policy(
-    ns: argparse.Namespace, params: dict[str, Any], user_params: dict[str, Any], entry: dict[str, Any]
-) -> None:
-    """Refuse, before rl_zoo3 builds anything, a policy the algorithm does not have or a
-    ``policy_kwargs`` key its constructor does not take (``dict(n_hiden=10)``), in one line
-    naming the allowed keys."""
-    from stable_baselines3 import DQN
-
-    policy = params.get("policy", entry.get("policy"))
-    if policy is None:
-        return  # rl_zoo3 reports the missing key
-
-    def source(key: str) -> str:
-        return "-params" if key in user_params else f"the {ns.env} entry of {ns.conf_file}"
-
-    try:
-        check_policy_kwargs(
-            SARSA if ns.algo == "sarsa" else DQN,
-            policy,
-            _as_dict(params.get("policy_kwargs", entry.get("policy_kwargs"))),
-            where=f"policy_kwargs of {source('policy_kwargs')}",
-            policy_where=f"policy of {source('policy')}",
-        )
-    except ConfigError as error:
-        raise SystemExit(f"sb3_kwta.zoo: error: {error}") from None
-
-
-def progress_trial_eval_callback() -> type:
-    """rl_zoo3's ``TrialEvalCallback`` scored by the mean of all the trial's evaluations so far.
-
-    rl_zoo3 scores a trial by its last evaluation and prunes on each evaluation's score. On a
-    task where most settings never reach the goal (MountainCar-v0, Acrobot-v1: every episode
-    scores the floor until the first success), that gives every trial the same value and the
-    sampler nothing to follow. The running mean (the area under the learning curve, scaled)
-    rises with any evaluation above the floor and still favours a trial that learns early and
-    keeps it; it is what is reported for pruning and what the trial returns. The class acts
-    every ``eval_freq`` calls and says so (``episode_level``, ``steps_to_next_call``), so SARSA
-    keeps its compiled engine while tuning.
-    """
-    import numpy as np
-    from rl_zoo3.callbacks import TrialEvalCallback
-    from stable_baselines3.common.callbacks import EvalCallback
-
-    class ProgressTrialEvalCallback(TrialEvalCallback):
-        episode_level = True
-
-        def steps_to_next_call(self) -> int:
-            return self.eval_freq - self.n_calls % self.eval_freq
-
-        def _on_step(self) -> bool:
-            if not (self.eval_freq > 0 and self.n_calls % self.eval_freq == 0):
-                return True
-            continue_training = EvalCallback._on_step(self)  # one evaluation: its mean in last_mean_reward
-            self.eval_idx += 1
-            self.evaluation_means = [*getattr(self, "evaluation_means", []), self.last_mean_reward]
-            self.last_mean_reward = float(np.mean(self.evaluation_means))  # rl_zoo3 returns this
-            self.trial.report(self.last_mean_reward, self.eval_idx)
-            if self.trial.should_prune():
-                self.is_pruned = True
-                return False
-            return continue_training
-
-    return ProgressTrialEvalCallback
-
-
-#: rl_zoo3's options whose ``key:value`` items its parser passes to ``eval`` (``StoreDict``)
-EVALUATED_OPTIONS = ("-params", "--hyperparams", "--env-kwargs", "--eval-env-kwargs")
-
-
-def _check_evaluated_options(args: Sequence[str]) -> None:
-    """Check every value of :data:`EVALUATED_OPTIONS` with the package's expression parser
-    (literals, ``dict(...)``, the named classes) before rl_zoo3's parser evaluates it, so that a
-    command line from someone else cannot run code; anything else is refused in one line."""
-    option = None
-    for arg in args:
-        if arg.startswith("-") and not arg[1:2].isdigit() and not arg.startswith("-."):
-            name, sep, inline = arg.partition("=")
-            option = name if name in EVALUATED_OPTIONS else None
-            if option is None or not sep:
-                continue
-            arg = inline
-        if option is None:
-            continue
-        key, sep, value = arg.partition(":")
-        if not sep:
-            continue  # rl_zoo3 reports the malformed item itself
-        try:
-            parse_expression(value)
-        except ExpressionError as exc:
-            raise SystemExit(f"sb3_kwta.zoo: error: {option} {key}: {exc}") from None
-
-
-def _quoted_policy(arg: str) -> str:
-    """``policy:KWTAPolicy`` as rl_zoo3's ``-params`` needs it, ``policy:'KWTAPolicy'`` (it evaluates
-    every value, and a bare class name is a NameError there)."""
-    key, sep, value = arg.partition(":")
-    if key == "policy" and sep and value.isidentifier():
-        return f"policy:{value!r}"
-    return arg
-
-
-#: rl_zoo3's counts that must be >= 1 when given: rl_zoo3 takes 0 or less silently (``enjoy -n 0`` replays
-#: nothing, ``--n-trials 0`` makes an empty study, ``--eval-episodes 0`` scores NaN) or fails in a traceback
-#: (``--n-eval-envs 0``). ``train -n`` has its own check (:func:`_train_defaults`).
-COUNTS = {
-    "train": ("n_trials", "eval_episodes", "n_eval_envs"),
-    "enjoy": ("n_timesteps", "n_envs"),
-    "record_video": ("n_timesteps", "n_envs"),
-}
-
-
-def _check_counts(command: str, parser: argparse.ArgumentParser, ns: argparse.Namespace, given: set[str]) -> None:
-    for action in parser._actions:
-        value = getattr(ns, action.dest, None)
-        if action.dest in COUNTS.get(command, ()) and action.dest in given and isinstance(value, int) and value < 1:
-            raise SystemExit(f"sb3_kwta.zoo: error: {'/'.join(action.option_strings)} must be >= 1, got {value}")
-
-
 def zoo_arguments(command: str, args: Sequence[str]) -> tuple[argparse.Namespace, Callable[[], None]]:
     """
     The arguments rl_zoo3's ``command`` runs with: ``args`` parsed by its own parser, plus
@@ -721,13 +402,13 @@ def zoo_arguments(command: str, args: Sequence[str]) -> tuple[argparse.Namespace
     """
     if command not in COMMANDS:
         raise ValueError(f"command must be one of {sorted(COMMANDS)}, got {command!r}")
-    args = [_quoted_policy(a) for a in args]
-    _check_evaluated_options(args)
+    args = [quoted_policy(a) for a in args]
+    check_evaluated_options(args)
     parser = zoo_parser(command)
     parser.error = partial(OneLineArgumentParser.error, parser)  # type: ignore[method-assign, arg-type]  # rl_zoo3's parser: its usage errors in one line
     ns = parser.parse_args(args)
     given = _given(parser, args)
-    _check_counts(command, parser, ns, given)
+    check_counts(command, parser, ns, given)
     setup: Callable[[], None] = lambda: None  # noqa: E731
     env_id = getattr(ns, "env", "")
     env_id = getattr(env_id, "gym_id", env_id)  # enjoy/record_*: an EnvironmentName ("/" as "-")
@@ -735,7 +416,7 @@ def zoo_arguments(command: str, args: Sequence[str]) -> tuple[argparse.Namespace
         setup = _train_defaults(ns, given)
     elif "num_threads" in vars(ns) and "num_threads" not in given:
         ns.num_threads = 1
-    if command in ("record_video", "record_training") and _draws_with_pygame(env_id):
+    if command in ("record_video", "record_training") and draws_with_pygame(env_id):
         # the frames of Gymnasium's classic control, toy text and Box2D tasks are drawn with pygame
         raise SystemExit(
             f"sb3_kwta.zoo: error: {command} draws the frames of {env_id} with pygame, which is not installed: "
@@ -754,76 +435,6 @@ def zoo_arguments(command: str, args: Sequence[str]) -> tuple[argparse.Namespace
 
 
 #: Gymnasium's packages whose environments draw their frames (``human`` and ``rgb_array``) with pygame.
-PYGAME_PACKAGES = ("gymnasium.envs.classic_control", "gymnasium.envs.toy_text", "gymnasium.envs.box2d")
-
-
-def _draws_with_pygame(env_id: str) -> bool:
-    """Whether ``env_id`` is one of Gymnasium's tasks that need pygame to draw, and pygame is missing."""
-    if importlib.util.find_spec("pygame") is not None:
-        return False
-    import gymnasium as gym
-
-    try:
-        entry_point = gym.spec(env_id).entry_point
-    except gym.error.Error:
-        return False  # an unknown env: rl_zoo3 says so
-    return isinstance(entry_point, str) and entry_point.startswith(PYGAME_PACKAGES)
-
-
-#: rl_zoo3's scripts that end in ``plt.show()``
-PLOT_COMMANDS = ("plot_train", "plot_from_file", "all_plots")
-
-
-@contextmanager
-def _figures_saved_when_headless(command: str, folder: str) -> Iterator[None]:
-    """On a machine without a display rl_zoo3's plots ``plt.show()`` to nothing: save each open
-    figure as ``<folder>/<command>_<k>.png`` instead, and say where."""
-    if command not in PLOT_COMMANDS or os.environ.get("DISPLAY") or os.environ.get("MPLBACKEND"):
-        yield
-        return
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    original = plt.show
-    saved: list[Path] = []
-
-    def show(*args: Any, **kwargs: Any) -> None:
-        for number in plt.get_fignums():
-            path = Path(folder) / f"{command}_{len(saved) + 1}.png"
-            path.parent.mkdir(parents=True, exist_ok=True)
-            plt.figure(number).savefig(path)
-            saved.append(path)
-        plt.close("all")
-
-    plt.show = show  # type: ignore[assignment]
-    try:
-        yield
-    finally:
-        plt.show = original  # type: ignore[assignment]
-        if saved:
-            print(f"sb3_kwta.zoo: no display, so the figures were saved: {', '.join(map(str, saved))}")
-
-
-@contextmanager
-def _record_video_through_this_module() -> Iterator[None]:
-    """record_training starts ``python -m rl_zoo3.record_video`` per model, which knows no SARSA:
-    start ``python -m sb3_kwta.zoo record_video`` (this interpreter) instead."""
-    original = subprocess.call
-
-    def call(command: Any, *args: Any, **kwargs: Any) -> int:
-        if isinstance(command, list) and command[1:3] == ["-m", "rl_zoo3.record_video"]:
-            command = [sys.executable, "-m", "sb3_kwta.zoo", "record_video", *command[3:]]
-        return original(command, *args, **kwargs)
-
-    subprocess.call = call  # type: ignore[assignment]
-    try:
-        yield
-    finally:
-        subprocess.call = original  # type: ignore[assignment]
-
-
 def main(argv: Sequence[str] | None = None) -> None:
     """
     Run one rl_zoo3 script with SARSA registered.
@@ -869,12 +480,12 @@ def _main(argv: Sequence[str] | None) -> None:
     try:
         with (
             _parse_args_replaced(parsed),
-            _figures_saved_when_headless(
+            figures_saved_when_headless(
                 command, getattr(namespace, "exp_folder", None) or getattr(namespace, "log_folder", None) or "."
             ),
         ):
             if command == "record_training":
-                with _record_video_through_this_module():
+                with record_video_through_sb3_kwta():
                     script()
             else:
                 script()

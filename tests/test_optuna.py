@@ -89,7 +89,7 @@ def test_three_trial_study_on_sqlite_is_shared_by_two_processes_and_reports_its_
 
 def test_a_sarsa_trial_is_scored_by_the_mean_of_its_evaluations_on_the_compiled_engine(tmp_path):
     from sb3_kwta.envs.vec_env import make_vec_env
-    from sb3_kwta.zoo import progress_trial_eval_callback
+    from sb3_kwta.hyperparams_opt import progress_trial_eval_callback
 
     trial = optuna.create_study().ask()
     callback = progress_trial_eval_callback()(

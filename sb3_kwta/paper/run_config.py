@@ -27,7 +27,8 @@ from sb3_kwta.expressions import parse_expression
 from sb3_kwta.paper.differences import PRESETS, difference_hyperparams
 from sb3_kwta.policies import NETS, check_policy_kwargs
 from sb3_kwta.sarsa import SARSA
-from sb3_kwta.zoo import COUNT_KEYS, HYPERPARAMS_DIR
+from sb3_kwta.zoo import HYPERPARAMS_DIR
+from sb3_kwta.zoo_checks import COUNT_KEYS
 
 ALGOS: dict[str, type] = {"sarsa": SARSA, "dqn": DQN}
 
