@@ -52,7 +52,8 @@ from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_kwta import SARSA
-from sb3_kwta.engine import DIVERGED, CompiledEngine, run_steps
+from sb3_kwta.engine import CompiledEngine
+from sb3_kwta.engine_loops import DIVERGED, run_steps
 from sb3_kwta.envs import classic_control
 from sb3_kwta.envs.vec_env import GYM_ACROBOT, GYM_CARTPOLE
 from sb3_kwta.expressions import parse_expression

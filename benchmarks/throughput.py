@@ -9,7 +9,7 @@ For each task (puddle world, mountain car, acrobot) with the paper's network siz
   commit before the compiled engine), exported with ``git archive`` and run in a subprocess in
   each repetition, so "today's learn()" of issue 12 is measured in the same run;
 - ``dqn``: SB3 ``DQN("MlpPolicy")`` with the zoo-derived settings of ``hyperparams/dqn.yml``;
-- ``bare_compiled``: the engine's compiled stretch (:func:`sb3_kwta.engine.run_steps`) driven by a
+- ``bare_compiled``: the engine's compiled stretch (:func:`sb3_kwta.engine_loops.run_steps`) driven by a
   compiled loop that also resets the envs, no Python at all: the machine's limit for this
   arithmetic; ``bare_numpy`` / ``bare_torch``: the same arithmetic in plain numpy / torch on
   pre-drawn observations.
@@ -69,7 +69,7 @@ from scipy.linalg.blas import sger
 
 import sb3_kwta  # noqa: F401  (registers the envs)
 from sb3_kwta import SARSA, DivergenceError
-from sb3_kwta.engine import DIVERGED, run_steps
+from sb3_kwta.engine_loops import DIVERGED, run_steps
 from sb3_kwta.envs.vec_env import MOUNTAIN_CAR, PUDDLE_WORLD, make_vec_env
 from sb3_kwta.q_kernels import q_values_into
 
@@ -296,7 +296,8 @@ def _bare_compiled(
 def bare_compiled_loop(env_id: str, net: str, n_steps: int, warm_up_steps: int, seed: int = 0) -> tuple[float, float]:
     """(env steps per CPU second, steps per episode) of SARSA entirely in compiled code (one env,
     epsilon 0.1), from the network of a model trained ``warm_up_steps`` as the engine's is."""
-    from sb3_kwta.engine import _NO_SCHEDULE, Buffers
+    from sb3_kwta.engine import _NO_SCHEDULE
+    from sb3_kwta.engine_loops import Buffers
 
     model = make_model("sarsa_compiled", env_id, net, 1, seed=seed)
     warm_up(model, "sarsa_compiled", warm_up_steps)

@@ -36,76 +36,27 @@ from typing import Any, NamedTuple
 import numba
 import numpy as np
 import torch as th
-from numba import njit
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import (
-    ConstantSchedule,
-    FloatSchedule,
-    LinearSchedule,
     update_learning_rate,
 )
 
 from sb3_kwta.engine_callbacks import step_level_callback
-from sb3_kwta.envs.vec_env import VEC_ENVS, ArrayVecEnv, step_env
+from sb3_kwta.engine_loops import (
+    DIVERGED,
+    RUNNING_ENGINES,
+    Buffers,
+    run_generic_steps,
+    run_steps,
+    schedule_params,
+)
+from sb3_kwta.envs.vec_env import VEC_ENVS, ArrayVecEnv
 from sb3_kwta.errors import ConfigError
 from sb3_kwta.q_kernels import (
     LINEAR_NET,
     ClosedFormNet,
     HiddenCache,
-    gradient_norms_into,
-    q_values_into,
-    td_update_into,
-    td_update_then_forward,
-    trace_update_into,
 )
-
-#: Why a stretch stopped (GO_ON: it has not).
-STEP_LIMIT, EPISODE_END, TOTAL_REACHED, DIVERGED, GO_ON = 0, 1, 2, 3, -1
-#: Schedule kinds of :func:`schedule_params`.
-CONSTANT, LINEAR = 0, 1
-
-
-def schedule_params(schedule: Any) -> tuple[int, float, float, float] | None:
-    """A schedule as ``(kind, start, end, end_fraction)`` for the compiled loop.
-
-    Handles SB3's ``ConstantSchedule`` and ``LinearSchedule`` (also inside ``FloatSchedule``);
-    ``None`` for any other callable, which the compiled loop cannot evaluate.
-    """
-    while isinstance(schedule, FloatSchedule):
-        schedule = schedule.value_schedule
-    if isinstance(schedule, ConstantSchedule):
-        return CONSTANT, float(schedule.val), float(schedule.val), 1.0
-    if isinstance(schedule, LinearSchedule):
-        return LINEAR, float(schedule.start), float(schedule.end), float(schedule.end_fraction)
-    return None
-
-
-@njit(cache=True)
-def _schedule_value(params, progress_remaining):
-    """SB3's ``ConstantSchedule``/``LinearSchedule`` at ``progress_remaining``, the same float ops."""
-    kind, start, end, end_fraction = params
-    if kind == CONSTANT:
-        return start
-    if (1 - progress_remaining) > end_fraction:
-        return end
-    return start + (1 - progress_remaining) * (end - start) / end_fraction
-
-
-@njit(cache=True)
-def _epsilon_greedy_into(q, epsilon, rng, rows, actions, draws):
-    """:meth:`SARSA._epsilon_greedy` of ``q[rows]`` into ``actions[rows]``: all uniform draws
-    first, then one random action for each row that explores (numpy's draw order)."""
-    n_actions = q.shape[1]
-    for r in rows:
-        best = 0
-        for a in range(1, n_actions):
-            if q[r, a] > q[r, best]:
-                best = a
-        actions[r] = best
-        draws[r] = rng.random()
-    for r in rows:
-        if draws[r] < epsilon:
-            actions[r] = rng.integers(0, n_actions)
 
 
 def td_target_observations(new_obs: Any, dones: np.ndarray, infos: list[dict[str, Any]]) -> tuple[Any, np.ndarray]:
@@ -140,191 +91,6 @@ class Step(NamedTuple):
     n_steps: int = 1  #: steps this record closes (a compiled stretch: all of its steps)
 
 
-class Buffers(NamedTuple):
-    """Arrays the compiled loop reads and writes, one row per env (see :func:`run_steps`)."""
-
-    obs: np.ndarray  # s, float32 (n, d)
-    actions: np.ndarray  # a, int64 (n,)
-    new_obs: np.ndarray  # s' of the last step (the terminal observation where it ended)
-    next_actions: np.ndarray  # a' drawn at s'
-    rewards: np.ndarray  # r of the last step, as the VecEnv returns it (float32; the generic engine: float64)
-    terminated: np.ndarray
-    truncated: np.ndarray
-    hit_wall: np.ndarray
-    td_errors: np.ndarray  # delta of the last step, float64
-    x: np.ndarray  # code and hidden activity of s (rows :n) and s' (rows n:)
-    h: np.ndarray
-    q: np.ndarray
-    carried_x: np.ndarray  # carry_forward: the pass on s kept from the step before
-    carried_h: np.ndarray
-    carried_q: np.ndarray
-    steps: np.ndarray  # float32 alpha * delta
-    norms: np.ndarray  # ||grad q(s, a)||^2 (normalize_step)
-    draws: np.ndarray  # uniform draws of the epsilon-greedy choice
-
-    @classmethod
-    def allocate(
-        cls,
-        n_envs: int,
-        obs_dim: int,
-        n_inputs: int,
-        n_hidden: int,
-        n_actions: int,
-        obs_dtype: Any = np.float32,
-        reward_dtype: Any = np.float32,
-    ) -> Buffers:
-        f32 = np.float32
-        return cls(
-            obs=np.zeros((n_envs, obs_dim), obs_dtype),
-            actions=np.zeros(n_envs, np.int64),
-            new_obs=np.zeros((n_envs, obs_dim), obs_dtype),
-            next_actions=np.zeros(n_envs, np.int64),
-            rewards=np.zeros(n_envs, reward_dtype),
-            terminated=np.zeros(n_envs, bool),
-            truncated=np.zeros(n_envs, bool),
-            hit_wall=np.zeros(n_envs, bool),
-            td_errors=np.zeros(n_envs),
-            x=np.zeros((2 * n_envs, n_inputs), f32),
-            h=np.zeros((2 * n_envs, max(n_hidden, 1)), f32),
-            q=np.zeros((2 * n_envs, n_actions), f32),
-            carried_x=np.zeros((n_envs, n_inputs), f32),
-            carried_h=np.zeros((n_envs, max(n_hidden, 1)), f32),
-            carried_q=np.zeros((n_envs, n_actions), f32),
-            steps=np.zeros(n_envs, f32),
-            norms=np.ones(n_envs),
-            draws=np.zeros(n_envs),
-        )
-
-
-@njit(cache=True)
-def sarsa_update(net, encoder, buffers, traces, rng, settings, counters, s_ready, stop):
-    """The rest of one step of Algorithm 1 for every env, once the envs have stepped: q(s, .)
-    and q(s', .), a' chosen at s' before the update, delta, the update; then, unless the step
-    is the last of its stretch, the epsilon schedule and s', a' carried to the next step.
-
-    ``buffers`` holds the step's outcome (``new_obs`` = s', the terminal observation where an
-    episode ended; ``rewards``; ``terminated``); ``s_ready``: the pass on s was made with the
-    update of the step before (``carried_*``); ``stop``: the stretch ends after this step (an
-    episode ended or the step limit); it also ends at ``total_timesteps``.
-
-    :return: -1 when a TD error is not finite (nothing updated), else whether the pass on the
-        next step's s was made with this update (1) or not (0)
-    """
-    gamma, lr_params, eps_params, carry_forward, total_timesteps, use_traces, trace_decay, replacing, normalize = (
-        settings
-    )
-    b = buffers
-    n = b.obs.shape[0]
-    abs_td, td_sum, td_steps = counters[3 : 3 + n], counters[3 + n : 3 + 2 * n], counters[3 + 2 * n : 3 + 3 * n]
-    counters[0] += n
-    progress_remaining = 1.0 - counters[0] / total_timesteps
-    lr = _schedule_value(lr_params, progress_remaining)
-
-    # q(s, .) at the current weights (or carried from the last pass), q(s', .)
-    if s_ready or (carry_forward and counters[2] != 0.0):
-        b.x[:n], b.h[:n], b.q[:n] = b.carried_x, b.carried_h, b.carried_q
-        q_values_into(net, encoder, b.new_obs, b.x[n:], b.h[n:], b.q[n:])
-    else:
-        q_values_into(net, encoder, b.obs, b.x[:n], b.h[:n], b.q[:n])
-        q_values_into(net, encoder, b.new_obs, b.x[n:], b.h[n:], b.q[n:])
-    q_next = b.q[n:]
-    _epsilon_greedy_into(q_next, counters[1], rng, np.arange(n), b.next_actions, b.draws)  # a' before the update
-
-    if normalize:  # SARSA(normalize_step=True): alpha / ||grad q(s, a)||^2
-        gradient_norms_into(net, b.x[:n], b.h[:n], b.actions, b.norms)
-    finite = True
-    for i in range(n):
-        bootstrap = 0.0 if b.terminated[i] else 1.0
-        delta = np.float64(b.rewards[i]) + gamma * bootstrap * np.float64(q_next[i, b.next_actions[i]])
-        delta -= np.float64(b.q[i, b.actions[i]])
-        b.td_errors[i] = delta
-        finite = finite and np.isfinite(delta)
-        b.steps[i] = np.float32(lr * delta / b.norms[i]) if normalize else np.float32(lr * delta)
-    if not finite:
-        return -1
-    last = stop or counters[0] >= total_timesteps
-    fused = 0
-    if use_traces:  # SARSA(lambda): e = gamma lambda e + grad q(s, a); w += alpha delta e
-        trace_update_into(net, traces, b.x[:n], b.h[:n], b.actions, b.steps, trace_decay, replacing)
-    elif carry_forward or last:
-        td_update_into(net, b.x[:n], b.h[:n], b.actions, b.steps)  # w += alpha delta grad q(s, a)
-    else:  # the same update, and with it the pass on s' at the new weights: the next step's s
-        td_update_then_forward(net, b.x[:n], b.h[:n], b.actions, b.steps, b.x[n:], b.carried_h, b.carried_q)
-        b.carried_x[:] = b.x[n:]
-        fused = 1
-    for i in range(n):
-        abs_td[i] += abs(b.td_errors[i])
-        td_sum[i] += b.td_errors[i]
-        td_steps[i] += 1
-    if last:
-        return fused
-    # the rest of the step, as learn() does it: epsilon schedule, carry s', a' forward
-    if eps_params[0] >= 0:
-        counters[1] = _schedule_value(eps_params, progress_remaining)
-    b.obs[:] = b.new_obs
-    b.actions[:] = b.next_actions
-    if carry_forward:
-        b.carried_x[:], b.carried_h[:], b.carried_q[:] = b.x[n:], b.h[n:], b.q[n:]
-        counters[2] = 1.0
-    return fused
-
-
-@njit(cache=True)
-def _why_stop(status, any_done, steps_taken, num_timesteps, total_timesteps, max_steps):
-    """Why a stretch stops after its ``steps_taken``-th step (``status``: :func:`sarsa_update`'s), or :data:`GO_ON`."""
-    if status < 0:
-        return DIVERGED
-    if any_done:
-        return EPISODE_END
-    if num_timesteps >= total_timesteps:
-        return TOTAL_REACHED
-    if steps_taken == max_steps:
-        return STEP_LIMIT
-    return GO_ON
-
-
-@njit(cache=True)
-def run_steps(env, episodes, net, encoder, buffers, traces, rng, settings, counters, max_steps):
-    """Up to ``max_steps`` SARSA steps of all envs; returns ``(steps taken, why it stopped)``.
-
-    :param env: ``ArrayVecEnv.engine_arrays()``, stepped in place
-    :param episodes: ``(elapsed_steps, max_steps, episode_returns)`` of the VecEnv, in place
-    :param net: ``ClosedFormNet.arrays`` (views of the policy's parameters, updated in place)
-    :param encoder: ``ClosedFormNet.encoder``
-    :param buffers: :class:`Buffers`
-    :param traces: SARSA(lambda)'s traces (``ClosedFormNet.new_traces``), used with ``use_traces``
-    :param rng: the algorithm's generator
-    :param settings: ``(gamma, lr schedule, epsilon schedule or kind -1 for none, carry_forward,
-        total_timesteps, use_traces, trace_decay, replacing, normalize_step)``
-    :param counters: float64 ``[num_timesteps, epsilon, has_carried, abs_td_sum..., td_sum...,
-        td_steps...]``, updated in place (per-env episode sums after the first three)
-    :param max_steps: most steps to take
-    """
-    task, state, cell, params, table = env
-    elapsed, step_limit, returns = episodes
-    total_timesteps = settings[4]
-    b = buffers
-    n = b.obs.shape[0]
-    s_ready = False  # the pass on s was made with the update of the step before (fused)
-    for t in range(max_steps):
-        any_done = False
-        for i in range(n):
-            reward, terminated, hit_wall = step_env(task, i, b.actions[i], state, cell, params, table, b.new_obs[i])
-            elapsed[i] += 1
-            returns[i] += reward
-            b.rewards[i] = np.float32(reward)
-            b.terminated[i], b.hit_wall[i] = terminated, hit_wall
-            b.truncated[i] = not terminated and elapsed[i] >= step_limit[i]
-            any_done = any_done or terminated or b.truncated[i]
-        status = sarsa_update(net, encoder, b, traces, rng, settings, counters, s_ready, any_done or t + 1 == max_steps)
-        why = _why_stop(status, any_done, t + 1, counters[0], total_timesteps, max_steps)
-        if why != GO_ON:
-            return t + 1, why
-        s_ready = status == 1
-    return max_steps, STEP_LIMIT
-
-
-#: No step limit from the callbacks.
 _UNLIMITED = 2**62
 _NO_SCHEDULE = (-1, 0.0, 0.0, 0.0)
 
@@ -469,33 +235,6 @@ class CompiledEngine:
 #: The generic engines whose stretch is running, by ``id``: how the compiled loop of
 #: :func:`run_generic_steps` reaches the VecEnv it steps (its object-mode block can only call a
 #: global function with numbers and arrays).
-_RUNNING: dict[int, GenericEngine] = {}
-
-
-def _step_running_env(key: int) -> bool:
-    """Step the VecEnv of the running generic engine ``key`` (:meth:`GenericEngine.step_env`)."""
-    return _RUNNING[key].step_env()
-
-
-@njit(cache=True)
-def run_generic_steps(key, net, encoder, buffers, traces, rng, settings, counters, max_steps):
-    """:func:`run_steps` for an env stepped in Python: each step leaves compiled code only for
-    the VecEnv's ``step`` (:func:`_step_running_env`, in numba's object mode); the rest of it is
-    :func:`sarsa_update`. Arguments as :func:`run_steps`'s (``key``: the generic engine)."""
-    total_timesteps = settings[4]
-    b = buffers
-    s_ready = False  # the pass on s was made with the update of the step before (fused)
-    for t in range(max_steps):
-        with numba.objmode(any_done="boolean"):
-            any_done = _step_running_env(key)  # reads b.actions, writes b.new_obs, b.rewards, b.terminated
-        status = sarsa_update(net, encoder, b, traces, rng, settings, counters, s_ready, any_done or t + 1 == max_steps)
-        why = _why_stop(status, any_done, t + 1, counters[0], total_timesteps, max_steps)
-        if why != GO_ON:
-            return t + 1, why
-        s_ready = status == 1
-    return max_steps, STEP_LIMIT
-
-
 class GenericEngine(CompiledEngine):
     """The compiled engine for any env: the env steps in Python through its VecEnv (SB3's
     ``DummyVecEnv`` or ``SubprocVecEnv``, any wrapper), the rest of each step (code, forward
@@ -556,14 +295,14 @@ class GenericEngine(CompiledEngine):
         """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps``."""
         self._load_state(model)
         start = model.num_timesteps
-        _RUNNING[id(self)] = self
+        RUNNING_ENGINES[id(self)] = self
         try:
             n_steps, why = run_generic_steps(*self._call_arguments(model, total_timesteps, max_steps))
         except BaseException:  # the env raised, or Ctrl-C: the model as the Python engine leaves it
             self._store_interrupted(model, (int(self.counters[0]) - start) // self.n_envs)
             raise
         finally:
-            del _RUNNING[id(self)]
+            del RUNNING_ENGINES[id(self)]
         self._store_state(model, n_steps, why == DIVERGED)
         new_obs, rewards, dones, infos = self.last_step  # type: ignore[misc]  # a stretch takes at least one step
         return self._step_record(model, new_obs, rewards, dones, infos, n_steps)

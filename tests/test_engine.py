@@ -16,7 +16,7 @@ from sb3_kwta import SARSA, DivergenceError
 from sb3_kwta.callbacks import FrozenTestCallback, MountainCarEpsilon, PuddleWorldEpsilon, StopOnConvergence
 from sb3_kwta.checkpoint import ResumableCheckpointCallback, load_checkpoint
 from sb3_kwta.encoding import GaussianEncoder
-from sb3_kwta.engine import schedule_params
+from sb3_kwta.engine_loops import schedule_params
 from sb3_kwta.envs.vec_env import make_vec_env
 from sb3_kwta.kwta import kwta, kwta_into, sigmoid_into, top_k_pair
 
@@ -341,7 +341,7 @@ def test_the_log_line_says_whether_the_kernel_was_compiled_or_loaded_from_numbas
         "print('kernel:', model.kernel_preparation[1])\n"
         "model.learn(100)\n"
         "print('again:', model.kernel_preparation)\n"
-        "from sb3_kwta.engine import run_steps\n"
+        "from sb3_kwta.engine_loops import run_steps\n"
         "print('compilations:', len(run_steps.overloads), sum(run_steps.stats.cache_misses.values()))\n"
     )
     environ = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path)}  # an empty cache: the first process compiles
