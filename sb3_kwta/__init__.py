@@ -19,6 +19,7 @@ from stable_baselines3 import DQN  # noqa: E402
 from sb3_kwta.encoding import GaussianEncoder  # noqa: E402
 from sb3_kwta.envs import AcrobotEnv, MountainCarEnv, PuddleWorldEnv  # noqa: E402
 from sb3_kwta.envs.vec_env import make_vec_env  # noqa: E402
+from sb3_kwta.errors import DivergenceError, SpaceError  # noqa: E402
 from sb3_kwta.kwta import KWTA, kwta  # noqa: E402
 from sb3_kwta.policies import (  # noqa: E402
     KWTAExtractor,
@@ -26,7 +27,7 @@ from sb3_kwta.policies import (  # noqa: E402
     LinearExtractor,
     RegularExtractor,
 )
-from sb3_kwta.sarsa import SARSA, DivergenceError, SpaceError  # noqa: E402
+from sb3_kwta.sarsa import SARSA  # noqa: E402
 
 __version__ = "0.1.0"
 

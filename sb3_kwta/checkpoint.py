@@ -45,6 +45,7 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_kwta.atomic_file import atomic_write as _atomic_write
 from sb3_kwta.atomic_file import remove_stale_temp_files
+from sb3_kwta.errors import DivergenceError
 from sb3_kwta.model_file import check_model_file
 from sb3_kwta.run_state import (
     callback_state,
@@ -55,7 +56,7 @@ from sb3_kwta.run_state import (
     set_env_state,
     set_global_rng_state,
 )
-from sb3_kwta.sarsa import SARSA, DivergenceError
+from sb3_kwta.sarsa import SARSA
 from sb3_kwta.weights import (
     FORMAT_VERSION,
     META_ENTRY,

@@ -25,7 +25,9 @@ infinite bound and no ``low``/``high`` is given).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -424,3 +426,43 @@ def observed_range(
     low = np.where(np.isfinite(space.low), space.low, lo - margin)
     high = np.where(np.isfinite(space.high), space.high, hi + margin)
     return [float(v) for v in low], [float(v) for v in high]
+
+
+def measured_code_range(
+    env: Any, observation_space: spaces.Space, policy_kwargs: dict[str, Any], seed: int | None
+) -> dict[str, Any] | None:
+    """``policy_kwargs`` with the Gaussian code's ``low``/``high`` measured, for a ``Box`` with an
+    infinite bound that ``policy_kwargs`` gives no range for (None when there is nothing to measure).
+
+    The range comes from random-action steps in a fresh copy of the VecEnv ``env``'s first env (its
+    registered spec and wrappers, less SB3's Monitor; :func:`observed_range`, seeded with ``seed``);
+    a ``low`` or ``high`` the user gave is kept.
+
+    :raises ConfigError: no registered spec to make the copy from, or the copy cannot be made
+    """
+    given = [key for key in ("low", "high") if policy_kwargs.get(key) is not None]
+    if len(given) == 2 or not infinite_bounds(observation_space):
+        return None
+    if policy_kwargs.get("code", "auto") not in ("auto", "gaussian", "tile"):
+        return None  # the policy says what is wrong
+    spec = env.get_attr("spec", [0])[0]
+    if spec is None:
+        raise ConfigError(
+            f"the observation space {observation_space} has infinite bounds and the env has no "
+            "registered spec to measure a range on: give policy_kwargs `low=[...]` and `high=[...]` "
+            "(sb3_kwta.encoding.observed_range(env) measures them on a copy you make)"
+        )
+    # the same env and wrappers, less SB3's Monitor (which Gymnasium cannot recreate)
+    wrappers = tuple(w for w in spec.additional_wrappers if w.name != "Monitor")
+    try:
+        copy = gym.make(dataclasses.replace(spec, additional_wrappers=wrappers))
+    except Exception as error:
+        raise ConfigError(
+            f"the observation space {observation_space} has infinite bounds, and a copy of the env to "
+            f"measure a range on could not be made ({error}): give policy_kwargs `low=[...]` and `high=[...]`"
+        ) from error
+    try:
+        low, high = observed_range(copy, seed=seed)
+    finally:
+        copy.close()
+    return {**policy_kwargs, "low": low, "high": high, **{k: policy_kwargs[k] for k in given}}

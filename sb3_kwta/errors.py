@@ -15,6 +15,8 @@ from typing import NoReturn
 
 __all__ = [
     "ConfigError",
+    "DivergenceError",
+    "SpaceError",
     "ExpressionError",
     "ModelFileError",
     "OneLineArgumentParser",
@@ -75,3 +77,21 @@ class OneLineArgumentParser(argparse.ArgumentParser):
         :param message: argparse's message (``argument --seeds: expected an integer >= 1, got 0``)
         """
         self.exit(2, f"{self.prog}: error: {message} ({self.prog} --help lists the options)\n")
+
+
+class DivergenceError(RuntimeError, ValueError):
+    """A Q value or TD error became NaN or infinite during training.
+
+    A ``RuntimeError``, and also a ``ValueError`` so that the RL Zoo's Optuna objective, which
+    prunes a trial on ``ValueError``/``AssertionError`` (as SB3 raises for NaN values), prunes
+    a diverging trial and reports it instead of ending the whole study.
+    """
+
+
+class SpaceError(UserError, AssertionError):
+    """The env's observation or action space is not one SARSA can use.
+
+    A ``ValueError`` with a message that says what is needed, and also an ``AssertionError``,
+    which is what SB3's own algorithms raise for an unsupported action space
+    (``supported_action_spaces``), so code written against SB3 catches it as it would there.
+    """

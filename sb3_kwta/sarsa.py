@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import io
 import os
 import sys
@@ -13,7 +12,6 @@ from typing import Any, ClassVar, TypeVar
 import gymnasium as gym
 import numpy as np
 import torch as th
-from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.policies import BasePolicy
@@ -21,41 +19,22 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import LinearSchedule, safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_kwta.encoding import RANGE_WARMUP_STEPS, infinite_bounds, observed_range, uses_one_hot
+from sb3_kwta.encoding import RANGE_WARMUP_STEPS, measured_code_range, uses_one_hot
 from sb3_kwta.engine import CompiledEngine, Step, choose_engine, compiled_engine, compiled_engine_refusal
 from sb3_kwta.engine_callbacks import calls_until_needed, skip_calls
 from sb3_kwta.envs.vec_env import ArrayVecEnv, as_array_vec_env
-from sb3_kwta.errors import ConfigError, UserError
+from sb3_kwta.errors import ConfigError, DivergenceError
 from sb3_kwta.model_file import check_model_file
 from sb3_kwta.policies import KWTAPolicy
 from sb3_kwta.q_kernels import ClosedFormNet, HiddenCache
+from sb3_kwta.sarsa_checks import (
+    DEFAULT_LEARNING_RATES,
+    check_action_space,
+    check_args,
+    check_update_settings,
+)
 
 SelfSARSA = TypeVar("SelfSARSA", bound="SARSA")
-
-GRADIENT_MODES = ("auto", "closed_form", "autograd")
-TRACE_TYPES = ("accumulating", "replacing")
-#: ``SARSA(learning_rate=None)``: alpha by the input code (one-hot: tabular SARSA's step size;
-#: every other code: the paper's puddle-world alpha), chosen from ``benchmarks/defaults.py``.
-DEFAULT_LEARNING_RATES = {"gaussian": 0.005, "one_hot": 0.3}
-ENGINES = ("auto", "python", "compiled")
-
-
-class DivergenceError(RuntimeError, ValueError):
-    """A Q value or TD error became NaN or infinite during training.
-
-    A ``RuntimeError``, and also a ``ValueError`` so that the RL Zoo's Optuna objective, which
-    prunes a trial on ``ValueError``/``AssertionError`` (as SB3 raises for NaN values), prunes
-    a diverging trial and reports it instead of ending the whole study.
-    """
-
-
-class SpaceError(UserError, AssertionError):
-    """The env's observation or action space is not one SARSA can use.
-
-    A ``ValueError`` with a message that says what is needed, and also an ``AssertionError``,
-    which is what SB3's own algorithms raise for an unsupported action space
-    (``supported_action_spaces``), so code written against SB3 catches it as it would there.
-    """
 
 
 class SARSA(BaseAlgorithm):
@@ -162,15 +141,17 @@ class SARSA(BaseAlgorithm):
         device: th.device | str = "cpu",
         _init_setup_model: bool = True,
     ) -> None:
-        _check_args(
-            learning_rate, gamma, exploration_initial_eps, exploration_final_eps, exploration_fraction, gradient
+        check_args(
+            learning_rate,
+            gamma,
+            exploration_initial_eps,
+            exploration_final_eps,
+            exploration_fraction,
+            gradient,
+            engine,
+            trace_lambda,
+            trace_type,
         )
-        if engine not in ENGINES:
-            raise ConfigError(f"engine must be one of {ENGINES}, got {engine!r}")
-        if not (isinstance(trace_lambda, (int, float)) and 0.0 <= trace_lambda <= 1.0):
-            raise ConfigError(f"trace_lambda must lie in [0, 1], got {trace_lambda!r}")
-        if trace_type not in TRACE_TYPES:
-            raise ConfigError(f"trace_type must be one of {TRACE_TYPES}, got {trace_type!r}")
         super().__init__(
             policy,
             env,
@@ -188,14 +169,8 @@ class SARSA(BaseAlgorithm):
                 self.observation_space, self.policy_kwargs.get("code", "auto")
             )
             self.learning_rate = DEFAULT_LEARNING_RATES["one_hot" if one_hot else "gaussian"]
-        if getattr(self, "action_space", None) is not None and not isinstance(self.action_space, spaces.Discrete):
-            raise SpaceError(f"SARSA needs a gymnasium.spaces.Discrete action space, got {self.action_space!r}")
-        if getattr(self, "action_space", None) is not None and int(self.action_space.start) != 0:  # type: ignore[attr-defined]  # a Discrete space, checked just above
-            # SB3's algorithms act 0 .. n-1 (its env checker warns about a non-zero start)
-            raise SpaceError(
-                f"SARSA acts 0 .. n-1, as SB3's algorithms do, so it needs a Discrete action space that starts at 0; "
-                f"got {self.action_space!r} (wrap the env to shift its actions)"
-            )
+        if getattr(self, "action_space", None) is not None:
+            check_action_space(self.action_space)
         self.gamma = gamma
         self.exploration_initial_eps = exploration_initial_eps
         self.exploration_final_eps = exploration_final_eps
@@ -246,44 +221,7 @@ class SARSA(BaseAlgorithm):
             self.exploration_schedule = LinearSchedule(
                 self.exploration_initial_eps, self.exploration_final_eps, self.exploration_fraction
             )
-        if self.gradient == "closed_form" and not self._closed_form_available():
-            raise ConfigError(
-                "gradient='closed_form' needs a KWTAPolicy on the CPU with plain SGD (no momentum, no "
-                f"weight decay); got policy {type(self.policy).__name__} on {self.device} with optimizer "
-                f"{type(self.policy.optimizer).__name__} (use gradient='auto' or 'autograd')"
-            )
-        if self.carry_forward and (self.gradient == "autograd" or not self._closed_form_available()):
-            raise ConfigError(
-                "carry_forward=True needs the closed-form update (gradient='auto' or 'closed_form' with a "
-                "KWTAPolicy on the CPU and plain SGD)"
-            )
-        self._check_traces()
-
-    def _check_traces(self) -> None:
-        """The settings SARSA(lambda) (``trace_lambda > 0``) and ``normalize_step`` need, checked at construction."""
-        if self.normalize_step and (self.gradient == "autograd" or not self._closed_form_available()):
-            raise ConfigError(
-                "normalize_step=True needs the closed-form update (gradient='auto' or 'closed_form' with a "
-                "KWTAPolicy on the CPU and plain SGD)"
-            )
-        if self.trace_lambda == 0.0:
-            return
-        if self.gradient == "autograd" or not self._closed_form_available():
-            raise ConfigError(
-                "trace_lambda > 0 needs the closed-form update (gradient='auto' or 'closed_form' with a "
-                "KWTAPolicy on the CPU and plain SGD)"
-            )
-        if self.carry_forward:
-            raise ConfigError(
-                "trace_lambda > 0 cannot be combined with carry_forward=True (the authors' one-pass loop)"
-            )
-        if self.trace_type == "replacing" and (
-            self.policy.net != "linear" or self.policy.extractor.encoder.active_units is None
-        ):
-            raise ConfigError(
-                "trace_type='replacing' needs net='linear' on a one-hot or tile code (binary features); got "
-                f"net={self.policy.net!r} on the {self.policy.extractor.encoder.code} code: use 'accumulating'"
-            )
+        check_update_settings(self)
 
     def _ready_traces(self, net: ClosedFormNet | None, keep: bool) -> None:
         """Zero traces for this learn(), unless ``keep`` (its episodes go on from the last learn() or a
@@ -296,43 +234,17 @@ class SARSA(BaseAlgorithm):
             self._traces = fresh
 
     def _measure_code_range(self) -> None:
-        """A ``Box`` with an infinite bound and no ``low``/``high`` in ``policy_kwargs``: take the
-        Gaussian code's range from random-action steps in a fresh copy of the env
-        (:func:`~sb3_kwta.encoding.observed_range`, seeded with ``seed``), and keep it in
-        ``policy_kwargs`` (so the saved model has it). The training env itself is not touched."""
-        given = [key for key in ("low", "high") if self.policy_kwargs.get(key) is not None]
-        if len(given) == 2 or self.env is None or not infinite_bounds(self.observation_space):
+        """A ``Box`` with an infinite bound and no ``low``/``high`` in ``policy_kwargs``: the Gaussian
+        code's range measured on a copy of the env (:func:`~sb3_kwta.encoding.measured_code_range`),
+        kept in ``policy_kwargs`` (so the saved model has it). The training env is not touched."""
+        if self.env is None:
             return
-        if self.policy_kwargs.get("code", "auto") not in ("auto", "gaussian", "tile"):
-            return  # the policy says what is wrong
-        spec = self.env.get_attr("spec", [0])[0]
-        if spec is None:
-            raise ConfigError(
-                f"the observation space {self.observation_space} has infinite bounds and the env has no "
-                "registered spec to measure a range on: give policy_kwargs `low=[...]` and `high=[...]` "
-                "(sb3_kwta.encoding.observed_range(env) measures them on a copy you make)"
-            )
-        # the same env and wrappers, less SB3's Monitor (which Gymnasium cannot recreate)
-        wrappers = tuple(w for w in spec.additional_wrappers if w.name != "Monitor")
-        try:
-            copy = gym.make(dataclasses.replace(spec, additional_wrappers=wrappers))
-        except Exception as error:
-            raise ConfigError(
-                f"the observation space {self.observation_space} has infinite bounds, and a copy of the env to "
-                f"measure a range on could not be made ({error}): give policy_kwargs `low=[...]` and `high=[...]`"
-            ) from error
-        try:
-            low, high = observed_range(copy, seed=self.seed)
-        finally:
-            copy.close()
-        self.policy_kwargs = {
-            **self.policy_kwargs,
-            "low": low,
-            "high": high,
-            **{k: self.policy_kwargs[k] for k in given},
-        }
-        if self.verbose >= 1:
-            print(f"SARSA: the code's range from {RANGE_WARMUP_STEPS} random steps: low={low}, high={high}")
+        measured = measured_code_range(self.env, self.observation_space, self.policy_kwargs, self.seed)
+        if measured is not None:
+            self.policy_kwargs = measured
+            if self.verbose >= 1:
+                low, high = measured["low"], measured["high"]
+                print(f"SARSA: the code's range from {RANGE_WARMUP_STEPS} random steps: low={low}, high={high}")
 
     @staticmethod
     def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
@@ -347,7 +259,7 @@ class SARSA(BaseAlgorithm):
         """``gamma * lambda``, the traces' decay per step."""
         return self.gamma * self.trace_lambda
 
-    def _closed_form_available(self) -> bool:
+    def closed_form_available(self) -> bool:
         return (
             isinstance(self.policy, KWTAPolicy)
             and self.policy.has_closed_form_update()
@@ -408,7 +320,7 @@ class SARSA(BaseAlgorithm):
         if reset_num_timesteps or not hasattr(self, "_ep_abs_td_sum"):
             self._reset_episode_stats(keep_td_window=not reset_num_timesteps)
         assert self.env is not None
-        use_closed_form = self.gradient == "closed_form" or (self.gradient == "auto" and self._closed_form_available())
+        use_closed_form = self.gradient == "closed_form" or (self.gradient == "auto" and self.closed_form_available())
         # the network as compiled-kernel views of the parameters: the closed-form step without torch
         net = self.policy.closed_form_net() if use_closed_form else None
         self._ready_traces(net, keep=not need_first_actions)
@@ -692,31 +604,3 @@ def _kernel_note(kernel: tuple[float, str] | None) -> str:
     if source == "compiled":
         return f"kernel compiled in {seconds:.1f} s, cached for later runs"
     return f"kernel loaded from numba's cache in {seconds:.2f} s"
-
-
-def _check_args(
-    learning_rate: float | Schedule | None,
-    gamma: float,
-    initial_eps: float,
-    final_eps: float,
-    fraction: float,
-    gradient: str,
-) -> None:
-    if (
-        learning_rate is not None
-        and not callable(learning_rate)
-        and not (isinstance(learning_rate, (int, float)) and learning_rate > 0)
-    ):
-        raise ConfigError(f"learning_rate must be a float > 0 or a schedule, got {learning_rate!r}")
-    for name, value in (
-        ("gamma", gamma),
-        ("exploration_initial_eps", initial_eps),
-        ("exploration_final_eps", final_eps),
-        ("exploration_fraction", fraction),
-    ):
-        if not isinstance(value, (int, float, np.integer, np.floating)) or isinstance(value, bool):
-            raise ConfigError(f"{name} must be a number in [0, 1], got {value!r}")
-        if not 0.0 <= value <= 1.0:
-            raise ConfigError(f"{name} must lie in [0, 1], got {value!r}")
-    if gradient not in GRADIENT_MODES:
-        raise ConfigError(f"gradient must be one of {GRADIENT_MODES}, got {gradient!r}")

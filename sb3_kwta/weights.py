@@ -24,8 +24,9 @@ from gymnasium import spaces
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_kwta.atomic_file import atomic_write
+from sb3_kwta.errors import DivergenceError
 from sb3_kwta.model_file import POLICY_ENTRY, check_model_file
-from sb3_kwta.sarsa import SARSA, DivergenceError
+from sb3_kwta.sarsa import SARSA
 
 __all__ = ["META_ENTRY", "load_weights", "save_model"]
 
