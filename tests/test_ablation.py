@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from scipy import stats
 
-from sb3_kwta.paper import ablation
+from sb3_kwta.paper import ablation, ablation_report
 from sb3_kwta.paper.differences import difference_hyperparams
 from sb3_kwta.paper.experiment import ConfigError
 from sb3_kwta.paper.run_config import resolve_config
@@ -87,13 +87,13 @@ def test_vectorised_student_t_is_scipys():
     rng = np.random.default_rng(2)
     samples, b = rng.normal(0, 1, (3, 20)), rng.normal(0.5, 2, 17)
     expected = [stats.ttest_ind(row, b).statistic for row in samples]
-    assert ablation.student_t(samples, b) == pytest.approx(expected)
+    assert ablation_report.student_t(samples, b) == pytest.approx(expected)
 
 
 def test_run_selection_drops_the_authors_ten_runs_by_their_1_based_numbers():
     kwta = pd.DataFrame({"seed": np.arange(30), "mse": np.arange(30, dtype=float)})
     regular = pd.DataFrame({"seed": np.arange(20), "mse": np.linspace(10.0, 20.0, 20)})
-    out = ablation.run_selection(kwta, regular, n_random=200)
+    out = ablation_report.run_selection(kwta, regular, n_random=200)
     table = out["table"].set_index("selection")
     kept = [s for s in range(30) if s + 1 not in (2, 5, 8, 9, 10, 11, 13, 22, 24, 29)]
     assert kept[:5] == [0, 2, 3, 5, 6]
@@ -134,7 +134,7 @@ def test_one_run_keeps_its_model_and_both_scorings_and_the_report_builds(tmp_pat
     rescored = evaluate_run(folder, load_config(folder), scoring="authors")
     assert rescored["authors_success_rate"] == pytest.approx(result["authors_success_rate"])
     assert "mse" not in rescored
-    report = ablation.summarize(tmp_path).read_text()
+    report = ablation_report.summarize(tmp_path).read_text()
     assert "epsilon_authors" in report and (tmp_path / "cells_e3.csv").exists()
 
 
@@ -182,7 +182,7 @@ def test_the_report_has_the_claims_and_the_run_selection_of_a_finished_study(tmp
             write(setting, "regular", seed, 44_100, 1.0 + rng.normal(0, 0.1))
         for seed in range(30 if setting == "authors2015" else 20):
             write(setting, "kwta", seed, 44_100, 1.0 + seed / 30 + rng.normal(0, 0.1))
-    text = ablation.summarize(tmp_path).read_text()
+    text = ablation_report.summarize(tmp_path).read_text()
     assert "## Claims at 44100 episodes" in text and "## Run selection" in text
     selection = pd.read_csv(tmp_path / "run_selection.csv")
     assert set(selection["selection"]) == {"all", "first 20", "authors' list", "best 20"}
@@ -201,7 +201,7 @@ def test_the_report_has_the_claims_and_the_run_selection_of_a_finished_study(tmp
 def test_compare_gives_medians_and_a_rank_test_that_one_outlier_cannot_decide():
     regular = pd.Series([0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7, 0.8, 0.9, 200.0])  # one run far off
     kwta = pd.Series([1.1, 1.2, 1.3, 1.4, 1.5, 1.6, 1.7, 1.8, 1.9, 2.0])
-    out = ablation.compare(kwta, regular)
+    out = ablation_report.compare(kwta, regular)
     assert out["diff"] < 0  # the mean says kWTA is closer to optimal ...
     assert out["median_regular"] == pytest.approx(0.55) and out["median_kwta"] == pytest.approx(1.55)
     assert out["p_mannwhitney"] < 0.01  # ... the ranks say Regular is, in 9 runs of 10

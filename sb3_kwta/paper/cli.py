@@ -131,7 +131,7 @@ def _evaluate(args: argparse.Namespace) -> None:
 
 
 def _ablation(args: argparse.Namespace) -> None:
-    from sb3_kwta.paper import ablation
+    from sb3_kwta.paper import ablation, ablation_report
 
     out = Path(args.out)
     if args.plan:
@@ -152,7 +152,7 @@ def _ablation(args: argparse.Namespace) -> None:
                 stage1_episodes=args.n_episodes,
             )
     command = "python -m sb3_kwta " + " ".join(shlex.quote(a) for a in (args.argv or []) if a != "--report-only")
-    report = ablation.summarize(out, command=command)
+    report = ablation_report.summarize(out, command=command)
     print(f"report: {report}")
 
 
