@@ -287,7 +287,7 @@ def test_the_figures_bands_stay_in_the_values_range_and_cover_only_what_every_se
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sb3_kwta.paper.control import plot_band
+    from sb3_kwta.paper.control_figures import plot_band
     from sb3_kwta.paper.stats import bootstrap_mean_ci
 
     rates = np.array([0.0, 1.0, 1.0, 1.0, 0.0])
@@ -340,7 +340,7 @@ def test_dqn_runs_of_the_control_study_train_the_zoos_step_budget_not_an_episode
 
 
 def test_training_curves_are_binned_per_seed_and_keep_only_complete_bins(tmp_path):
-    from sb3_kwta.paper.control import episode_curves
+    from sb3_kwta.paper.control_figures import episode_curves
 
     for seed, n in ((0, 250), (1, 120)):
         folder = tmp_path / "runs" / "mountain_car" / "sarsa-kwta" / f"seed{seed}"
@@ -359,7 +359,7 @@ def test_training_curves_are_binned_per_seed_and_keep_only_complete_bins(tmp_pat
 
 
 def test_the_paper_figure_of_a_study_folder_is_drawn_from_every_seed(tmp_path):
-    from sb3_kwta.paper.control import paper_figures
+    from sb3_kwta.paper.control_figures import paper_figures
 
     for agent, net in (("sarsa-linear", "linear"), ("sarsa-kwta", "kwta")):
         for seed in (0, 1):
@@ -458,7 +458,7 @@ def test_dqn_seeds_tested_at_different_episode_counts_are_interpolated_onto_one_
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from sb3_kwta.paper.control import plot_band
+    from sb3_kwta.paper.control_figures import plot_band
 
     # DQN tests every N steps: its seeds have done different numbers of episodes at each test
     df = pd.DataFrame(
@@ -513,7 +513,8 @@ def test_metrics_at_a_budget_average_each_seeds_last_tests_and_leave_out_seeds_n
 def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path):
     from scipy import stats
 
-    from sb3_kwta.paper.control import _finished_sarsa_tests, learners_figure, learning_by_rule, seeds_that_learn
+    from sb3_kwta.paper.control import finished_sarsa_tests, learning_by_rule, seeds_that_learn
+    from sb3_kwta.paper.control_figures import learners_figure
 
     def write(agent, seed, successes, status="ok", training=0.5):
         folder = tmp_path / "runs" / "acrobot" / agent / f"seed{seed}"
@@ -562,7 +563,7 @@ def test_a_seed_learns_acrobot_when_most_of_its_last_five_tests_succeed(tmp_path
         stats.mannwhitneyu([0.5] * 5, [0.95, 0.95, 0.3, 0.3, 0.3]).pvalue
     )
     # the same rule after every test: the seed that forgot learns from its 3rd test to its 5th
-    over_training = learning_by_rule(_finished_sarsa_tests(tmp_path, "acrobot"))
+    over_training = learning_by_rule(finished_sarsa_tests(tmp_path, "acrobot"))
     forgot = over_training[(over_training["agent"] == "sarsa-kwta") & (over_training["seed"] == 4)]
     assert forgot["learns"].tolist() == [False, False, True, True, True, False, False]
     assert "sarsa-regular" in set(over_training["agent"]) and 5 not in set(
