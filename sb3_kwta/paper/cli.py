@@ -18,6 +18,7 @@ import shlex
 import sys
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 
 def _count(minimum: int, meaning: str = "") -> Callable[[str], int]:
@@ -221,14 +222,9 @@ def _reproduce(args: argparse.Namespace) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``sb3-kwta`` command line: one subcommand per job."""
     from sb3_kwta.errors import OneLineArgumentParser
-    from sb3_kwta.paper.ablation import SETTINGS
-    from sb3_kwta.paper.budgets import AGENTS, BUDGETS
-    from sb3_kwta.paper.differences import DIFFERENCES, PRESETS
-    from sb3_kwta.paper.run_config import ALGO_NETS, ALGOS, ENV_TASK, TASKS, yaml_env_ids
-    from sb3_kwta.paper.scoring import SCORINGS
 
-    envs = [*TASKS, *ENV_TASK]
     parser = OneLineArgumentParser(
         prog="sb3-kwta", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
@@ -239,10 +235,28 @@ def build_parser() -> argparse.ArgumentParser:
     )
     commands = parser.add_subparsers(dest="command", required=True)
 
+    _add_demo_command(commands)
+    _add_train_command(commands)
+    _add_evaluate_command(commands)
+    _add_ablation_command(commands)
+    _add_plot_command(commands)
+    _add_reproduce_command(commands)
+    return parser
+
+
+def _add_demo_command(commands: Any) -> None:
+    """``sb3-kwta demo``."""
     demo = commands.add_parser("demo", help="run each task with a hand-written policy and save a picture of it")
     demo.add_argument("--out", default="runs/demo", help="folder for the pictures (default: runs/demo)")
     demo.set_defaults(func=_demo)
 
+
+def _add_train_command(commands: Any) -> None:
+    """``sb3-kwta train``: one run from the hyperparameter files."""
+    from sb3_kwta.paper.differences import DIFFERENCES, PRESETS
+    from sb3_kwta.paper.run_config import ALGO_NETS, ALGOS, ENV_TASK, TASKS, yaml_env_ids
+
+    envs = [*TASKS, *ENV_TASK]
     train = commands.add_parser("train", help="train one agent with the settings of hyperparams/<algo>.yml")
     train.add_argument("--algo", choices=list(ALGOS), default="sarsa", help="algorithm (default: sarsa)")
     train.add_argument(
@@ -323,6 +337,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     train.set_defaults(func=_train)
 
+
+def _add_evaluate_command(commands: Any) -> None:
+    """``sb3-kwta evaluate``: the paper's evaluation of a saved run."""
+    from sb3_kwta.paper.scoring import SCORINGS
+
     evaluate = commands.add_parser("evaluate", help="the paper's frozen-weights evaluation of a saved run")
     evaluate.add_argument("run", help="a run folder written by `train`")
     evaluate.add_argument(
@@ -346,6 +365,12 @@ def build_parser() -> argparse.ArgumentParser:
         "by default only its tensors and plain entries are read)",
     )
     evaluate.set_defaults(func=_evaluate)
+
+
+def _add_ablation_command(commands: Any) -> None:
+    """``sb3-kwta ablation``: the authors' code's choices one by one."""
+    from sb3_kwta.paper.ablation import SETTINGS
+    from sb3_kwta.paper.differences import DIFFERENCES
 
     abl = commands.add_parser(
         "ablation",
@@ -389,11 +414,20 @@ def build_parser() -> argparse.ArgumentParser:
     abl.add_argument("--no-progress", action="store_true", help="no progress bar")
     abl.set_defaults(func=_ablation)
 
+
+def _add_plot_command(commands: Any) -> None:
+    """``sb3-kwta plot``: the paper's figures from saved runs."""
     plot = commands.add_parser("plot", help="the paper's figures from saved runs of one task (one run per network)")
     plot.add_argument("runs", nargs="+", help="run folders written by `train`")
     plot.add_argument("--out", default="figures", help="folder for the PNGs (default: figures)")
     plot.add_argument("--trust-pickle", action="store_true", help="load the models with SB3's loader (see evaluate)")
     plot.set_defaults(func=_plot)
+
+
+def _add_reproduce_command(commands: Any) -> None:
+    """``sb3-kwta reproduce``: a study of a budget, with its report."""
+    from sb3_kwta.paper.budgets import AGENTS, BUDGETS
+    from sb3_kwta.paper.run_config import TASKS
 
     reproduce = commands.add_parser(
         "reproduce", help="the study: tasks x agents x seeds on all cores, with REPORT.md (control: progress tables)"
@@ -435,7 +469,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="run on this Ray cluster (implies --backend ray; default: a Ray started on this machine)",
     )
     reproduce.set_defaults(func=_reproduce)
-    return parser
 
 
 #: What the command line needs beyond the plugin (the ``paper`` extra).
