@@ -251,6 +251,34 @@ def resolve_config(
     """
     check_algo(algo)
     task, env_id = task_of(env, hyperparams_dir), env_id_of(env, hyperparams_dir)
+    entry = _read_entry(algo, env_id, hyperparams_dir)
+    net, policy_kwargs = _network(
+        algo, check_net(algo, net or ("kwta" if algo == "sarsa" else "mlp")), entry, env_id, hyperparams_dir
+    )
+    overrides = dict(hyperparams or {})
+    if preset is not None or differences:
+        overrides = _with_differences(overrides, algo, task, net, preset, differences)
+    net = _apply_overrides(algo, env_id, entry, overrides, policy_kwargs, net)
+    _check_counts(entry)
+    _set_budget(entry, n_episodes, n_timesteps)
+    if eval_every == -1:
+        eval_every = DEFAULT_EVAL_EVERY.get(task)
+    if n_test_episodes is None:
+        n_test_episodes = 1 if task == "acrobot" else 10
+    return {
+        "algo": algo,
+        "env_id": env_id,
+        "task": task,
+        "net": net,
+        "seed": int(seed),
+        "hyperparams": entry,
+        "eval_every": eval_every,
+        "n_test_episodes": int(n_test_episodes),
+    }
+
+
+def _read_entry(algo: str, env_id: str, hyperparams_dir: str | Path | None) -> dict[str, Any]:
+    """The env's entry of ``<algo>.yml``, its keys checked against the zoo's and the algorithm's."""
     entry = read_hyperparams(algo, env_id, hyperparams_dir)
     known = [p for p in inspect.signature(ALGOS[algo].__init__).parameters if p not in _RUN_KEYS]
     unknown_entry = sorted(set(entry) - {*ZOO_KEYS, *known})
@@ -259,31 +287,56 @@ def resolve_config(
             f"unknown key(s) {', '.join(map(repr, unknown_entry))} in the {env_id} entry of {algo}.yml; "
             f"allowed: {', '.join(sorted({*ZOO_KEYS, *known}))}"
         )
-    default_net = "kwta" if algo == "sarsa" else "mlp"
-    net = check_net(algo, net or default_net)
+    return entry
 
+
+def _network(
+    algo: str, net: str, entry: dict[str, Any], env_id: str, hyperparams_dir: str | Path | None
+) -> tuple[str, dict[str, Any]]:
+    """``(net, policy_kwargs)`` of the entry with the chosen network: SARSA's ``net`` argument; DQN
+    with one of the paper's networks takes the SARSA entry's sizes and DQN's optimizer."""
     policy_kwargs = eval_kwargs(entry.get("policy_kwargs"))
     if algo == "sarsa":
         policy_kwargs["net"] = net
     elif net != "mlp":
-        # DQN with the paper's network: the sizes of the SARSA entry, DQN's optimizer.
         paper = eval_kwargs(read_hyperparams("sarsa", env_id, hyperparams_dir).get("policy_kwargs"))
         policy_kwargs = {**paper, "net": net, "optimizer_class": th.optim.Adam}
         entry["policy"] = "KWTAPolicy"
+    return net, policy_kwargs
 
-    overrides = dict(hyperparams or {})
-    if preset is not None or differences:
-        if algo != "sarsa" or task != "puddle_world":
-            raise ConfigError(f"presets and differences are defined for SARSA on puddle_world, got {algo} on {task}")
-        if preset is not None and preset not in PRESETS:
-            raise ConfigError(f"unknown preset {preset!r}; allowed: {', '.join(PRESETS)}")
-        names = (*(PRESETS[preset] if preset else ()), *(differences or ()))
-        chosen = difference_hyperparams(names, net)
-        if "policy_kwargs" in chosen and "policy_kwargs" in overrides:
-            chosen["policy_kwargs"] = kwargs_to_str(
-                {**eval_kwargs(chosen["policy_kwargs"]), **eval_kwargs(overrides.pop("policy_kwargs"))}
-            )
-        overrides = {**chosen, **overrides}
+
+def _with_differences(
+    overrides: dict[str, Any],
+    algo: str,
+    task: str,
+    net: str,
+    preset: str | None,
+    differences: tuple[str, ...] | list[str] | None,
+) -> dict[str, Any]:
+    """The overrides of a preset and differences (SARSA on puddle world), under the user's."""
+    if algo != "sarsa" or task != "puddle_world":
+        raise ConfigError(f"presets and differences are defined for SARSA on puddle_world, got {algo} on {task}")
+    if preset is not None and preset not in PRESETS:
+        raise ConfigError(f"unknown preset {preset!r}; allowed: {', '.join(PRESETS)}")
+    names = (*(PRESETS[preset] if preset else ()), *(differences or ()))
+    chosen = difference_hyperparams(names, net)
+    if "policy_kwargs" in chosen and "policy_kwargs" in overrides:
+        chosen["policy_kwargs"] = kwargs_to_str(
+            {**eval_kwargs(chosen["policy_kwargs"]), **eval_kwargs(overrides.pop("policy_kwargs"))}
+        )
+    return {**chosen, **overrides}
+
+
+def _apply_overrides(
+    algo: str,
+    env_id: str,
+    entry: dict[str, Any],
+    overrides: dict[str, Any],
+    policy_kwargs: dict[str, Any],
+    net: str,
+) -> str:
+    """Write the overrides into the entry (``policy_kwargs`` and ``env_kwargs`` merged key by key),
+    check the policy's keyword arguments; return the network the run ends up with."""
     allowed = allowed_keys(algo, entry)
     unknown = sorted(set(overrides) - set(allowed))
     if unknown:
@@ -309,16 +362,25 @@ def resolve_config(
     for kwargs, where in ((override_kwargs, "--hyperparams"), (policy_kwargs, in_entry)):
         check_policy_kwargs(ALGOS[algo], entry.get("policy"), kwargs, f"policy_kwargs of {where}", policy_where)
     entry["policy_kwargs"] = kwargs_to_str(policy_kwargs)
+    return net
+
+
+def _check_counts(entry: dict[str, Any]) -> None:
+    """``env_kwargs`` a dict, ``n_envs`` and DQN's counts in range (SB3 trains on with ``buffer_size -1``)."""
     if not isinstance(entry.get("env_kwargs") or {}, dict):
         raise ConfigError(f"env_kwargs must be a dict, got {entry['env_kwargs']!r}")
     n_envs = entry.get("n_envs", 1)
     if isinstance(n_envs, bool) or not isinstance(n_envs, int) or n_envs < 1:
         raise ConfigError(f"n_envs must be an integer >= 1, got {n_envs!r}")
-    for key, least in COUNT_KEYS.items():  # DQN's: SB3 trains on with buffer_size -1 or batch_size 0
+    for key, least in COUNT_KEYS.items():
         value = entry.get(key, least)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or value < least:
             raise ConfigError(f"{key} must be a number >= {least}, got {value!r}")
 
+
+def _set_budget(entry: dict[str, Any], n_episodes: int | None, n_timesteps: int | None) -> None:
+    """An episode cap (StopOnConvergence's ``max_episodes``; ``n_timesteps`` then ``n_episodes * T``
+    unless given) and the steps to train, checked."""
     max_steps = int((entry.get("env_kwargs") or {}).get("max_steps", 0)) or None
     if n_episodes is not None:
         set_max_episodes(entry, n_episodes)
@@ -328,20 +390,6 @@ def resolve_config(
         entry["n_timesteps"] = int(n_timesteps)
     if not (isinstance(entry.get("n_timesteps"), (int, float)) and int(entry["n_timesteps"]) >= 1):
         raise ConfigError(f"n_timesteps must be a number >= 1, got {entry.get('n_timesteps')!r}")
-    if eval_every == -1:
-        eval_every = DEFAULT_EVAL_EVERY.get(task)
-    if n_test_episodes is None:
-        n_test_episodes = 1 if task == "acrobot" else 10
-    return {
-        "algo": algo,
-        "env_id": env_id,
-        "task": task,
-        "net": net,
-        "seed": int(seed),
-        "hyperparams": entry,
-        "eval_every": eval_every,
-        "n_test_episodes": int(n_test_episodes),
-    }
 
 
 @dataclass
