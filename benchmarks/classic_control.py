@@ -55,7 +55,7 @@ from sb3_kwta import SARSA
 from sb3_kwta.engine import CompiledEngine
 from sb3_kwta.engine_loops import DIVERGED, run_steps
 from sb3_kwta.envs import classic_control
-from sb3_kwta.envs.vec_env import GYM_ACROBOT, GYM_CARTPOLE
+from sb3_kwta.envs.array_vec_env import GYM_ACROBOT, GYM_CARTPOLE
 from sb3_kwta.expressions import parse_expression
 from sb3_kwta.q_kernels import q_values_into
 

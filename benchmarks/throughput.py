@@ -70,7 +70,8 @@ from scipy.linalg.blas import sger
 import sb3_kwta  # noqa: F401  (registers the envs)
 from sb3_kwta import SARSA, DivergenceError
 from sb3_kwta.engine_loops import DIVERGED, run_steps
-from sb3_kwta.envs.vec_env import MOUNTAIN_CAR, PUDDLE_WORLD, make_vec_env
+from sb3_kwta.envs.array_vec_env import MOUNTAIN_CAR, PUDDLE_WORLD
+from sb3_kwta.envs.vec_env import make_vec_env
 from sb3_kwta.q_kernels import q_values_into
 
 HERE = Path(__file__).resolve().parent

@@ -16,7 +16,7 @@ epsilon schedule, callbacks, logs: :meth:`SARSA._finish_step`).
   does not call them at: :mod:`sb3_kwta.engine_callbacks`.
 
 Nothing in the compiled engine is a second copy of the paper's equations: the envs are
-stepped by :func:`sb3_kwta.envs.vec_env.step_env` (the array VecEnv's own step, which calls
+stepped by :func:`sb3_kwta.envs.array_vec_env.step_env` (the array VecEnv's own step, which calls
 each task's compiled dynamics), the network by :func:`sb3_kwta.q_kernels.q_values_into` and
 :func:`sb3_kwta.q_kernels.td_update_into` (the closed-form path's kernels, which call the
 encoder's and kWTA's compiled arithmetic). The random draws use the algorithm's own
@@ -115,7 +115,7 @@ class CompiledEngine:
     """The compiled engine of one ``learn()`` call: moves the model's state in and out of
     :func:`run_steps` and finishes the VecEnv's part of the stretch's last step.
 
-    :param model: a ``SARSA`` whose env is an :class:`~sb3_kwta.envs.vec_env.ArrayVecEnv`
+    :param model: a ``SARSA`` whose env is an :class:`~sb3_kwta.envs.array_vec_env.ArrayVecEnv`
     :param net: its :class:`~sb3_kwta.q_kernels.ClosedFormNet`
     """
 

@@ -16,7 +16,7 @@ import numpy as np
 from numba import njit
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
 
-from sb3_kwta.envs.vec_env import step_env
+from sb3_kwta.envs.array_vec_env import step_env
 from sb3_kwta.q_kernels import (
     gradient_norms_into,
     q_values_into,

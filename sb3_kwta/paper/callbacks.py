@@ -263,7 +263,7 @@ class GreedyStartsTestCallback(EpisodeStatsCallback):
     optimal values), ``value_rmse`` of max_a Q against it. Per start, :attr:`start_steps`
     keeps the steps of every phase.
 
-    :param make_test_env: ``n -> VecEnv`` of ``n`` envs of the task (an :class:`~sb3_kwta.envs.vec_env.ArrayVecEnv`)
+    :param make_test_env: ``n -> VecEnv`` of ``n`` envs of the task (an :class:`~sb3_kwta.envs.array_vec_env.ArrayVecEnv`)
     :param starts: ``(n, d)`` physical start states
     :param eval_every_episodes: training episodes between tests (the issue: 100; the paper: 1000)
     :param grid_size: points per state variable of the policy grid (0: none)
@@ -362,7 +362,7 @@ class GreedyStartsTestCallback(EpisodeStatsCallback):
 
     def play(self, q: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Greedy episodes from every start: ``(steps, returns, success)``."""
-        from sb3_kwta.envs.vec_env import step_envs
+        from sb3_kwta.envs.array_vec_env import step_envs
 
         venv = self.test_env
         venv.reset()
