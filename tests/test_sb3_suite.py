@@ -144,11 +144,15 @@ def parameters_equal(a: dict, b: dict) -> bool:
 def test_save_load_keeps_the_parameters_and_the_predictions(tmp_path, model_class, env_id):
     model = small_model(model_class, env_id)
     model.learn(300)
-    observations = np.stack([gym.make(env_id).observation_space.sample() for _ in range(20)])
+    space = gym.make(env_id).observation_space
+    space.seed(0)
+    observations = np.stack([space.sample() for _ in range(20)])
     actions = model.predict(observations, deterministic=True)[0]
 
-    # set_parameters with modified values, get_parameters returns them
+    # set_parameters with modified values, get_parameters returns them. get_parameters gives the
+    # model's own tensors (SB3's state_dict), which set_parameters overwrites in place: keep a copy
     params = model.get_parameters()
+    params["policy"] = {k: v.clone() for k, v in params["policy"].items()}
     assert "policy" in params and "policy.optimizer" in params
     modified = {k: v + 0.01 if v.is_floating_point() else v for k, v in params["policy"].items()}
     model.set_parameters({"policy": modified}, exact_match=False)
