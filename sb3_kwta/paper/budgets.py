@@ -68,7 +68,7 @@ class Budget:
     tasks: dict[str, TaskBudget]
     #: staged order ``[(task, agents, episodes), ...]``: every unfinished run of ``agents`` on
     #: ``task`` is trained to ``episodes`` (None: to its end); workers take the stages in this
-    #: order, a run's next stage once its previous one is done (see ``run_rounds``)
+    #: order, a run's next stage once its previous one is done (see :func:`sb3_kwta.paper.runner.run_stages`)
     rounds: list[tuple[str, tuple[str, ...], int | None]] | None = None
     #: the report ``sb3-kwta reproduce`` writes: ``"study"`` (:func:`sb3_kwta.paper.study.summarize`)
     #: or ``"control"`` (:func:`sb3_kwta.paper.control.report`, from the runs' test logs)
