@@ -213,6 +213,9 @@ def code_overlap(codes: np.ndarray, positions: np.ndarray, k: int | None = None,
     Two overlaps per pair: the cosine similarity of the codes, and the fraction of
     shared top-k units (``k`` default: 10 % of the units).
     """
+    # float64, and the table written at 7 digits: a float32 matrix product's last bits depend on the
+    # BLAS kernel a machine picks, which made the committed table differ from a fresh run's at 1e-7
+    codes = np.asarray(codes, dtype=np.float64)
     n, units = codes.shape
     k = k or max(1, round(0.1 * units))
     norm = codes / np.maximum(np.linalg.norm(codes, axis=1, keepdims=True), 1e-12)

@@ -181,7 +181,7 @@ def make_figures(out: str | Path, results: pd.DataFrame) -> dict[str, list[Path]
             if task == "puddle_world":
                 paths.append(figures.puddle_world_figure(runs, fig_dir / "puddle_world_3x3.png"))
                 rep_path, rep = figures.representation_figure(runs, fig_dir / "puddle_world_representation.png")
-                rep.to_csv(out / "representation_puddle_world.csv", index=False)
+                rep.to_csv(out / "representation_puddle_world.csv", index=False, float_format="%.7g")
                 paths.append(rep_path)
             elif task == "mountain_car":
                 paths.append(figures.mountain_car_figure(runs, fig_dir / "mountain_car_3x3.png"))
