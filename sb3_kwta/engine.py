@@ -91,6 +91,7 @@ class Step(NamedTuple):
     n_steps: int = 1  #: steps this record closes (a compiled stretch: all of its steps)
 
 
+#: No step limit from the callbacks.
 _UNLIMITED = 2**62
 _NO_SCHEDULE = (-1, 0.0, 0.0, 0.0)
 

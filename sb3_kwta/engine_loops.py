@@ -258,7 +258,6 @@ def run_steps(env, episodes, net, encoder, buffers, traces, rng, settings, count
     return max_steps, STEP_LIMIT
 
 
-#: No step limit from the callbacks.
 #: The generic engines in a run, by id: object mode can only reach a global.
 RUNNING_ENGINES: dict[int, Any] = {}
 

@@ -276,7 +276,7 @@ def run_study(
         "agents": agents,
         "engine": engine,
     }
-    n_done = sum(run_state(s, out)[0] for s in specs)
+    finished = {spec for spec in specs if run_state(spec, out)[0]}
     where = ""
     if budget.rounds is None:
         stages: list[Stage] = [(0, spec, None) for spec in specs]
@@ -296,8 +296,10 @@ def run_study(
         ]
         where = f", in {len(budget.rounds)} rounds"
     record_call(out / "study.json", call)
-    print(f"{len(specs)} runs, {n_done} already finished, {len(specs) - n_done} to run{where}", flush=True)
-    stages = [stage for stage in stages if not run_state(stage[1], out)[0]]
+    print(
+        f"{len(specs)} runs, {len(finished)} already finished, {len(specs) - len(finished)} to run{where}", flush=True
+    )
+    stages = [stage for stage in stages if stage[1] not in finished]
     if not stages:
         return []
     with executor if executor is not None else contextlib.nullcontext():
