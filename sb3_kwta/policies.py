@@ -11,6 +11,7 @@ is SB3's own ``QNetwork`` with ``net_arch=[]``. So :class:`KWTAPolicy` is a
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -150,6 +151,8 @@ def _resolved_arguments(
     strict_arithmetic: bool,
     code: str,
     q_init: float | None,
+    hidden_lr_scale: float = 1.0,
+    optimizer_class: type | None = None,
 ) -> tuple[str, bool, int]:
     """:class:`KWTAPolicy`'s arguments checked (a :class:`~sb3_kwta.errors.ConfigError` naming the
     parameter and its allowed values), and its defaults that depend on the code resolved:
@@ -178,10 +181,21 @@ def _resolved_arguments(
     if q_init is not None:
         if not (isinstance(q_init, (int, float, np.floating, np.integer)) and np.isfinite(q_init)):
             raise ConfigError(f"q_init must be a finite number or None, got {q_init!r}")
-        if not bias and net != "linear":
+        if not bias and net != "linear" and q_init != 0:
             raise ConfigError(
-                f"q_init with bias=False needs net='linear' on a one-hot or tile code (got net={net!r}): the Regular "
-                "and kWTA networks start level through a zeroed head and its bias (bias=True)"
+                f"q_init={q_init!r} with bias=False needs net='linear' on a one-hot or tile code (got net={net!r}): "
+                "the Regular and kWTA networks start level through a zeroed head and its bias (bias=True), "
+                "or at q_init=0 through a zeroed head alone"
+            )
+    if not (isinstance(hidden_lr_scale, (int, float, np.floating, np.integer)) and 0 <= hidden_lr_scale < np.inf):
+        raise ConfigError(f"hidden_lr_scale must be a finite number >= 0, got {hidden_lr_scale!r}")
+    if hidden_lr_scale != 1:
+        if net == "linear":
+            raise ConfigError(f"hidden_lr_scale={hidden_lr_scale!r} needs a hidden layer: net 'regular' or 'kwta'")
+        if optimizer_class is not None and optimizer_class is not th.optim.SGD:
+            raise ConfigError(
+                f"hidden_lr_scale={hidden_lr_scale!r} needs optimizer_class=torch.optim.SGD (a scaled gradient is a "
+                f"scaled step only for plain SGD), got {optimizer_class!r}"
             )
     return net, bool(bias), k
 
@@ -223,9 +237,16 @@ class KWTAPolicy(DQNPolicy):
     :param tile_size: the tile code's most features; more tiles are hashed into this many
     :param q_init: optimistic (or any) initial values: every Q value starts at ``q_init``, the
         textbook's exploration device (with ``exploration_initial_eps=0``). The Q head's weights
-        start at 0 and its bias at ``q_init``; without a bias (``bias=False``), only the Linear
-        network on a one-hot or tile code can start level, with every head weight at
-        ``q_init / n_active`` (the components, or the tilings). ``None`` (default): the paper's uniform initialisation
+        start at 0 and its bias at ``q_init``; without a bias (``bias=False``), every network starts
+        level at ``q_init=0`` (a zeroed head), and at any other value only the Linear network on a
+        one-hot or tile code, with every head weight at ``q_init / n_active`` (the components, or
+        the tilings). ``None`` (default): the paper's uniform initialisation
+    :param hidden_lr_scale: the hidden layer's step as a fraction of the head's (default 1, the
+        paper's single alpha); 0 freezes the hidden layer at its random initialisation, so the kWTA
+        code stays the fixed sparse code of a random projection while the head learns (measured in
+        ``benchmarks/kwta_locality.py``). Applied by SARSA's closed-form update (both engines, traces
+        and ``normalize_step`` included) and, for a torch optimizer, by scaling the hidden layer's
+        gradient, which scales plain SGD's step (so it needs ``optimizer_class=torch.optim.SGD``)
     :param strict_arithmetic: the compiled forward pass adds in the source's order (no fastmath), so
         the same seed gives the same floats on any x86-64 CPU; the default lets the compiler
         vectorise the dot products (faster, but the sums' rounding then depends on the CPU's vector
@@ -258,6 +279,7 @@ class KWTAPolicy(DQNPolicy):
         n_tiles: int = 8,
         tile_size: int = 4096,
         q_init: float | None = None,
+        hidden_lr_scale: float = 1.0,
         strict_arithmetic: bool = False,
         optimizer_class: type[th.optim.Optimizer] = th.optim.SGD,
         optimizer_kwargs: dict[str, Any] | None = None,
@@ -276,6 +298,8 @@ class KWTAPolicy(DQNPolicy):
             strict_arithmetic,
             code,
             q_init,
+            hidden_lr_scale,
+            optimizer_class,
         )
         self.strict_arithmetic = bool(strict_arithmetic)
         self.code, self.q_init = code, None if q_init is None else float(q_init)
@@ -286,6 +310,7 @@ class KWTAPolicy(DQNPolicy):
         self.high = None if high is None else [float(v) for v in high]
         self.init_range = init_range
         self.bias = bool(bias)
+        self.hidden_lr_scale = float(hidden_lr_scale)
 
         tile_kwargs = dict(n_tilings=n_tilings, n_tiles=n_tiles, tile_size=tile_size)
         extractor_kwargs: dict[str, Any] = dict(
@@ -317,6 +342,12 @@ class KWTAPolicy(DQNPolicy):
         if not self.bias:  # SB3's QNetwork always gives its head a bias
             head = q_net.q_net[0]
             q_net.q_net[0] = nn.Linear(head.in_features, head.out_features, bias=False)  # type: ignore[arg-type]  # a torch submodule or tensor attribute, typed by nn.Module.__getattr__
+        hidden = q_net.features_extractor.hidden
+        if self.hidden_lr_scale != 1 and isinstance(
+            hidden, nn.Linear
+        ):  # a torch optimizer's step: SGD on a scaled gradient
+            for param in hidden.parameters():
+                param.register_hook(functools.partial(th.mul, other=self.hidden_lr_scale))
         return q_net
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -365,6 +396,7 @@ class KWTAPolicy(DQNPolicy):
             n_tiles=self.n_tiles,
             tile_size=self.tile_size,
             q_init=self.q_init,
+            hidden_lr_scale=self.hidden_lr_scale,
             strict_arithmetic=self.strict_arithmetic,
         )
         return data
@@ -377,6 +409,8 @@ class KWTAPolicy(DQNPolicy):
         if head.bias is not None:
             head.weight.zero_()
             head.bias.fill_(value)
+        elif value == 0:  # a zeroed head is level at 0 whatever it sees
+            head.weight.zero_()
         elif encoder.active_units is not None:
             head.weight.fill_(value / encoder.active_units)
         else:

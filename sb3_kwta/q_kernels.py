@@ -84,7 +84,7 @@ def _hidden_and_head(net, h, q) -> None:
 def q_values_into(net, encoder, obs, x, h, q) -> None:
     """Forward pass of every row of ``obs``: code ``x``, hidden activity ``h``, Q values ``q``.
 
-    ``net = (kind, w1, b1, w2, b2, k, q_kwta, shunt, zero_losers, strict)`` as :class:`ClosedFormNet`
+    ``net = (kind, w1, b1, w2, b2, k, q_kwta, shunt, zero_losers, strict, hidden_lr_scale)`` as :class:`ClosedFormNet`
     builds it and ``encoder`` the code's :attr:`~sb3_kwta.encoding.GaussianEncoder.arrays`.
     """
     kind, w1, b1, w2, b2 = net[0], net[1], net[2], net[3], net[4]
@@ -138,13 +138,14 @@ def td_update_into(net, x, h, actions, steps) -> None:
     Rows ``i < len(steps)`` of ``x``/``h`` are the updated states. Only the taken action's
     output gets an error; backpropagation through the hidden layer holds the kWTA bias
     constant (paper, section 3), so the derivative of ``h = sigmoid(.)`` is ``h (1 - h)``
-    (0 for zeroed losers). All hidden errors use W2 before its change.
+    (0 for zeroed losers). All hidden errors use W2 before its change; the hidden layer's steps
+    are ``steps`` times its scale ``net[10]`` (``KWTAPolicy(hidden_lr_scale=...)``).
     """
     kind, w1, b1, w2, b2 = net[0], net[1], net[2], net[3], net[4]
     if kind == LINEAR_NET:
         _update_head(w2, b2, x, actions, steps)
         return
-    hidden_err = _hidden_errors(w2, h, actions, steps)
+    hidden_err = _hidden_errors(w2, h, actions, steps * net[10])
     for j in range(w1.shape[0]):
         _update_hidden_row(w1, b1, j, hidden_err, x)
     _update_head(w2, b2, h, actions, steps)
@@ -162,7 +163,7 @@ def td_update_then_forward(net, x, h, actions, steps, x_next, h_next, q_next) ->
         for r in range(x_next.shape[0]):
             _affine_into(w2, b2, x_next[r], q_next[r], net[9])
         return
-    hidden_err = _hidden_errors(w2, h, actions, steps)
+    hidden_err = _hidden_errors(w2, h, actions, steps * net[10])
     for j in range(w1.shape[0]):
         _update_hidden_row(w1, b1, j, hidden_err, x)
         for r in range(x_next.shape[0]):
@@ -176,7 +177,9 @@ def td_update_then_forward(net, x, h, actions, steps, x_next, h_next, q_next) ->
 def gradient_norms_into(net, x, h, actions, out) -> None:
     """``out[r] = ||grad_w q(s_r, a_r)||^2`` over every weight, in float64 (compiled), for
     ``SARSA(normalize_step=True)``: for the Linear network ``||x||^2 (+ 1 for the bias)``; with a
-    hidden layer ``||h||^2 (+ 1) + sum_j (w2[a, j] h_j (1 - h_j))^2 (||x||^2 (+ 1))``. 1 where it is 0."""
+    hidden layer ``||h||^2 (+ 1) + s sum_j (w2[a, j] h_j (1 - h_j))^2 (||x||^2 (+ 1))``, where ``s`` is the
+    hidden layer's step scale (``KWTAPolicy(hidden_lr_scale=...)``, 1 by default), so that the norm is
+    the first-order change of ``q(s, a)`` per unit of step. 1 where it is 0."""
     kind, b1, w2, b2 = net[0], net[2], net[3], net[4]
     for r in range(out.shape[0]):
         x_norm = 1.0 if (kind == LINEAR_NET and b2.shape[0] > 0) or (kind != LINEAR_NET and b1.shape[0] > 0) else 0.0
@@ -192,7 +195,7 @@ def gradient_norms_into(net, x, h, actions, out) -> None:
                 g = np.float64(w2[actions[r], j]) * hj * (1.0 - hj)
                 total += hj * hj
                 back += g * g
-            total += back * x_norm
+            total += np.float64(net[10]) * (back * x_norm)
         out[r] = total if total > 0.0 else 1.0
 
 
@@ -204,7 +207,8 @@ def trace_update_into(net, traces, x, h, actions, steps, decay, replacing) -> No
         w   <- w + steps_r * e_r                        (steps_r = alpha * delta_r)
 
     ``traces = (e1, eb1, e2, eb2)``: per-row traces of W1, b1, W2 (or the Linear network's head) and
-    b2 (:meth:`ClosedFormNet.new_traces`); ``decay = gamma * lambda``. The gradient is
+    b2 (:meth:`ClosedFormNet.new_traces`); ``decay = gamma * lambda``. The hidden layer's step is
+    ``steps_r`` times its scale ``net[10]``. The gradient is
     :func:`td_update_into`'s (the hidden errors from W2 before any change, the kWTA bias held
     constant); ``replacing`` is only for the Linear network on a binary code, where it is the
     textbook's ``e = 1`` for the active features.
@@ -213,10 +217,10 @@ def trace_update_into(net, traces, x, h, actions, steps, decay, replacing) -> No
     e1, eb1, e2, eb2 = traces
     n = steps.shape[0]
     features = x if kind == LINEAR_NET else h
-    if kind != LINEAR_NET:
+    if kind != LINEAR_NET and net[10] != 0.0:  # a frozen hidden layer (scale 0) keeps its traces at 0
         grad_hidden = _hidden_errors(w2, h, actions, np.ones(n, dtype=np.float32))  # w2[a] h (1 - h)
         for r in range(n):
-            step = steps[r]
+            step = steps[r] * net[10]
             for j in range(w1.shape[0]):
                 g = grad_hidden[r, j]
                 for m in range(w1.shape[1]):
@@ -290,6 +294,7 @@ class ClosedFormNet:
             np.float32(0.0 if kwta is None else kwta.shunt),
             False if kwta is None else kwta.zero_losers,
             bool(getattr(policy, "strict_arithmetic", False)),
+            np.float32(getattr(policy, "hidden_lr_scale", 1.0)),
         )
         self.encoder = extractor.encoder.arrays
         self.n_inputs = extractor.encoder.n_inputs

@@ -136,6 +136,15 @@ def test_q_init_without_bias_on_a_one_hot_code():
         KWTAPolicy(spaces.Box(0, 1, (2,)), spaces.Discrete(2), _lr, net="linear", bias=False, q_init=1.0)
 
 
+@pytest.mark.parametrize("net", ["linear", "regular", "kwta"])
+def test_q_init_zero_without_bias_zeroes_the_head_of_any_network(net):
+    # no bias anywhere (no value shared by every state) and still level: the head starts at 0
+    policy = KWTAPolicy(spaces.Box(0, 1, (2,)), spaces.Discrete(3), _lr, net=net, n_hidden=30, bias=False, q_init=0)
+    assert policy.head.bias is None
+    q = policy.q_net(th.rand(8, 2)).detach().numpy()
+    np.testing.assert_array_equal(q, np.zeros((8, 3), np.float32))
+
+
 def test_tile_code_has_one_active_tile_per_tiling():
     enc = TileCoder([0.0, 0.0], [1.0, 1.0], n_tilings=4, n_tiles=5, tile_size=10_000)
     assert not enc.hashed and enc.n_inputs == 4 * 6 * 6

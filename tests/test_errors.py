@@ -60,10 +60,11 @@ CONSTRUCTION = [
     ),
     (
         "q_init on a hidden layer without bias",
-        lambda: sarsa(policy_kwargs=dict(net="kwta", bias=False, q_init=0.0)),
+        lambda: sarsa(policy_kwargs=dict(net="kwta", bias=False, q_init=1.0)),
         ValueError,
-        "q_init with bias=False needs net='linear' on a one-hot or tile code (got net='kwta'): the Regular and kWTA "
-        "networks start level through a zeroed head and its bias (bias=True)",
+        "q_init=1.0 with bias=False needs net='linear' on a one-hot or tile code (got net='kwta'): the Regular and "
+        "kWTA networks start level through a zeroed head and its bias (bias=True), or at q_init=0 through a zeroed "
+        "head alone",
     ),
     (
         "2-D Box observation space",
