@@ -411,7 +411,7 @@ YAML_ERRORS = [
     (
         {"policy_kwargs": "dict(net='kwta', n_hidden=20, bogus=1)"},
         "policy_kwargs of the sb3_kwta/PuddleWorld-v0 entry of sarsa.yml: unknown key(s) bogus for KWTAPolicy; "
-        "allowed: bias, code, high, ",
+        "allowed: bias, code, hidden_lr_scale, high, ",
     ),
     (
         {"env_kwargs": {"max_steps": 0}},
