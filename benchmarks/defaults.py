@@ -3,13 +3,17 @@
 For each env and setting, train ``--seeds`` seeds for the env's budget, then score the greedy
 policy with SB3's ``evaluate_policy`` (``--eval-episodes`` episodes on a fresh, seeded copy of the
 env). The settings: SARSA's defaults (on a one-hot code that is tabular SARSA, the discrete tasks'
-baseline), the kWTA and Regular networks on the same code, the textbook's tile-coded
+baseline), the kWTA and Regular networks on the same code, a kWTA code frozen at its random
+initialisation (``kwta-frozen``, from ``kwta_locality.py``), the textbook's tile-coded
 Sarsa(lambda) on a Box, and SB3's ``DQN("MlpPolicy")`` with SB3's own defaults (the zoo tunes no
 DQN for these tasks; SB3 feeds it a Discrete observation one-hot), each at the same budget.
-Writes ``benchmarks/results/defaults.json`` and prints a Markdown table (mean and range of
-the seeds' scores, the env's reward threshold where Gymnasium gives one, CPU seconds per run).
+Writes ``benchmarks/results/defaults.json`` after every run (a rerun skips the runs it holds;
+``--fresh`` starts over) and ``defaults.md``, a Markdown table: the mean of the seeds' scores with
+a 95 % bootstrap CI and their range, the difference from the default's mean with a 95 % bootstrap
+CI (the two settings' seeds resampled independently), the env's reward threshold where Gymnasium
+gives one, CPU seconds per run.
 
-    python benchmarks/defaults.py                      # every env x setting below
+    python benchmarks/defaults.py                      # every env x setting below, 10 seeds
     python benchmarks/defaults.py --envs FrozenLake-v1 --settings default kwta-zero-losers
 """
 
@@ -55,6 +59,17 @@ SETTINGS: dict[str, tuple[dict, str]] = {
     # (alpha |h|^2 is about 5 with 220 active units), so with the step scaled to the code:
     # normalize_step removes 0.3 of each TD error at (s, a), as the tabular default's alpha does
     "regular": (dict(learning_rate=0.3, normalize_step=True, policy_kwargs=dict(net="regular")), "any"),
+    # a kWTA code that stays local (benchmarks/kwta_locality.py): the hidden layer frozen at its
+    # random initialisation, 1000 units, 20 winners, zeroed losers, no bias; only the head learns
+    "kwta-frozen": (
+        dict(
+            learning_rate=0.1,
+            policy_kwargs=dict(
+                net="kwta", zero_losers=True, bias=False, hidden_lr_scale=0.0, n_hidden=1000, k_ratio=0.02
+            ),
+        ),
+        "any",
+    ),
     # the textbook's tile-coded linear Sarsa(lambda) (Sutton & Barto, ch. 10 and 12)
     "tile-sarsa-lambda": (
         dict(learning_rate=0.5, normalize_step=True, trace_lambda=0.9, policy_kwargs=dict(net="linear", code="tile")),
@@ -100,21 +115,36 @@ def run(env_id: str, setting: str, seed: int, eval_episodes: int) -> dict:
     )
 
 
+def _scores(rows: list[dict], env_id: str, setting: str) -> list[float]:
+    return [r["score"] for r in rows if (r["env"], r["setting"]) == (env_id, setting) and r["score"] is not None]
+
+
 def table(rows: list[dict]) -> str:
-    lines = ["| env | setting | score: mean (min, max) over seeds | threshold | CPU s / run |", "|---|---|---|---|---|"]
+    from sb3_kwta.paper.stats import bootstrap_difference_ci, bootstrap_mean_ci
+
+    lines = [
+        "| env | setting | n | score: mean (95 % CI) [min, max] | − default (95 % CI) | threshold | CPU s / run |",
+        "|---|---|---|---|---|---|---|",
+    ]
     keys = sorted({(r["env"], r["setting"]) for r in rows}, key=lambda k: (k[0], list(SETTINGS).index(k[1])))
     for env_id, setting in keys:
         cell = [r for r in rows if (r["env"], r["setting"]) == (env_id, setting)]
-        scores = [r["score"] for r in cell if r["score"] is not None]
+        scores = _scores(rows, env_id, setting)
         diverged = len(cell) - len(scores)
         if not scores:
-            lines.append(f"| {env_id} | {setting} | diverged in all {diverged} seeds | | |")
+            lines.append(f"| {env_id} | {setting} | {len(cell)} | diverged in all {diverged} seeds | | | |")
             continue
         cpu = np.mean([r["train_cpu_s"] for r in cell if r["score"] is not None])
         threshold = THRESHOLDS[env_id] if env_id in THRESHOLDS else gym.spec(env_id).reward_threshold
+        lo, hi = bootstrap_mean_ci(np.array(scores))
+        base = _scores(rows, env_id, "default")
+        diff = ""
+        if setting != "default" and len(base) > 1 and len(scores) > 1:
+            d_lo, d_hi = bootstrap_difference_ci(scores, base)
+            diff = f"{np.mean(scores) - np.mean(base):+.2f} ({d_lo:+.2f}, {d_hi:+.2f})"
         lines.append(
-            f"| {env_id} | {setting} | {np.mean(scores):.2f} ({min(scores):.2f}, {max(scores):.2f})"
-            f"{f'; {diverged} diverged' if diverged else ''} | "
+            f"| {env_id} | {setting} | {len(cell)} | {np.mean(scores):.2f} ({lo:.2f}, {hi:.2f}) "
+            f"[{min(scores):.2f}, {max(scores):.2f}]{f'; {diverged} diverged' if diverged else ''} | {diff} | "
             f"{'' if threshold is None else threshold} | {cpu:.1f} |"
         )
     return "\n".join(lines)
@@ -124,20 +154,26 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--envs", nargs="+", default=list(BUDGETS), choices=list(BUDGETS))
     parser.add_argument("--settings", nargs="+", default=list(SETTINGS), choices=list(SETTINGS))
-    parser.add_argument("--seeds", type=int, default=3)
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--fresh", action="store_true", help="drop the runs the output file holds")
     parser.add_argument("--eval-episodes", type=int, default=50)
     parser.add_argument("--out", type=Path, default=Path(__file__).parent / "results" / "defaults.json")
     args = parser.parse_args()
     # one torch thread (DQN): with torch's default of one per core, DQN ran 6x slower on this busy 2-core machine
     th.set_num_threads(1)
-    rows = []
-    for env_id in args.envs:
-        for setting in [s for s in args.settings if applies(env_id, s)]:
-            for seed in range(args.seeds):
+    rows = [] if args.fresh or not args.out.is_file() else json.loads(args.out.read_text())["rows"]
+    done = {(r["env"], r["setting"], r["seed"]) for r in rows}
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    for seed in range(args.seeds):  # seed by seed, so a stopped run leaves every cell with as many seeds
+        for env_id in args.envs:
+            for setting in [s for s in args.settings if applies(env_id, s)]:
+                if (env_id, setting, seed) in done:
+                    continue
                 rows.append(run(env_id, setting, seed, args.eval_episodes))
                 print(json.dumps(rows[-1]), flush=True)
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text(json.dumps({"command": "python benchmarks/defaults.py", "rows": rows}, indent=1) + "\n")
+                tmp = args.out.with_suffix(".tmp")
+                tmp.write_text(json.dumps({"command": "python benchmarks/defaults.py", "rows": rows}, indent=1) + "\n")
+                tmp.replace(args.out)
     args.out.with_suffix(".md").write_text(table(rows) + "\n")
     print(table(rows))
 

@@ -93,10 +93,23 @@ AGENTS: dict[str, tuple[str, str | None, int]] = {
     "sarsa-linear-lambda": ("sarsa", "linear", 10),
     "sarsa-regular-lambda": ("sarsa", "regular", 10),
     "sarsa-kwta-lambda": ("sarsa", "kwta", 10),
+    "sarsa-kwta-frozen-lambda": ("sarsa", "kwta", 10),
 }
 #: Beyond the paper (issue 23), on Gymnasium's tasks only: the textbook's Sarsa(lambda)
 #: (Sutton & Barto, ch. 10 and 12). Hand-set from single-seed probes, not tuned.
-LAMBDA_AGENTS = ("sarsa-tile-lambda", "sarsa-linear-lambda", "sarsa-regular-lambda", "sarsa-kwta-lambda")
+LAMBDA_AGENTS = (
+    "sarsa-tile-lambda",
+    "sarsa-linear-lambda",
+    "sarsa-regular-lambda",
+    "sarsa-kwta-lambda",
+    "sarsa-kwta-frozen-lambda",
+)
+#: The moonshot's kWTA code (issue 23): ``kwta_locality.py``'s ``frozen-sparser``, the best of its 13
+#: variants in a 3-seed pilot (IQM 0.93 over its 9 runs; chosen after seeing them, so exploratory):
+#: the hidden layer frozen at its random initialisation, so the code stays local; 2000 units with
+#: 20 winners (chance overlap 1 %); zeroed losers and no bias, so an update reaches only the
+#: winners' head weights.
+FROZEN_KWTA = dict(zero_losers=True, bias=False, hidden_lr_scale=0.0, n_hidden=2000, k_ratio=0.01)
 AGENT_LABEL = {
     "sarsa-kwta": "SARSA kWTA (paper settings, untuned)",
     "sarsa-regular": "SARSA Regular (untuned)",
@@ -108,6 +121,7 @@ AGENT_LABEL = {
     "sarsa-linear-lambda": "SARSA(lambda) Linear, Gaussian code (hand-set)",
     "sarsa-regular-lambda": "SARSA(lambda) Regular (hand-set)",
     "sarsa-kwta-lambda": "SARSA(lambda) kWTA (hand-set)",
+    "sarsa-kwta-frozen-lambda": "SARSA(lambda) kWTA, hidden layer frozen (hand-set from a pilot)",
 }
 
 N_EVALUATIONS = 20  # every 5 % of the budget
@@ -164,7 +178,8 @@ def lambda_settings(task: str, agent: str) -> dict[str, Any]:
     keeps SARSA's default epsilon schedule (0.1 to 0 over half the budget) and gamma 0.99. The
     tile code's defaults (8 tilings of 8 tiles per variable, hashed into 4096 features a tiling)
     except on Acrobot-v1's six variables: 4 tiles each, so that a tiling's 4^6 tiles need no
-    hashing. Chosen from one seed each of a few settings (see the note of issue 23)."""
+    hashing. Chosen from one seed each of a few settings (see the note of issue 23). The frozen kWTA
+    agent adds :data:`FROZEN_KWTA` to the kWTA agent's entry."""
     from sb3_kwta.paper.run_config import kwargs_to_str
 
     optimistic = task != "CartPole-v1"
@@ -180,6 +195,8 @@ def lambda_settings(task: str, agent: str) -> dict[str, Any]:
             policy_kwargs["n_tiles"] = 4
     else:
         entry["learning_rate"] = 0.1
+    if agent == "sarsa-kwta-frozen-lambda":
+        policy_kwargs.update(FROZEN_KWTA)
     entry["policy_kwargs"] = kwargs_to_str(policy_kwargs)
     return entry
 
@@ -838,6 +855,7 @@ COLORS = {
     "sarsa-linear-lambda": "tab:gray",
     "sarsa-regular-lambda": "tab:brown",
     "sarsa-kwta-lambda": "tab:pink",
+    "sarsa-kwta-frozen-lambda": "black",
 }
 
 
@@ -1067,7 +1085,7 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
     if verdicts:
         caveat = "" if len(runs) >= total_wanted else "; with n < 10 per cell these are provisional"
         lines += ["", f"In words (generated from the table above{caveat}):", "", *verdicts]
-    lines += lambda_section(by_cell, finals)
+    lines += lambda_section(by_cell, finals, summary.get("aggregates", []))
     lines += [
         "",
         "SARSA's untuned settings (from `hyperparams/sarsa.yml`; CartPole-v1 has no counterpart in the paper):",
@@ -1132,11 +1150,16 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
 BEGIN, END = "<!-- learning-benchmark:begin -->", "<!-- learning-benchmark:end -->"
 
 
-def lambda_section(by_cell: dict[tuple[str, str], dict[str, Any]], finals: dict[tuple[str, str], list]) -> list[str]:
+def lambda_section(
+    by_cell: dict[tuple[str, str], dict[str, Any]],
+    finals: dict[tuple[str, str], list],
+    aggregates: list[dict[str, Any]] | None = None,
+) -> list[str]:
     """The SARSA(lambda) agents (issue 23): each network with lambda 0.9, the normalised step and
     optimism against the same network with the paper's settings, kWTA's gain against Regular's,
-    and the tile-coded agent against issue 23's target (the zoo's DQN score within a quarter of
-    its budget, at no more than 0.01x DQN's training CPU)."""
+    the tile-coded agent against issue 23's target (the zoo's DQN score within a quarter of
+    its budget, at no more than 0.01x DQN's training CPU) and the kWTA agents against its
+    moonshot (the zoo's DQN score within the budget at no more than 0.1x DQN's CPU, IQM >= 0.9)."""
     if not any(agent in LAMBDA_AGENTS for _, agent in by_cell):
         return []
     lines = [
@@ -1197,6 +1220,39 @@ def lambda_section(by_cell: dict[tuple[str, str], dict[str, Any]], finals: dict[
         )
     if target:
         lines += ["", "Issue 23's target for the tile-coded SARSA(lambda):", "", *target]
+    iqm_of = {a["agent"]: a["iqm"] for a in aggregates or []}
+    moon = []
+    for task in GYM_TASKS:
+        frozen, learned = (task, "sarsa-kwta-frozen-lambda"), (task, "sarsa-kwta-lambda")
+        if frozen in by_cell and learned in by_cell:
+            d = difference_ci(np.array(finals[frozen]), np.array(finals[learned]))
+            moon.append(
+                f"- {task}: the frozen kWTA code minus the learned one (both SARSA(lambda)), final return: "
+                f"{_fmt(d['difference'])} (95 % bootstrap CI {_fmt(d['ci'][0])} to {_fmt(d['ci'][1])}, Welch p "
+                f"{_fmt(d['welch_p'], 3)}; n {len(finals[frozen])} / {len(finals[learned])})."
+            )
+    for agent in ("sarsa-kwta-lambda", "sarsa-kwta-frozen-lambda"):
+        reached = []
+        for task in GYM_TASKS:
+            cell, dqn = by_cell.get((task, agent)), by_cell.get((task, "dqn"))
+            if cell is None or dqn is None:
+                continue
+            cpu = cell.get("cpu_s_to_score_median")
+            met = cell["n_reached"] > 0 and cpu is not None and cpu <= 0.1 * dqn["cpu_s_train_median"]
+            reached.append(met)
+            moon.append(
+                f"- {agent}, {task}: {cell['n_reached']} of {cell['n']} seeds reach the zoo's DQN score in an "
+                f"evaluation; median {_fmt(cell.get('steps_to_score_median'), 0)} steps and {_fmt(cpu, 2)} training "
+                f"CPU s (0.1x DQN's: {0.1 * dqn['cpu_s_train_median']:.1f}): {'met' if met else 'not met'}."
+            )
+        if agent in iqm_of:
+            i = iqm_of[agent]
+            moon.append(
+                f"- {agent}: IQM {i[0]:.2f} (95 % CI {i[1]:.2f}, {i[2]:.2f}) against the moonshot's 0.9: "
+                f"{'met' if i[0] >= 0.9 and all(reached) and len(reached) == len(GYM_TASKS) else 'not met'}."
+            )
+    if moon:
+        lines += ["", "Issue 23's moonshot for a kWTA network:", "", *moon]
     return lines
 
 

@@ -77,6 +77,8 @@ def convert_sarsa_params(sampled_params: dict[str, Any], policy_kwargs: dict[str
         params["normalize_step"] = True
     if params.pop("optimism", "none") == "zero":
         merged["q_init"] = 0.0
+    if params.pop("hidden_layer", "learned") == "frozen":
+        merged["hidden_lr_scale"] = 0.0  # the fixed random code stays local (benchmarks/kwta_locality.py)
     if params.pop("exploration", "epsilon") == "none":
         for name in ("exploration_initial_eps", "exploration_final_eps"):
             params[name] = 0.0
@@ -98,7 +100,10 @@ def sample_sarsa_params(
     Sample one SARSA configuration (rl_zoo3's sampler signature, plus the entry's ``policy_kwargs``).
 
     Ranges bracket the paper's settings of all three tasks (alpha 0.0001-0.005,
-    gamma 0.99, 10 % winners, q 0.25, 20-60 bins).
+    gamma 0.99, 10 % winners, q 0.25, 20-60 bins). Beyond the paper: SARSA(lambda), the normalised
+    step, optimism, no epsilon, and the hidden layer learned or frozen at its random initialisation
+    (``hidden_lr_scale=0``: the fixed sparse code that reached the zoo's DQN scores in issue 23's
+    pilot, with 2000 units and 1 % winners, inside the ranges 32-2048 units and 1-30 % winners).
 
     :param trial: the Optuna trial
     :param n_actions: unused (continuous-action noise only)
@@ -120,9 +125,11 @@ def sample_sarsa_params(
     # optimism: every Q starts at 0 (optimistic under negative rewards, the textbook's device)
     sampled["optimism"] = trial.suggest_categorical("optimism", ["none", "zero"])
     if net != "linear":
-        sampled["n_hidden"] = trial.suggest_int("n_hidden", 32, 1024, log=True)
+        sampled["n_hidden"] = trial.suggest_int("n_hidden", 32, 2048, log=True)
+        # the hidden layer learned (the paper) or frozen at its random initialisation
+        sampled["hidden_layer"] = trial.suggest_categorical("hidden_layer", ["learned", "frozen"])
     if net == "kwta":
-        sampled["k_ratio"] = trial.suggest_float("k_ratio", 0.02, 0.3)
+        sampled["k_ratio"] = trial.suggest_float("k_ratio", 0.01, 0.3, log=True)
         sampled["q"] = trial.suggest_float("q", 0.05, 0.95)
     sampled["n_bins"] = trial.suggest_int("n_bins", 5, 60)
     # epsilon-greedy, or none at all (greedy: optimism or ties must explore)
@@ -134,9 +141,6 @@ def sample_sarsa_params(
         exploration_fraction=trial.suggest_float("exploration_fraction", 0.05, 1.0),
     )
     hyperparams = convert_sarsa_params(sampled, {**(policy_kwargs or {}), "net": net})
-    chosen = hyperparams["policy_kwargs"]
-    if chosen.get("q_init") is not None and chosen["net"] != "linear" and chosen.get("bias") is False:
-        chosen["bias"] = True  # a hidden layer starts level through the head's bias
     trial.set_user_attr("gamma", hyperparams["gamma"])
     return hyperparams
 

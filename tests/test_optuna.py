@@ -23,6 +23,7 @@ TUNED = {
     "optimism",
     "exploration",
     "n_hidden",
+    "hidden_layer",
     "k_ratio",
     "q",
     "n_bins",
@@ -51,9 +52,10 @@ def test_sampler_tunes_the_issue_s_hyperparameters_and_builds_a_sarsa():
         assert model.trace_lambda == trial.params["trace_lambda"]
         assert model.normalize_step == trial.params["normalize_step"]
         assert model.policy.q_init == (0.0 if trial.params["optimism"] == "zero" else None)
-        seen |= {(name, trial.params[name]) for name in ("normalize_step", "optimism", "exploration")}
+        assert model.policy.hidden_lr_scale == (0.0 if trial.params["hidden_layer"] == "frozen" else 1.0)
+        seen |= {(name, trial.params[name]) for name in ("normalize_step", "optimism", "exploration", "hidden_layer")}
         study.tell(trial, 0.0)
-    assert len(seen) == 6  # both choices of each switch were tried
+    assert len(seen) == 8  # both choices of each switch were tried
 
 
 def test_converter_rebuilds_the_sampled_arguments_from_trial_params():

@@ -611,7 +611,7 @@ def test_a_misspelt_policy_kwargs_key_is_named_with_the_allowed_ones(tmp_path, w
     line = one_line_zoo_error(run_zoo(*train, cwd=tmp_path, check=False))
     source = "-params" if where == "params" else f"the {ENV} entry of conf.yml"
     assert line.startswith(f"sb3_kwta.zoo: error: policy_kwargs of {source}: unknown key(s) n_hiden for KWTAPolicy; ")
-    assert "allowed: bias, code, high, " in line and " n_hidden, " in line
+    assert "allowed: bias, code, hidden_lr_scale, high, " in line and " n_hidden, " in line
     assert not (tmp_path / "logs").exists()
 
 
