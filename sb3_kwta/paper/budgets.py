@@ -283,8 +283,15 @@ ACROBOT_TEST = {"starts": [[0.0, 0.0, 0.0, 0.0]], "grid_size": 0, "every_steps":
 #: (:func:`~sb3_kwta.paper.representation.interference_probe`) at these training episodes, in
 #: SARSA runs, during the test phase (``interference.csv``). Acrobot's seeds from 5 on have it
 #: (seeds 0-4 were trained before it existed); a run folder's config says whether it has.
+#: Mountain car's SARSA runs were retrained with it (the same seeds, so the same runs: the probe
+#: restores the weights and draws no random number; their logs are checked against the earlier
+#: ones), 21 x 21 states (puddle world's grid), also at their last episode.
 PROBE_EPISODES = [500, 1000, 1500, 3000, 5000]
 ACROBOT_PROBED_TEST = {**ACROBOT_TEST, "interference": {"episodes": PROBE_EPISODES, "points": 4}}
+MOUNTAIN_CAR_PROBED_TEST = {
+    **MOUNTAIN_CAR_TEST,
+    "interference": {"episodes": [*PROBE_EPISODES, 10_000], "points": 21},
+}
 
 CONTROL_AGENTS = (*SARSA_AGENTS, *AUTHORS_AGENTS, *DQN_ZOO, *DQN_LONG)
 #: Acrobot leaves out DQN-kWTA at 5e5 steps: 35 CPU ms per env step while it learns (8400 hidden
@@ -313,7 +320,7 @@ CONTROL_BUDGET = Budget(
             agent_timesteps={a: 500_000 for a in DQN_LONG},
             checkpoint_every=100_000,
             dqn_checkpoint_every=10_000,
-            test=MOUNTAIN_CAR_TEST,
+            test=MOUNTAIN_CAR_PROBED_TEST,
         ),
         "acrobot": TaskBudget(
             ACROBOT_AGENTS,
