@@ -1131,8 +1131,11 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
         "",
         "Tuning (`sarsa-kwta-tuned`, kept apart from the paper's settings): the project's Optuna bridge "
         f"(`python -m sb3_kwta.zoo train --algo sarsa -optimize`, TPE, median pruner), {TUNE_TRIALS} trials x the "
-        "task's full budget, SARSA-kWTA only; DQN and PPO keep the zoo's tuned values (the zoo does not state "
-        "its tuning budget).",
+        f"task's full budget, SARSA-kWTA only, each trial scored by the mean of its {TUNE_EVALUATIONS} evaluations "
+        "(so partial progress counts; the running mean is what the pruner sees after each), over alpha or the "
+        "normalised step, gamma, lambda, optimism, epsilon or none and its schedule, the hidden layer learned or "
+        "frozen, its size, k, q and the code's bins (`sb3_kwta/hyperparams_opt.py`); DQN and PPO keep the zoo's "
+        "tuned values (the zoo does not state its tuning budget).",
     ]
     for path in tuning:
         t = json.loads(path.read_text())
@@ -1232,27 +1235,35 @@ def lambda_section(
                 f"{_fmt(d['welch_p'], 3)}; n {len(finals[frozen])} / {len(finals[learned])})."
             )
     for agent in ("sarsa-kwta-lambda", "sarsa-kwta-frozen-lambda"):
-        reached = []
+        verdicts = []
         for task in GYM_TASKS:
             cell, dqn = by_cell.get((task, agent)), by_cell.get((task, "dqn"))
             if cell is None or dqn is None:
                 continue
             cpu = cell.get("cpu_s_to_score_median")
-            met = cell["n_reached"] > 0 and cpu is not None and cpu <= 0.1 * dqn["cpu_s_train_median"]
-            reached.append(met)
+            met = 2 * cell["n_reached"] >= cell["n"] and cpu is not None and cpu <= 0.1 * dqn["cpu_s_train_median"]
+            verdicts.append(met)
             moon.append(
                 f"- {agent}, {task}: {cell['n_reached']} of {cell['n']} seeds reach the zoo's DQN score in an "
                 f"evaluation; median {_fmt(cell.get('steps_to_score_median'), 0)} steps and {_fmt(cpu, 2)} training "
-                f"CPU s (0.1x DQN's: {0.1 * dqn['cpu_s_train_median']:.1f}): {'met' if met else 'not met'}."
+                f"CPU s over those (0.1x DQN's: {0.1 * dqn['cpu_s_train_median']:.1f}): {'met' if met else 'not met'}."
             )
         if agent in iqm_of:
             i = iqm_of[agent]
+            reach = "every task" if verdicts and all(verdicts) else f"{sum(verdicts)} of {len(verdicts)} tasks"
             moon.append(
-                f"- {agent}: IQM {i[0]:.2f} (95 % CI {i[1]:.2f}, {i[2]:.2f}) against the moonshot's 0.9: "
-                f"{'met' if i[0] >= 0.9 and all(reached) and len(reached) == len(GYM_TASKS) else 'not met'}."
+                f"- {agent}: IQM {i[0]:.2f} (95 % CI {i[1]:.2f}, {i[2]:.2f}), {'at or above' if i[0] >= 0.9 else 'below'} "
+                f"the moonshot's 0.9; the zoo's DQN score reached in {reach}."
             )
     if moon:
-        lines += ["", "Issue 23's moonshot for a kWTA network:", "", *moon]
+        lines += [
+            "",
+            "Issue 23's moonshot for a kWTA network (a task is met when at least half the seeds reach the zoo's "
+            "DQN score in an evaluation within the budget, at a median training CPU no more than 0.1x DQN's; and "
+            "IQM >= 0.9):",
+            "",
+            *moon,
+        ]
     return lines
 
 
