@@ -63,3 +63,16 @@ def test_report_writes_its_tables_and_figure(tmp_path):
     for name in ("interference_training.csv", "interference_tests.csv", "interference_lead_lag.csv"):
         assert (tmp_path / name).stat().st_size > 0
     assert [p.name for p in figures] == ["interference_training.png"] and figures[0].exists()
+
+
+def test_the_report_block_renders_kwta_against_regular_per_probe_point(tmp_path):
+    from sb3_kwta.paper.report_blocks import render
+
+    study = tmp_path / "results" / "study"
+    for seed in range(2):
+        _run(study, "sarsa-kwta", seed, far=[0.2, 0.3, 0.4], success=[True] * 300)
+        _run(study, "sarsa-regular", seed, far=[0.6, 0.8, 0.9], success=[True] * 300)
+    report(study)
+    block = render("interference-tests results/study acrobot", tmp_path).splitlines()
+    assert block[0].startswith("| episodes | seeds K / R | far interference K / R |")
+    assert block[2].startswith("| 100 | 2 / 2 | 0.200 / 0.600 |") and len(block) == 5

@@ -15,7 +15,9 @@ suite runs it). Kinds of block:
   the study's own ``REPORT.md`` shows it;
 - ``study-ttests <study folder> <task>``: its t-tests (Student's t(df), Welch's, Mann-Whitney)
   beside the paper's;
-- ``poor-policies <study folder>``: the puddle-world seeds far below the optimum from some starts.
+- ``poor-policies <study folder>``: the puddle-world seeds far below the optimum from some starts;
+- ``interference-tests <control study folder> <task>``: kWTA against Regular at each probe point
+  of the interference over training (:mod:`sb3_kwta.paper.control_interference`).
 """
 
 from __future__ import annotations
@@ -55,10 +57,36 @@ def _poor_policies(root: Path, folder: str) -> str:
     return markdown_table(poor_policy_table(poor_runs(root / folder)), floatfmt=".3g")
 
 
+def _interference_tests(root: Path, folder: str, task: str) -> str:
+    """kWTA against Regular at each probe point of ``task`` (``interference_training.csv`` of a
+    control study folder): per network the mean over seeds of far interference and of far states'
+    shared winners, Welch's and Mann-Whitney's p of each."""
+    import pandas as pd
+
+    from sb3_kwta.paper.control_interference import kwta_vs_regular
+    from sb3_kwta.paper.tables import markdown_table
+
+    table = pd.read_csv(root / folder / "interference_training.csv")
+    tests = kwta_vs_regular(table[table["task"] == task])
+    rows = []
+    for episodes, g in tests.groupby("episodes"):
+        row: dict[str, object] = {
+            "episodes": int(episodes),
+            "seeds K / R": f"{g['n_kwta'].iloc[0]} / {g['n_regular'].iloc[0]}",
+        }
+        for _, t in g.iterrows():
+            name = "far interference" if t["measure"] == "interference_far" else "far shared winners"
+            row[f"{name} K / R"] = f"{t['kwta']:.3f} / {t['regular']:.3f}"
+            row[f"{name} p Welch / MW"] = f"{t['welch_p']:.3f} / {t['mann_whitney_p']:.3f}"
+        rows.append(row)
+    return markdown_table(pd.DataFrame(rows))
+
+
 KINDS: dict[str, Callable[..., str]] = {
     "study-table": _study_table,
     "study-ttests": _study_ttests,
     "poor-policies": _poor_policies,
+    "interference-tests": _interference_tests,
 }
 
 
