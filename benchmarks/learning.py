@@ -415,11 +415,14 @@ def train_and_evaluate(
 
 
 def machine_info() -> dict[str, Any]:
+    import llvmlite.binding
     import stable_baselines3
     import torch as th
 
     return {
         "platform": platform.platform(),
+        # the CPU numba compiles for: the default (fastmath) arithmetic's floats depend on its vector width
+        "cpu": llvmlite.binding.get_host_cpu_name(),
         "python": platform.python_version(),
         "cpu_count": os.cpu_count(),
         "torch": th.__version__,

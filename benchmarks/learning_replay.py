@@ -4,7 +4,9 @@ The learning benchmark's 240 runs (``benchmarks/learning.py``) are not rerun for
 This replays seed 0 of every SARSA agent on each of Gymnasium's three tasks with today's code
 and the committed run's own configuration, and compares the 20 evaluations (every episode's
 return and length) with the committed ``runs/<task>/<agent>/seed0.json`` exactly. Writes
-``benchmarks/results/learning/replay_check.csv``.
+``benchmarks/results/learning/replay_check.csv``, with the CPU numba compiled for on each side
+(the runs use the default fastmath arithmetic, whose floats depend on the CPU's vector width, so
+a network with a hidden layer replays exactly only on a CPU of the same kind).
 
     python benchmarks/learning_replay.py
 """
@@ -46,6 +48,8 @@ def main() -> None:
                     replay_final=replay["final_return"],
                     committed_cpu_s_train=committed["cpu_s_train"],
                     replay_cpu_s_train=replay["cpu_s_train"],
+                    committed_cpu=committed["machine"].get("cpu", "not recorded"),
+                    replay_cpu=replay["machine"]["cpu"],
                 )
             )
             print(rows[-1], flush=True)
