@@ -982,6 +982,15 @@ def direction(ci_low: float, ci_high: float, welch_p: float) -> tuple[str, str]:
     return ("higher than" if ci_low > 0 else "lower than"), ""
 
 
+def _engine_counts(runs: list[dict[str, Any]]) -> dict[str, int]:
+    """How many SARSA runs trained on each engine."""
+    counts: dict[str, int] = {}
+    for run in runs:
+        if run["config"]["algo"] == "sarsa":
+            counts[str(run.get("engine"))] = counts.get(str(run.get("engine")), 0) + 1
+    return counts
+
+
 def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Path = OUT) -> str:
     cells = summary["cells"]
     total_wanted = sum(1 for job in queue() if job[0] == "run")
@@ -1018,10 +1027,12 @@ def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Pa
         "the zoo's published DQN score (MountainCar-v0 -100.8, Acrobot-v1 -76.6, CartPole-v1 500), median "
         "over the seeds that reached it; CPU seconds are `time.process_time()` of the run's process, "
         "training only (evaluations excluded), torch with 1 thread. SARSA settings: the paper's (untuned) "
-        "unless marked tuned. DQN/PPO: rl_zoo3's tuned entries, read from its own YAML files. On the paper's "
-        "tasks SARSA trains on its compiled engine (the default a user gets; the evaluator declares itself "
-        "episode-level) and the 10 evaluation episodes run side by side in 10 envs; on Gymnasium's tasks "
-        "SARSA runs its Python loop (the compiled engine covers the paper's three tasks only) and one eval env.",
+        "unless marked tuned. DQN/PPO: rl_zoo3's tuned entries, read from its own YAML files. SARSA trains on "
+        "its compiled engine, the default a user gets (the evaluator acts only every 5 % of the budget and "
+        "says so; every run's JSON records its engine: "
+        + ", ".join(f"{n} on the {e} engine" for e, n in sorted(_engine_counts(runs).items()))
+        + "); on the paper's tasks the 10 evaluation episodes run side by side in 10 envs, on Gymnasium's "
+        "one eval env.",
         "",
         f"Machine: {m['platform']}, {m['cpu_count']} CPUs shared with other jobs (runs under `nice -n 10`), "
         f"torch {m['torch']}, SB3 {m['sb3']}, Gymnasium {m['gymnasium']}.",
