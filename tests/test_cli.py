@@ -171,8 +171,18 @@ def test_a_wrong_type_in_hyperparams_names_the_parameter(tmp_path, capsys, hyper
 @pytest.mark.parametrize(
     ("algo", "where", "policy", "allowed"),
     [
-        ("sarsa", "hyperparams", "KWTAPolicy", "bias, code, hidden_lr_scale, high, init_range, k, k_ratio, low, n_bins, n_hidden, "),
-        ("sarsa", "file", "KWTAPolicy", "bias, code, hidden_lr_scale, high, init_range, k, k_ratio, low, n_bins, n_hidden, "),
+        (
+            "sarsa",
+            "hyperparams",
+            "KWTAPolicy",
+            "bias, code, hidden_lr_scale, high, init_range, k, k_ratio, low, n_bins, n_hidden, ",
+        ),
+        (
+            "sarsa",
+            "file",
+            "KWTAPolicy",
+            "bias, code, hidden_lr_scale, high, init_range, k, k_ratio, low, n_bins, n_hidden, ",
+        ),
         ("dqn", "hyperparams", "MlpPolicy", "activation_fn, features_extractor_class, features_extractor_kwargs, "),
     ],
 )
