@@ -76,3 +76,16 @@ def test_the_report_block_renders_kwta_against_regular_per_probe_point(tmp_path)
     block = render("interference-tests results/study acrobot", tmp_path).splitlines()
     assert block[0].startswith("| episodes | seeds K / R | far interference K / R |")
     assert block[2].startswith("| 100 | 2 / 2 | 0.200 / 0.600 |") and len(block) == 5
+
+
+def test_probed_runs_of_several_study_folders_are_read_together_and_never_mixed(tmp_path):
+    _run(tmp_path / "a", "sarsa-kwta", 0, far=[0.2, 0.3, 0.4], success=[True] * 300)
+    _run(tmp_path / "b", "sarsa-kwta", 0, far=[0.5, 0.5, 0.5], success=[True] * 300, task="mountain_car")
+    table = probe_table(tmp_path / "a", tmp_path / "b")
+    assert sorted(set(zip(table["study"], table["task"]))) == [
+        (str(tmp_path / "a"), "acrobot"),
+        (str(tmp_path / "b"), "mountain_car"),
+    ]
+    _run(tmp_path / "c", "sarsa-kwta", 0, far=[0.1, 0.1, 0.1], success=[True] * 300)
+    with pytest.raises(ValueError, match="acrobot sarsa-kwta has probed runs in"):
+        probe_table(tmp_path / "a", tmp_path / "c")

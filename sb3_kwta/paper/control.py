@@ -384,11 +384,10 @@ def seeds_that_learn(
 def report(out: str | Path) -> str:
     """Write a control study folder's progress figures, the paper's figures, ``progress.csv``,
     ``metrics_<task>_e<N>.csv`` (SARSA at fixed budgets), ``dqn_<task>.csv`` (DQN at the end of its
-    budget), ``cost.csv`` (training CPU per agent), ``learners_acrobot.csv`` and its figure, the
-    interference over training (:mod:`sb3_kwta.paper.control_interference`); returns their tables
-    (markdown) and the figures' paths as text."""
+    budget), ``cost.csv`` (training CPU per agent), ``learners_acrobot.csv`` and its figure;
+    returns their tables (markdown) and the figures' paths as text. The interference over training
+    is :mod:`sb3_kwta.paper.control_interference`'s own command (it reads several folders)."""
     from sb3_kwta.paper.control_figures import learners_figure, paper_figures, progress_figures
-    from sb3_kwta.paper.control_interference import report as interference_report
     from sb3_kwta.paper.tables import markdown_table
 
     out = Path(out)
@@ -418,10 +417,6 @@ def report(out: str | Path) -> str:
         parts.append(
             f"acrobot: seeds whose greedy policy succeeds in >= 3 of their last 5 tests:\n\n{markdown_table(learners)}"
         )
-    interference, figures = interference_report(out)
-    if interference:
-        parts.append(interference)
-        paths += figures
     parts.append("\n".join(str(p) for p in paths))
     return "\n\n".join(parts)
 

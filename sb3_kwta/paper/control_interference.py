@@ -33,18 +33,23 @@ def _success_between(success: pd.Series, start: int, end: int) -> float:
     return float(chosen.mean()) if len(chosen) else float("nan")
 
 
-def probe_table(out: str | Path, tasks: tuple[str, ...] = TASKS) -> pd.DataFrame:
-    """Every probe row of the SARSA runs that have one, with the run's training success share in
-    the 100 episodes up to the probe (``success_before``) and between this probe and the previous
-    one (``success_since``; from episode 0 for the first). Columns ``task``, ``agent``, ``seed``,
-    ``episodes``, ``timesteps``, the :data:`MEASURES`, ``success_before``, ``success_since``."""
+def probe_table(*outs: str | Path, tasks: tuple[str, ...] = TASKS) -> pd.DataFrame:
+    """Every probe row of the SARSA runs that have one in the study folders ``outs``, with the
+    run's training success share in the 100 episodes up to the probe (``success_before``) and
+    between this probe and the previous one (``success_since``; from episode 0 for the first).
+    Columns ``study`` (the folder), ``task``, ``agent``, ``seed``, ``episodes``, ``timesteps``, the
+    :data:`MEASURES`, ``success_before``, ``success_since``. A (task, agent) probed in more than one
+    folder is an error: the seeds would collide."""
     rows = []
-    for task in tasks:
+    seen: dict[tuple[str, str], str] = {}
+    for out, task in ((o, t) for o in outs for t in tasks):
         for agent in SARSA_AGENTS:
             for folder in seed_folders(Path(out, "runs", task, agent)):
                 path = folder / "interference.csv"
                 if not path.exists() or not (folder / "episodes.csv").exists():
                     continue
+                if seen.setdefault((task, agent), str(out)) != str(out):
+                    raise ValueError(f"{task} {agent} has probed runs in {seen[(task, agent)]} and {out}")
                 probes = pd.read_csv(path)
                 success = pd.read_csv(folder / "episodes.csv", usecols=["success"])["success"].astype(float)
                 previous = 0
@@ -52,6 +57,7 @@ def probe_table(out: str | Path, tasks: tuple[str, ...] = TASKS) -> pd.DataFrame
                     e = int(probe["episodes"])
                     rows.append(
                         {
+                            "study": str(out),
                             "task": task,
                             "agent": agent,
                             "seed": int(folder.name[4:]),
@@ -63,7 +69,7 @@ def probe_table(out: str | Path, tasks: tuple[str, ...] = TASKS) -> pd.DataFrame
                         }
                     )
                     previous = e
-    columns = ["task", "agent", "seed", "episodes", "timesteps", *MEASURES, "success_before", "success_since"]
+    columns = ["study", "task", "agent", "seed", "episodes", "timesteps", *MEASURES, "success_before", "success_since"]
     return pd.DataFrame(rows, columns=columns)
 
 
@@ -141,7 +147,7 @@ def interference_figure(out: str | Path, table: pd.DataFrame) -> Path | None:
             color = agent_color(agent)
             plot_band(row[0], runs, "episodes", "interference_far", agent, color)
             plot_band(row[1], runs, "episodes", "shared_far", agent, color)
-            curves = episode_curves(out, task, agent)
+            curves = episode_curves(runs["study"].iloc[0], task, agent)
             curves = curves[curves["seed"].isin(set(runs["seed"]))] if not curves.empty else curves
             if not curves.empty:
                 plot_band(row[2], curves, "episodes", "success", agent, color)
@@ -157,13 +163,14 @@ def interference_figure(out: str | Path, table: pd.DataFrame) -> Path | None:
     return save_figure(fig, Path(out) / "figures" / "interference_training.png")
 
 
-def report(out: str | Path) -> tuple[str, list[Path]]:
+def report(out: str | Path, *more: str | Path) -> tuple[str, list[Path]]:
     """Write ``interference_training.csv``, ``interference_tests.csv``, ``interference_lead_lag.csv``
-    and the figure into the study folder ``out``; return their tables (markdown) and the figure."""
+    and the figure into the study folder ``out``, from the probed runs of ``out`` and of the
+    folders ``more``; return their tables (markdown) and the figure."""
     from sb3_kwta.paper.tables import markdown_table
 
     out = Path(out)
-    table = probe_table(out)
+    table = probe_table(out, *more)
     if table.empty:
         return "", []
     table.to_csv(out / "interference_training.csv", index=False, float_format="%.5g")
@@ -179,3 +186,22 @@ def report(out: str | Path) -> tuple[str, list[Path]]:
         f"{markdown_table(lags)}"
     )
     return text, [figure] if figure else []
+
+
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+
+    parser = argparse.ArgumentParser(
+        prog="python -m sb3_kwta.paper.control_interference",
+        description="interference over training of the probed SARSA runs of one or more control study folders",
+    )
+    parser.add_argument("out", help="the study folder the tables and the figure go to (its probed runs included)")
+    parser.add_argument("more", nargs="*", help="further study folders whose probed runs to include")
+    args = parser.parse_args(argv)
+    text, figures = report(args.out, *args.more)
+    print(text or "no probed runs")
+    print("\n".join(str(p) for p in figures))
+
+
+if __name__ == "__main__":
+    main()
