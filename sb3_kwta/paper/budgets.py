@@ -283,9 +283,10 @@ ACROBOT_TEST = {"starts": [[0.0, 0.0, 0.0, 0.0]], "grid_size": 0, "every_steps":
 #: (:func:`~sb3_kwta.paper.representation.interference_probe`) at these training episodes, in
 #: SARSA runs, during the test phase (``interference.csv``). Acrobot's seeds from 5 on have it
 #: (seeds 0-4 were trained before it existed); a run folder's config says whether it has.
-#: Mountain car's SARSA runs were retrained with it (the same seeds, so the same runs: the probe
-#: restores the weights and draws no random number; their logs are checked against the earlier
-#: ones), 21 x 21 states (puddle world's grid), also at their last episode.
+#: Mountain car's SARSA runs were retrained with it (21 x 21 states, puddle world's grid, also at
+#: their last episode) into ``results/control/probes``: the probe restores the weights and draws no
+#: random number, but on another CPU the default fastmath floats differ from the first episodes
+#: on, so those runs are a second sample of the protocol, not replays of the committed ones.
 PROBE_EPISODES = [500, 1000, 1500, 3000, 5000]
 ACROBOT_PROBED_TEST = {**ACROBOT_TEST, "interference": {"episodes": PROBE_EPISODES, "points": 4}}
 MOUNTAIN_CAR_PROBED_TEST = {
