@@ -3,7 +3,8 @@
 For each env and setting, train ``--seeds`` seeds for the env's budget, then score the greedy
 policy with SB3's ``evaluate_policy`` (``--eval-episodes`` episodes on a fresh, seeded copy of the
 env). The settings: SARSA's defaults (on a one-hot code that is tabular SARSA, the discrete tasks'
-baseline), the kWTA and Regular networks on the same code, a kWTA code frozen at its random
+baseline) and two variants of it on a one-hot code (alpha 0.5, optimistic ``q_init=0``), the kWTA
+and Regular networks on the same code, a kWTA code frozen at its random
 initialisation (``kwta-frozen``, from ``kwta_locality.py``), the textbook's tile-coded
 Sarsa(lambda) on a Box, and SB3's ``DQN("MlpPolicy")`` with SB3's own defaults (the zoo tunes no
 DQN for these tasks; SB3 feeds it a Discrete observation one-hot), each at the same budget.
@@ -50,9 +51,13 @@ MAKE = {
 ENV_SARSA_KWARGS = {"Identity-4": dict(gamma=0.4)}
 THRESHOLDS = {"Identity-4": 90.0}
 
-#: setting -> (SARSA keyword arguments on top of the env, which observation spaces it applies to)
+#: setting -> (SARSA keyword arguments on top of the env, which observation spaces it applies to:
+#: "any", "box" or "discrete")
 SETTINGS: dict[str, tuple[dict, str]] = {
     "default": ({}, "any"),
+    # the tabular default's alternatives on a one-hot code: a larger alpha, optimistic values
+    "default-alpha-0.5": (dict(learning_rate=0.5), "discrete"),
+    "default-q0": (dict(policy_kwargs=dict(q_init=0.0)), "discrete"),
     # the best kWTA setting of a first probe on the discrete tasks (zero_losers keeps the code sparse)
     "kwta-zero-losers": (dict(learning_rate=0.1, policy_kwargs=dict(net="kwta", zero_losers=True)), "any"),
     # the Regular network (220 sigmoid units) on the same code; at kWTA's alpha 0.1 it diverges
@@ -85,7 +90,8 @@ def make_env(env_id: str) -> gym.Env:
 
 
 def applies(env_id: str, setting: str) -> bool:
-    return SETTINGS[setting][1] == "any" or isinstance(make_env(env_id).observation_space, gym.spaces.Box)
+    kind, is_box = SETTINGS[setting][1], isinstance(make_env(env_id).observation_space, gym.spaces.Box)
+    return kind == "any" or (kind == "box") == is_box
 
 
 def run(env_id: str, setting: str, seed: int, eval_episodes: int) -> dict:
