@@ -1267,7 +1267,7 @@ def lambda_section(
             reach = "every task" if verdicts and all(verdicts) else f"{sum(verdicts)} of {len(verdicts)} tasks"
             moon.append(
                 f"- {agent}: IQM {i[0]:.2f} (95 % CI {i[1]:.2f}, {i[2]:.2f}), {'at or above' if i[0] >= 0.9 else 'below'} "
-                f"the moonshot's 0.9; the zoo's DQN score reached in {reach}."
+                f"the moonshot's 0.9; its per-task rule met in {reach}."
             )
     if moon:
         lines += [

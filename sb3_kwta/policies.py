@@ -153,6 +153,7 @@ def _resolved_arguments(
     q_init: float | None,
     hidden_lr_scale: float = 1.0,
     optimizer_class: type | None = None,
+    optimizer_kwargs: dict[str, Any] | None = None,
 ) -> tuple[str, bool, int]:
     """:class:`KWTAPolicy`'s arguments checked (a :class:`~sb3_kwta.errors.ConfigError` naming the
     parameter and its allowed values), and its defaults that depend on the code resolved:
@@ -187,15 +188,25 @@ def _resolved_arguments(
                 "the Regular and kWTA networks start level through a zeroed head and its bias (bias=True), "
                 "or at q_init=0 through a zeroed head alone"
             )
-    if not (isinstance(hidden_lr_scale, (int, float, np.floating, np.integer)) and 0 <= hidden_lr_scale < np.inf):
+    if isinstance(hidden_lr_scale, (bool, np.bool_)) or not (
+        isinstance(hidden_lr_scale, (int, float, np.floating, np.integer)) and 0 <= hidden_lr_scale < np.inf
+    ):
         raise ConfigError(f"hidden_lr_scale must be a finite number >= 0, got {hidden_lr_scale!r}")
     if hidden_lr_scale != 1:
         if net == "linear":
-            raise ConfigError(f"hidden_lr_scale={hidden_lr_scale!r} needs a hidden layer: net 'regular' or 'kwta'")
+            raise ConfigError(
+                f"hidden_lr_scale={hidden_lr_scale!r} needs a hidden layer: net 'regular' or 'kwta' (got net={net!r}; "
+                "the Linear network is the default on a one-hot code)"
+            )
         if optimizer_class is not None and optimizer_class is not th.optim.SGD:
             raise ConfigError(
                 f"hidden_lr_scale={hidden_lr_scale!r} needs optimizer_class=torch.optim.SGD (a scaled gradient is a "
                 f"scaled step only for plain SGD), got {optimizer_class!r}"
+            )
+        if (optimizer_kwargs or {}).get("weight_decay", 0):
+            raise ConfigError(
+                f"hidden_lr_scale={hidden_lr_scale!r} needs optimizer_kwargs without weight_decay (SGD's decay would "
+                f"move the hidden layer whatever its scale), got weight_decay={optimizer_kwargs['weight_decay']!r}"  # type: ignore[index]
             )
     return net, bool(bias), k
 
@@ -246,7 +257,8 @@ class KWTAPolicy(DQNPolicy):
         code stays the fixed sparse code of a random projection while the head learns (measured in
         ``benchmarks/kwta_locality.py``). Applied by SARSA's closed-form update (both engines, traces
         and ``normalize_step`` included) and, for a torch optimizer, by scaling the hidden layer's
-        gradient, which scales plain SGD's step (so it needs ``optimizer_class=torch.optim.SGD``)
+        gradient, which scales plain SGD's step (so it needs ``optimizer_class=torch.optim.SGD`` without
+        ``weight_decay``; the hooks are made again on a copied or unpickled policy)
     :param strict_arithmetic: the compiled forward pass adds in the source's order (no fastmath), so
         the same seed gives the same floats on any x86-64 CPU; the default lets the compiler
         vectorise the dot products (faster, but the sums' rounding then depends on the CPU's vector
@@ -300,6 +312,7 @@ class KWTAPolicy(DQNPolicy):
             q_init,
             hidden_lr_scale,
             optimizer_class,
+            optimizer_kwargs,
         )
         self.strict_arithmetic = bool(strict_arithmetic)
         self.code, self.q_init = code, None if q_init is None else float(q_init)
@@ -310,7 +323,7 @@ class KWTAPolicy(DQNPolicy):
         self.high = None if high is None else [float(v) for v in high]
         self.init_range = init_range
         self.bias = bool(bias)
-        self.hidden_lr_scale = float(hidden_lr_scale)
+        self._hidden_lr_scale = float(hidden_lr_scale)
 
         tile_kwargs = dict(n_tilings=n_tilings, n_tiles=n_tiles, tile_size=tile_size)
         extractor_kwargs: dict[str, Any] = dict(
@@ -342,13 +355,27 @@ class KWTAPolicy(DQNPolicy):
         if not self.bias:  # SB3's QNetwork always gives its head a bias
             head = q_net.q_net[0]
             q_net.q_net[0] = nn.Linear(head.in_features, head.out_features, bias=False)  # type: ignore[arg-type]  # a torch submodule or tensor attribute, typed by nn.Module.__getattr__
-        hidden = q_net.features_extractor.hidden
-        if self.hidden_lr_scale != 1 and isinstance(
-            hidden, nn.Linear
-        ):  # a torch optimizer's step: SGD on a scaled gradient
-            for param in hidden.parameters():
-                param.register_hook(functools.partial(th.mul, other=self.hidden_lr_scale))
+        self._scale_hidden_gradient(q_net)
         return q_net
+
+    @property
+    def hidden_lr_scale(self) -> float:
+        """The hidden layer's step as a fraction of alpha (read-only: the gradient hooks are made with it)."""
+        return self._hidden_lr_scale
+
+    def _scale_hidden_gradient(self, q_net: nn.Module) -> None:
+        """A torch optimizer's step with the scale: hooks that scale the hidden layer's gradient
+        (plain SGD, so a scaled step). Tensor hooks are not copied by ``copy.deepcopy`` or pickle,
+        hence :meth:`__setstate__` makes them again; the closed-form update reads the scale itself."""
+        hidden = getattr(q_net.features_extractor, "hidden", None)
+        if self._hidden_lr_scale != 1 and isinstance(hidden, nn.Linear):
+            for param in hidden.parameters():
+                param.register_hook(functools.partial(th.mul, other=self._hidden_lr_scale))
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        super().__setstate__(state)
+        if "q_net" in self._modules:  # a copied or unpickled policy: its parameters are new tensors
+            self._scale_hidden_gradient(self.q_net)
 
     def _build(self, lr_schedule: Schedule) -> None:
         super()._build(lr_schedule)

@@ -21,13 +21,22 @@ def _run(out, agent, seed, far, success, task="acrobot", probes=(100, 200, 300))
 
 
 def test_probe_rows_get_the_success_share_before_and_since_the_previous_probe(tmp_path):
-    # 300 episodes: the first 150 all reach the goal, the rest none
-    _run(tmp_path, "sarsa-regular", 0, far=[0.2, 0.5, 0.9], success=[True] * 150 + [False] * 150)
+    # 300 episodes: the first 150 all reach the goal, the rest none; probes after 100, 250, 300
+    _run(
+        tmp_path, "sarsa-regular", 0, far=[0.2, 0.5, 0.9], success=[True] * 150 + [False] * 150, probes=(100, 250, 300)
+    )
     table = probe_table(tmp_path)
-    assert table["episodes"].tolist() == [100, 200, 300]
-    assert table["success_before"].tolist() == [1.0, 0.5, 0.0]  # episodes 1-100, 101-200, 201-300
-    assert table["success_since"].tolist() == [1.0, 0.5, 0.0]
+    assert table["episodes"].tolist() == [100, 250, 300]
+    assert table["success_before"].tolist() == [1.0, 0.0, 0.0]  # episodes 1-100, 151-250, 201-300
+    assert table["success_since"].tolist() == pytest.approx([1.0, 1 / 3, 0.0])  # 1-100, 101-250, 251-300
     assert table["interference_far"].tolist() == [0.2, 0.5, 0.9]
+    assert len(probe_table(tmp_path, tmp_path / ".")) == 3  # one folder named twice counts once
+
+
+def test_a_probe_beyond_the_episode_log_is_an_error(tmp_path):
+    _run(tmp_path, "sarsa-kwta", 0, far=[0.2, 0.5, 0.9], success=[True] * 250)
+    with pytest.raises(ValueError, match="a probe after 300 episodes, but .* has 250"):
+        probe_table(tmp_path)
 
 
 def test_kwta_against_regular_per_probe_point(tmp_path):
@@ -63,6 +72,10 @@ def test_report_writes_its_tables_and_figure(tmp_path):
     for name in ("interference_training.csv", "interference_tests.csv", "interference_lead_lag.csv"):
         assert (tmp_path / name).stat().st_size > 0
     assert [p.name for p in figures] == ["interference_training.png"] and figures[0].exists()
+    from sb3_kwta.paper.report_blocks import render
+
+    with pytest.raises(ValueError, match="no probe rows for mountain_car"):
+        render(f"interference-tests {tmp_path.name} mountain_car", tmp_path.parent)
 
 
 def test_the_report_block_renders_kwta_against_regular_per_probe_point(tmp_path):

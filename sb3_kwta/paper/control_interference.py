@@ -42,19 +42,25 @@ def probe_table(*outs: str | Path, tasks: tuple[str, ...] = TASKS) -> pd.DataFra
     folder is an error: the seeds would collide."""
     rows = []
     seen: dict[tuple[str, str], str] = {}
-    for out, task in ((o, t) for o in outs for t in tasks):
+    folders: dict[Path, Path] = {}  # a folder named twice (or spelled two ways) counts once
+    for o in outs:
+        folders.setdefault(Path(o).resolve(), Path(o))
+    for out, task in ((o, t) for o in folders.values() for t in tasks):
         for agent in SARSA_AGENTS:
             for folder in seed_folders(Path(out, "runs", task, agent)):
                 path = folder / "interference.csv"
-                if not path.exists() or not (folder / "episodes.csv").exists():
+                log = folder / "episodes.csv"
+                if not path.exists() or not log.exists() or log.stat().st_size <= 1:
                     continue
                 if seen.setdefault((task, agent), str(out)) != str(out):
                     raise ValueError(f"{task} {agent} has probed runs in {seen[(task, agent)]} and {out}")
                 probes = pd.read_csv(path)
-                success = pd.read_csv(folder / "episodes.csv", usecols=["success"])["success"].astype(float)
+                success = pd.read_csv(log, usecols=["success"])["success"].astype(float)
                 previous = 0
                 for _, probe in probes.iterrows():
                     e = int(probe["episodes"])
+                    if e > len(success):
+                        raise ValueError(f"{path}: a probe after {e} episodes, but {log} has {len(success)}")
                     rows.append(
                         {
                             "study": str(out),

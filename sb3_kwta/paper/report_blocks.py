@@ -68,6 +68,8 @@ def _interference_tests(root: Path, folder: str, task: str) -> str:
 
     table = pd.read_csv(root / folder / "interference_training.csv")
     tests = kwta_vs_regular(table[table["task"] == task])
+    if tests.empty:
+        raise ValueError(f"no probe rows for {task} in {folder}/interference_training.csv")
     rows = []
     for episodes, g in tests.groupby("episodes"):
         row: dict[str, object] = {
