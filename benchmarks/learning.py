@@ -984,11 +984,9 @@ def direction(ci_low: float, ci_high: float, welch_p: float) -> tuple[str, str]:
 
 def _engine_counts(runs: list[dict[str, Any]]) -> dict[str, int]:
     """How many SARSA runs trained on each engine."""
-    counts: dict[str, int] = {}
-    for run in runs:
-        if run["config"]["algo"] == "sarsa":
-            counts[str(run.get("engine"))] = counts.get(str(run.get("engine")), 0) + 1
-    return counts
+    from collections import Counter
+
+    return dict(Counter(str(run.get("engine")) for run in runs if run["config"]["algo"] == "sarsa"))
 
 
 def report_markdown(summary: dict[str, Any], runs: list[dict[str, Any]], out: Path = OUT) -> str:

@@ -256,7 +256,12 @@ def _training_success(folder: Path, windows: list[int | tuple[int, int]]) -> lis
     path = folder / "episodes.csv"
     if not path.exists():
         return [float("nan")] * len(windows)
-    success = pd.read_csv(path, usecols=["success"])["success"]
+    return success_shares(pd.read_csv(path, usecols=["success"])["success"], windows)
+
+
+def success_shares(success: pd.Series, windows: list[int | tuple[int, int]]) -> list[float]:
+    """The share of the episodes of ``success`` (one row per training episode, in order) in each
+    window, as :func:`_training_success` defines them (NaN for a window without episodes)."""
     shares = []
     for window in windows:
         chosen = success.iloc[window[0] : window[1]] if isinstance(window, tuple) else success.tail(window)

@@ -20,17 +20,12 @@ import pandas as pd
 from scipy import stats
 
 from sb3_kwta.paper.budgets import SARSA_AGENTS, seed_folders
+from sb3_kwta.paper.control import success_shares
 from sb3_kwta.paper.stats import mann_whitney_p, welch_ttest
 
 TASKS = ("mountain_car", "acrobot")
 #: the probe's measures this module reports
 MEASURES = ("interference_near", "interference_far", "shared_near", "shared_far", "majority_units")
-
-
-def _success_between(success: pd.Series, start: int, end: int) -> float:
-    """Share of training episodes ``start + 1`` to ``end`` that reached the goal (NaN if none)."""
-    chosen = success.iloc[start:end]
-    return float(chosen.mean()) if len(chosen) else float("nan")
 
 
 def probe_table(*outs: str | Path, tasks: tuple[str, ...] = TASKS) -> pd.DataFrame:
@@ -61,6 +56,7 @@ def probe_table(*outs: str | Path, tasks: tuple[str, ...] = TASKS) -> pd.DataFra
                     e = int(probe["episodes"])
                     if e > len(success):
                         raise ValueError(f"{path}: a probe after {e} episodes, but {log} has {len(success)}")
+                    before, since = success_shares(success, [(max(e - 100, 0), e), (previous, e)])
                     rows.append(
                         {
                             "study": str(out),
@@ -70,8 +66,8 @@ def probe_table(*outs: str | Path, tasks: tuple[str, ...] = TASKS) -> pd.DataFra
                             "episodes": e,
                             "timesteps": int(probe["timesteps"]),
                             **{m: float(probe[m]) for m in MEASURES},
-                            "success_before": _success_between(success, max(e - 100, 0), e),
-                            "success_since": _success_between(success, previous, e),
+                            "success_before": before,
+                            "success_since": since,
                         }
                     )
                     previous = e
