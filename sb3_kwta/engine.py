@@ -74,6 +74,15 @@ def td_target_observations(new_obs: Any, dones: np.ndarray, infos: list[dict[str
     return next_obs, terminated
 
 
+def carries_pass(model: Any, net: ClosedFormNet | None) -> bool:
+    """Whether the update of a step also gives the pass on s' at the new weights, kept for the
+    next step's q(s, .): with the closed-form update of a network with a hidden layer, without
+    traces or ``carry_forward``. Then the hidden net inputs of s' follow from the rank-one
+    update (:func:`sb3_kwta.q_kernels.td_update_carrying`) instead of a second pass over W1,
+    in both engines (their floats agree exactly)."""
+    return net is not None and net.kind != LINEAR_NET and model._traces is None and not model.carry_forward
+
+
 class Step(NamedTuple):
     """One step of Algorithm 1 for every env, up to and including the update, as ``learn()``
     hands it to ``SARSA._finish_step`` (the last step of a stretch for the compiled engine)."""
@@ -89,6 +98,8 @@ class Step(NamedTuple):
     q_next: np.ndarray  #: q(s', .)
     next_cache: HiddenCache | None  #: the activity of s' (for ``carry_forward``)
     n_steps: int = 1  #: steps this record closes (a compiled stretch: all of its steps)
+    #: :func:`carries_pass`: q(s', .) and the activity of s' at the new weights (else None)
+    carried: tuple[np.ndarray, HiddenCache] | None = None
 
 
 #: No step limit from the callbacks.
@@ -168,6 +179,7 @@ class CompiledEngine:
             np.float32(model.trace_decay),
             model.trace_type == "replacing",
             bool(model.normalize_step),
+            carries_pass(model, self.net),
         )
         traces = self.net.new_traces(0) if model._traces is None else model._traces
         return (self.net.arrays, self.net.encoder, self.buffers, traces, model._rng, settings, self.counters)
@@ -206,6 +218,7 @@ class CompiledEngine:
             q_next, x_next, h_next = q_next.copy(), x_next.copy(), h_next.copy()
         cache = HiddenCache(x_next, None if self.net.kind == LINEAR_NET else h_next)
         obs = b.obs.copy().reshape(np.shape(model._last_obs))
+        carried = self._carried_pass() if carries_pass(model, self.net) else None
         return Step(
             obs,
             b.actions.copy(),
@@ -218,7 +231,13 @@ class CompiledEngine:
             q_next,
             cache,
             n_steps,
+            carried,
         )
+
+    def _carried_pass(self) -> tuple[np.ndarray, HiddenCache]:
+        """The buffers' pass on the next step's s, as ``SARSA._carried`` keeps it (copies)."""
+        b = self.buffers
+        return b.carried_q.copy(), HiddenCache(b.carried_x.copy(), b.carried_h.copy())
 
     def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
         """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps``."""
@@ -289,8 +308,8 @@ class GenericEngine(CompiledEngine):
             return
         model._last_obs = b.obs.copy().reshape(np.shape(model._last_obs))
         model._last_actions = b.actions.copy()
-        if model.carry_forward:
-            model._carried = (b.carried_q.copy(), HiddenCache(b.carried_x.copy(), b.carried_h.copy()))
+        if self.counters[2] != 0.0:  # carry_forward or carries_pass: the pass on s of the step under way
+            model._carried = self._carried_pass()
 
     def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
         """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps``."""
@@ -337,14 +356,15 @@ class PythonEngine:
         next_obs, terminated = td_target_observations(new_obs, dones, infos)
 
         lr = model.lr_schedule(model._current_progress_remaining)
-        next_cache = None
-        if model._carried is not None:  # carry_forward: the authors' loop, one pass per step
+        next_cache, carried = None, None
+        if model._carried is not None:  # carry_forward (the authors' loop) or carries_pass: one pass per step
             (q_s, cache), (q_next, next_cache) = model._carried, net.q_values_with_cache(next_obs)  # type: ignore[union-attr]  # carry_forward needs the closed-form net
             q_np = q_next
         elif net is not None:
             q_np, cache = net.q_values_with_cache(np.concatenate([obs, next_obs]))
             q_s, q_next = q_np[:n_envs], q_np[n_envs:]
             next_cache = HiddenCache(*(None if a is None else a[n_envs:] for a in cache))
+            cache = HiddenCache(*(None if a is None else a[:n_envs] for a in cache))
         else:
             q_both = model.policy.q_net(th.as_tensor(np.concatenate([obs, next_obs]), device=model.device))
             q_np = q_both.detach().cpu().numpy()
@@ -361,6 +381,8 @@ class PythonEngine:
             steps = steps / net.gradient_norms(cache, actions)  # type: ignore[union-attr]  # normalize_step needs the closed-form net
         if model._traces is not None:  # SARSA(lambda): e = gamma lambda e + grad q(s, a); w += alpha delta e
             net.trace_update(model._traces, cache, actions, steps, model.trace_decay, model.trace_type == "replacing")  # type: ignore[union-attr]  # traces need the closed-form net
+        elif carries_pass(model, net):  # the same update; with it, the pass on s' at the new weights
+            carried = net.td_update_carrying(cache, actions, steps, next_cache)  # type: ignore[union-attr,arg-type]  # carries_pass: the closed-form net, and the pass on s' keeps its net inputs
         elif net is not None:
             net.td_update(cache, actions, steps)  # w += alpha delta grad q(s, a)
         else:
@@ -376,7 +398,9 @@ class PythonEngine:
         model._ep_abs_td_sum += np.abs(td_errors)
         model._ep_td_sum += td_errors
         model._ep_steps += 1
-        return Step(obs, actions, new_obs, rewards, dones, infos, td_errors, next_actions, q_next, next_cache)
+        return Step(
+            obs, actions, new_obs, rewards, dones, infos, td_errors, next_actions, q_next, next_cache, 1, carried
+        )
 
 
 def compiled_engine_refusal(model: Any, net: ClosedFormNet | None, callback: BaseCallback) -> str | None:

@@ -16,10 +16,14 @@ import numpy as np
 from numba import njit
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
 
+from sb3_kwta.encoding import encode_into
 from sb3_kwta.envs.array_vec_env import step_env
 from sb3_kwta.q_kernels import (
+    forward_into,
     gradient_norms_into,
+    heads_into,
     q_values_into,
+    td_update_carrying,
     td_update_into,
     td_update_then_forward,
     trace_update_into,
@@ -89,9 +93,14 @@ class Buffers(NamedTuple):
     x: np.ndarray  # code and hidden activity of s (rows :n) and s' (rows n:)
     h: np.ndarray
     q: np.ndarray
-    carried_x: np.ndarray  # carry_forward: the pass on s kept from the step before
+    eta: np.ndarray  # the hidden net inputs of s' (rows of x[n:])
+    carried_x: np.ndarray  # the pass on s kept from the step before (carry_forward, carrying, fused)
     carried_h: np.ndarray
     carried_q: np.ndarray
+    ahead_x: np.ndarray  # carrying: the pass on the next step's s', made with this step's update
+    ahead_eta: np.ndarray
+    ahead_h: np.ndarray
+    ahead_q: np.ndarray
     steps: np.ndarray  # float32 alpha * delta
     norms: np.ndarray  # ||grad q(s, a)||^2 (normalize_step)
     draws: np.ndarray  # uniform draws of the epsilon-greedy choice
@@ -121,9 +130,14 @@ class Buffers(NamedTuple):
             x=np.zeros((2 * n_envs, n_inputs), f32),
             h=np.zeros((2 * n_envs, max(n_hidden, 1)), f32),
             q=np.zeros((2 * n_envs, n_actions), f32),
+            eta=np.zeros((n_envs, max(n_hidden, 1)), f32),
             carried_x=np.zeros((n_envs, n_inputs), f32),
             carried_h=np.zeros((n_envs, max(n_hidden, 1)), f32),
             carried_q=np.zeros((n_envs, n_actions), f32),
+            ahead_x=np.zeros((n_envs, n_inputs), f32),
+            ahead_eta=np.zeros((n_envs, max(n_hidden, 1)), f32),
+            ahead_h=np.zeros((n_envs, max(n_hidden, 1)), f32),
+            ahead_q=np.zeros((n_envs, n_actions), f32),
             steps=np.zeros(n_envs, f32),
             norms=np.ones(n_envs),
             draws=np.zeros(n_envs),
@@ -131,36 +145,33 @@ class Buffers(NamedTuple):
 
 
 @njit(cache=True)
-def sarsa_update(net, encoder, buffers, traces, rng, settings, counters, s_ready, stop):
-    """The rest of one step of Algorithm 1 for every env, once the envs have stepped: q(s, .)
-    and q(s', .), a' chosen at s' before the update, delta, the update; then, unless the step
-    is the last of its stretch, the epsilon schedule and s', a' carried to the next step.
+def sarsa_delta(net, encoder, buffers, rng, settings, counters, s_ready, next_ready):
+    """The first half of one step of Algorithm 1 for every env, once the envs have stepped:
+    q(s, .) and q(s', .), a' chosen at s' before the update, delta and the step alpha delta.
 
     ``buffers`` holds the step's outcome (``new_obs`` = s', the terminal observation where an
     episode ended; ``rewards``; ``terminated``); ``s_ready``: the pass on s was made with the
-    update of the step before (``carried_*``); ``stop``: the stretch ends after this step (an
-    episode ended or the step limit); it also ends at ``total_timesteps``.
+    update of the step before (``carried_*``; so is it whenever ``counters[2]`` is set);
+    ``next_ready``: so was the pass on s' (``ahead_*``, :func:`sarsa_apply` with ``ahead``).
 
-    :return: -1 when a TD error is not finite (nothing updated), else whether the pass on the
-        next step's s was made with this update (1) or not (0)
+    :return: whether every TD error is finite (if not, nothing is to be updated)
     """
-    gamma, lr_params, eps_params, carry_forward, total_timesteps, use_traces, trace_decay, replacing, normalize = (
-        settings
-    )
+    gamma, lr_params, normalize = settings[0], settings[1], settings[8]
     b = buffers
     n = b.obs.shape[0]
-    abs_td, td_sum, td_steps = counters[3 : 3 + n], counters[3 + n : 3 + 2 * n], counters[3 + 2 * n : 3 + 3 * n]
     counters[0] += n
-    progress_remaining = 1.0 - counters[0] / total_timesteps
+    progress_remaining = 1.0 - counters[0] / settings[4]
     lr = _schedule_value(lr_params, progress_remaining)
 
     # q(s, .) at the current weights (or carried from the last pass), q(s', .)
-    if s_ready or (carry_forward and counters[2] != 0.0):
+    if s_ready or counters[2] != 0.0:
         b.x[:n], b.h[:n], b.q[:n] = b.carried_x, b.carried_h, b.carried_q
-        q_values_into(net, encoder, b.new_obs, b.x[n:], b.h[n:], b.q[n:])
     else:
         q_values_into(net, encoder, b.obs, b.x[:n], b.h[:n], b.q[:n])
-        q_values_into(net, encoder, b.new_obs, b.x[n:], b.h[n:], b.q[n:])
+    if next_ready:
+        b.x[n:], b.eta[:], b.h[n:], b.q[n:] = b.ahead_x, b.ahead_eta, b.ahead_h, b.ahead_q
+    else:
+        forward_into(net, encoder, b.new_obs, b.x[n:], b.eta, b.h[n:], b.q[n:])
     q_next = b.q[n:]
     _epsilon_greedy_into(q_next, counters[1], rng, np.arange(n), b.next_actions, b.draws)  # a' before the update
 
@@ -174,12 +185,49 @@ def sarsa_update(net, encoder, buffers, traces, rng, settings, counters, s_ready
         b.td_errors[i] = delta
         finite = finite and np.isfinite(delta)
         b.steps[i] = np.float32(lr * delta / b.norms[i]) if normalize else np.float32(lr * delta)
-    if not finite:
-        return -1
-    last = stop or counters[0] >= total_timesteps
+    return finite
+
+
+@njit(cache=True)
+def sarsa_apply(net, encoder, buffers, traces, settings, counters, last, ahead):
+    """The second half of the step: the update; then, unless the step is the last of its
+    stretch, the epsilon schedule and s', a' carried to the next step.
+
+    With a hidden layer and neither traces nor ``carry_forward`` (``settings[9]``, "carrying"),
+    the update also gives the pass on s' at the new weights (:func:`td_update_carrying`), kept as
+    the next step's s (``carried_*``, ``counters[2]`` set). ``ahead``: the env has already
+    stepped with a' (``obs`` holds s', ``new_obs`` the state after it), so the same pass over W1
+    also makes the forward pass of the next step's s' (``ahead_*``).
+
+    :return: whether the pass on the next step's s was made with this update (1: ``carried_*``,
+        for the Linear network) or the passes on its s and s' (2) or neither (0)
+    """
+    carry_forward, use_traces, trace_decay, replacing, carrying = (
+        settings[3],
+        settings[5],
+        settings[6],
+        settings[7],
+        settings[9],
+    )
+    b = buffers
+    n = b.obs.shape[0]
+    abs_td, td_sum, td_steps = counters[3 : 3 + n], counters[3 + n : 3 + 2 * n], counters[3 + 2 * n : 3 + 3 * n]
     fused = 0
     if use_traces:  # SARSA(lambda): e = gamma lambda e + grad q(s, a); w += alpha delta e
         trace_update_into(net, traces, b.x[:n], b.h[:n], b.actions, b.steps, trace_decay, replacing)
+    elif carrying:  # w += alpha delta grad q(s, a), with the passes at the new weights
+        ahead_rows = n if ahead else 0
+        for i in range(ahead_rows):
+            encode_into(b.new_obs[i], encoder, b.ahead_x[i])
+        td_update_carrying(
+            net, b.x[:n], b.h[:n], b.actions, b.steps, b.x[n:], b.eta, b.carried_h,
+            b.ahead_x[:ahead_rows], b.ahead_eta[:ahead_rows],
+        )  # fmt: skip
+        heads_into(net, b.carried_h, b.carried_h, b.carried_q)
+        heads_into(net, b.ahead_eta[:ahead_rows], b.ahead_h[:ahead_rows], b.ahead_q[:ahead_rows])
+        b.carried_x[:] = b.x[n:]
+        counters[2] = 1.0
+        fused = 2 if ahead else 0
     elif carry_forward or last:
         td_update_into(net, b.x[:n], b.h[:n], b.actions, b.steps)  # w += alpha delta grad q(s, a)
     else:  # the same update, and with it the pass on s' at the new weights: the next step's s
@@ -193,14 +241,29 @@ def sarsa_update(net, encoder, buffers, traces, rng, settings, counters, s_ready
     if last:
         return fused
     # the rest of the step, as learn() does it: epsilon schedule, carry s', a' forward
+    eps_params = settings[2]
     if eps_params[0] >= 0:
-        counters[1] = _schedule_value(eps_params, progress_remaining)
-    b.obs[:] = b.new_obs
+        counters[1] = _schedule_value(eps_params, 1.0 - counters[0] / settings[4])
+    if not ahead:
+        b.obs[:] = b.new_obs
     b.actions[:] = b.next_actions
     if carry_forward:
         b.carried_x[:], b.carried_h[:], b.carried_q[:] = b.x[n:], b.h[n:], b.q[n:]
         counters[2] = 1.0
     return fused
+
+
+@njit(cache=True)
+def sarsa_update(net, encoder, buffers, traces, rng, settings, counters, s_ready, stop):
+    """One step's :func:`sarsa_delta` and :func:`sarsa_apply` (the env does not step ahead);
+    ``stop``: the stretch ends after this step (an episode ended or the step limit); it also
+    ends at ``total_timesteps``.
+
+    :return: -1 when a TD error is not finite (nothing updated), else :func:`sarsa_apply`'s
+    """
+    if not sarsa_delta(net, encoder, buffers, rng, settings, counters, s_ready, False):
+        return -1
+    return sarsa_apply(net, encoder, buffers, traces, settings, counters, stop or counters[0] >= settings[4], False)
 
 
 @njit(cache=True)
@@ -229,33 +292,52 @@ def run_steps(env, episodes, net, encoder, buffers, traces, rng, settings, count
     :param traces: SARSA(lambda)'s traces (``ClosedFormNet.new_traces``), used with ``use_traces``
     :param rng: the algorithm's generator
     :param settings: ``(gamma, lr schedule, epsilon schedule or kind -1 for none, carry_forward,
-        total_timesteps, use_traces, trace_decay, replacing, normalize_step)``
+        total_timesteps, use_traces, trace_decay, replacing, normalize_step, carrying)``
+        (carrying: :func:`sarsa_apply`'s; then the env steps with a' before the update, so that one
+        pass over W1 makes the update and the next forward pass)
     :param counters: float64 ``[num_timesteps, epsilon, has_carried, abs_td_sum..., td_sum...,
         td_steps...]``, updated in place (per-env episode sums after the first three)
     :param max_steps: most steps to take
     """
-    task, state, cell, params, table = env
-    elapsed, step_limit, returns = episodes
-    total_timesteps = settings[4]
+    total_timesteps, carrying = settings[4], settings[9]
     b = buffers
-    n = b.obs.shape[0]
     s_ready = False  # the pass on s was made with the update of the step before (fused)
+    ahead = False  # the env has stepped already, with a' during the step before (carrying)
+    any_done = False
     for t in range(max_steps):
-        any_done = False
-        for i in range(n):
-            reward, terminated, hit_wall = step_env(task, i, b.actions[i], state, cell, params, table, b.new_obs[i])
-            elapsed[i] += 1
-            returns[i] += reward
-            b.rewards[i] = np.float32(reward)
-            b.terminated[i], b.hit_wall[i] = terminated, hit_wall
-            b.truncated[i] = not terminated and elapsed[i] >= step_limit[i]
-            any_done = any_done or terminated or b.truncated[i]
-        status = sarsa_update(net, encoder, b, traces, rng, settings, counters, s_ready, any_done or t + 1 == max_steps)
-        why = _why_stop(status, any_done, t + 1, counters[0], total_timesteps, max_steps)
-        if why != GO_ON:
-            return t + 1, why
+        if not ahead:
+            any_done = _step_envs(env, episodes, b, b.actions)
+        if not sarsa_delta(net, encoder, b, rng, settings, counters, s_ready, ahead):
+            return t + 1, DIVERGED
+        stop = any_done or t + 1 == max_steps or counters[0] >= total_timesteps
+        ahead = carrying and not stop
+        if ahead:  # a' depends only on q(s', .) at the old weights: step with it before the update
+            b.obs[:] = b.new_obs
+            any_done = _step_envs(env, episodes, b, b.next_actions)
+        status = sarsa_apply(net, encoder, b, traces, settings, counters, stop, ahead)
+        if stop:
+            return t + 1, _why_stop(status, any_done, t + 1, counters[0], total_timesteps, max_steps)
         s_ready = status == 1
     return max_steps, STEP_LIMIT
+
+
+@njit(cache=True)
+def _step_envs(env, episodes, buffers, actions):
+    """Every env's step with ``actions`` into the buffers' ``new_obs``, ``rewards``,
+    ``terminated``, ``truncated`` and ``hit_wall``; returns whether an episode ended."""
+    task, state, cell, params, table = env
+    elapsed, step_limit, returns = episodes
+    b = buffers
+    any_done = False
+    for i in range(b.obs.shape[0]):
+        reward, terminated, hit_wall = step_env(task, i, actions[i], state, cell, params, table, b.new_obs[i])
+        elapsed[i] += 1
+        returns[i] += reward
+        b.rewards[i] = np.float32(reward)
+        b.terminated[i], b.hit_wall[i] = terminated, hit_wall
+        b.truncated[i] = not terminated and elapsed[i] >= step_limit[i]
+        any_done = any_done or terminated or b.truncated[i]
+    return any_done
 
 
 #: The generic engines in a run, by id: object mode can only reach a global.

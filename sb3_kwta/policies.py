@@ -72,7 +72,7 @@ class PopulationCodeExtractor(BaseFeaturesExtractor):
         return HiddenCache(x, self.activation(self.hidden(x)))  # type: ignore[misc]  # activation is set whenever hidden is
 
     def forward(self, observations: th.Tensor) -> th.Tensor:
-        x, h = self.forward_cache(observations)
+        x, h, _ = self.forward_cache(observations)
         return x if h is None else h
 
 

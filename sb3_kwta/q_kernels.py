@@ -29,6 +29,7 @@ class HiddenCache(NamedTuple):
     # torch tensors on the autograd path, float32 arrays on the closed-form path
     x: Any  # th.Tensor (autograd path) or float32 np.ndarray (closed-form path)
     h: Any  # the same, or None for the Linear network
+    eta: Any = None  # the hidden layer's net inputs before the activation (closed-form forward passes; else None)
 
 
 #: Network codes of the compiled kernels.
@@ -81,8 +82,9 @@ def _hidden_and_head(net, h, q) -> None:
 
 
 @njit(cache=True)
-def q_values_into(net, encoder, obs, x, h, q) -> None:
-    """Forward pass of every row of ``obs``: code ``x``, hidden activity ``h``, Q values ``q``.
+def forward_into(net, encoder, obs, x, eta, h, q) -> None:
+    """Forward pass of every row of ``obs``: code ``x``, the hidden layer's net inputs ``eta``,
+    its activity ``h``, Q values ``q`` (``eta`` may be ``h`` itself: then the net inputs are not kept).
 
     ``net = (kind, w1, b1, w2, b2, k, q_kwta, shunt, zero_losers, strict, hidden_lr_scale)`` as :class:`ClosedFormNet`
     builds it and ``encoder`` the code's :attr:`~sb3_kwta.encoding.GaussianEncoder.arrays`.
@@ -93,8 +95,23 @@ def q_values_into(net, encoder, obs, x, h, q) -> None:
         if kind == LINEAR_NET:
             _affine_into(w2, b2, x[r], q[r], net[9])
         else:
-            _affine_into(w1, b1, x[r], h[r], net[9])
+            _affine_into(w1, b1, x[r], eta[r], net[9])
+            h[r, :] = eta[r]
             _hidden_and_head(net, h[r], q[r])
+
+
+@njit(cache=True)
+def q_values_into(net, encoder, obs, x, h, q) -> None:
+    """:func:`forward_into` without keeping the net inputs."""
+    forward_into(net, encoder, obs, x, h, h, q)
+
+
+@njit(cache=True)
+def heads_into(net, eta, h, q) -> None:
+    """From the hidden layer's net inputs ``eta`` to its activity ``h`` and the Q values ``q``, row by row."""
+    for r in range(eta.shape[0]):
+        h[r, :] = eta[r]
+        _hidden_and_head(net, h[r], q[r])
 
 
 @njit(cache=True)
@@ -171,6 +188,50 @@ def td_update_then_forward(net, x, h, actions, steps, x_next, h_next, q_next) ->
     _update_head(w2, b2, h, actions, steps)
     for r in range(x_next.shape[0]):
         _hidden_and_head(net, h_next[r], q_next[r])
+
+
+@njit(cache=True)
+def _code_products(x, x_next, bias):
+    """``x[r] . x_next[i]`` (+ 1 with a bias), float32 summed left to right: how much a unit step
+    of the hidden errors of row ``r`` moves a hidden net input at ``x_next[i]``."""
+    out = np.empty((x.shape[0], x_next.shape[0]), dtype=np.float32)
+    for r in range(x.shape[0]):
+        for i in range(x_next.shape[0]):
+            acc = np.float32(0.0)
+            for m in range(x.shape[1]):
+                acc += x[r, m] * x_next[i, m]
+            out[r, i] = acc + np.float32(1.0) if bias else acc
+    return out
+
+
+@njit(cache=True)
+def td_update_carrying(net, x, h, actions, steps, x_next, eta_next, eta_next_new, x_ahead, eta_ahead) -> None:
+    """:func:`td_update_into` for a network with a hidden layer, in one pass over W1 that also
+    gives the hidden net inputs of the next states at the new weights without reading W1 again:
+
+    - ``eta_next_new``: those of the codes ``x_next`` (s', whose net inputs at the old weights are
+      ``eta_next``), by the identity of a rank-one update: row ``j`` of W1 (and ``b1``) moves by
+      ``e_j x(s)`` (and ``e_j``), so ``eta_j(s')`` moves by ``e_j (x(s) . x(s') + 1)``;
+    - ``eta_ahead``: those of the codes ``x_ahead`` (the states after s', when the env has already
+      stepped with a'; 0 rows: none), each row's net input right after that row's update, with the
+      arithmetic of :func:`forward_into` (so the same floats as a forward pass after the update).
+
+    In real arithmetic ``eta_next_new`` is what a forward pass at the new weights gives; in
+    float32 it can differ from it in the last bits. Both engines use it, so they agree exactly.
+    """
+    w1, b1, w2, b2 = net[1], net[2], net[3], net[4]
+    hidden_err = _hidden_errors(w2, h, actions, steps * net[10])
+    products = _code_products(x[: steps.shape[0]], x_next, b1.shape[0] > 0)
+    for j in range(w1.shape[0]):
+        _update_hidden_row(w1, b1, j, hidden_err, x)
+        for i in range(x_next.shape[0]):
+            acc = eta_next[i, j]
+            for r in range(hidden_err.shape[0]):
+                acc += hidden_err[r, j] * products[r, i]
+            eta_next_new[i, j] = acc
+        for i in range(x_ahead.shape[0]):
+            eta_ahead[i, j] = _affine_row(w1, b1, j, x_ahead[i], net[9])
+    _update_head(w2, b2, h, actions, steps)
 
 
 @njit(cache=True)
@@ -307,9 +368,10 @@ class ClosedFormNet:
         obs = np.asarray(obs).reshape(n, -1)  # a Discrete observation is one integer per row
         x = np.empty((n, self.n_inputs), dtype=np.float32)
         h = None if self.kind == LINEAR_NET else np.empty((n, self.n_hidden), dtype=np.float32)
+        eta = None if h is None else np.empty_like(h)
         q = np.empty((n, self.n_actions), dtype=np.float32)
-        q_values_into(self.arrays, self.encoder, obs, x, x if h is None else h, q)
-        return q, HiddenCache(x, h)
+        forward_into(self.arrays, self.encoder, obs, x, x if eta is None else eta, x if h is None else h, q)
+        return q, HiddenCache(x, h, eta)
 
     def new_traces(self, n_envs: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Zero eligibility traces for :func:`trace_update_into`, one set per env:
@@ -352,6 +414,30 @@ class ClosedFormNet:
         out = np.empty(len(actions))
         gradient_norms_into(self.arrays, cache.x, cache.x if cache.h is None else cache.h, actions, out)
         return out
+
+    def td_update_carrying(
+        self, cache: HiddenCache, actions: np.ndarray, step: np.ndarray, next_cache: HiddenCache
+    ) -> tuple[np.ndarray, HiddenCache]:
+        """:meth:`td_update`, and the pass on the next states ``next_cache`` (their code and net
+        inputs at the old weights) at the new weights: their Q values and activity, from
+        :func:`td_update_carrying`'s rank-one identity (a network with a hidden layer)."""
+        eta_new = np.empty_like(next_cache.eta)
+        td_update_carrying(
+            self.arrays,
+            cache.x,
+            cache.h,
+            np.asarray(actions, dtype=np.int64),
+            np.asarray(step, dtype=np.float32),
+            next_cache.x,
+            next_cache.eta,
+            eta_new,
+            next_cache.x[:0],
+            eta_new[:0],
+        )
+        h_new = np.empty_like(eta_new)
+        q_new = np.empty((len(eta_new), self.n_actions), dtype=np.float32)
+        heads_into(self.arrays, eta_new, h_new, q_new)
+        return q_new, HiddenCache(next_cache.x, h_new)
 
     def td_update(self, cache: HiddenCache, actions: np.ndarray, step: np.ndarray) -> None:
         """``w += sum_i step_i * grad_w q(s_i, a_i; w)`` in closed form (``step = alpha * delta``).

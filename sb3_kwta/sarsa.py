@@ -187,7 +187,9 @@ class SARSA(BaseAlgorithm):
         #: how the last learn() made the compiled engine's kernel ready: (seconds, "compiled" |
         #: "cache" | "memory"), ``None`` when the Python engine ran
         self.kernel_preparation: tuple[float, str] | None = None
-        self._carried: tuple[np.ndarray, HiddenCache] | None = None  # carry_forward: q(s, .) and its activity
+        #: q(s, .) and the activity of s kept from the last update (carry_forward: at the old weights;
+        #: engine.carries_pass: at the new ones), else None
+        self._carried: tuple[np.ndarray, HiddenCache] | None = None
         self._n_updates = 0
         self._last_actions: np.ndarray | None = None
         if _init_setup_model:
@@ -394,18 +396,23 @@ class SARSA(BaseAlgorithm):
 
         :return: whether training goes on
         """
-        obs, actions, new_obs, rewards, dones, infos, td_errors, next_actions, q_next, next_cache, n_steps = step
+        obs, actions, new_obs, rewards, dones, infos, td_errors, next_actions, q_next, next_cache, n_steps, carried = (
+            step
+        )
+        # the pass on the next step's s that the engines keep: carry_forward's at the old weights,
+        # or the update's at the new ones (engine.carries_pass), else none
+        carried = (q_next, next_cache) if self.carry_forward else carried  # type: ignore[assignment]  # the cache exists when carry_forward is on
         any_done = bool(dones.any())
         if any_done:
             # Algorithm 1, "initialize s; choose a": the first action of a new episode is
             # drawn at the reset observation with the weights as they are now.
             done_idx = np.flatnonzero(dones)
-            if self.carry_forward:  # the new episode's s: its pass at the updated weights is carried
+            if carried is not None:  # the new episode's s: its pass at the updated weights is carried
                 q_reset, reset_cache = net.q_values_with_cache(new_obs[done_idx])  # type: ignore[union-attr]  # the closed-form path: net is built
-                q_next[done_idx] = q_reset
-                for carried, fresh in zip(next_cache, reset_cache):  # type: ignore[arg-type]  # the cache exists when carry_forward is on
-                    if carried is not None:
-                        carried[done_idx] = fresh
+                carried[0][done_idx] = q_reset
+                for kept, fresh in zip(carried[1], reset_cache):
+                    if kept is not None:
+                        kept[done_idx] = fresh
             else:
                 q_reset = self._q_values(new_obs[done_idx], net)
             next_actions[done_idx] = self._epsilon_greedy(q_reset)
@@ -424,8 +431,7 @@ class SARSA(BaseAlgorithm):
             self._update_info_buffer(infos, dones)
             self._record_train_logs()
         self._last_obs, self._last_actions = new_obs, next_actions
-        if self.carry_forward:
-            self._carried = (q_next, next_cache)  # type: ignore[assignment]  # the cache exists when carry_forward is on
+        self._carried = carried
 
         if self.exploration_schedule is not None:
             self.exploration_rate = float(self.exploration_schedule(self._current_progress_remaining))

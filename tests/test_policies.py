@@ -172,3 +172,39 @@ def test_sarsa_stores_its_weights_once_and_loads_files_with_a_stale_target_copy(
     assert loaded.policy.q_net_target is loaded.policy.q_net
     for key, value in loaded.policy.q_net.state_dict().items():
         th.testing.assert_close(value, state["q_net." + key])
+
+
+@pytest.mark.parametrize("bias", [True, False])
+@pytest.mark.parametrize("net", ["regular", "kwta"])
+def test_the_updates_carried_pass_is_the_forward_pass_at_the_new_weights(net, bias):
+    """The engines' one sweep over W1 (engine.carries_pass): after the update at s, the net inputs
+    of s' come from the rank-one identity, those of the state after it from the updated rows."""
+    from sb3_kwta.q_kernels import heads_into, td_update_carrying
+
+    th.manual_seed(1)
+    policy = make(net=net, n_hidden=60, k=6, bias=bias, init_range=0.3, hidden_lr_scale=0.5)
+    closed = policy.closed_form_net()
+    s, s_next, s_after = (np.random.default_rng(i).random((3, 2), dtype=np.float32) for i in range(3))
+    actions, steps = np.array([0, 3, 1]), np.array([0.4, -0.3, 0.2], dtype=np.float32)
+    _, cache = closed.q_values_with_cache(s)
+    _, next_cache = closed.q_values_with_cache(s_next)
+    _, after = closed.q_values_with_cache(s_after)
+    eta_next, eta_after = np.empty_like(next_cache.eta), np.empty_like(after.eta)
+    td_update_carrying(
+        closed.arrays, cache.x, cache.h, actions, steps, next_cache.x, next_cache.eta, eta_next, after.x, eta_after
+    )
+    q_next, fresh = closed.q_values_with_cache(s_next)  # a forward pass at the new weights
+    np.testing.assert_allclose(eta_next, fresh.eta, rtol=1e-5, atol=1e-6)
+    assert np.abs(eta_next - next_cache.eta).max() > 1e-3  # the update did move them
+    np.testing.assert_array_equal(eta_after, closed.q_values_with_cache(s_after)[1].eta)  # the same floats
+    h, q = np.empty_like(eta_next), np.empty_like(q_next)
+    heads_into(closed.arrays, eta_next, h, q)  # kWTA's winners chosen on the carried net inputs
+    np.testing.assert_allclose(q, q_next, rtol=1e-5, atol=1e-6)
+
+    # the weights are td_update's, bit for bit
+    th.manual_seed(1)
+    reference = make(net=net, n_hidden=60, k=6, bias=bias, init_range=0.3, hidden_lr_scale=0.5)
+    ref_net = reference.closed_form_net()
+    ref_net.td_update(ref_net.q_values_with_cache(s)[1], actions, steps)
+    for p, r in zip(policy.q_net.parameters(), reference.q_net.parameters()):
+        assert th.equal(p, r)
