@@ -1,10 +1,11 @@
 """What numba's ``fastmath`` buys in the compiled forward pass, and what it costs (issue 28).
 
-Every forward pass computes its net inputs with ``sb3_kwta.q_kernels._affine_row``: by default
-:func:`~sb3_kwta.q_kernels._affine_row_fast` (``fastmath={"reassoc", "nsz", "contract"}``: the
-compiler may reorder the float32 dot product into vector lanes of the CPU's width), with
-``KWTAPolicy(strict_arithmetic=True)`` :func:`~sb3_kwta.q_kernels._affine_row_strict` (the same sum
-left to right, no fastmath). For each of the paper's tasks and networks (the paper's sizes and
+Every forward pass and every update of W1 computes with the kernels of ``sb3_kwta.q_kernels``
+(``_affine_into``, ``_update_rows``): by default their ``*_fast`` versions
+(``fastmath={"reassoc", "nsz", "contract"}``: the compiler may reorder the float32 dot product
+into vector lanes of the CPU's width and fuse multiply-adds), with
+``KWTAPolicy(strict_arithmetic=True)`` their ``*_strict`` ones (the same sums left to right, no
+fastmath). For each of the paper's tasks and networks (the paper's sizes and
 learning rates, epsilon 0.1, one env, the compiled engine, one thread):
 
 - speed: ``SARSA.learn()`` env steps per CPU second in both modes, measured round-robin in one

@@ -37,37 +37,84 @@ LINEAR_NET, REGULAR_NET, KWTA_NET = 0, 1, 2
 _NET_CODES = {"linear": LINEAR_NET, "regular": REGULAR_NET, "kwta": KWTA_NET}
 
 
-@njit(cache=True, fastmath={"reassoc", "nsz", "contract"})
-def _affine_row_fast(w: np.ndarray, b: np.ndarray, i: int, x: np.ndarray) -> np.float32:
-    """``(w x + b)[i]`` in float32 (``b`` of length 0: no bias); fastmath lets the compiler reorder
-    the sum into vector lanes of the CPU's width, so its rounding depends on the CPU."""
+#: numba's fastmath flags of the default arithmetic: the compiler may reorder a sum into vector
+#: lanes of the CPU's width (and fuse multiply-adds), so its rounding depends on the CPU.
+FASTMATH = {"reassoc", "nsz", "contract"}
+
+
+@njit(inline="always")
+def _affine_row(w: np.ndarray, b: np.ndarray, i: int, x: np.ndarray) -> np.float32:
+    """``(w x + b)[i]`` in float32 (``b`` of length 0: no bias). Inlined by numba, so it takes the
+    arithmetic of the loop it is written into: fastmath in the ``*_fast`` kernels, IEEE float32
+    left to right in the ``*_strict`` ones (the same floats on any x86-64 CPU)."""
     acc = np.float32(0.0)
     for j in range(x.shape[0]):
         acc += w[i, j] * x[j]
     return acc + b[i] if b.shape[0] > 0 else acc
 
 
-@njit(cache=True)
-def _affine_row_strict(w: np.ndarray, b: np.ndarray, i: int, x: np.ndarray) -> np.float32:
-    """The same sum left to right, as IEEE float32 on any CPU (no fastmath)."""
-    acc = np.float32(0.0)
-    for j in range(x.shape[0]):
-        acc += w[i, j] * x[j]
-    return acc + b[i] if b.shape[0] > 0 else acc
+@njit(inline="always")
+def _update_row(w1: np.ndarray, b1: np.ndarray, j: int, hidden_err: np.ndarray, x: np.ndarray) -> None:
+    """Row ``j`` of ``W1 += sum_r hidden_err[r] x[r]^T`` (and ``b1``); inlined as :func:`_affine_row`."""
+    row = w1[j]
+    for r in range(hidden_err.shape[0]):
+        e = hidden_err[r, j]
+        if e != 0.0:
+            xr = x[r]
+            for m in range(row.shape[0]):
+                row[m] += e * xr[m]
+            if b1.shape[0] > 0:
+                b1[j] += e
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _affine_into_fast(w, b, x, out) -> None:
+    for i in range(w.shape[0]):
+        out[i] = _affine_row(w, b, i, x)
 
 
 @njit(cache=True)
-def _affine_row(w: np.ndarray, b: np.ndarray, i: int, x: np.ndarray, strict: bool) -> np.float32:
-    """``(w x + b)[i]``: every forward pass computes its net inputs with this one function
-    (``strict``: :func:`_affine_row_strict`, else :func:`_affine_row_fast`)."""
-    return _affine_row_strict(w, b, i, x) if strict else _affine_row_fast(w, b, i, x)
+def _affine_into_strict(w, b, x, out) -> None:
+    for i in range(w.shape[0]):
+        out[i] = _affine_row(w, b, i, x)
 
 
 @njit(cache=True)
 def _affine_into(w: np.ndarray, b: np.ndarray, x: np.ndarray, out: np.ndarray, strict: bool) -> None:
-    """``out = w x + b``."""
-    for i in range(w.shape[0]):
-        out[i] = _affine_row(w, b, i, x, strict)
+    """``out = w x + b``: every forward pass computes its net inputs with this one function
+    (``strict``: IEEE float32 left to right; else fastmath)."""
+    if strict:
+        _affine_into_strict(w, b, x, out)
+    else:
+        _affine_into_fast(w, b, x, out)
+
+
+@njit(cache=True, fastmath=FASTMATH)
+def _update_rows_fast(w1, b1, hidden_err, x, x_ahead, eta_ahead) -> None:
+    for j in range(w1.shape[0]):
+        _update_row(w1, b1, j, hidden_err, x)
+        for i in range(x_ahead.shape[0]):
+            eta_ahead[i, j] = _affine_row(w1, b1, j, x_ahead[i])
+
+
+@njit(cache=True)
+def _update_rows_strict(w1, b1, hidden_err, x, x_ahead, eta_ahead) -> None:
+    for j in range(w1.shape[0]):
+        _update_row(w1, b1, j, hidden_err, x)
+        for i in range(x_ahead.shape[0]):
+            eta_ahead[i, j] = _affine_row(w1, b1, j, x_ahead[i])
+
+
+@njit(cache=True)
+def _update_rows(w1, b1, hidden_err, x, x_ahead, eta_ahead, strict: bool) -> None:
+    """The hidden layer's update ``W1 += sum_r hidden_err[r] x[r]^T`` (and ``b1``) in one pass over
+    W1, each row followed by the net inputs of the codes ``x_ahead`` on that updated row (0 rows:
+    none), with :func:`_affine_into`'s arithmetic (so the same floats as a forward pass after the
+    update). Every update of W1 but the traces' goes through here."""
+    if strict:
+        _update_rows_strict(w1, b1, hidden_err, x, x_ahead, eta_ahead)
+    else:
+        _update_rows_fast(w1, b1, hidden_err, x, x_ahead, eta_ahead)
 
 
 @njit(cache=True)
@@ -126,18 +173,6 @@ def _hidden_errors(w2, h, actions, steps):
 
 
 @njit(cache=True)
-def _update_hidden_row(w1, b1, j, hidden_err, x) -> None:
-    """Row ``j`` of ``W1 += sum_r hidden_err[r] x[r]^T`` (and ``b1``)."""
-    for r in range(hidden_err.shape[0]):
-        e = hidden_err[r, j]
-        if e != 0.0:
-            for m in range(w1.shape[1]):
-                w1[j, m] += e * x[r, m]
-            if b1.shape[0] > 0:
-                b1[j] += e
-
-
-@njit(cache=True)
 def _update_head(w2, b2, features, actions, steps) -> None:
     """``W2[a] += step * features`` (and ``b2[a]``) for each updated row."""
     for r in range(steps.shape[0]):
@@ -163,8 +198,7 @@ def td_update_into(net, x, h, actions, steps) -> None:
         _update_head(w2, b2, x, actions, steps)
         return
     hidden_err = _hidden_errors(w2, h, actions, steps * net[10])
-    for j in range(w1.shape[0]):
-        _update_hidden_row(w1, b1, j, hidden_err, x)
+    _update_rows(w1, b1, hidden_err, x, x[:0], h[:0], net[9])
     _update_head(w2, b2, h, actions, steps)
 
 
@@ -181,10 +215,7 @@ def td_update_then_forward(net, x, h, actions, steps, x_next, h_next, q_next) ->
             _affine_into(w2, b2, x_next[r], q_next[r], net[9])
         return
     hidden_err = _hidden_errors(w2, h, actions, steps * net[10])
-    for j in range(w1.shape[0]):
-        _update_hidden_row(w1, b1, j, hidden_err, x)
-        for r in range(x_next.shape[0]):
-            h_next[r, j] = _affine_row(w1, b1, j, x_next[r], net[9])
+    _update_rows(w1, b1, hidden_err, x, x_next, h_next, net[9])
     _update_head(w2, b2, h, actions, steps)
     for r in range(x_next.shape[0]):
         _hidden_and_head(net, h_next[r], q_next[r])
@@ -223,14 +254,12 @@ def td_update_carrying(net, x, h, actions, steps, x_next, eta_next, eta_next_new
     hidden_err = _hidden_errors(w2, h, actions, steps * net[10])
     products = _code_products(x[: steps.shape[0]], x_next, b1.shape[0] > 0)
     for j in range(w1.shape[0]):
-        _update_hidden_row(w1, b1, j, hidden_err, x)
         for i in range(x_next.shape[0]):
             acc = eta_next[i, j]
             for r in range(hidden_err.shape[0]):
                 acc += hidden_err[r, j] * products[r, i]
             eta_next_new[i, j] = acc
-        for i in range(x_ahead.shape[0]):
-            eta_ahead[i, j] = _affine_row(w1, b1, j, x_ahead[i], net[9])
+    _update_rows(w1, b1, hidden_err, x, x_ahead, eta_ahead, net[9])
     _update_head(w2, b2, h, actions, steps)
 
 
