@@ -253,12 +253,13 @@ def td_update_carrying(net, x, h, actions, steps, x_next, eta_next, eta_next_new
     w1, b1, w2, b2 = net[1], net[2], net[3], net[4]
     hidden_err = _hidden_errors(w2, h, actions, steps * net[10])
     products = _code_products(x[: steps.shape[0]], x_next, b1.shape[0] > 0)
-    for j in range(w1.shape[0]):
-        for i in range(x_next.shape[0]):
-            acc = eta_next[i, j]
-            for r in range(hidden_err.shape[0]):
-                acc += hidden_err[r, j] * products[r, i]
-            eta_next_new[i, j] = acc
+    for i in range(x_next.shape[0]):  # eta_new(s'_i) = eta(s'_i) + sum_r e_r (x_r . x'_i + 1), r in order
+        new_row = eta_next_new[i]
+        new_row[:] = eta_next[i]
+        for r in range(hidden_err.shape[0]):
+            err, product = hidden_err[r], products[r, i]
+            for j in range(new_row.shape[0]):
+                new_row[j] += err[j] * product
     _update_rows(w1, b1, hidden_err, x, x_ahead, eta_ahead, net[9])
     _update_head(w2, b2, h, actions, steps)
 
