@@ -17,9 +17,11 @@ epsilon schedule, callbacks, logs: :meth:`SARSA._finish_step`).
 
 Nothing in the compiled engine is a second copy of the paper's equations: the envs are
 stepped by :func:`sb3_kwta.envs.array_vec_env.step_env` (the array VecEnv's own step, which calls
-each task's compiled dynamics), the network by :func:`sb3_kwta.q_kernels.q_values_into` and
-:func:`sb3_kwta.q_kernels.td_update_into` (the closed-form path's kernels, which call the
-encoder's and kWTA's compiled arithmetic). The random draws use the algorithm's own
+each task's compiled dynamics), the network by :func:`sb3_kwta.q_kernels.forward_into`,
+:func:`sb3_kwta.q_kernels.td_update_into` and :func:`sb3_kwta.q_kernels.td_update_carrying` (the
+closed-form path's kernels, which call the encoder's and kWTA's compiled arithmetic; the last one
+is the update of Regular and kWTA that also gives the pass on s' at the new weights,
+:func:`carries_pass`). The random draws use the algorithm's own
 ``numpy.random.Generator`` (numba shares its state), in the order of
 :meth:`SARSA._epsilon_greedy`, so both engines draw the same numbers.
 
