@@ -305,7 +305,7 @@ CONTROL_SARSA_AGENTS = (*SARSA_AGENTS, *AUTHORS_AGENTS)
 CONTROL_BUDGET = Budget(
     "control",
     "mountain car: SARSA Linear/Regular/kWTA 5 seeds x 10,000 episodes (or the paper's stopping rule), the authors' "
-    "settings for Regular/kWTA 3 seeds, DQN MlpPolicy/kWTA 5 seeds x 1.2e5 steps and 3 seeds x 5e5; acrobot: the "
+    "settings for Regular/kWTA 3 seeds, DQN MlpPolicy/kWTA 5 seeds x 1.2e5 steps and 10 seeds x 5e5; acrobot: the "
     "same nets x 5,000 episodes (2.5 % of the paper's cap), DQN MlpPolicy/kWTA 5 x 1e5, MlpPolicy 3 x 5e5; a "
     "frozen greedy test every 100 episodes; mountain car trained in rounds (all runs to 1000 episodes, then 3000, "
     "then the cap), acrobot run by run; resumable",
@@ -317,7 +317,8 @@ CONTROL_BUDGET = Budget(
             eval_every=100,
             n_test_episodes=10,
             agent_hyperparams={a: AUTHORS_VARIANT["mountain_car"] for a in AUTHORS_AGENTS},
-            agent_seeds={**{a: 3 for a in AUTHORS_AGENTS}, **{a: 3 for a in DQN_LONG}},
+            # DQN at 5e5 steps: 3 seeds each, then 10 (issue 25: does DQN-MLP diverge where DQN-kWTA does not?)
+            agent_seeds={**{a: 3 for a in AUTHORS_AGENTS}, **{a: 10 for a in DQN_LONG}},
             agent_timesteps={a: 500_000 for a in DQN_LONG},
             checkpoint_every=100_000,
             dqn_checkpoint_every=10_000,
