@@ -118,7 +118,7 @@ def test_changed_constants_and_episode_caps_are_kept():
 
 
 @pytest.mark.parametrize("env_id", list(TASKS))
-@pytest.mark.parametrize("net", ["linear", "kwta"])
+@pytest.mark.parametrize("net", ["linear", "regular", "kwta"])
 def test_sarsa_on_the_env_id_runs_compiled_and_learns_what_sb3s_stack_learns(env_id, net):
     kwargs = dict(seed=4, policy_kwargs=dict(net=net, n_hidden=40, n_bins=5))
     compiled = SARSA("KWTAPolicy", env_id, **kwargs)
