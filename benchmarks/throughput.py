@@ -297,7 +297,7 @@ def _bare_compiled(
 def bare_compiled_loop(env_id: str, net: str, n_steps: int, warm_up_steps: int, seed: int = 0) -> tuple[float, float]:
     """(env steps per CPU second, steps per episode) of SARSA entirely in compiled code (one env,
     epsilon 0.1), from the network of a model trained ``warm_up_steps`` as the engine's is."""
-    from sb3_kwta.engine import _NO_SCHEDULE
+    from sb3_kwta.engine import _NO_SCHEDULE, carries_pass
     from sb3_kwta.engine_loops import Buffers
 
     model = make_model("sarsa_compiled", env_id, net, 1, seed=seed)
@@ -317,6 +317,7 @@ def bare_compiled_loop(env_id: str, net: str, n_steps: int, warm_up_steps: int, 
         np.float32(0.0),
         False,
         False,
+        carries_pass(model, cf),  # Regular and kWTA: one pass over W1 per step, as learn()'s
     )
     episodes = (venv.elapsed_steps, venv.max_steps.astype(np.int64), venv.episode_returns)
     base = venv.envs[0]

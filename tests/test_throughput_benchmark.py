@@ -48,3 +48,10 @@ def test_the_numpy_rank_one_update_changes_w1_in_place_by_the_outer_product():
     expected = before + np.outer(0.5 * w2 * h[0] * (1 - h[0]), x[0])
     np.testing.assert_allclose(ref.W1, expected, rtol=1e-6, atol=1e-9)
     assert not np.array_equal(ref.W1, before)
+
+
+@pytest.mark.parametrize("net", ["linear", "kwta"])
+def test_the_bare_compiled_loop_drives_the_engines_kernel(net):
+    """The bare loop calls run_steps with its own settings: they must stay the engine's."""
+    speed, steps_per_episode = throughput.bare_compiled_loop("sb3_kwta/PuddleWorld-v0", net, 400, 100)
+    assert speed > 0 and 1 <= steps_per_episode <= 400
