@@ -17,7 +17,10 @@ suite runs it). Kinds of block:
   beside the paper's;
 - ``poor-policies <study folder>``: the puddle-world seeds far below the optimum from some starts;
 - ``interference-tests <control study folder> <task>``: kWTA against Regular at each probe point
-  of the interference over training (:mod:`sb3_kwta.paper.control_interference`).
+  of the interference over training (:mod:`sb3_kwta.paper.control_interference`);
+- ``learners <control study folder>``: acrobot's seeds that learn by the rule fixed in advance,
+  per network, with their training shares and kWTA's Fisher and Mann-Whitney tests
+  (:func:`sb3_kwta.paper.control.seeds_that_learn`).
 """
 
 from __future__ import annotations
@@ -84,11 +87,22 @@ def _interference_tests(root: Path, folder: str, task: str) -> str:
     return markdown_table(pd.DataFrame(rows))
 
 
+def _learners(root: Path, folder: str) -> str:
+    from sb3_kwta.paper.control import seeds_that_learn
+    from sb3_kwta.paper.tables import markdown_table
+
+    learners = seeds_that_learn(root / folder)
+    if learners.empty:
+        raise ValueError(f"no finished acrobot SARSA runs in {folder}")
+    return markdown_table(learners)
+
+
 KINDS: dict[str, Callable[..., str]] = {
     "study-table": _study_table,
     "study-ttests": _study_ttests,
     "poor-policies": _poor_policies,
     "interference-tests": _interference_tests,
+    "learners": _learners,
 }
 
 
