@@ -170,8 +170,10 @@ def sarsa_delta(net, encoder, buffers, rng, settings, counters, s_ready, next_re
         q_values_into(net, encoder, b.obs, b.x[:n], b.h[:n], b.q[:n])
     if next_ready:
         b.x[n:], b.eta[:], b.h[n:], b.q[n:] = b.ahead_x, b.ahead_eta, b.ahead_h, b.ahead_q
-    else:
+    elif settings[9]:  # carrying: the update needs the net inputs of s'
         forward_into(net, encoder, b.new_obs, b.x[n:], b.eta, b.h[n:], b.q[n:])
+    else:  # the same pass without keeping them (measured faster on the Linear network's short steps)
+        q_values_into(net, encoder, b.new_obs, b.x[n:], b.h[n:], b.q[n:])
     q_next = b.q[n:]
     _epsilon_greedy_into(q_next, counters[1], rng, np.arange(n), b.next_actions, b.draws)  # a' before the update
 
