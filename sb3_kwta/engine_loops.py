@@ -144,7 +144,9 @@ class Buffers(NamedTuple):
         )
 
 
-@njit(cache=True)
+# inlined into the loops: a call passes the buffers' ~30 arrays with their reference counts, which
+# measured 8-10 % of the Linear network's short steps
+@njit(cache=True, inline="always")
 def sarsa_delta(net, encoder, buffers, rng, settings, counters, s_ready, next_ready):
     """The first half of one step of Algorithm 1 for every env, once the envs have stepped:
     q(s, .) and q(s', .), a' chosen at s' before the update, delta and the step alpha delta.
@@ -190,7 +192,7 @@ def sarsa_delta(net, encoder, buffers, rng, settings, counters, s_ready, next_re
     return finite
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def sarsa_apply(net, encoder, buffers, traces, settings, counters, last, ahead):
     """The second half of the step: the update; then, unless the step is the last of its
     stretch, the epsilon schedule and s', a' carried to the next step.
@@ -323,7 +325,7 @@ def run_steps(env, episodes, net, encoder, buffers, traces, rng, settings, count
     return max_steps, STEP_LIMIT
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _step_envs(env, episodes, buffers, actions):
     """Every env's step with ``actions`` into the buffers' ``new_obs``, ``rewards``,
     ``terminated``, ``truncated`` and ``hit_wall``; returns whether an episode ended."""
