@@ -67,6 +67,9 @@ def _update_row(w1: np.ndarray, b1: np.ndarray, j: int, hidden_err: np.ndarray, 
                 b1[j] += e
 
 
+# Each sweep is written twice on purpose, once per arithmetic: numba's fastmath flags belong to a
+# compiled function, and the inlined row helpers take the flags of the function they are written
+# into. (One Python function compiled twice would share one cache entry name; keep them apart.)
 @njit(cache=True, fastmath=FASTMATH)
 def _affine_into_fast(w, b, x, out) -> None:
     for i in range(w.shape[0]):
