@@ -153,7 +153,8 @@ def sarsa_delta(net, encoder, buffers, rng, settings, counters, s_ready, next_re
 
     ``buffers`` holds the step's outcome (``new_obs`` = s', the terminal observation where an
     episode ended; ``rewards``; ``terminated``); ``s_ready``: the pass on s was made with the
-    update of the step before (``carried_*``; so is it whenever ``counters[2]`` is set);
+    update of the step before (``carried_*``; so is it when ``counters[2]`` is set and the step
+    keeps a pass: ``carry_forward`` or carrying, :func:`sarsa_apply`);
     ``next_ready``: so was the pass on s' (``ahead_*``, :func:`sarsa_apply` with ``ahead``).
 
     :return: whether every TD error is finite (if not, nothing is to be updated)
@@ -166,7 +167,7 @@ def sarsa_delta(net, encoder, buffers, rng, settings, counters, s_ready, next_re
     lr = _schedule_value(lr_params, progress_remaining)
 
     # q(s, .) at the current weights (or carried from the last pass), q(s', .)
-    if s_ready or counters[2] != 0.0:
+    if s_ready or (counters[2] != 0.0 and (settings[3] or settings[9])):
         b.x[:n], b.h[:n], b.q[:n] = b.carried_x, b.carried_h, b.carried_q
     else:
         q_values_into(net, encoder, b.obs, b.x[:n], b.h[:n], b.q[:n])
@@ -203,8 +204,9 @@ def sarsa_apply(net, encoder, buffers, traces, settings, counters, last, ahead):
     stepped with a' (``obs`` holds s', ``new_obs`` the state after it), so the same pass over W1
     also makes the forward pass of the next step's s' (``ahead_*``).
 
-    :return: whether the pass on the next step's s was made with this update (1: ``carried_*``,
-        for the Linear network) or the passes on its s and s' (2) or neither (0)
+    :return: 1 when the Linear network's update made the pass on the next step's s
+        (``carried_*``, read as ``s_ready``), else 0 (a carrying update keeps its pass through
+        ``counters[2]``)
     """
     carry_forward, use_traces, trace_decay, replacing, carrying = (
         settings[3],
@@ -231,7 +233,6 @@ def sarsa_apply(net, encoder, buffers, traces, settings, counters, last, ahead):
         heads_into(net, b.ahead_eta[:ahead_rows], b.ahead_h[:ahead_rows], b.ahead_q[:ahead_rows])
         b.carried_x[:] = b.x[n:]
         counters[2] = 1.0
-        fused = 2 if ahead else 0
     elif carry_forward or last:
         td_update_into(net, b.x[:n], b.h[:n], b.actions, b.steps)  # w += alpha delta grad q(s, a)
     else:  # the same update, and with it the pass on s' at the new weights: the next step's s

@@ -84,8 +84,9 @@ def _affine_into_strict(w, b, x, out) -> None:
 
 @njit(cache=True)
 def _affine_into(w: np.ndarray, b: np.ndarray, x: np.ndarray, out: np.ndarray, strict: bool) -> None:
-    """``out = w x + b``: every forward pass computes its net inputs with this one function
-    (``strict``: IEEE float32 left to right; else fastmath)."""
+    """``out = w x + b``: the forward passes compute their net inputs with this function
+    (``strict``: IEEE float32 left to right; else fastmath); :func:`_update_rows` writes the same
+    row sum for the states ahead."""
     if strict:
         _affine_into_strict(w, b, x, out)
     else:
@@ -251,7 +252,11 @@ def td_update_carrying(net, x, h, actions, steps, x_next, eta_next, eta_next_new
       arithmetic of :func:`forward_into` (so the same floats as a forward pass after the update).
 
     In real arithmetic ``eta_next_new`` is what a forward pass at the new weights gives; in
-    float32 it can differ from it in the last bits. Both engines use it, so they agree exactly.
+    float32 it can differ from it in the last bits (so on a near tie kWTA may choose other
+    winners than ``predict()`` would at that state). Both engines use it, so they agree exactly.
+    ``eta_ahead`` equals a forward pass bit for bit with strict arithmetic; with fastmath it relies
+    on the compiler vectorising the same inlined row sum alike in :func:`_affine_into` and
+    :func:`_update_rows` (tested on the machine that runs the tests).
     """
     w1, b1, w2, b2 = net[1], net[2], net[3], net[4]
     hidden_err = _hidden_errors(w2, h, actions, steps * net[10])

@@ -20,7 +20,7 @@ from stable_baselines3.common.utils import LinearSchedule, safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_kwta.encoding import RANGE_WARMUP_STEPS, measured_code_range, uses_one_hot
-from sb3_kwta.engine import CompiledEngine, Step, choose_engine, compiled_engine, compiled_engine_refusal
+from sb3_kwta.engine import CompiledEngine, Step, carries_pass, choose_engine, compiled_engine, compiled_engine_refusal
 from sb3_kwta.engine_callbacks import calls_until_needed, skip_calls
 from sb3_kwta.envs.vec_env import ArrayVecEnv, as_array_vec_env
 from sb3_kwta.errors import ConfigError, DivergenceError
@@ -326,6 +326,7 @@ class SARSA(BaseAlgorithm):
         # the network as compiled-kernel views of the parameters: the closed-form step without torch
         net = self.policy.closed_form_net() if use_closed_form else None
         self._ready_traces(net, keep=not need_first_actions)
+        self._drop_stale_carried_pass(net)
         # SB3's convention (DQN's train()): training mode while learning, whatever predict() left
         # (it matters for dropout or batch norm on the autograd path)
         self.policy.set_training_mode(True)
@@ -365,8 +366,27 @@ class SARSA(BaseAlgorithm):
         # the train/* values of the last update stay readable in logger.name_to_value, as after
         # SB3's train() (dump_logs clears them)
         self._record_train_logs()
+        self._carried_weights = self._weights_token()
         callback.on_training_end()
         return self
+
+    def _weights_token(self) -> tuple[Any, ...]:
+        """Which weights the kept pass was made with: the parameters' storage and torch's version
+        counters, which every torch write to them (``set_parameters``, ``load_state_dict``, an
+        in-place op) advances; the closed-form update writes through numpy views and does not."""
+        return tuple((p.data_ptr(), p._version) for p in self.policy.parameters())
+
+    def _drop_stale_carried_pass(self, net: ClosedFormNet | None) -> None:
+        """Forget the kept pass on s (``_carried``) unless this ``learn()`` uses one (``carry_forward``
+        or :func:`~sb3_kwta.engine.carries_pass`: traces, the gradient or the device may have changed
+        since it was made) and the weights are still those it was made with (a ``set_parameters``
+        or ``load_state_dict`` between two calls of ``learn()``; a ``copy.deepcopy`` too, whose
+        tensors are new). Then q(s, .) comes from a pass at the current weights, as at an
+        episode's start. Weights changed through numpy views, or by a callback during ``learn()``,
+        are not seen."""
+        uses_it = self.carry_forward or carries_pass(self, net)
+        if not uses_it or getattr(self, "_carried_weights", None) != self._weights_token():
+            self._carried = None
 
     def _engine_log_line(self, engine: str, net: ClosedFormNet | None, callback: BaseCallback) -> str:
         """``verbose=1``'s first line: the engine, how its kernel was made ready, and why not compiled."""
@@ -558,6 +578,7 @@ class SARSA(BaseAlgorithm):
         if isinstance(path, (str, os.PathLike)):
             path = check_model_file(path)
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
+        model._carried_weights = model._weights_token()  # the saved pass goes with the saved weights
         if env is not None and not force_reset:
             model._continue_from_env_state()
         return model
@@ -596,6 +617,7 @@ class SARSA(BaseAlgorithm):
             "kernel_preparation",
             "_traces",
             "_forward_net_cache",
+            "_carried_weights",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:

@@ -437,3 +437,48 @@ def test_sb3s_scheduled_callbacks_run_on_the_compiled_engine_with_the_python_eng
         want = SARSA.load(tmp_path / "python" / "checkpoints" / name)
         assert weights_hash(got) == weights_hash(want)
     assert (tmp_path / "auto" / "best_model.zip").exists()
+
+
+def _regular_mid_episode(engine: str) -> SARSA:
+    model = SARSA(
+        "KWTAPolicy",
+        make_vec_env("sb3_kwta/PuddleWorld-v0", 1, seed=3),
+        seed=1,
+        engine=engine,
+        learning_rate=0.005,
+        exploration_initial_eps=0.2,
+        exploration_final_eps=0.02,
+        policy_kwargs=dict(net="regular", n_hidden=60, n_bins=20),
+    )
+    model.learn(150)  # stops mid-episode: the update's pass on s is kept for the next learn()
+    assert model._carried is not None
+    return model
+
+
+def test_a_kept_pass_is_not_used_by_a_learn_that_does_not_keep_one():
+    """Turning traces on between two learn() calls: both engines start from a fresh pass on s."""
+    runs = []
+    for engine in ("python", "compiled"):
+        model = _regular_mid_episode(engine)
+        model.trace_lambda = 0.5
+        model.learn(600, reset_num_timesteps=False)
+        runs.append((weights_hash(model), model._episode_num))
+    assert runs[0] == runs[1]
+    autograd = _regular_mid_episode("python")
+    autograd.gradient = "autograd"  # no closed form: the kept pass cannot be used either
+    autograd.learn(10, reset_num_timesteps=False)
+    assert autograd.num_timesteps == 160
+
+
+def test_new_weights_between_two_learns_drop_the_kept_pass():
+    """set_parameters between learn() calls: q(s, .) of the next step is a pass at the new weights."""
+    import copy
+
+    new_weights = _regular_mid_episode("python").get_parameters()
+    model = _regular_mid_episode("compiled")
+    model.set_parameters(new_weights)
+    fresh = copy.deepcopy(model)  # the same state, env included...
+    fresh._carried = None  # ...with no pass kept: learn() makes one at the weights it has now
+    for m in (model, fresh):
+        m.learn(40, reset_num_timesteps=False)
+    assert weights_hash(model) == weights_hash(fresh)
