@@ -97,10 +97,7 @@ class Buffers(NamedTuple):
     carried_x: np.ndarray  # the pass on s kept from the step before (carry_forward, carrying, fused)
     carried_h: np.ndarray
     carried_q: np.ndarray
-    ahead_x: np.ndarray  # carrying: the pass on the next step's s', made with this step's update
-    ahead_eta: np.ndarray
-    ahead_h: np.ndarray
-    ahead_q: np.ndarray
+    ahead_x: np.ndarray  # carrying: the code of the next step's s' (the env stepped with a' before the update)
     steps: np.ndarray  # float32 alpha * delta
     norms: np.ndarray  # ||grad q(s, a)||^2 (normalize_step)
     draws: np.ndarray  # uniform draws of the epsilon-greedy choice
@@ -135,9 +132,6 @@ class Buffers(NamedTuple):
             carried_h=np.zeros((n_envs, max(n_hidden, 1)), f32),
             carried_q=np.zeros((n_envs, n_actions), f32),
             ahead_x=np.zeros((n_envs, n_inputs), f32),
-            ahead_eta=np.zeros((n_envs, max(n_hidden, 1)), f32),
-            ahead_h=np.zeros((n_envs, max(n_hidden, 1)), f32),
-            ahead_q=np.zeros((n_envs, n_actions), f32),
             steps=np.zeros(n_envs, f32),
             norms=np.ones(n_envs),
             draws=np.zeros(n_envs),
@@ -155,7 +149,7 @@ def sarsa_delta(net, encoder, buffers, rng, settings, counters, s_ready, next_re
     episode ended; ``rewards``; ``terminated``); ``s_ready``: the pass on s was made with the
     update of the step before (``carried_*``; so is it when ``counters[2]`` is set and the step
     keeps a pass: ``carry_forward`` or carrying, :func:`sarsa_apply`);
-    ``next_ready``: so was the pass on s' (``ahead_*``, :func:`sarsa_apply` with ``ahead``).
+    ``next_ready``: so was the pass on s' (rows ``n:`` and ``eta``, :func:`sarsa_apply` with ``ahead``).
 
     :return: whether every TD error is finite (if not, nothing is to be updated)
     """
@@ -172,7 +166,7 @@ def sarsa_delta(net, encoder, buffers, rng, settings, counters, s_ready, next_re
     else:
         q_values_into(net, encoder, b.obs, b.x[:n], b.h[:n], b.q[:n])
     if next_ready:
-        b.x[n:], b.eta[:], b.h[n:], b.q[n:] = b.ahead_x, b.ahead_eta, b.ahead_h, b.ahead_q
+        pass  # the update of the step before made it
     elif settings[9]:  # carrying: the update needs the net inputs of s'
         forward_into(net, encoder, b.new_obs, b.x[n:], b.eta, b.h[n:], b.q[n:])
     else:  # the same pass without keeping them (measured faster on the Linear network's short steps)
@@ -202,7 +196,8 @@ def sarsa_apply(net, encoder, buffers, traces, settings, counters, last, ahead):
     the update also gives the pass on s' at the new weights (:func:`td_update_carrying`), kept as
     the next step's s (``carried_*``, ``counters[2]`` set). ``ahead``: the env has already
     stepped with a' (``obs`` holds s', ``new_obs`` the state after it), so the same pass over W1
-    also makes the forward pass of the next step's s' (``ahead_*``).
+    also makes the forward pass of the next step's s', into the rows of s' (``x[n:]``, ``eta``,
+    ``h[n:]``, ``q[n:]``), which the update has read by then.
 
     :return: 1 when the Linear network's update made the pass on the next step's s
         (``carried_*``, read as ``s_ready``), else 0 (a carrying update keeps its pass through
@@ -227,12 +222,14 @@ def sarsa_apply(net, encoder, buffers, traces, settings, counters, last, ahead):
             encode_into(b.new_obs[i], encoder, b.ahead_x[i])
         td_update_carrying(
             net, b.x[:n], b.h[:n], b.actions, b.steps, b.x[n:], b.eta, b.carried_h,
-            b.ahead_x[:ahead_rows], b.ahead_eta[:ahead_rows],
+            b.ahead_x[:ahead_rows], b.eta[:ahead_rows],
         )  # fmt: skip
         heads_into(net, b.carried_h, b.carried_h, b.carried_q)
-        heads_into(net, b.ahead_eta[:ahead_rows], b.ahead_h[:ahead_rows], b.ahead_q[:ahead_rows])
         b.carried_x[:] = b.x[n:]
         counters[2] = 1.0
+        if ahead:  # the next step's s' at the new weights, in the rows of s'
+            b.x[n:] = b.ahead_x
+            heads_into(net, b.eta, b.h[n:], b.q[n:])
     elif carry_forward or last:
         td_update_into(net, b.x[:n], b.h[:n], b.actions, b.steps)  # w += alpha delta grad q(s, a)
     else:  # the same update, and with it the pass on s' at the new weights: the next step's s

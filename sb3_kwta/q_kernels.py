@@ -250,6 +250,7 @@ def td_update_carrying(net, x, h, actions, steps, x_next, eta_next, eta_next_new
     - ``eta_ahead``: those of the codes ``x_ahead`` (the states after s', when the env has already
       stepped with a'; 0 rows: none), each row's net input right after that row's update, with the
       arithmetic of :func:`forward_into` (so the same floats as a forward pass after the update).
+      It may be ``eta_next`` itself: ``eta_next`` is read whole before W1 changes.
 
     In real arithmetic ``eta_next_new`` is what a forward pass at the new weights gives; in
     float32 it can differ from it in the last bits (so on a near tie kWTA may choose other
