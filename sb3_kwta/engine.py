@@ -11,8 +11,10 @@ epsilon schedule, callbacks, logs: :meth:`SARSA._finish_step`).
   for any other policy or optimizer).
 - :class:`CompiledEngine`: the same step compiled with numba (:func:`run_steps`), repeated
   until an episode ends (or a step limit), so ``learn()`` returns to Python once per episode
-  instead of once per step. With the paper's small networks the interpreter costs more than
-  the arithmetic. Which callbacks it can serve and how their counters follow the steps it
+  instead of once per step; when no callback acts on episode ends, the stretch goes on through
+  them up to the episode of the next log (it resets the envs and draws the first actions
+  itself, and ``learn()`` books those episodes: :meth:`SARSA._book_passed_episodes`). With the
+  paper's small networks the interpreter costs more than the arithmetic. Which callbacks it can serve and how their counters follow the steps it
   does not call them at: :mod:`sb3_kwta.engine_callbacks`.
 
 Nothing in the compiled engine is a second copy of the paper's equations: the envs are
@@ -25,9 +27,9 @@ is the update of Regular and kWTA that also gives the pass on s' at the new weig
 ``numpy.random.Generator`` (numba shares its state), in the order of
 :meth:`SARSA._epsilon_greedy`, so both engines draw the same numbers.
 
-A compiled stretch stops after the update of a step on which an episode ended, after
-``max_steps`` steps, at ``total_timesteps``, or before the update of a step whose TD error is
-not finite.
+A compiled stretch stops after the update of a step on which an episode ended (unless it may go
+on through it), after ``max_steps`` steps, at ``total_timesteps``, or before the update of a step
+whose TD error is not finite.
 """
 
 from __future__ import annotations
@@ -46,6 +48,7 @@ from stable_baselines3.common.utils import (
 from sb3_kwta.engine_callbacks import step_level_callback
 from sb3_kwta.engine_loops import (
     DIVERGED,
+    N_EPISODE_COLUMNS,
     RUNNING_ENGINES,
     Buffers,
     run_generic_steps,
@@ -106,6 +109,8 @@ class Step(NamedTuple):
 
 #: No step limit from the callbacks.
 _UNLIMITED = 2**62
+#: Most episode ends one compiled stretch goes on through (the rows of its episode records).
+_EPISODE_ROWS = 256
 _NO_SCHEDULE = (-1, 0.0, 0.0, 0.0)
 
 
@@ -147,6 +152,8 @@ class CompiledEngine:
         )
         self.counters = np.zeros(3 + 3 * n)
         self.max_steps = env.max_steps.astype(np.int64) if isinstance(env, ArrayVecEnv) else None
+        #: the episodes a stretch went on through (:func:`run_steps`), booked by ``learn()``
+        self.episode_records = np.zeros((_EPISODE_ROWS, N_EPISODE_COLUMNS))
 
     def _load_state(self, model: Any) -> None:
         """Copy the model's state (observations, actions, carried pass, counters) into the buffers."""
@@ -186,12 +193,17 @@ class CompiledEngine:
         traces = self.net.new_traces(0) if model._traces is None else model._traces
         return (self.net.arrays, self.net.encoder, self.buffers, traces, model._rng, settings, self.counters)
 
-    def _call_arguments(self, model: Any, total_timesteps: int, max_steps: int | None) -> tuple:
-        """:func:`run_steps`'s arguments."""
+    def _call_arguments(self, model: Any, total_timesteps: int, max_steps: int | None, pass_episodes: int = 0) -> tuple:
+        """:func:`run_steps`'s arguments (``pass_episodes``: the episode ends it may go on
+        through, none where the VecEnv cannot reset its envs in compiled code)."""
         env: ArrayVecEnv = self.env
         episodes = (env.elapsed_steps, self.max_steps, env.episode_returns)
         limit = _UNLIMITED if max_steps is None else max_steps
-        return (env.engine_arrays(), episodes, *self._learning_arguments(model, total_timesteps), limit)
+        if not env.resets_compiled():
+            pass_episodes = 0
+        learning = self._learning_arguments(model, total_timesteps)
+        arrays = env.engine_arrays()
+        return (arrays, episodes, env.engine_resets(), *learning, limit, self.episode_records, pass_episodes)
 
     def prepare(self, model: Any) -> tuple[float, str]:
         """Make the kernel ready for this model's argument types, before the first stretch:
@@ -241,11 +253,14 @@ class CompiledEngine:
         b = self.buffers
         return b.carried_q.copy(), HiddenCache(b.carried_x.copy(), b.carried_h.copy())
 
-    def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
-        """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps``."""
+    def run(self, model: Any, total_timesteps: int, max_steps: int | None, pass_episodes: int = 0) -> Step:
+        """Steps until an episode ends (after going on through ``pass_episodes`` of them, each
+        booked by ``SARSA._book_passed_episodes``), ``max_steps`` steps or ``total_timesteps``."""
         b = self.buffers
         self._load_state(model)
-        n_steps, why = run_steps(*self._call_arguments(model, total_timesteps, max_steps))
+        n_steps, why, passed = run_steps(*self._call_arguments(model, total_timesteps, max_steps, pass_episodes))
+        if passed:
+            model._book_passed_episodes(self.episode_records[:passed], self.env.episode_ended)
         self._store_state(model, n_steps, why == DIVERGED)
         extra = {key: b.hit_wall.copy() for key in self.env.extra_info}
         new_obs, rewards, dones, infos = self.env.complete_step(
@@ -277,8 +292,8 @@ class GenericEngine(CompiledEngine):
         super().__init__(model, net)
         self.last_step: tuple[Any, np.ndarray, np.ndarray, list[dict[str, Any]]] | None = None
 
-    def _call_arguments(self, model: Any, total_timesteps: int, max_steps: int | None) -> tuple:
-        """:func:`run_generic_steps`'s arguments."""
+    def _call_arguments(self, model: Any, total_timesteps: int, max_steps: int | None, pass_episodes: int = 0) -> tuple:
+        """:func:`run_generic_steps`'s arguments (it goes on through no episode end)."""
         limit = _UNLIMITED if max_steps is None else max_steps
         return (id(self), *self._learning_arguments(model, total_timesteps), limit)
 
@@ -313,8 +328,9 @@ class GenericEngine(CompiledEngine):
         if self.counters[2] != 0.0:  # carry_forward or carries_pass: the pass on s of the step under way
             model._carried = self._carried_pass()
 
-    def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
-        """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps``."""
+    def run(self, model: Any, total_timesteps: int, max_steps: int | None, pass_episodes: int = 0) -> Step:
+        """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps`` (the env
+        resets in Python: no episode end is gone through, whatever ``pass_episodes``)."""
         self._load_state(model)
         start = model.num_timesteps
         RUNNING_ENGINES[id(self)] = self
@@ -346,8 +362,9 @@ class PythonEngine:
         """Nothing to make ready (the compiled engine compiles its kernel here)."""
         return None
 
-    def run(self, model: Any, total_timesteps: int, max_steps: int | None) -> Step:
-        """One step for every env: act, observe, choose a', update (``max_steps`` is always 1)."""
+    def run(self, model: Any, total_timesteps: int, max_steps: int | None, pass_episodes: int = 0) -> Step:
+        """One step for every env: act, observe, choose a', update (``max_steps`` is always 1,
+        ``pass_episodes`` is not used)."""
         net = self.net
         n_envs = model.env.num_envs
         obs, actions = model._last_obs, model._last_actions

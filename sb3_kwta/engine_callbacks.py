@@ -10,7 +10,8 @@ place that knows how:
   (``episode_level = True``), when it is one of SB3's callbacks on a schedule the engine can
   foresee, or when it says how many calls it can skip (``steps_to_next_call()``);
 - :func:`calls_until_needed` is the length of the next stretch: the fewest ``on_step`` calls
-  until some callback in the tree needs one;
+  until some callback in the tree needs one; :func:`acts_on_episode_ends` says whether a stretch
+  may go on through episode ends (then ``learn()`` books them afterwards);
 - :func:`skip_calls` advances every callback's ``n_calls`` (and the progress bar) over the
   steps of a stretch it was not called at, so that each callback sees the counters it would
   have seen if called at every step.
@@ -51,6 +52,19 @@ def step_level_callback(callback: BaseCallback) -> BaseCallback | None:
     if isinstance(callback, ConvertCallback) and callback.callback is None:  # learn(callback=None)
         return None
     return callback
+
+
+def acts_on_episode_ends(callback: BaseCallback) -> bool:
+    """Whether some callback in the tree may act at an episode's end (or at its rollout's end or
+    start), so that a compiled stretch must return at each one. Not: ``learn(callback=None)``'s
+    empty callback, the progress bar, and SB3's callbacks on a schedule of calls or timesteps
+    (:data:`SCHEDULED_SB3_CALLBACKS`, these classes exactly, whose children run inside their
+    ``on_step``); any other callback may (an episode-level one does by its nature)."""
+    if type(callback) is CallbackList:
+        return any(acts_on_episode_ends(cb) for cb in callback.callbacks)
+    if type(callback) is ConvertCallback:
+        return callback.callback is not None
+    return type(callback) not in (ProgressBarCallback, *SCHEDULED_SB3_CALLBACKS)
 
 
 def sb3_calls_to_next_event(callback: BaseCallback) -> int | None:

@@ -3,8 +3,9 @@ around it, on an array VecEnv (:func:`run_steps`, the env stepped in compiled co
 VecEnv (:func:`run_generic_steps`, the env stepped in Python through numba's object mode).
 
 The engines of :mod:`sb3_kwta.engine` call these; :class:`Buffers` are the arrays they share.
-A stretch stops after the update of a step on which an episode ended, after ``max_steps``
-steps, at ``total_timesteps``, or before the update of a step whose TD error is not finite.
+A stretch stops after the update of a step on which an episode ended (:func:`run_steps` may go on
+through a number of them, :func:`_start_episodes`), after ``max_steps`` steps, at
+``total_timesteps``, or before the update of a step whose TD error is not finite.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from numba import njit
 from stable_baselines3.common.utils import ConstantSchedule, FloatSchedule, LinearSchedule
 
 from sb3_kwta.encoding import encode_into
-from sb3_kwta.envs.array_vec_env import step_env
+from sb3_kwta.envs.array_vec_env import reset_env, step_env
 from sb3_kwta.q_kernels import (
     forward_into,
     gradient_norms_into,
@@ -242,17 +243,88 @@ def sarsa_apply(net, encoder, buffers, traces, settings, counters, last, ahead):
         td_steps[i] += 1
     if last:
         return fused
-    # the rest of the step, as learn() does it: epsilon schedule, carry s', a' forward
+    # the rest of the step, as learn() does it: carry s', a' forward, epsilon schedule
+    if carry_forward:
+        _carry_next_pass(b, counters)
+    _advance(b, settings, counters, ahead)
+    return fused
+
+
+@njit(cache=True, inline="always")
+def _carry_next_pass(buffers, counters):
+    """``carry_forward``: the pass on s' (at the weights before the update) is the next step's s."""
+    b = buffers
+    n = b.obs.shape[0]
+    b.carried_x[:], b.carried_h[:], b.carried_q[:] = b.x[n:], b.h[n:], b.q[n:]
+    counters[2] = 1.0
+
+
+@njit(cache=True, inline="always")
+def _advance(buffers, settings, counters, ahead):
+    """The end of a step, as ``SARSA._finish_step`` ends it: the epsilon schedule at the new
+    ``num_timesteps``; s' and a' become the next step's s and a (``ahead``: s already is)."""
+    b = buffers
     eps_params = settings[2]
     if eps_params[0] >= 0:
         counters[1] = _schedule_value(eps_params, 1.0 - counters[0] / settings[4])
     if not ahead:
         b.obs[:] = b.new_obs
     b.actions[:] = b.next_actions
-    if carry_forward:
-        b.carried_x[:], b.carried_h[:], b.carried_q[:] = b.x[n:], b.h[n:], b.q[n:]
-        counters[2] = 1.0
-    return fused
+
+
+#: Columns of the episode records of :func:`run_steps`: the env, the stretch's step on which
+#: the episode ended (1-based), ``num_timesteps`` after it, the episode's sums of |delta| and
+#: delta and its updates, its return and length, and how it ended.
+(
+    EP_ENV, EP_STEP, EP_TIMESTEPS, EP_ABS_TD, EP_TD, EP_TD_STEPS, EP_RETURN, EP_LENGTH,
+    EP_TERMINATED, EP_TRUNCATED, EP_HIT_WALL,
+) = range(11)  # fmt: skip
+N_EPISODE_COLUMNS = 11
+
+
+@njit(cache=True)
+def _start_episodes(net, encoder, env, episodes, resets, buffers, traces, use_traces, rng, counters, records, ended, t):
+    """What ``SARSA._finish_step`` does after the update of a step on which episodes ended, for a
+    stretch that goes on through them: record each ended episode (``records[ended:]``), reset its
+    env as its ``reset()`` would (:func:`~sb3_kwta.envs.array_vec_env.reset_env`, into ``new_obs``),
+    zero its traces and sums, and draw its first action at the reset observation with the weights
+    as they are now (the carried pass where one is kept: its rows of the reset states).
+
+    :return: how many episodes ended
+    """
+    task, state, cell, params, table = env
+    elapsed, returns = episodes[0], episodes[2]
+    starts, rngs = resets
+    b = buffers
+    n = b.obs.shape[0]
+    abs_td, td_sum, td_steps = counters[3 : 3 + n], counters[3 + n : 3 + 2 * n], counters[3 + 2 * n : 3 + 3 * n]
+    rows = np.empty(n, np.int64)
+    k = 0
+    for i in range(n):
+        if not (b.terminated[i] or b.truncated[i]):
+            continue
+        rec = records[ended + k]
+        rec[EP_ENV], rec[EP_STEP], rec[EP_TIMESTEPS] = i, t + 1, counters[0]
+        rec[EP_ABS_TD], rec[EP_TD], rec[EP_TD_STEPS] = abs_td[i], td_sum[i], td_steps[i]
+        rec[EP_RETURN], rec[EP_LENGTH] = returns[i], elapsed[i]
+        rec[EP_TERMINATED], rec[EP_TRUNCATED], rec[EP_HIT_WALL] = b.terminated[i], b.truncated[i], b.hit_wall[i]
+        abs_td[i] = td_sum[i] = td_steps[i] = 0.0
+        reset_env(task, i, state, cell, params, table, starts, rngs[i], b.new_obs[i])
+        elapsed[i], returns[i] = 0, 0.0
+        if use_traces:  # an episode's traces end with it
+            e1, eb1, e2, eb2 = traces
+            e1[i], eb1[i], e2[i], eb2[i] = 0.0, 0.0, 0.0, 0.0
+        rows[k] = i
+        k += 1
+    rows = rows[:k]
+    # a pass on s is kept: its rows of the new episodes at the new weights; else the rows of s'
+    # are free (the next step makes the pass on s anew)
+    kept = counters[2] != 0.0
+    x, h, q_start = (b.carried_x, b.carried_h, b.carried_q) if kept else (b.x[n:], b.h[n:], b.q[n:])
+    for i in rows:
+        q_values_into(net, encoder, b.new_obs[i : i + 1], x[i : i + 1], h[i : i + 1], q_start[i : i + 1])
+    _epsilon_greedy_into(q_start, counters[1], rng, rows, b.next_actions, b.draws)  # Algorithm 1's "choose a"
+    return k
 
 
 @njit(cache=True)
@@ -283,11 +355,15 @@ def _why_stop(status, any_done, steps_taken, num_timesteps, total_timesteps, max
 
 
 @njit(cache=True)
-def run_steps(env, episodes, net, encoder, buffers, traces, rng, settings, counters, max_steps):
-    """Up to ``max_steps`` SARSA steps of all envs; returns ``(steps taken, why it stopped)``.
+def run_steps(
+    env, episodes, resets, net, encoder, buffers, traces, rng, settings, counters, max_steps, records, pass_episodes
+):
+    """Up to ``max_steps`` SARSA steps of all envs: ``(steps taken, why it stopped, episodes passed)``.
 
     :param env: ``ArrayVecEnv.engine_arrays()``, stepped in place
     :param episodes: ``(elapsed_steps, max_steps, episode_returns)`` of the VecEnv, in place
+    :param resets: ``ArrayVecEnv.engine_resets()``: ``(puddle-world start cells, each env's
+        np_random)``, for the episodes the stretch starts itself
     :param net: ``ClosedFormNet.arrays`` (views of the policy's parameters, updated in place)
     :param encoder: ``ClosedFormNet.encoder``
     :param buffers: :class:`Buffers`
@@ -300,27 +376,52 @@ def run_steps(env, episodes, net, encoder, buffers, traces, rng, settings, count
     :param counters: float64 ``[num_timesteps, epsilon, has_carried, abs_td_sum..., td_sum...,
         td_steps...]``, updated in place (per-env episode sums after the first three)
     :param max_steps: most steps to take
+    :param records: float64 ``(rows, N_EPISODE_COLUMNS)``: the episodes the stretch passed
+        through (:func:`_start_episodes`), for ``learn()`` to book in order
+    :param pass_episodes: how many episode ends the stretch may go on through (0: it stops at the
+        first, as at every one when a callback acts on episode ends); it stops at the step on
+        which more would end
     """
     total_timesteps, carrying = settings[4], settings[9]
     b = buffers
+    n = b.obs.shape[0]
+    pass_episodes = min(pass_episodes, records.shape[0])
     s_ready = False  # the pass on s was made with the update of the step before (fused)
     ahead = False  # the env has stepped already, with a' during the step before (carrying)
     any_done = False
+    ended = 0  # episodes the stretch went on through
     for t in range(max_steps):
         if not ahead:
             any_done = _step_envs(env, episodes, b, b.actions)
         if not sarsa_delta(net, encoder, b, rng, settings, counters, s_ready, ahead):
-            return t + 1, DIVERGED
-        stop = any_done or t + 1 == max_steps or counters[0] >= total_timesteps
-        ahead = carrying and not stop
+            return t + 1, DIVERGED, ended
+        at_end = t + 1 == max_steps or counters[0] >= total_timesteps
+        passing = False
+        if any_done and not at_end:
+            n_done = 0
+            for i in range(n):
+                if b.terminated[i] or b.truncated[i]:
+                    n_done += 1
+            passing = ended + n_done <= pass_episodes
+        stop = at_end or (any_done and not passing)
+        ahead = carrying and not stop and not any_done
         if ahead:  # a' depends only on q(s', .) at the old weights: step with it before the update
             b.obs[:] = b.new_obs
             any_done = _step_envs(env, episodes, b, b.next_actions)
-        status = sarsa_apply(net, encoder, b, traces, settings, counters, stop, ahead)
+        status = sarsa_apply(net, encoder, b, traces, settings, counters, stop or passing, ahead)
         if stop:
-            return t + 1, _why_stop(status, any_done, t + 1, counters[0], total_timesteps, max_steps)
+            return t + 1, _why_stop(status, any_done, t + 1, counters[0], total_timesteps, max_steps), ended
         s_ready = status == 1
-    return max_steps, STEP_LIMIT
+        if passing:  # the rest of sarsa_apply's step, with the new episodes' starts in it
+            s_ready = False
+            if settings[3]:
+                _carry_next_pass(b, counters)
+            ended += _start_episodes(
+                net, encoder, env, episodes, resets, b, traces, settings[5], rng, counters, records, ended, t
+            )
+            _advance(b, settings, counters, False)
+            any_done = False
+    return max_steps, STEP_LIMIT, ended
 
 
 @njit(cache=True, inline="always")

@@ -7,6 +7,7 @@ import os
 import sys
 import time
 from collections import deque
+from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
 
 import gymnasium as gym
@@ -21,7 +22,20 @@ from stable_baselines3.common.vec_env import VecEnv
 
 from sb3_kwta.encoding import RANGE_WARMUP_STEPS, measured_code_range, uses_one_hot
 from sb3_kwta.engine import CompiledEngine, Step, carries_pass, choose_engine, compiled_engine, compiled_engine_refusal
-from sb3_kwta.engine_callbacks import calls_until_needed, skip_calls
+from sb3_kwta.engine_callbacks import acts_on_episode_ends, calls_until_needed, skip_calls
+from sb3_kwta.engine_loops import (
+    EP_ABS_TD,
+    EP_ENV,
+    EP_HIT_WALL,
+    EP_LENGTH,
+    EP_RETURN,
+    EP_STEP,
+    EP_TD,
+    EP_TD_STEPS,
+    EP_TERMINATED,
+    EP_TIMESTEPS,
+    EP_TRUNCATED,
+)
 from sb3_kwta.envs.vec_env import ArrayVecEnv, as_array_vec_env
 from sb3_kwta.errors import ConfigError, DivergenceError
 from sb3_kwta.model_file import check_model_file
@@ -303,8 +317,10 @@ class SARSA(BaseAlgorithm):
 
         :param total_timesteps: environment steps to take
         :param callback: SB3 callback(s). ``on_step`` is called after every vectorised step, after
-            its update (with the compiled engine: at every step on which an episode ends and at the
-            steps they ask for, with ``n_calls`` and ``num_timesteps`` as if called at every step).
+            its update (with the compiled engine: at the steps they ask for and, when one of them
+            acts on episode ends, at every step on which an episode ends, with ``n_calls`` and
+            ``num_timesteps`` as if called at every step; the callbacks that act at neither
+            miss nothing: :func:`~sb3_kwta.engine_callbacks.acts_on_episode_ends`).
             SARSA updates online, so SB3's rollout (collect, then train) is read as the stretch of
             steps up to an episode end: ``on_rollout_start`` before the first step and after each
             episode end, ``on_rollout_end`` after the ``on_step`` of a step in which an episode of
@@ -349,11 +365,14 @@ class SARSA(BaseAlgorithm):
         if self.verbose >= 1:
             print(self._engine_log_line(engine.name, net, callback))
         in_rollout, stopped = False, False
+        # a compiled stretch may go on through episode ends that no callback acts on
+        episode_callbacks = acts_on_episode_ends(callback)
         while self.num_timesteps < total_timesteps:
             if not in_rollout:
                 callback.on_rollout_start()
                 in_rollout = True
-            step = engine.run(self, total_timesteps, calls_until_needed(callback))
+            pass_episodes = 0 if episode_callbacks else self._episodes_before_log(log_interval)
+            step = engine.run(self, total_timesteps, calls_until_needed(callback), pass_episodes)
             if not self._finish_step(step, net, callback, log_interval):
                 stopped = True  # as in SB3, a callback's stop ends the rollout without on_rollout_end
                 break
@@ -467,6 +486,42 @@ class SARSA(BaseAlgorithm):
                 if log_interval is not None and self._episode_num % log_interval == 0:
                     self.dump_logs()
         return True
+
+    def _episodes_before_log(self, log_interval: int | None) -> int:
+        """Episode ends before the one at which the logs are written (all, with no logs)."""
+        if log_interval is None:
+            return 2**62
+        return log_interval - 1 - self._episode_num % log_interval
+
+    def _book_passed_episodes(self, records: np.ndarray, episode_ended: Callable[..., dict[str, Any]]) -> None:
+        """What :meth:`_finish_step` does at an episode's end, for the episodes that a compiled
+        stretch went on through (it reset their envs and drew their first actions), in order:
+        the episode's info (Monitor's record, success; ``episode_ended`` is the VecEnv's), its TD
+        error, SB3's info buffers and the episode count (no logs are written at these episodes:
+        :meth:`_episodes_before_log`). The ``train/*`` values are recorded as at the last of them.
+        No callback is called: none in the tree acts on episode ends."""
+        for row in records:
+            i, n_td = int(row[EP_ENV]), row[EP_TD_STEPS]
+            info = episode_ended(
+                i,
+                float(row[EP_RETURN]),
+                int(row[EP_LENGTH]),
+                bool(row[EP_TERMINATED]),
+                bool(row[EP_TRUNCATED]),
+                bool(row[EP_HIT_WALL]),
+            )
+            mean_abs_td = float(row[EP_ABS_TD] / n_td)
+            info.update(td_error=mean_abs_td, td_error_signed=float(row[EP_TD] / n_td), td_error_steps=int(n_td))
+            self.ep_td_error_buffer.append(mean_abs_td)
+            self._update_info_buffer([info], np.ones(1, dtype=bool))
+            self._episode_num += 1
+        # the stretch's counters are those of its start until the engine stores them
+        timesteps, n_updates = self.num_timesteps, self._n_updates
+        self._update_current_progress_remaining(int(records[-1, EP_TIMESTEPS]), self._total_timesteps)
+        self._n_updates += int(records[-1, EP_STEP])
+        self._record_train_logs()
+        self._n_updates = n_updates
+        self._update_current_progress_remaining(timesteps, self._total_timesteps)
 
     def _compiled_engine_if_possible(self, net: ClosedFormNet | None, callback: BaseCallback) -> CompiledEngine | None:
         """The compiled engine if it can run this ``learn()`` as the callbacks stand before

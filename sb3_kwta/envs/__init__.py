@@ -2,8 +2,9 @@
 
 Each environment enforces its own episode cap T through the ``max_steps``
 constructor argument (``truncated=True`` when reached) and reports
-``info["is_success"]``. They import only numpy, gymnasium and (for rendering)
-matplotlib.
+``info["is_success"]``. They import only numpy, gymnasium, numba (their dynamics and start
+distributions are compiled functions, shared with the array VecEnvs and SARSA's compiled
+engine) and (for rendering) matplotlib.
 """
 
 from sb3_kwta.envs.acrobot import AcrobotEnv

@@ -121,6 +121,20 @@ def tip_height(th1, th2):
     return -LINK_LENGTH_1 * math.cos(th1) - LINK_LENGTH_2 * math.cos(th1 + th2)
 
 
+#: Start distributions of :func:`start_state`, in ``AcrobotEnv.START_DISTRIBUTIONS``'s order.
+START_REST, START_GYMNASIUM = range(2)
+
+
+@njit(cache=True)
+def start_state(rng, start):
+    """A start state drawn from ``rng`` (the env's ``np_random``), for :meth:`AcrobotEnv.reset`
+    and the compiled SARSA engine's resets: :data:`START_REST` (the paper: hanging at rest, all
+    zero) or :data:`START_GYMNASIUM` (every variable ~ U[-0.1, 0.1))."""
+    if start == START_REST:
+        return np.zeros(4)
+    return rng.uniform(-0.1, 0.1, 4)
+
+
 class AcrobotEnv(gym.Env):
     """
     ## Description
@@ -292,10 +306,8 @@ class AcrobotEnv(gym.Env):
             s = np.array(_bound_and_wrap(*(float(v) for v in np.reshape(state, 4))))
             if self.is_goal(s):
                 raise ValueError(f"state must not be a goal state, got {state!r}")
-        elif self.start == "rest":
-            s = np.zeros(4)
         else:
-            s = self.np_random.uniform(-0.1, 0.1, size=4)
+            s = start_state(self.np_random, self.START_DISTRIBUTIONS.index(self.start))
         self.state = s
         self._elapsed_steps = 0
         return self.state.astype(np.float32), {}

@@ -21,7 +21,7 @@ from stable_baselines3.common.vec_env.base_vec_env import (
     VecEnvStepReturn,
 )
 
-from sb3_kwta.envs import acrobot, classic_control, mountain_car
+from sb3_kwta.envs import acrobot, classic_control, mountain_car, puddle_world
 
 #: The puddle-world table of a VecEnv of another task (typed alike, so one compiled step serves all).
 _NO_TABLE = (
@@ -48,45 +48,75 @@ def step_env(task, i, action, state, cell, params, table, obs_out):
     ``cell`` the puddle-world grid cells, ``params`` per-env constants, ``table`` the
     puddle world's tabulated :meth:`~PuddleWorldEnv.transition`.
     """
+    hit_wall = False
     if task == PUDDLE_WORLD:
-        next_cell, rewards, terminates, hits_wall, positions = table
+        next_cell, rewards, terminates, hits_wall = table[0], table[1], table[2], table[3]
         c = cell[i]
-        new = next_cell[c, action]
-        cell[i] = new
-        obs_out[0], obs_out[1] = positions[new, 0], positions[new, 1]
-        return rewards[c, action], terminates[c, action], hits_wall[c, action]
-    if task == MOUNTAIN_CAR:
+        cell[i] = next_cell[c, action]
+        reward, terminated, hit_wall = rewards[c, action], terminates[c, action], hits_wall[c, action]
+    elif task == MOUNTAIN_CAR:
         x, v, terminated = mountain_car.mountain_car_step(
             state[i, 0], state[i, 1], action, params[i, 0], params[i, 1], params[i, 2]
         )
         state[i, 0], state[i, 1] = x, v
-        obs_out[0], obs_out[1] = np.float32(x), np.float32(v)
         reward = mountain_car.GOAL_REWARD if terminated else mountain_car.STEP_REWARD
-        return reward, terminated, False
-    if task == GYM_CARTPOLE:
+    elif task == GYM_CARTPOLE:
         p = params[i]
         reward, terminated = classic_control.cartpole_step(state[i], action, p, p[9] != 0.0, p[10] != 0.0)
-        for j in range(4):
-            obs_out[j] = np.float32(state[i, j])
-        return reward, terminated, False
-    if task == GYM_MOUNTAIN_CAR:
+    elif task == GYM_MOUNTAIN_CAR:
         reward, terminated = classic_control.gym_mountain_car_step(state[i], action, params[i])
-        obs_out[0], obs_out[1] = np.float32(state[i, 0]), np.float32(state[i, 1])
-        return reward, terminated, False
-    if task == GYM_ACROBOT:
+    elif task == GYM_ACROBOT:
         p = params[i]
         reward, terminated = classic_control.gym_acrobot_step(
             state[i], action, p, p[classic_control.ACROBOT_BOOK] != 0.0
         )
+    else:
+        s = acrobot.integrate(state[i], float(action) - 1.0, params[i, 0] != 0.0, params[i, 1] != 0.0)
+        state[i, :] = s
+        terminated = acrobot.tip_height(s[0], s[1]) > acrobot.GOAL_HEIGHT
+        reward = acrobot.GOAL_REWARD if terminated else acrobot.STEP_REWARD
+    observe_env(task, i, state, cell, table, obs_out)
+    return reward, terminated, hit_wall
+
+
+@njit(cache=True)
+def observe_env(task, i, state, cell, table, obs_out):
+    """Env ``i``'s observation of its current state into ``obs_out`` (float32), as its ``step``
+    and ``reset`` return it."""
+    if task == PUDDLE_WORLD:
+        positions = table[4]
+        obs_out[0], obs_out[1] = positions[cell[i], 0], positions[cell[i], 1]
+    elif task == GYM_ACROBOT:
         classic_control.acrobot_observation(state[i], obs_out)
-        return reward, terminated, False
-    s = acrobot.integrate(state[i], float(action) - 1.0, params[i, 0] != 0.0, params[i, 1] != 0.0)
-    for j in range(4):
-        state[i, j] = s[j]
-        obs_out[j] = np.float32(s[j])
-    terminated = acrobot.tip_height(s[0], s[1]) > acrobot.GOAL_HEIGHT
-    reward = acrobot.GOAL_REWARD if terminated else acrobot.STEP_REWARD
-    return reward, terminated, False
+    else:
+        for j in range(obs_out.shape[0]):
+            obs_out[j] = np.float32(state[i, j])
+
+
+@njit(cache=True)
+def reset_env(task, i, state, cell, params, table, starts, rng, obs_out):
+    """Start a new episode of env ``i`` as its ``reset()`` without options would (the same
+    draws from ``rng``, the env's ``np_random``) and write its first observation into ``obs_out``.
+
+    For the compiled SARSA engine, which resets envs inside a stretch; ``starts``: the puddle
+    world's start cells (:meth:`ArrayVecEnv.engine_resets`); the start distribution of the paper's
+    mountain car and acrobot is in ``params`` (:attr:`MountainCarVecEnv.START_COLUMN`,
+    :attr:`AcrobotVecEnv.START_COLUMN`).
+    """
+    if task == PUDDLE_WORLD:
+        cell[i] = starts[puddle_world.start_index(rng, starts.shape[0])]
+    elif task == MOUNTAIN_CAR:
+        p = params[i]
+        state[i, 0], state[i, 1] = mountain_car.start_state(rng, int(p[3]), p[1], p[2], int(p[4]))
+    elif task == ACROBOT:
+        state[i, :] = acrobot.start_state(rng, int(params[i, 2]))
+    elif task == GYM_CARTPOLE:
+        classic_control.cartpole_start(rng, state[i])
+    elif task == GYM_MOUNTAIN_CAR:
+        classic_control.gym_mountain_car_start(rng, state[i])
+    else:
+        classic_control.gym_acrobot_start(rng, state[i])
+    observe_env(task, i, state, cell, table, obs_out)
 
 
 @njit(cache=True)
@@ -156,6 +186,7 @@ class ArrayVecEnv(DummyVecEnv):
         self.cell = np.zeros(n, dtype=np.int64)
         self.params = np.zeros((n, self.n_params))
         self.table = _NO_TABLE
+        self._start_cells = np.zeros(1, dtype=np.int64)  # the puddle world's (reset_env)
         # From here the arrays hold the state, and an env that was already reset (and stepped)
         # is continued from where it is, as DummyVecEnv over that env would continue it
         # (SARSA.load(..., env=env, force_reset=False)). _load reads only the env and the arrays.
@@ -165,6 +196,38 @@ class ArrayVecEnv(DummyVecEnv):
     def engine_arrays(self) -> tuple:
         """``(task, state, cell, params, table)``: what :func:`step_env` steps, shared in place."""
         return self.task, self.state, self.cell, self.params, self.table
+
+    def engine_resets(self) -> tuple[np.ndarray, tuple[np.random.Generator, ...]]:
+        """``(start cells, the envs' np_random)``: what :func:`reset_env` draws a new episode
+        from (read at each call: a seeded ``reset`` gives an env a new generator)."""
+        return self._start_cells, tuple(env.np_random for env in self.envs)
+
+    def resets_compiled(self) -> bool:
+        """Whether :func:`reset_env` resets every env as its ``reset()`` would: not when an env
+        renders (its ``reset()`` draws or records frames)."""
+        return all(env.render_mode is None for env in self.envs)
+
+    def episode_ended(
+        self, i: int, episode_return: float, length: int, terminated: bool, truncated: bool, hit_wall: bool
+    ) -> dict[str, Any]:
+        """The info of env ``i``'s step that ended an episode inside a compiled stretch (which
+        also reset the env, :func:`reset_env`), as :meth:`complete_step` gives it, without the
+        terminal observation; Monitor records the episode."""
+        info: dict[str, Any] = {"is_success": terminated, "TimeLimit.truncated": truncated}
+        if not self.reports_success:
+            del info["is_success"]
+        for key in self.extra_info:
+            info[key] = hit_wall
+        info["episode"] = self._episode_record(i, episode_return, length)
+        self.reset_infos[i] = {}
+        return info
+
+    def _episode_record(self, i: int, episode_return: float, length: int) -> dict[str, Any]:
+        """Monitor's ``info["episode"]`` of env ``i``'s ended episode, recorded in its Monitor."""
+        episode = {"r": round(episode_return, 6), "l": length, "t": round(time.time() - self.t_start, 6)}
+        if self.monitors[i] is not None:
+            _record_in_monitor(self.monitors[i], episode, episode_return)  # type: ignore[arg-type]  # checked just above
+        return episode
 
     def _step_arrays(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
         """Advance every env by its action: ``(obs float32, rewards, terminated, extra info arrays)``."""
@@ -244,14 +307,10 @@ class ArrayVecEnv(DummyVecEnv):
         if dones.any():
             for i in np.flatnonzero(dones):
                 info = infos[i]
-                info["episode"] = {
-                    "r": round(float(self.episode_returns[i]), 6),
-                    "l": int(self.elapsed_steps[i]),
-                    "t": round(time.time() - self.t_start, 6),
-                }
+                info["episode"] = self._episode_record(
+                    int(i), float(self.episode_returns[i]), int(self.elapsed_steps[i])
+                )
                 info["terminal_observation"] = obs[i].copy()
-                if self.monitors[i] is not None:
-                    _record_in_monitor(self.monitors[i], info["episode"], float(self.episode_returns[i]))  # type: ignore[arg-type]  # checked just above
                 # the env's own reset: its seeding, its start distribution
                 obs[i], self.reset_infos[i] = self.envs[i].reset()
                 self._reset_stats(i)  # type: ignore[arg-type]  # numpy integers index as ints

@@ -4,8 +4,10 @@ Each function is the ``step()`` of the Gymnasium env class (``gymnasium.envs.cla
 version 1.x) written out for numba: the same float64 expressions in the same order, so a
 state stepped here is the state Gymnasium's env would reach, bit for bit (numba's ``cos`` and
 ``sin`` are the C library's, as numpy's are on x86-64 without AVX-512's vector math; the test
-checks 1e5 steps of each against the real envs). The env's own ``reset()`` still starts every
-episode (its seeding, its start distribution); only steps run here.
+checks 1e5 steps of each against the real envs). The VecEnv's ``reset()`` is still the env's own;
+the compiled SARSA engine, which resets envs inside a stretch, draws Gymnasium's start
+distributions here (:func:`cartpole_start` and the two after it, from the env's ``np_random``,
+as its ``reset()`` draws them: a test compares them).
 
 The array VecEnvs of :mod:`sb3_kwta.envs.vec_env` step these; so does the compiled SARSA
 engine. What the env reads from its attributes (masses, force, thresholds) is passed in, as
@@ -198,3 +200,25 @@ def acrobot_observation(state, out):
     out[0], out[1] = np.float32(np.cos(state[0])), np.float32(np.sin(state[0]))
     out[2], out[3] = np.float32(np.cos(state[1])), np.float32(np.sin(state[1]))
     out[4], out[5] = np.float32(state[2]), np.float32(state[3])
+
+
+# ----------------------------------------------------------------------------- resets
+# Gymnasium's reset() of each env without options, from its np_random (a numpy Generator whose
+# state numba advances in place): the same draws, so the env's stream goes on as after its reset.
+@njit(cache=True)
+def cartpole_start(rng, state):
+    """``CartPoleEnv.reset()``'s state into ``state``: every variable ~ U[-0.05, 0.05)."""
+    state[:] = rng.uniform(-0.05, 0.05, 4)
+
+
+@njit(cache=True)
+def gym_mountain_car_start(rng, state):
+    """``MountainCarEnv.reset()``'s state into ``state``: x ~ U[-0.6, -0.4), v = 0."""
+    state[0], state[1] = rng.uniform(-0.6, -0.4), 0.0
+
+
+@njit(cache=True)
+def gym_acrobot_start(rng, state):
+    """``AcrobotEnv.reset()``'s state into ``state``: every variable ~ U[-0.1, 0.1), rounded to
+    float32 as the env keeps it."""
+    state[:] = rng.uniform(-0.1, 0.1, 4).astype(np.float32)

@@ -47,6 +47,32 @@ def mountain_car_step(
     return x, v, x >= GOAL_POSITION
 
 
+#: Start distributions of :func:`start_state`, in ``MountainCarEnv.START_DISTRIBUTIONS``'s order.
+START_UNIFORM, START_GYMNASIUM, START_GRID = range(3)
+
+
+@njit(cache=True)
+def start_state(rng, start, min_position, max_position, n_bins):
+    """A start ``(x, v)`` drawn from ``rng`` (the env's ``np_random``): the one definition of the
+    start distributions, for :meth:`MountainCarEnv.reset` and for the compiled SARSA engine's
+    resets inside a stretch (:func:`sb3_kwta.envs.array_vec_env.reset_env`).
+
+    ``start``: :data:`START_UNIFORM` (the paper: x ~ U[min_position, 0.5), v ~ U[-0.07, 0.07)),
+    :data:`START_GYMNASIUM` (x ~ U[-0.6, -0.4), v = 0) or :data:`START_GRID` (a random point of
+    the code's grid of ``n_bins + 1`` centres per variable, x below the goal).
+    """
+    if start == START_UNIFORM:
+        x = rng.uniform(min_position, min(max_position, GOAL_POSITION))
+        return x, rng.uniform(-MAX_SPEED, MAX_SPEED)
+    if start == START_GRID:
+        xs = np.linspace(min_position, max_position, n_bins + 1)
+        vs = np.linspace(-MAX_SPEED, MAX_SPEED, n_bins + 1)
+        xs = xs[xs < GOAL_POSITION]
+        x = xs[rng.integers(0, xs.shape[0])]
+        return x, vs[rng.integers(0, vs.shape[0])]
+    return rng.uniform(-0.6, -0.4), 0.0
+
+
 class MountainCarEnv(gym.Env):
     """
     ## Description
@@ -209,16 +235,14 @@ class MountainCarEnv(gym.Env):
             x, v = float(state[0]), float(state[1])
             if not (self.min_position <= x < self.GOAL_POSITION and abs(v) <= self.MAX_SPEED):
                 raise ValueError(f"state must satisfy {self.min_position} <= x < 0.5 and |v| <= 0.07, got {state!r}")
-        elif self.start == "uniform":
-            x = self.np_random.uniform(self.min_position, min(self.max_position, self.GOAL_POSITION))
-            v = self.np_random.uniform(-self.MAX_SPEED, self.MAX_SPEED)
-        elif self.start == "grid":
-            xs = np.linspace(self.min_position, self.max_position, self.n_bins + 1)
-            vs = np.linspace(-self.MAX_SPEED, self.MAX_SPEED, self.n_bins + 1)
-            xs = xs[xs < self.GOAL_POSITION]
-            x, v = float(xs[self.np_random.integers(len(xs))]), float(vs[self.np_random.integers(len(vs))])
         else:
-            x, v = self.np_random.uniform(-0.6, -0.4), 0.0
+            x, v = start_state(
+                self.np_random,
+                self.START_DISTRIBUTIONS.index(self.start),
+                self.min_position,
+                self.max_position,
+                self.n_bins,
+            )
         self.state = np.array([x, v], dtype=np.float64)
         self._elapsed_steps = 0
         self._trajectory = [(float(x), float(v))]

@@ -10,6 +10,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from numba import njit
 
 from sb3_kwta.envs._render import check_render_mode, figure_to_rgb, new_figure
 
@@ -18,6 +19,14 @@ Cell = tuple[int, int]
 
 # Positions within this distance count as equal (goal line, puddle edge, grid snapping).
 _TOL = 1e-9
+
+
+@njit(cache=True)
+def start_index(rng, n_starts):
+    """Which of the ``n_starts`` start cells an episode starts in, drawn from ``rng`` (the env's
+    ``np_random``): :meth:`PuddleWorldEnv.reset`'s draw, and the compiled SARSA engine's at the
+    resets inside a stretch (:func:`sb3_kwta.envs.array_vec_env.reset_env`)."""
+    return rng.integers(0, n_starts)
 
 
 @dataclass(frozen=True)
@@ -312,7 +321,7 @@ class PuddleWorldEnv(gym.Env):
         super().reset(seed=seed)
         start = (options or {}).get("start")
         if start is None:
-            cell = self._start_cells[int(self.np_random.integers(len(self._start_cells)))]
+            cell = self._start_cells[start_index(self.np_random, len(self._start_cells))]
             xy = self.position_of(cell)
         else:
             xy = (float(start[0]), float(start[1]))

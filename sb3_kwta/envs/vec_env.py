@@ -80,6 +80,7 @@ class PuddleWorldVecEnv(ArrayVecEnv):
                 hits_wall[c, a] = new_cell == cell
         positions = np.array([env.position_of(cell) for cell in cells], dtype=np.float32)
         self.table = (next_cell, rewards, terminates, hits_wall, positions)
+        self._start_cells = np.array([i * env.grid_size + j for i, j in env._start_cells], dtype=np.int64)
 
     def _observation(self, i: int) -> np.ndarray:
         return self.envs[i]._obs()
@@ -100,15 +101,13 @@ class MountainCarVecEnv(ArrayVecEnv):
     env_class = MountainCarEnv
     task = MOUNTAIN_CAR
     state_dim = 2
-
-    def __init__(self, env_fns: list[Callable[[], gym.Env]]) -> None:
-        super().__init__(env_fns)
-        self.params[:, 0] = [env.force for env in self.envs]
-        self.params[:, 1] = [env.min_position for env in self.envs]
-        self.params[:, 2] = [env.max_position for env in self.envs]
+    n_params = 5  # force, min_position, max_position, start (mountain_car.start_state), n_bins
 
     def _load(self, i: int) -> None:
-        self.state[i] = self.envs[i].state
+        env = self.envs[i]
+        self.state[i] = env.state
+        start = env.START_DISTRIBUTIONS.index(env.start)
+        self.params[i] = env.force, env.min_position, env.max_position, start, env.n_bins
 
     def _store(self, i: int) -> None:
         self.envs[i].state = self.state[i].copy()
@@ -121,13 +120,11 @@ class AcrobotVecEnv(ArrayVecEnv):
     task = ACROBOT
     state_dim = 4
 
-    def __init__(self, env_fns: list[Callable[[], gym.Env]]) -> None:
-        super().__init__(env_fns)
-        self.params[:, 0] = [env.dynamics == "book" for env in self.envs]
-        self.params[:, 1] = [env.integrator == "rk4" for env in self.envs]
-
     def _load(self, i: int) -> None:
-        self.state[i] = self.envs[i].state
+        env = self.envs[i]
+        self.state[i] = env.state
+        # the switches of acrobot.integrate, then the start (acrobot.start_state)
+        self.params[i] = env.dynamics == "book", env.integrator == "rk4", env.START_DISTRIBUTIONS.index(env.start)
 
     def _store(self, i: int) -> None:
         self.envs[i].state = self.state[i].copy()
