@@ -13,8 +13,9 @@ env steps per CPU second of:
   takes the compiled engine);
 - ``compiled_eval``: the same with SB3's ``EvalCallback`` every 5 % of the budget (5 episodes);
   the CPU seconds of the evaluations themselves are taken out, so this is the training rate;
-- ``bare``: the engine's compiled stretch driven by a compiled loop that also resets the envs (the
-  tasks' start distributions): SARSA with no Python at all, the limit for this arithmetic;
+- ``bare``: the engine's compiled stretch as one call through every episode end (the kernel resets
+  the envs from their own generators and draws the first actions): SARSA with no Python at all,
+  the limit for this arithmetic;
 - ``dqn``: SB3's ``DQN("MlpPolicy")`` with rl_zoo3's tuned settings for the task.
 
 Speeds are medians over ``--reps`` round-robin repetitions (the machine is shared: compare the
@@ -44,7 +45,6 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 import yaml
-from numba import njit
 from stable_baselines3 import DQN
 from stable_baselines3.common import callbacks as sb3_callbacks
 from stable_baselines3.common.callbacks import EvalCallback
@@ -53,11 +53,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv
 
 from sb3_kwta import SARSA
 from sb3_kwta.engine import CompiledEngine
-from sb3_kwta.engine_loops import DIVERGED, run_steps
-from sb3_kwta.envs import classic_control
-from sb3_kwta.envs.array_vec_env import GYM_ACROBOT, GYM_CARTPOLE
+from sb3_kwta.engine_loops import DIVERGED, N_EPISODE_COLUMNS, run_steps
 from sb3_kwta.expressions import parse_expression
-from sb3_kwta.q_kernels import q_values_into
 
 HERE = Path(__file__).resolve().parent
 TASKS = ("CartPole-v1", "MountainCar-v0", "Acrobot-v1")
@@ -112,53 +109,22 @@ class _EvaluationClock:
         sb3_callbacks.evaluate_policy = self._original
 
 
-@njit(cache=True)
-def _bare_loop(env, episodes, net, encoder, buffers, traces, rng, settings, counters, n_steps, epsilon):
-    """The engine's stretches back to back, each ended episode reset here with its task's start
-    distribution (CartPole and Acrobot: uniform(-0.05, 0.05) and (-0.1, 0.1) in every variable;
-    MountainCar: position uniform(-0.6, -0.4), velocity 0) and its first action drawn."""
-    task, state, _, _, _ = env
-    elapsed, _, returns = episodes
-    b = buffers
-    done_steps = 0
-    while done_steps < n_steps:
-        steps, why = run_steps(env, episodes, net, encoder, b, traces, rng, settings, counters, n_steps - done_steps)
-        done_steps += steps
-        if why == DIVERGED:
-            return -1
-        b.obs[:] = b.new_obs
-        b.actions[:] = b.next_actions
-        for i in range(b.obs.shape[0]):
-            if not (b.terminated[i] or b.truncated[i]):
-                continue
-            if task == GYM_CARTPOLE:
-                for j in range(4):
-                    state[i, j] = rng.uniform(-0.05, 0.05)
-                    b.obs[i, j] = np.float32(state[i, j])
-            elif task == GYM_ACROBOT:
-                for j in range(4):
-                    state[i, j] = rng.uniform(-0.1, 0.1)
-                classic_control.acrobot_observation(state[i], b.obs[i])
-            else:
-                state[i, 0], state[i, 1] = rng.uniform(-0.6, -0.4), 0.0
-                b.obs[i, 0], b.obs[i, 1] = np.float32(state[i, 0]), np.float32(0.0)
-            elapsed[i], returns[i] = 0, 0.0
-            q_values_into(net, encoder, b.obs[i : i + 1], b.x[:1], b.h[:1], b.q[:1])
-            b.actions[i] = np.argmax(b.q[0]) if rng.random() >= epsilon else rng.integers(0, b.q.shape[1])
-    return done_steps
-
-
 def bare_rate(env_id: str, net: str, n_steps: int, seed: int) -> float:
-    """Env steps per CPU second of SARSA entirely in compiled code, from a briefly trained model."""
+    """Env steps per CPU second of SARSA entirely in compiled code, from a briefly trained model:
+    one stretch of the engine's kernel through every episode end (it resets the envs itself)."""
     model = sarsa(env_id, "compiled", net, seed)
     model.learn(2000)
     run = CompiledEngine(model, model.policy.closed_form_net())
     run._load_state(model)
-    args = run._call_arguments(model, 2**62, None)[:-1]
-    _bare_loop(*args, 100, EPSILON)  # compiled (or loaded from numba's cache) and warm
+
+    def stretch(n: int) -> tuple[int, int, int]:
+        records = np.zeros((n + 1, N_EPISODE_COLUMNS))
+        return run_steps(*run._call_arguments(model, 2**62, n)[:-2], records, n)
+
+    stretch(100)  # compiled (or loaded from numba's cache) and warm
     start = time.process_time()
-    done = _bare_loop(*args, n_steps, EPSILON)
-    return done / (time.process_time() - start) if done > 0 else float("nan")
+    done, why, _ = stretch(n_steps)
+    return done / (time.process_time() - start) if why != DIVERGED else float("nan")
 
 
 def learn_rate(env_id: str, mode: str, net: str, n_steps: int, seed: int) -> float:

@@ -9,9 +9,9 @@ For each task (puddle world, mountain car, acrobot) with the paper's network siz
   commit before the compiled engine), exported with ``git archive`` and run in a subprocess in
   each repetition, so "today's learn()" of issue 12 is measured in the same run;
 - ``dqn``: SB3 ``DQN("MlpPolicy")`` with the zoo-derived settings of ``hyperparams/dqn.yml``;
-- ``bare_compiled``: the engine's compiled stretch (:func:`sb3_kwta.engine_loops.run_steps`) driven by a
-  compiled loop that also resets the envs, no Python at all: the machine's limit for this
-  arithmetic; ``bare_numpy`` / ``bare_torch``: the same arithmetic in plain numpy / torch on
+- ``bare_compiled``: the engine's compiled stretch (:func:`sb3_kwta.engine_loops.run_steps`) as one
+  call through every episode end (the kernel resets the envs and draws the first actions
+  itself), no Python at all: the machine's limit for this arithmetic; ``bare_numpy`` / ``bare_torch``: the same arithmetic in plain numpy / torch on
   pre-drawn observations.
 
 Speeds are env steps per second of the process's CPU time (``time.process_time``; wall-clock
@@ -64,15 +64,12 @@ from typing import Any
 import numpy as np
 import torch as th
 import yaml
-from numba import njit
 from scipy.linalg.blas import sger
 
 import sb3_kwta  # noqa: F401  (registers the envs)
 from sb3_kwta import SARSA, DivergenceError
-from sb3_kwta.engine_loops import DIVERGED, run_steps
-from sb3_kwta.envs.array_vec_env import MOUNTAIN_CAR, PUDDLE_WORLD
+from sb3_kwta.engine_loops import DIVERGED, N_EPISODE_COLUMNS, run_steps
 from sb3_kwta.envs.vec_env import make_vec_env
-from sb3_kwta.q_kernels import q_values_into
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
@@ -255,45 +252,6 @@ def bare_loop(kind: str, env_id: str, net: str, n_steps: int, seed: int = 0) -> 
     return n_steps / (time.process_time() - start)
 
 
-@njit(cache=True)
-def _bare_compiled(
-    env, episodes, net, encoder, buffers, traces, rng, settings, counters, n_steps, start_cells, epsilon
-):
-    """The engine's compiled stretches back to back, the envs reset in compiled code too
-    (the tasks' start distributions, drawn from ``rng``): SARSA with no Python at all."""
-    task, state, cell, params, table = env
-    elapsed, _, returns = episodes
-    b = buffers
-    n = b.obs.shape[0]
-    done_steps = episodes_ended = 0
-    while done_steps < n_steps:
-        steps, why = run_steps(env, episodes, net, encoder, b, traces, rng, settings, counters, n_steps - done_steps)
-        done_steps += steps
-        if why == DIVERGED:
-            return -1, episodes_ended
-        b.obs[:] = b.new_obs
-        b.actions[:] = b.next_actions
-        for i in range(n):
-            if not (b.terminated[i] or b.truncated[i]):
-                continue
-            episodes_ended += 1
-            if task == PUDDLE_WORLD:
-                c = start_cells[rng.integers(0, start_cells.shape[0])]
-                cell[i] = c
-                b.obs[i, 0], b.obs[i, 1] = table[4][c, 0], table[4][c, 1]
-            elif task == MOUNTAIN_CAR:
-                state[i, 0], state[i, 1] = rng.uniform(-1.2, 0.5), rng.uniform(-0.07, 0.07)
-                b.obs[i, 0], b.obs[i, 1] = np.float32(state[i, 0]), np.float32(state[i, 1])
-            else:
-                state[i, :] = 0.0
-                b.obs[i, :] = 0.0
-            elapsed[i], returns[i] = 0, 0.0
-            q_values_into(net, encoder, b.obs[i : i + 1], b.x[:1], b.h[:1], b.q[:1])
-            b.actions[i] = np.argmax(b.q[0]) if rng.random() >= epsilon else rng.integers(0, b.q.shape[1])
-        counters[2] = 0.0
-    return done_steps, episodes_ended
-
-
 def bare_compiled_loop(env_id: str, net: str, n_steps: int, warm_up_steps: int, seed: int = 0) -> tuple[float, float]:
     """(env steps per CPU second, steps per episode) of SARSA entirely in compiled code (one env,
     epsilon 0.1), from the network of a model trained ``warm_up_steps`` as the engine's is."""
@@ -320,16 +278,19 @@ def bare_compiled_loop(env_id: str, net: str, n_steps: int, warm_up_steps: int, 
         carries_pass(model, cf),  # Regular and kWTA: one pass over W1 per step, as learn()'s
     )
     episodes = (venv.elapsed_steps, venv.max_steps.astype(np.int64), venv.episode_returns)
-    base = venv.envs[0]
-    cells = getattr(base, "_start_cells", [])  # puddle world's start cells (i, j)
-    start_cells = np.array([i * base.grid_size + j for i, j in cells] or [0], np.int64)
     rng = np.random.default_rng(seed)
-    args = (venv.engine_arrays(), episodes, cf.arrays, cf.encoder, b, cf.new_traces(0), rng, settings, counters)
-    _bare_compiled(*args, 100, start_cells, 0.1)  # compile (cached) and warm up
+
+    def stretch(n: int) -> tuple[int, int, int]:
+        # one stretch through every episode end: the kernel resets the envs and draws first actions
+        records = np.zeros((n + 1, N_EPISODE_COLUMNS))
+        args = (venv.engine_arrays(), episodes, venv.engine_resets(), cf.arrays, cf.encoder, b, cf.new_traces(0))
+        return run_steps(*args, rng, settings, counters, n, records, n)
+
+    stretch(100)  # compile (cached) and warm up
     start = time.process_time()
-    done, ended = _bare_compiled(*args, n_steps, start_cells, 0.1)
+    done, why, ended = stretch(n_steps)
     seconds = time.process_time() - start
-    return (done / seconds if done > 0 else float("nan")), done / max(ended, 1)
+    return (done / seconds if why != DIVERGED else float("nan")), done / max(ended, 1)
 
 
 _BASELINE_CHILD = r"""

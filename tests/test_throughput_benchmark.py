@@ -55,3 +55,14 @@ def test_the_bare_compiled_loop_drives_the_engines_kernel(net):
     """The bare loop calls run_steps with its own settings: they must stay the engine's."""
     speed, steps_per_episode = throughput.bare_compiled_loop("sb3_kwta/PuddleWorld-v0", net, 400, 100)
     assert speed > 0 and 1 <= steps_per_episode <= 400
+
+
+def test_the_classic_control_benchmarks_bare_loop_drives_the_engines_kernel():
+    """benchmarks/classic_control.py's bare loop calls run_steps with the engine's own arguments."""
+    spec = importlib.util.spec_from_file_location(
+        "classic_control_benchmark", REPO / "benchmarks" / "classic_control.py"
+    )
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["classic_control_benchmark"] = module
+    spec.loader.exec_module(module)
+    assert module.bare_rate("CartPole-v1", "linear", 2000, 0) > 0
