@@ -64,6 +64,7 @@ from typing import Any
 import numpy as np
 import torch as th
 import yaml
+from numba import typed
 from scipy.linalg.blas import sger
 
 import sb3_kwta  # noqa: F401  (registers the envs)
@@ -278,13 +279,15 @@ def bare_compiled_loop(env_id: str, net: str, n_steps: int, warm_up_steps: int, 
         carries_pass(model, cf),  # Regular and kWTA: one pass over W1 per step, as learn()'s
     )
     episodes = (venv.elapsed_steps, venv.max_steps.astype(np.int64), venv.episode_returns)
-    rng = np.random.default_rng(seed)
+    generators = typed.List([np.random.default_rng(seed)])  # the kernel takes its generators so
+    starts, env_generators = venv.engine_resets()
+    resets = (starts, typed.List(env_generators))
 
     def stretch(n: int) -> tuple[int, int, int]:
         # one stretch through every episode end: the kernel resets the envs and draws first actions
         records = np.zeros((n + 1, N_EPISODE_COLUMNS))
-        args = (venv.engine_arrays(), episodes, venv.engine_resets(), cf.arrays, cf.encoder, b, cf.new_traces(0))
-        return run_steps(*args, rng, settings, counters, n, records, n)
+        args = (venv.engine_arrays(), episodes, resets, cf.arrays, cf.encoder, b, cf.new_traces(0))
+        return run_steps(*args, generators, settings, counters, n, records, n)
 
     stretch(100)  # compile (cached) and warm up
     start = time.process_time()

@@ -40,6 +40,7 @@ from typing import Any, NamedTuple
 import numba
 import numpy as np
 import torch as th
+from numba import typed
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import (
     update_learning_rate,
@@ -48,6 +49,7 @@ from stable_baselines3.common.utils import (
 from sb3_kwta.engine_callbacks import step_level_callback
 from sb3_kwta.engine_loops import (
     DIVERGED,
+    EP_STEP,
     N_EPISODE_COLUMNS,
     RUNNING_ENGINES,
     Buffers,
@@ -154,6 +156,7 @@ class CompiledEngine:
         self.max_steps = env.max_steps.astype(np.int64) if isinstance(env, ArrayVecEnv) else None
         #: the episodes a stretch went on through (:func:`run_steps`), booked by ``learn()``
         self.episode_records = np.zeros((_EPISODE_ROWS, N_EPISODE_COLUMNS))
+        self._generator_lists: dict[str, tuple[tuple[np.random.Generator, ...], typed.List]] = {}
 
     def _load_state(self, model: Any) -> None:
         """Copy the model's state (observations, actions, carried pass, counters) into the buffers."""
@@ -191,7 +194,17 @@ class CompiledEngine:
             carries_pass(model, self.net),
         )
         traces = self.net.new_traces(0) if model._traces is None else model._traces
-        return (self.net.arrays, self.net.encoder, self.buffers, traces, model._rng, settings, self.counters)
+        generators = self._typed_generators("agent", (model._rng,))
+        return (self.net.arrays, self.net.encoder, self.buffers, traces, generators, settings, self.counters)
+
+    def _typed_generators(self, role: str, generators: tuple[np.random.Generator, ...]) -> typed.List:
+        """``generators`` (the agent's or the envs') as a numba typed list, kept while they stay the
+        same objects: numba unboxes a generator passed on its own, or in a tuple, at ~10 us a call,
+        a typed list at ~1 us."""
+        kept = self._generator_lists.get(role)
+        if kept is None or kept[0] != generators:
+            kept = self._generator_lists[role] = (generators, typed.List(generators))
+        return kept[1]
 
     def _call_arguments(self, model: Any, total_timesteps: int, max_steps: int | None, pass_episodes: int = 0) -> tuple:
         """:func:`run_steps`'s arguments (``pass_episodes``: the episode ends it may go on
@@ -202,8 +215,9 @@ class CompiledEngine:
         if not env.resets_compiled():
             pass_episodes = 0
         learning = self._learning_arguments(model, total_timesteps)
-        arrays = env.engine_arrays()
-        return (arrays, episodes, env.engine_resets(), *learning, limit, self.episode_records, pass_episodes)
+        starts, env_generators = env.engine_resets()
+        resets = (starts, self._typed_generators("envs", env_generators))
+        return (env.engine_arrays(), episodes, resets, *learning, limit, self.episode_records, pass_episodes)
 
     def prepare(self, model: Any) -> tuple[float, str]:
         """Make the kernel ready for this model's argument types, before the first stretch:
@@ -248,6 +262,15 @@ class CompiledEngine:
             carried,
         )
 
+    def _keep_step_under_way(self, model: Any) -> None:
+        """s and a of the step the stretch stopped in before its update (the env raised, or the TD
+        error is not finite) and the pass on s where one is kept, as the Python engine leaves them."""
+        b = self.buffers
+        model._last_obs = b.obs.copy().reshape(np.shape(model._last_obs))
+        model._last_actions = b.actions.copy()
+        if self.counters[2] != 0.0:  # carry_forward or carries_pass: the pass on s of the step under way
+            model._carried = self._carried_pass()
+
     def _carried_pass(self) -> tuple[np.ndarray, HiddenCache]:
         """The buffers' pass on the next step's s, as ``SARSA._carried`` keeps it (copies)."""
         b = self.buffers
@@ -258,9 +281,17 @@ class CompiledEngine:
         booked by ``SARSA._book_passed_episodes``), ``max_steps`` steps or ``total_timesteps``."""
         b = self.buffers
         self._load_state(model)
+        started = time.time()
         n_steps, why, passed = run_steps(*self._call_arguments(model, total_timesteps, max_steps, pass_episodes))
         if passed:
-            model._book_passed_episodes(self.episode_records[:passed], self.env.episode_ended)
+            # Monitor's wall-clock times of the episodes the stretch went through: by their step,
+            # between the stretch's start and end (its steps cost alike)
+            ended = time.time()
+            records = self.episode_records[:passed]
+            times = started + (ended - started) * records[:, EP_STEP] / n_steps
+            model._book_passed_episodes(records, times, self.env.episode_ended)
+        if why == DIVERGED:
+            self._keep_step_under_way(model)
         self._store_state(model, n_steps, why == DIVERGED)
         extra = {key: b.hit_wall.copy() for key in self.env.extra_info}
         new_obs, rewards, dones, infos = self.env.complete_step(
@@ -319,14 +350,9 @@ class GenericEngine(CompiledEngine):
         """The model's state after ``n_steps`` finished steps of a stretch that the env's ``step``
         (or Ctrl-C) broke off: counters, and s and a of the step under way (no episode ended in
         the stretch, so they are the buffers'), as the Python engine leaves them."""
-        b = self.buffers
         self._store_state(model, n_steps, False)
-        if n_steps == 0:
-            return
-        model._last_obs = b.obs.copy().reshape(np.shape(model._last_obs))
-        model._last_actions = b.actions.copy()
-        if self.counters[2] != 0.0:  # carry_forward or carries_pass: the pass on s of the step under way
-            model._carried = self._carried_pass()
+        if n_steps > 0:
+            self._keep_step_under_way(model)
 
     def run(self, model: Any, total_timesteps: int, max_steps: int | None, pass_episodes: int = 0) -> Step:
         """Steps until an episode ends, ``max_steps`` steps or ``total_timesteps`` (the env

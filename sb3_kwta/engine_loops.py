@@ -273,13 +273,10 @@ def _advance(buffers, settings, counters, ahead):
 
 
 #: Columns of the episode records of :func:`run_steps`: the env, the stretch's step on which
-#: the episode ended (1-based), ``num_timesteps`` after it, the episode's sums of |delta| and
-#: delta and its updates, its return and length, and how it ended.
-(
-    EP_ENV, EP_STEP, EP_TIMESTEPS, EP_ABS_TD, EP_TD, EP_TD_STEPS, EP_RETURN, EP_LENGTH,
-    EP_TERMINATED, EP_TRUNCATED, EP_HIT_WALL,
-) = range(11)  # fmt: skip
-N_EPISODE_COLUMNS = 11
+#: the episode ended (1-based), ``num_timesteps`` after it, the episode's sum of |delta| and its
+#: updates, its return and length, and whether it terminated (else the time limit truncated it).
+EP_ENV, EP_STEP, EP_TIMESTEPS, EP_ABS_TD, EP_TD_STEPS, EP_RETURN, EP_LENGTH, EP_TERMINATED = range(8)
+N_EPISODE_COLUMNS = 8
 
 
 @njit(cache=True)
@@ -305,9 +302,8 @@ def _start_episodes(net, encoder, env, episodes, resets, buffers, traces, use_tr
             continue
         rec = records[ended + k]
         rec[EP_ENV], rec[EP_STEP], rec[EP_TIMESTEPS] = i, t + 1, counters[0]
-        rec[EP_ABS_TD], rec[EP_TD], rec[EP_TD_STEPS] = abs_td[i], td_sum[i], td_steps[i]
-        rec[EP_RETURN], rec[EP_LENGTH] = returns[i], elapsed[i]
-        rec[EP_TERMINATED], rec[EP_TRUNCATED], rec[EP_HIT_WALL] = b.terminated[i], b.truncated[i], b.hit_wall[i]
+        rec[EP_ABS_TD], rec[EP_TD_STEPS] = abs_td[i], td_steps[i]
+        rec[EP_RETURN], rec[EP_LENGTH], rec[EP_TERMINATED] = returns[i], elapsed[i], b.terminated[i]
         abs_td[i] = td_sum[i] = td_steps[i] = 0.0
         reset_env(task, i, state, cell, params, table, starts, rngs[i], b.new_obs[i])
         elapsed[i], returns[i] = 0, 0.0
@@ -356,7 +352,19 @@ def _why_stop(status, any_done, steps_taken, num_timesteps, total_timesteps, max
 
 @njit(cache=True)
 def run_steps(
-    env, episodes, resets, net, encoder, buffers, traces, rng, settings, counters, max_steps, records, pass_episodes
+    env,
+    episodes,
+    resets,
+    net,
+    encoder,
+    buffers,
+    traces,
+    generators,
+    settings,
+    counters,
+    max_steps,
+    records,
+    pass_episodes,
 ):
     """Up to ``max_steps`` SARSA steps of all envs: ``(steps taken, why it stopped, episodes passed)``.
 
@@ -368,7 +376,7 @@ def run_steps(
     :param encoder: ``ClosedFormNet.encoder``
     :param buffers: :class:`Buffers`
     :param traces: SARSA(lambda)'s traces (``ClosedFormNet.new_traces``), used with ``use_traces``
-    :param rng: the algorithm's generator
+    :param generators: a numba typed list of the algorithm's generator (one object to unbox)
     :param settings: ``(gamma, lr schedule, epsilon schedule or kind -1 for none, carry_forward,
         total_timesteps, use_traces, trace_decay, replacing, normalize_step, carrying)``
         (carrying: :func:`sarsa_apply`'s; then the env steps with a' before the update, so that one
@@ -383,6 +391,7 @@ def run_steps(
         which more would end
     """
     total_timesteps, carrying = settings[4], settings[9]
+    rng = generators[0]
     b = buffers
     n = b.obs.shape[0]
     pass_episodes = min(pass_episodes, records.shape[0])
@@ -453,11 +462,12 @@ def _step_running_env(key: int) -> bool:
 
 
 @njit(cache=True)
-def run_generic_steps(key, net, encoder, buffers, traces, rng, settings, counters, max_steps):
+def run_generic_steps(key, net, encoder, buffers, traces, generators, settings, counters, max_steps):
     """:func:`run_steps` for an env stepped in Python: each step leaves compiled code only for
     the VecEnv's ``step`` (:func:`_step_running_env`, in numba's object mode); the rest of it is
     :func:`sarsa_update`. Arguments as :func:`run_steps`'s (``key``: the generic engine)."""
     total_timesteps = settings[4]
+    rng = generators[0]
     b = buffers
     s_ready = False  # the pass on s was made with the update of the step before (fused)
     for t in range(max_steps):

@@ -26,15 +26,12 @@ from sb3_kwta.engine_callbacks import acts_on_episode_ends, calls_until_needed, 
 from sb3_kwta.engine_loops import (
     EP_ABS_TD,
     EP_ENV,
-    EP_HIT_WALL,
     EP_LENGTH,
     EP_RETURN,
     EP_STEP,
-    EP_TD,
     EP_TD_STEPS,
     EP_TERMINATED,
     EP_TIMESTEPS,
-    EP_TRUNCATED,
 )
 from sb3_kwta.envs.vec_env import ArrayVecEnv, as_array_vec_env
 from sb3_kwta.errors import ConfigError, DivergenceError
@@ -493,28 +490,27 @@ class SARSA(BaseAlgorithm):
             return 2**62
         return log_interval - 1 - self._episode_num % log_interval
 
-    def _book_passed_episodes(self, records: np.ndarray, episode_ended: Callable[..., dict[str, Any]]) -> None:
+    def _book_passed_episodes(
+        self, records: np.ndarray, times: np.ndarray, episode_ended: Callable[..., tuple[dict[str, Any], bool | None]]
+    ) -> None:
         """What :meth:`_finish_step` does at an episode's end, for the episodes that a compiled
         stretch went on through (it reset their envs and drew their first actions), in order:
-        the episode's info (Monitor's record, success; ``episode_ended`` is the VecEnv's), its TD
-        error, SB3's info buffers and the episode count (no logs are written at these episodes:
-        :meth:`_episodes_before_log`). The ``train/*`` values are recorded as at the last of them.
-        No callback is called: none in the tree acts on episode ends."""
-        for row in records:
-            i, n_td = int(row[EP_ENV]), row[EP_TD_STEPS]
-            info = episode_ended(
-                i,
-                float(row[EP_RETURN]),
-                int(row[EP_LENGTH]),
-                bool(row[EP_TERMINATED]),
-                bool(row[EP_TRUNCATED]),
-                bool(row[EP_HIT_WALL]),
-            )
-            mean_abs_td = float(row[EP_ABS_TD] / n_td)
-            info.update(td_error=mean_abs_td, td_error_signed=float(row[EP_TD] / n_td), td_error_steps=int(n_td))
-            self.ep_td_error_buffer.append(mean_abs_td)
-            self._update_info_buffer([info], np.ones(1, dtype=bool))
-            self._episode_num += 1
+        Monitor's record of the episode and its success (``episode_ended``, the VecEnv's; ``times``
+        the episodes' wall-clock ends) into SB3's info buffers (as ``_update_info_buffer`` puts a
+        step's infos), its TD error into the ``train/td_error`` window, and the episode count (no
+        logs are written at these episodes: :meth:`_episodes_before_log`). The ``train/*`` values
+        are recorded as at the last of them. No callback is called: none in the tree acts on
+        episode ends."""
+        columns = [EP_ENV, EP_RETURN, EP_LENGTH, EP_TERMINATED, EP_ABS_TD, EP_TD_STEPS]
+        for (i, episode_return, length, terminated, abs_td, n_td), at in zip(
+            records[:, columns].tolist(), times.tolist()
+        ):
+            episode, success = episode_ended(int(i), episode_return, int(length), bool(terminated), at)
+            self.ep_info_buffer.append(episode)  # type: ignore[union-attr]  # SB3 sets the buffers in _setup_learn
+            if success is not None:
+                self.ep_success_buffer.append(success)  # type: ignore[union-attr]  # SB3 sets the buffers in _setup_learn
+            self.ep_td_error_buffer.append(abs_td / n_td)
+        self._episode_num += len(records)
         # the stretch's counters are those of its start until the engine stores them
         timesteps, n_updates = self.num_timesteps, self._n_updates
         self._update_current_progress_remaining(int(records[-1, EP_TIMESTEPS]), self._total_timesteps)

@@ -24,8 +24,9 @@ from sb3_kwta.engine_callbacks import acts_on_episode_ends
 from sb3_kwta.envs.array_vec_env import reset_env
 from sb3_kwta.envs.vec_env import as_array_vec_env, make_vec_env
 
-#: (env id, env kwargs, net, n_envs, carry_forward, trace_lambda): every task, every kind of
-#: step the engine keeps a pass for, several envs ending episodes on the same step
+#: (env id, env kwargs, net, n_envs, carry_forward, trace_lambda): every task whose resets compile
+#: (Acrobot-v1's do not: its own test below), every kind of step the engine keeps a pass for,
+#: several envs ending episodes on the same step
 CASES = [
     ("sb3_kwta/PuddleWorld-v0", {}, "linear", 1, False, 0.0),
     ("sb3_kwta/PuddleWorld-v0", {}, "regular", 3, False, 0.0),
@@ -41,7 +42,7 @@ CASES = [
     ("CartPole-v1", {}, "kwta", 3, False, 0.0),
     ("CartPole-v1", {}, "linear", 1, False, 0.9),
     ("MountainCar-v0", {}, "regular", 1, True, 0.0),
-    ("Acrobot-v1", dict(max_episode_steps=150), "kwta", 1, False, 0.0),
+    ("CartPole-v1", {}, "regular", 16, True, 0.0),
 ]
 
 
@@ -210,11 +211,10 @@ def test_an_env_that_renders_keeps_its_resets_in_python(monkeypatch):
         ("sb3_kwta/Acrobot-v0", dict(start="gymnasium")),
         ("CartPole-v1", {}),
         ("MountainCar-v0", {}),
-        ("Acrobot-v1", {}),
     ],
 )
 def test_the_compiled_reset_draws_the_start_the_envs_reset_draws(env_id, env_kwargs):
-    """reset_env against each env's own reset(), 200 episodes from the same generator state."""
+    """reset_env against each env's own reset(), 1000 episodes from the same generator state."""
     venv = make_vec_env(env_id, 1, seed=7, env_kwargs=env_kwargs)
     venv.reset()
     twin = make_vec_env(env_id, 1, seed=7, env_kwargs=env_kwargs)
@@ -223,7 +223,7 @@ def test_the_compiled_reset_draws_the_start_the_envs_reset_draws(env_id, env_kwa
     task, state, cell, params, table = venv.engine_arrays()
     starts, rngs = venv.engine_resets()
     obs = np.zeros(venv.observation_space.shape, dtype=np.float32)
-    for _ in range(200):
+    for _ in range(1000):
         reset_env(task, 0, state, cell, params, table, starts, rngs[0], obs)
         want, _ = reference.reset()
         np.testing.assert_array_equal(obs, want)
@@ -231,3 +231,66 @@ def test_the_compiled_reset_draws_the_start_the_envs_reset_draws(env_id, env_kwa
         np.testing.assert_array_equal(state, twin.state)
         np.testing.assert_array_equal(cell, twin.cell)
     assert env.np_random.bit_generator.state == reference.np_random.bit_generator.state
+
+
+def test_gymnasiums_acrobot_resets_in_python(monkeypatch):
+    """Its first observation is numpy's float32 cos/sin of a float32 state: not compiled."""
+    venv = make_vec_env("Acrobot-v1", 1, seed=2, env_kwargs=dict(max_episode_steps=5))
+    assert not venv.resets_compiled()
+    stretches = count_stretches(monkeypatch)
+    runs = []
+    for engine in ("python", "compiled"):
+        env = make_vec_env("Acrobot-v1", 1, seed=5, env_kwargs=dict(max_episode_steps=5))
+        model = SARSA("KWTAPolicy", env, seed=5, engine=engine, policy_kwargs=dict(net="regular", n_hidden=40))
+        model.learn(3000, log_interval=None)
+        runs.append(model)
+    same_state(runs[1], runs[0])  # 600 episodes: the compiled reset's observation was off in 2 of them
+    assert stretches[0] >= runs[1]._episode_num == 600
+
+
+def test_the_kernel_has_one_signature_for_any_number_of_envs():
+    import numba
+
+    from sb3_kwta.engine import CompiledEngine
+
+    signatures = set()
+    for n_envs in (1, 3, 16, 17):
+        model = SARSA("KWTAPolicy", make_vec_env("sb3_kwta/PuddleWorld-v0", n_envs, seed=0), seed=0)
+        model._last_obs, model._last_actions = model.env.reset(), np.zeros(n_envs, dtype=np.int64)
+        args = CompiledEngine(model, model.policy.closed_form_net())._call_arguments(model, 100, None)
+        signatures.add(tuple(numba.typeof(arg) for arg in args))
+    assert len(signatures) == 1
+
+
+def test_monitor_times_the_episodes_a_stretch_went_through_by_their_step(tmp_path):
+    monitor = Monitor(gym.make("CartPole-v1"), filename=str(tmp_path / "run"))
+    model = SARSA("KWTAPolicy", as_array_vec_env(monitor), seed=2, policy_kwargs=dict(n_hidden=40, n_bins=5))
+    model.learn(1000, log_interval=None)
+    times = monitor.get_episode_times()
+    assert len(times) > 20 and times == sorted(times) and len(set(times)) > len(times) // 2
+
+
+def test_a_divergence_after_passed_episodes_leaves_the_model_as_the_python_loop_does():
+    from sb3_kwta import DivergenceError
+
+    models = []
+    for engine in ("python", "compiled"):
+        model = SARSA(
+            "KWTAPolicy",
+            make_vec_env("sb3_kwta/PuddleWorld-v0", 1, seed=3),
+            seed=1,
+            engine=engine,
+            learning_rate=2.0,
+            policy_kwargs=dict(net="regular", n_hidden=40, n_bins=10),
+        )
+        with pytest.raises(DivergenceError):
+            model.learn(100_000, log_interval=None)
+        models.append(model)
+    python, compiled = models
+    assert compiled._episode_num == python._episode_num > 0
+    assert compiled.num_timesteps == python.num_timesteps
+    np.testing.assert_array_equal(compiled._last_obs, python._last_obs)
+    np.testing.assert_array_equal(compiled._last_actions, python._last_actions)
+    assert (compiled._carried is None) == (python._carried is None)
+    if python._carried is not None:
+        np.testing.assert_array_equal(compiled._carried[0], python._carried[0])

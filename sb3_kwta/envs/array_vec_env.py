@@ -100,8 +100,8 @@ def reset_env(task, i, state, cell, params, table, starts, rng, obs_out):
 
     For the compiled SARSA engine, which resets envs inside a stretch; ``starts``: the puddle
     world's start cells (:meth:`ArrayVecEnv.engine_resets`); the start distribution of the paper's
-    mountain car and acrobot is in ``params`` (:attr:`MountainCarVecEnv.START_COLUMN`,
-    :attr:`AcrobotVecEnv.START_COLUMN`).
+    mountain car and acrobot is in ``params`` (their VecEnvs' ``_load``). Not for Gymnasium's
+    Acrobot-v1 (:meth:`ArrayVecEnv.resets_compiled`).
     """
     if task == PUDDLE_WORLD:
         cell[i] = starts[puddle_world.start_index(rng, starts.shape[0])]
@@ -114,8 +114,7 @@ def reset_env(task, i, state, cell, params, table, starts, rng, obs_out):
         classic_control.cartpole_start(rng, state[i])
     elif task == GYM_MOUNTAIN_CAR:
         classic_control.gym_mountain_car_start(rng, state[i])
-    else:
-        classic_control.gym_acrobot_start(rng, state[i])
+    # Gymnasium's Acrobot-v1 resets in Python (GymAcrobotVecEnv.resets_compiled)
     observe_env(task, i, state, cell, table, obs_out)
 
 
@@ -130,9 +129,9 @@ def step_envs(task, actions, state, cell, params, table, obs, rewards, terminate
 NO_STEP_LIMIT = 2**62
 
 
-def _record_in_monitor(monitor: Monitor, episode: dict[str, Any], episode_return: float) -> None:
-    """What SB3's ``Monitor.step`` records at an episode's end, for an env stepped without it."""
-    elapsed = time.time() - monitor.t_start
+def _record_in_monitor(monitor: Monitor, episode: dict[str, Any], episode_return: float, at: float) -> None:
+    """What SB3's ``Monitor.step`` records at an episode's end (wall-clock time ``at``), for an env stepped without it."""
+    elapsed = at - monitor.t_start
     monitor.episode_returns.append(episode_return)
     monitor.episode_lengths.append(episode["l"])
     monitor.episode_times.append(elapsed)
@@ -198,8 +197,8 @@ class ArrayVecEnv(DummyVecEnv):
         return self.task, self.state, self.cell, self.params, self.table
 
     def engine_resets(self) -> tuple[np.ndarray, tuple[np.random.Generator, ...]]:
-        """``(start cells, the envs' np_random)``: what :func:`reset_env` draws a new episode
-        from (read at each call: a seeded ``reset`` gives an env a new generator)."""
+        """``(start cells, the envs' np_random)``: what :func:`reset_env` draws a new episode from
+        (read at each call: a seeded ``reset`` gives an env a new generator)."""
         return self._start_cells, tuple(env.np_random for env in self.envs)
 
     def resets_compiled(self) -> bool:
@@ -208,25 +207,20 @@ class ArrayVecEnv(DummyVecEnv):
         return all(env.render_mode is None for env in self.envs)
 
     def episode_ended(
-        self, i: int, episode_return: float, length: int, terminated: bool, truncated: bool, hit_wall: bool
-    ) -> dict[str, Any]:
-        """The info of env ``i``'s step that ended an episode inside a compiled stretch (which
-        also reset the env, :func:`reset_env`), as :meth:`complete_step` gives it, without the
-        terminal observation; Monitor records the episode."""
-        info: dict[str, Any] = {"is_success": terminated, "TimeLimit.truncated": truncated}
-        if not self.reports_success:
-            del info["is_success"]
-        for key in self.extra_info:
-            info[key] = hit_wall
-        info["episode"] = self._episode_record(i, episode_return, length)
+        self, i: int, episode_return: float, length: int, terminated: bool, at: float
+    ) -> tuple[dict[str, Any], bool | None]:
+        """Env ``i``'s episode that ended inside a compiled stretch (which also reset the env,
+        :func:`reset_env`) at wall-clock time ``at``: Monitor's ``info["episode"]`` of it (recorded
+        in its Monitor) and its ``info["is_success"]`` (None where the env reports none), as
+        :meth:`complete_step` would give them."""
         self.reset_infos[i] = {}
-        return info
+        return self._episode_record(i, episode_return, length, at), (terminated if self.reports_success else None)
 
-    def _episode_record(self, i: int, episode_return: float, length: int) -> dict[str, Any]:
-        """Monitor's ``info["episode"]`` of env ``i``'s ended episode, recorded in its Monitor."""
-        episode = {"r": round(episode_return, 6), "l": length, "t": round(time.time() - self.t_start, 6)}
+    def _episode_record(self, i: int, episode_return: float, length: int, at: float) -> dict[str, Any]:
+        """Monitor's ``info["episode"]`` of env ``i``'s episode ended at time ``at``, recorded in its Monitor."""
+        episode = {"r": round(episode_return, 6), "l": length, "t": round(at - self.t_start, 6)}
         if self.monitors[i] is not None:
-            _record_in_monitor(self.monitors[i], episode, episode_return)  # type: ignore[arg-type]  # checked just above
+            _record_in_monitor(self.monitors[i], episode, episode_return, at)  # type: ignore[arg-type]  # checked just above
         return episode
 
     def _step_arrays(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, np.ndarray]]:
@@ -308,7 +302,7 @@ class ArrayVecEnv(DummyVecEnv):
             for i in np.flatnonzero(dones):
                 info = infos[i]
                 info["episode"] = self._episode_record(
-                    int(i), float(self.episode_returns[i]), int(self.elapsed_steps[i])
+                    int(i), float(self.episode_returns[i]), int(self.elapsed_steps[i]), time.time()
                 )
                 info["terminal_observation"] = obs[i].copy()
                 # the env's own reset: its seeding, its start distribution

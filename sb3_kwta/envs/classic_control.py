@@ -6,8 +6,9 @@ state stepped here is the state Gymnasium's env would reach, bit for bit (numba'
 ``sin`` are the C library's, as numpy's are on x86-64 without AVX-512's vector math; the test
 checks 1e5 steps of each against the real envs). The VecEnv's ``reset()`` is still the env's own;
 the compiled SARSA engine, which resets envs inside a stretch, draws Gymnasium's start
-distributions here (:func:`cartpole_start` and the two after it, from the env's ``np_random``,
-as its ``reset()`` draws them: a test compares them).
+distributions here (:func:`cartpole_start`, :func:`gym_mountain_car_start`, from the env's
+``np_random``, as its ``reset()`` draws them: a test compares them; Acrobot-v1's first
+observation takes numpy's float32 cosines of a float32 state, so it resets in Python).
 
 The array VecEnvs of :mod:`sb3_kwta.envs.vec_env` step these; so does the compiled SARSA
 engine. What the env reads from its attributes (masses, force, thresholds) is passed in, as
@@ -215,10 +216,3 @@ def cartpole_start(rng, state):
 def gym_mountain_car_start(rng, state):
     """``MountainCarEnv.reset()``'s state into ``state``: x ~ U[-0.6, -0.4), v = 0."""
     state[0], state[1] = rng.uniform(-0.6, -0.4), 0.0
-
-
-@njit(cache=True)
-def gym_acrobot_start(rng, state):
-    """``AcrobotEnv.reset()``'s state into ``state``: every variable ~ U[-0.1, 0.1), rounded to
-    float32 as the env keeps it."""
-    state[:] = rng.uniform(-0.1, 0.1, 4).astype(np.float32)

@@ -220,6 +220,11 @@ class GymAcrobotVecEnv(ClassicControlVecEnv):
     def _observation(self, i: int) -> np.ndarray:
         return self.envs[i]._get_ob()
 
+    def resets_compiled(self) -> bool:
+        # Gymnasium keeps a reset state in float32 and takes numpy's float32 cos and sin of it for
+        # the first observation (1 ulp off the compiled float64 ones in about 1 reset in 300)
+        return False
+
 
 #: The fast VecEnv of each registered task.
 VEC_ENVS: dict[str, type[ArrayVecEnv]] = {
