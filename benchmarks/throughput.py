@@ -281,12 +281,12 @@ def bare_compiled_loop(env_id: str, net: str, n_steps: int, warm_up_steps: int, 
     episodes = (venv.elapsed_steps, venv.max_steps.astype(np.int64), venv.episode_returns)
     generators = typed.List([np.random.default_rng(seed)])  # the kernel takes its generators so
     starts, env_generators = venv.engine_resets()
-    resets = (starts, typed.List(env_generators))
 
     def stretch(n: int) -> tuple[int, int, int]:
         # one stretch through every episode end: the kernel resets the envs and draws first actions
         records = np.zeros((n + 1, N_EPISODE_COLUMNS))
-        args = (venv.engine_arrays(), episodes, resets, cf.arrays, cf.encoder, b, cf.new_traces(0))
+        args = (venv.engine_arrays(), episodes, starts, typed.List(env_generators), cf.arrays, cf.encoder, b)
+        args += (cf.new_traces(0),)
         return run_steps(*args, generators, settings, counters, n, records, n)
 
     stretch(100)  # compile (cached) and warm up
@@ -650,6 +650,7 @@ TARGETS = (
 PROFILE_PARTS = {
     "compiled stretches and their hand-over (CompiledEngine.run without the VecEnv part)": ("run",),
     "the last step's VecEnv part (infos, resets)": ("complete_step",),
+    "booking the episodes a stretch went through (Monitor, info buffers)": ("_book_passed_episodes",),
     "first actions of new episodes (forward pass, epsilon-greedy)": ("_q_values", "_epsilon_greedy"),
     "callback hand-off (locals(), on_step)": ("update_locals", "on_step"),
     "episode-end bookkeeping (info buffer, logs)": ("_update_info_buffer", "dump_logs"),
@@ -733,7 +734,9 @@ def profile_learn(env_id: str, net: str, n_steps: int) -> dict[str, Any]:
     learn = cumulative(("learn",), called_from_learn=False)
     parts = {part: cumulative(names) / learn for part, names in PROFILE_PARTS.items()}
     first = next(iter(PROFILE_PARTS))
-    parts[first] -= parts["the last step's VecEnv part (infos, resets)"]  # run() calls complete_step
+    # run() calls complete_step and the booking
+    parts[first] -= parts["the last step's VecEnv part (infos, resets)"]
+    parts[first] -= parts["booking the episodes a stretch went through (Monitor, info buffers)"]
     parts["learn()'s own Python (state in and out of the engine, episode ends)"] = 1.0 - sum(parts.values())
     return dict(
         env_id=env_id,
@@ -750,12 +753,13 @@ def explain(profile: dict[str, Any], bare_us_per_step: float | None = None) -> s
     shares = profile["shares"]
     compiled = next(v for k, v in shares.items() if k.startswith("compiled"))
     others = ", ".join(f"{k.split(' (')[0]} {v:.0%}" for k, v in shares.items() if not k.startswith("compiled"))
-    text = f"cProfile: compiled stretches {compiled:.0%} of learn(); Python once per episode: {others}"
+    text = f"cProfile: compiled stretches {compiled:.0%} of learn(); Python between the stretches: {others}"
     split = profile.get("split")
     if split:
         text += (
-            f". Unprofiled: {split['python_us_per_episode']:.0f} us of Python per episode of "
-            f"{split['mean_episode_steps']:.0f} steps ({split['python_share']:.0%} of learn()), and "
+            f". Unprofiled: {split['python_us_per_episode']:.0f} us of Python per episode (of "
+            f"{split['mean_episode_steps']:.0f} steps; a stretch goes on through up to 9 of every 10 "
+            f"episode ends) ({split['python_share']:.0%} of learn()), and "
             f"{split['kernel_us_per_step']:.1f} us per step in the kernel"
         )
         if bare_us_per_step:

@@ -216,8 +216,17 @@ class CompiledEngine:
             pass_episodes = 0
         learning = self._learning_arguments(model, total_timesteps)
         starts, env_generators = env.engine_resets()
-        resets = (starts, self._typed_generators("envs", env_generators))
-        return (env.engine_arrays(), episodes, resets, *learning, limit, self.episode_records, pass_episodes)
+        generators = self._typed_generators("envs", env_generators)
+        return (
+            env.engine_arrays(),
+            episodes,
+            starts,
+            generators,
+            *learning,
+            limit,
+            self.episode_records,
+            pass_episodes,
+        )
 
     def prepare(self, model: Any) -> tuple[float, str]:
         """Make the kernel ready for this model's argument types, before the first stretch:

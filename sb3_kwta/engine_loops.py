@@ -280,7 +280,9 @@ N_EPISODE_COLUMNS = 8
 
 
 @njit(cache=True)
-def _start_episodes(net, encoder, env, episodes, resets, buffers, traces, use_traces, rng, counters, records, ended, t):
+def _start_episodes(
+    net, encoder, env, episodes, starts, env_generators, buffers, traces, use_traces, rng, counters, records, ended, t
+):
     """What ``SARSA._finish_step`` does after the update of a step on which episodes ended, for a
     stretch that goes on through them: record each ended episode (``records[ended:]``), reset its
     env as its ``reset()`` would (:func:`~sb3_kwta.envs.array_vec_env.reset_env`, into ``new_obs``),
@@ -291,7 +293,6 @@ def _start_episodes(net, encoder, env, episodes, resets, buffers, traces, use_tr
     """
     task, state, cell, params, table = env
     elapsed, returns = episodes[0], episodes[2]
-    starts, rngs = resets
     b = buffers
     n = b.obs.shape[0]
     abs_td, td_sum, td_steps = counters[3 : 3 + n], counters[3 + n : 3 + 2 * n], counters[3 + 2 * n : 3 + 3 * n]
@@ -305,7 +306,7 @@ def _start_episodes(net, encoder, env, episodes, resets, buffers, traces, use_tr
         rec[EP_ABS_TD], rec[EP_TD_STEPS] = abs_td[i], td_steps[i]
         rec[EP_RETURN], rec[EP_LENGTH], rec[EP_TERMINATED] = returns[i], elapsed[i], b.terminated[i]
         abs_td[i] = td_sum[i] = td_steps[i] = 0.0
-        reset_env(task, i, state, cell, params, table, starts, rngs[i], b.new_obs[i])
+        reset_env(task, i, state, cell, params, table, starts, env_generators[i], b.new_obs[i])
         elapsed[i], returns[i] = 0, 0.0
         if use_traces:  # an episode's traces end with it
             e1, eb1, e2, eb2 = traces
@@ -354,7 +355,8 @@ def _why_stop(status, any_done, steps_taken, num_timesteps, total_timesteps, max
 def run_steps(
     env,
     episodes,
-    resets,
+    starts,
+    env_generators,
     net,
     encoder,
     buffers,
@@ -370,8 +372,10 @@ def run_steps(
 
     :param env: ``ArrayVecEnv.engine_arrays()``, stepped in place
     :param episodes: ``(elapsed_steps, max_steps, episode_returns)`` of the VecEnv, in place
-    :param resets: ``ArrayVecEnv.engine_resets()``: ``(puddle-world start cells, each env's
-        np_random)``, for the episodes the stretch starts itself
+    :param starts: the puddle world's start cells and
+    :param env_generators: each env's ``np_random`` (a numba typed list; inside a tuple it would
+        cost ~40 us of typing per call), from ``ArrayVecEnv.engine_resets()``, for the episodes the
+        stretch starts itself
     :param net: ``ClosedFormNet.arrays`` (views of the policy's parameters, updated in place)
     :param encoder: ``ClosedFormNet.encoder``
     :param buffers: :class:`Buffers`
@@ -426,7 +430,20 @@ def run_steps(
             if settings[3]:
                 _carry_next_pass(b, counters)
             ended += _start_episodes(
-                net, encoder, env, episodes, resets, b, traces, settings[5], rng, counters, records, ended, t
+                net,
+                encoder,
+                env,
+                episodes,
+                starts,
+                env_generators,
+                b,
+                traces,
+                settings[5],
+                rng,
+                counters,
+                records,
+                ended,
+                t,
             )
             _advance(b, settings, counters, False)
             any_done = False

@@ -11,6 +11,7 @@ import numpy as np
 from gymnasium import spaces
 from numba import njit
 
+from sb3_kwta.envs._numba import python as _python
 from sb3_kwta.envs._render import check_render_mode, figure_to_rgb, new_figure
 
 _TWO_PI = 2.0 * math.pi
@@ -307,7 +308,7 @@ class AcrobotEnv(gym.Env):
             if self.is_goal(s):
                 raise ValueError(f"state must not be a goal state, got {state!r}")
         else:
-            s = start_state(self.np_random, self.START_DISTRIBUTIONS.index(self.start))
+            s = _python(start_state)(self.np_random, self.START_DISTRIBUTIONS.index(self.start))
         self.state = s
         self._elapsed_steps = 0
         return self.state.astype(np.float32), {}

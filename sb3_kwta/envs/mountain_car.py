@@ -11,6 +11,7 @@ import numpy as np
 from gymnasium import spaces
 from numba import njit
 
+from sb3_kwta.envs._numba import python as _python
 from sb3_kwta.envs._render import check_render_mode, figure_to_rgb, new_figure
 
 MIN_POSITION = -1.2
@@ -236,7 +237,7 @@ class MountainCarEnv(gym.Env):
             if not (self.min_position <= x < self.GOAL_POSITION and abs(v) <= self.MAX_SPEED):
                 raise ValueError(f"state must satisfy {self.min_position} <= x < 0.5 and |v| <= 0.07, got {state!r}")
         else:
-            x, v = start_state(
+            x, v = _python(start_state)(
                 self.np_random,
                 self.START_DISTRIBUTIONS.index(self.start),
                 self.min_position,

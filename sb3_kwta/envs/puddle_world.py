@@ -12,6 +12,7 @@ import numpy as np
 from gymnasium import spaces
 from numba import njit
 
+from sb3_kwta.envs._numba import python as _python
 from sb3_kwta.envs._render import check_render_mode, figure_to_rgb, new_figure
 
 #: A grid cell: (column index i, row index j), position (x, y) = (i, j) * step_size.
@@ -321,7 +322,7 @@ class PuddleWorldEnv(gym.Env):
         super().reset(seed=seed)
         start = (options or {}).get("start")
         if start is None:
-            cell = self._start_cells[start_index(self.np_random, len(self._start_cells))]
+            cell = self._start_cells[_python(start_index)(self.np_random, len(self._start_cells))]
             xy = self.position_of(cell)
         else:
             xy = (float(start[0]), float(start[1]))
