@@ -372,10 +372,10 @@ def run_steps(
 
     :param env: ``ArrayVecEnv.engine_arrays()``, stepped in place
     :param episodes: ``(elapsed_steps, max_steps, episode_returns)`` of the VecEnv, in place
-    :param starts: the puddle world's start cells and
-    :param env_generators: each env's ``np_random`` (a numba typed list; inside a tuple it would
-        cost ~40 us of typing per call), from ``ArrayVecEnv.engine_resets()``, for the episodes the
-        stretch starts itself
+    :param starts: the puddle world's start cells (``ArrayVecEnv.engine_resets()``), for the
+        episodes the stretch starts itself
+    :param env_generators: each env's ``np_random`` (``ArrayVecEnv.engine_resets()``) as a numba
+        typed list: passed in a tuple it would cost ~40 us of typing per call
     :param net: ``ClosedFormNet.arrays`` (views of the policy's parameters, updated in place)
     :param encoder: ``ClosedFormNet.encoder``
     :param buffers: :class:`Buffers`
