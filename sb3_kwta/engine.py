@@ -14,8 +14,9 @@ epsilon schedule, callbacks, logs: :meth:`SARSA._finish_step`).
   instead of once per step; when no callback acts on episode ends, the stretch goes on through
   them up to the episode of the next log (it resets the envs and draws the first actions
   itself, and ``learn()`` books those episodes: :meth:`SARSA._book_passed_episodes`). With the
-  paper's small networks the interpreter costs more than the arithmetic. Which callbacks it can serve and how their counters follow the steps it
-  does not call them at: :mod:`sb3_kwta.engine_callbacks`.
+  paper's small networks the interpreter costs more than the arithmetic. Which callbacks it
+  can serve and how their counters follow the steps it does not call them at:
+  :mod:`sb3_kwta.engine_callbacks`.
 
 Nothing in the compiled engine is a second copy of the paper's equations: the envs are
 stepped by :func:`sb3_kwta.envs.array_vec_env.step_env` (the array VecEnv's own step, which calls
