@@ -11,7 +11,8 @@ For each task (puddle world, mountain car, acrobot) with the paper's network siz
 - ``dqn``: SB3 ``DQN("MlpPolicy")`` with the zoo-derived settings of ``hyperparams/dqn.yml``;
 - ``bare_compiled``: the engine's compiled stretch (:func:`sb3_kwta.engine_loops.run_steps`) as one
   call through every episode end (the kernel resets the envs and draws the first actions
-  itself), no Python at all: the machine's limit for this arithmetic; ``bare_numpy`` / ``bare_torch``: the same arithmetic in plain numpy / torch on
+  itself), no Python at all: the machine's limit for this arithmetic; ``bare_numpy`` /
+  ``bare_torch``: the same arithmetic in plain numpy / torch on
   pre-drawn observations.
 
 Speeds are env steps per second of the process's CPU time (``time.process_time``; wall-clock
@@ -279,15 +280,16 @@ def bare_compiled_loop(env_id: str, net: str, n_steps: int, warm_up_steps: int, 
         carries_pass(model, cf),  # Regular and kWTA: one pass over W1 per step, as learn()'s
     )
     episodes = (venv.elapsed_steps, venv.max_steps.astype(np.int64), venv.episode_returns)
-    generators = typed.List([np.random.default_rng(seed)])  # the kernel takes its generators so
+    # the kernel takes the agent's and the envs' generators as numba typed lists (made once here,
+    # outside the timed call, as CompiledEngine keeps them)
+    generators = typed.List([np.random.default_rng(seed)])
     starts, env_generators = venv.engine_resets()
+    args = (venv.engine_arrays(), episodes, starts, typed.List(env_generators), cf.arrays, cf.encoder, b)
+    args += (cf.new_traces(0), generators, settings, counters)
 
     def stretch(n: int) -> tuple[int, int, int]:
         # one stretch through every episode end: the kernel resets the envs and draws first actions
-        records = np.zeros((n + 1, N_EPISODE_COLUMNS))
-        args = (venv.engine_arrays(), episodes, starts, typed.List(env_generators), cf.arrays, cf.encoder, b)
-        args += (cf.new_traces(0),)
-        return run_steps(*args, generators, settings, counters, n, records, n)
+        return run_steps(*args, n, np.zeros((n + 1, N_EPISODE_COLUMNS)), n)
 
     stretch(100)  # compile (cached) and warm up
     start = time.process_time()
