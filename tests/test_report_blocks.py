@@ -34,3 +34,8 @@ def test_a_changed_number_in_a_generated_table_is_caught(tmp_path):
 def test_an_unknown_block_kind_names_the_kinds():
     with pytest.raises(ValueError, match="study-table"):
         render("sums results/main", REPORT.parent.parent)
+
+
+def test_a_control_table_of_a_task_without_runs_is_an_error_not_an_empty_table():
+    with pytest.raises(ValueError, match="dqn_metrics: no runs for puddle_world"):
+        render("control-dqn results/control/study puddle_world", REPORT.parent.parent)

@@ -20,7 +20,13 @@ suite runs it). Kinds of block:
   of the interference over training (:mod:`sb3_kwta.paper.control_interference`);
 - ``learners <control study folder>``: acrobot's seeds that learn by the rule fixed in advance,
   per network, with their training shares and kWTA's Fisher and Mann-Whitney tests
-  (:func:`sb3_kwta.paper.control.seeds_that_learn`).
+  (:func:`sb3_kwta.paper.control.seeds_that_learn`);
+- ``control-progress <control study folder>``: every agent's last 5 tests, mean ± s.e.m. over its
+  seeds (:func:`sb3_kwta.paper.control.progress_table`, the folder's ``progress.csv``);
+- ``control-dqn <control study folder> <task>``: DQN's networks at the end of their budgets, with
+  the kWTA network against the MLP (:func:`sb3_kwta.paper.control.dqn_metrics`, ``dqn_<task>.csv``);
+- ``control-cost <control study folder>``: training CPU per agent
+  (:func:`sb3_kwta.paper.control.cost_table`, ``cost.csv``).
 """
 
 from __future__ import annotations
@@ -97,12 +103,31 @@ def _learners(root: Path, folder: str) -> str:
     return markdown_table(learners)
 
 
+def _control_table(name: str) -> Callable[..., str]:
+    """A block kind that renders one of :mod:`sb3_kwta.paper.control`'s tables of a study folder
+    (as its ``report`` writes them to CSV), failing on an empty one (a wrong folder or task)."""
+
+    def render_table(root: Path, folder: str, *args: str) -> str:
+        from sb3_kwta.paper import control
+        from sb3_kwta.paper.tables import markdown_table
+
+        table = getattr(control, name)(root / folder, *args)
+        if table.empty:
+            raise ValueError(f"{name}: no runs for {' '.join(args) or 'any task'} in {folder}")
+        return markdown_table(table)
+
+    return render_table
+
+
 KINDS: dict[str, Callable[..., str]] = {
     "study-table": _study_table,
     "study-ttests": _study_ttests,
     "poor-policies": _poor_policies,
     "interference-tests": _interference_tests,
     "learners": _learners,
+    "control-progress": _control_table("progress_table"),
+    "control-dqn": _control_table("dqn_metrics"),
+    "control-cost": _control_table("cost_table"),
 }
 
 
