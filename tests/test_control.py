@@ -869,3 +869,35 @@ def test_a_probe_grid_scales_each_variable_to_the_unit_cube():
     np.testing.assert_allclose(grid.states[[0, -1]], [[-1.2, -0.07], [0.5, 0.07]], rtol=1e-6)
     assert grid.near == pytest.approx(0.5, rel=1e-2) and grid.far == pytest.approx(0.6)
     assert probe_grid(np.zeros(4), np.ones(4), 4).far == pytest.approx(0.6 * math.sqrt(2))
+
+
+def test_dqn_seeds_whose_values_run_away_are_counted_by_the_written_rule(tmp_path):
+    from scipy import stats
+
+    from sb3_kwta.paper.control import dqn_divergence
+
+    def write(agent, seed, rmse_late, rmse_early=500.0, status="ok"):
+        folder = tmp_path / "runs" / "mountain_car" / agent / f"seed{seed}"
+        folder.mkdir(parents=True)
+        steps = 10_000 * np.arange(1, 51)
+        rmse = np.where(steps < 100_000, rmse_early, 5.0)  # early tests (before 1e5 steps) do not count
+        rmse[-3] = rmse_late  # a single runaway test after 1e5 steps counts
+        pd.DataFrame({"episodes": steps // 100, "timesteps": steps, "value_rmse": rmse}).to_csv(
+            folder / "test.csv", index=False
+        )
+        (folder / "summary.json").write_text(json.dumps({"status": status, "env_steps": 500_000, "wall_time_s": 1.0}))
+
+    for seed, late in enumerate([4e4, 6.0, 2e3, 150.0, 9.0]):
+        write("dqn-mlp-5e5", seed, late)
+    for seed, late in enumerate([4.0, 7.0, 99.0]):
+        write("dqn-kwta-5e5", seed, late)
+    write("dqn-kwta-5e5", 3, 1e5, status="partial")  # still running: left out
+    table = dqn_divergence(tmp_path).set_index("agent")
+    column = "diverge (RMSE > 100 from 100,000 steps)"
+    assert table.loc["dqn-mlp-5e5", column] == 3 and table.loc["dqn-kwta-5e5", column] == 0
+    assert table.loc["dqn-kwta-5e5", "seeds"] == 3
+    assert table.loc["dqn-mlp-5e5", "largest RMSE per seed"] == "4e+04 6 2e+03 150 9"
+    assert table.loc["dqn-mlp-5e5", "kWTA vs this, Fisher p"] == pytest.approx(
+        stats.fisher_exact([[0, 3], [3, 2]]).pvalue
+    )
+    assert table.loc["dqn-mlp-5e5", "fraction [95 % CI]"].startswith("0.6 [0.15, 0.95]")

@@ -247,6 +247,61 @@ def dqn_metrics(
     return per_agent_summary(per_seed, {"task": task}, lambda agent: agent.replace("mlp", "kwta"))
 
 
+#: DQN's values *diverge* in a run when a test from ``DIVERGENCE_FROM`` steps on (past the
+#: epsilon decay of the 1.2e5-step budget) scores max_a Q against the tabular optimum at an RMSE
+#: above ``DIVERGENCE_RMSE``. Written down on 2026-12-24 with 6 DQN-MLP and 3 DQN-kWTA seeds at 5e5
+#: steps seen (their largest RMSE from 1e5 steps on: 3.9-7.4 in the bounded runs, 4.1e3-4.5e4 in
+#: the others, so any threshold from 10 to 4000 counts them alike), before the other seeds ran.
+DIVERGENCE_RMSE = 100.0
+DIVERGENCE_FROM = 100_000
+
+
+def dqn_divergence(
+    out: str | Path, task: str = "mountain_car", threshold: float = DIVERGENCE_RMSE, from_step: int = DIVERGENCE_FROM
+) -> pd.DataFrame:
+    """Mountain car's DQN claim as a count: per DQN agent, its finished seeds, how many diverge
+    (a test from ``from_step`` steps on with ``value_rmse`` above ``threshold``), the exact 95 %
+    interval of that fraction, each seed's largest RMSE from ``from_step`` on, and Fisher's
+    exact test of the kWTA network's count against the MLP's at the same budget (two-sided)."""
+    import pandas as pd
+
+    from sb3_kwta.paper.stats import binomial_ci, fisher_p
+
+    tests = collect_tests(out)
+    if tests.empty:
+        return pd.DataFrame()
+    tests = tests[
+        (tests["task"] == task)
+        & tests["agent"].str.startswith("dqn")
+        & (tests["status"] == "ok")
+        & (tests["timesteps"] >= from_step)
+    ]
+    if tests.empty or "value_rmse" not in tests:
+        return pd.DataFrame()
+    largest = tests.groupby(["agent", "seed"])["value_rmse"].max()
+    counts = {}
+    rows = []
+    for agent, per_seed in largest.groupby(level="agent", sort=False):
+        n, k = len(per_seed), int((per_seed > threshold).sum())
+        counts[agent] = (k, n)
+        low, high = binomial_ci(k, n)
+        rows.append(
+            {
+                "task": task,
+                "agent": agent,
+                "seeds": n,
+                f"diverge (RMSE > {threshold:g} from {from_step:,} steps)": k,
+                "fraction [95 % CI]": f"{k / n:.2g} [{low:.2g}, {high:.2g}]",
+                "largest RMSE per seed": " ".join(f"{v:.3g}" for v in per_seed.sort_index(level="seed")),
+            }
+        )
+    for row in rows:
+        kwta = row["agent"].replace("mlp", "kwta")
+        if kwta != row["agent"] and kwta in counts:
+            row["kWTA vs this, Fisher p"] = fisher_p(*counts[kwta], *counts[row["agent"]])
+    return pd.DataFrame(rows)
+
+
 def _training_success(folder: Path, windows: list[int | tuple[int, int]]) -> list[float]:
     """The share of a run's training episodes that reached the goal in each window: an ``int`` is
     its last that many episodes, ``(a, b)`` episodes ``a + 1`` to ``b`` (NaN without a log or
@@ -389,7 +444,8 @@ def seeds_that_learn(
 def report(out: str | Path) -> str:
     """Write a control study folder's progress figures, the paper's figures, ``progress.csv``,
     ``metrics_<task>_e<N>.csv`` (SARSA at fixed budgets), ``dqn_<task>.csv`` (DQN at the end of its
-    budget), ``cost.csv`` (training CPU per agent), ``learners_acrobot.csv`` and its figure;
+    budget), ``dqn_divergence_mountain_car.csv`` (DQN's seeds whose values run away), ``cost.csv``
+    (training CPU per agent), ``learners_acrobot.csv`` and its figure;
     returns their tables (markdown) and the figures' paths as text. The interference over training
     is :mod:`sb3_kwta.paper.control_interference`'s own command (it reads several folders)."""
     from sb3_kwta.paper.control_figures import learners_figure, paper_figures, progress_figures
@@ -411,6 +467,10 @@ def report(out: str | Path) -> str:
         if not dqn.empty:
             dqn.to_csv(out / f"dqn_{task}.csv", index=False)
             parts.append(f"{task}, DQN at the end of its budget (its last 5 tests):\n\n{markdown_table(dqn)}")
+    divergence = dqn_divergence(out)
+    if not divergence.empty:
+        divergence.to_csv(out / "dqn_divergence_mountain_car.csv", index=False)
+        parts.append(f"mountain_car, DQN seeds whose values diverge:\n\n{markdown_table(divergence)}")
     cost = cost_table(out)
     if not cost.empty:
         cost.to_csv(out / "cost.csv", index=False)

@@ -17,7 +17,8 @@ suite runs it). Kinds of block:
   beside the paper's;
 - ``poor-policies <study folder>``: the puddle-world seeds far below the optimum from some starts;
 - ``interference-tests <control study folder> <task>``: kWTA against Regular at each probe point
-  of the interference over training (:mod:`sb3_kwta.paper.control_interference`);
+  of the interference over training (:mod:`sb3_kwta.paper.control_interference`'s
+  ``interference_tests.csv``);
 - ``learners <control study folder>``: acrobot's seeds that learn by the rule fixed in advance,
   per network, with their training shares and kWTA's Fisher and Mann-Whitney tests
   (:func:`sb3_kwta.paper.control.seeds_that_learn`);
@@ -26,7 +27,9 @@ suite runs it). Kinds of block:
 - ``control-dqn <control study folder> <task>``: DQN's networks at the end of their budgets, with
   the kWTA network against the MLP (:func:`sb3_kwta.paper.control.dqn_metrics`, ``dqn_<task>.csv``);
 - ``control-cost <control study folder>``: training CPU per agent
-  (:func:`sb3_kwta.paper.control.cost_table`, ``cost.csv``).
+  (:func:`sb3_kwta.paper.control.cost_table`, ``cost.csv``);
+- ``dqn-divergence <control study folder> [<task>]``: DQN's seeds whose values run away, per
+  network, with Fisher's test (:func:`sb3_kwta.paper.control.dqn_divergence`).
 """
 
 from __future__ import annotations
@@ -67,18 +70,19 @@ def _poor_policies(root: Path, folder: str) -> str:
 
 
 def _interference_tests(root: Path, folder: str, task: str) -> str:
-    """kWTA against Regular at each probe point of ``task`` (``interference_training.csv`` of a
-    control study folder): per network the mean over seeds of far interference and of far states'
-    shared winners, Welch's and Mann-Whitney's p of each."""
+    """kWTA against Regular at each probe point of ``task``, as the interference command tested
+    them at full precision (``interference_tests.csv`` of a control study folder; a test redone on
+    the rounded ``interference_training.csv`` would see ties that are not there): per network the
+    mean over seeds of far interference and of far states' shared winners, Welch's and
+    Mann-Whitney's p of each."""
     import pandas as pd
 
-    from sb3_kwta.paper.control_interference import kwta_vs_regular
     from sb3_kwta.paper.tables import markdown_table
 
-    table = pd.read_csv(root / folder / "interference_training.csv")
-    tests = kwta_vs_regular(table[table["task"] == task])
+    tests = pd.read_csv(root / folder / "interference_tests.csv")
+    tests = tests[tests["task"] == task]
     if tests.empty:
-        raise ValueError(f"no probe rows for {task} in {folder}/interference_training.csv")
+        raise ValueError(f"no probe rows for {task} in {folder}/interference_tests.csv")
     rows = []
     for episodes, g in tests.groupby("episodes"):
         row: dict[str, object] = {
@@ -88,7 +92,7 @@ def _interference_tests(root: Path, folder: str, task: str) -> str:
         for _, t in g.iterrows():
             name = "far interference" if t["measure"] == "interference_far" else "far shared winners"
             row[f"{name} K / R"] = f"{t['kwta']:.3f} / {t['regular']:.3f}"
-            row[f"{name} p Welch / MW"] = f"{t['welch_p']:.3f} / {t['mann_whitney_p']:.3f}"
+            row[f"{name} p Welch / MW"] = f"{t['welch_p']:.2g} / {t['mann_whitney_p']:.2g}"
         rows.append(row)
     return markdown_table(pd.DataFrame(rows))
 
@@ -128,6 +132,7 @@ KINDS: dict[str, Callable[..., str]] = {
     "control-progress": _control_table("progress_table"),
     "control-dqn": _control_table("dqn_metrics"),
     "control-cost": _control_table("cost_table"),
+    "dqn-divergence": _control_table("dqn_divergence"),
 }
 
 
