@@ -36,7 +36,7 @@ from gymnasium import spaces
 from numba import njit
 from torch import nn
 
-from sb3_kwta.errors import ConfigError
+from sb3_kwta.errors import ConfigError, SpaceError
 
 #: Code values below this are set to 0 (beyond ~9.6 bin widths from a centre). Neither they
 #: nor their products with TD errors can change a float32 weight or net input of the
@@ -210,15 +210,15 @@ class GaussianEncoder(nn.Module):
         if isinstance(observation_space, DISCRETE_SPACES) and code in ("auto", "one_hot"):
             return cls.one_hot(discrete_sizes(observation_space))
         if code == "one_hot":
-            raise ConfigError(
+            raise SpaceError(
                 "code='one_hot' needs a Discrete, MultiDiscrete or MultiBinary observation space, "
                 f"got {observation_space!r}"
             )
         if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
-            raise ConfigError(
+            raise SpaceError(
                 "the Gaussian population code needs a 1-D gymnasium.spaces.Box observation space (and the "
-                "one-hot code a Discrete, MultiDiscrete or MultiBinary one), "
-                f"got {observation_space!r}"
+                f"one-hot code a Discrete, MultiDiscrete or MultiBinary one), got {observation_space!r}"
+                + _WRAP_HINTS.get(type(observation_space), "")
             )
         low = observation_space.low if low is None else low
         high = observation_space.high if high is None else high
@@ -349,7 +349,7 @@ def input_code(
     if code != "tile":
         return GaussianEncoder.from_space(observation_space, n_bins, low, high, code)
     if not isinstance(observation_space, spaces.Box) or len(observation_space.shape) != 1:
-        raise ConfigError(f"code='tile' needs a 1-D gymnasium.spaces.Box observation space, got {observation_space!r}")
+        raise SpaceError(f"code='tile' needs a 1-D gymnasium.spaces.Box observation space, got {observation_space!r}")
     low = observation_space.low if low is None else low
     high = observation_space.high if high is None else high
     if not (np.all(np.isfinite(low)) and np.all(np.isfinite(high))):
@@ -364,22 +364,36 @@ def input_code(
     return TileCoder(low, high, n_tilings, n_tiles, tile_size)
 
 
+#: What to do with an observation space no code takes: appended to the error
+_WRAP_HINTS: dict[type, str] = {
+    spaces.Tuple: (
+        "; a Tuple of Discrete spaces (Blackjack-v1) can be given as one MultiDiscrete, which gets the "
+        "one-hot code: see 'Can I use?' in docs/sarsa.md for a five-line ObservationWrapper"
+    ),
+    spaces.Dict: (
+        "; flatten a Dict of Boxes to one Box (gymnasium.wrappers.FlattenObservation), or wrap a Dict "
+        "of Discrete spaces as one MultiDiscrete (see 'Can I use?' in docs/sarsa.md)"
+    ),
+    spaces.Box: "; flatten an image or matrix to 1-D (gymnasium.wrappers.FlattenObservation)",
+}
+
+
 def discrete_sizes(space: spaces.Space) -> list[int]:
     """The number of values of each component of a ``Discrete``, ``MultiDiscrete`` or ``MultiBinary``
     space (a ``Discrete`` with ``start != 0`` is refused: its values are not ``0 .. n - 1``)."""
     if isinstance(space, spaces.Discrete):
         if int(space.start) != 0:
-            raise ConfigError(f"the one-hot code needs a Discrete space starting at 0, got {space!r}")
+            raise SpaceError(f"the one-hot code needs a Discrete space starting at 0, got {space!r}")
         return [int(space.n)]
     if isinstance(space, spaces.MultiDiscrete):
         if space.nvec.ndim != 1 or np.any(np.asarray(getattr(space, "start", 0)) != 0):
-            raise ConfigError(f"the one-hot code needs a 1-D MultiDiscrete space starting at 0, got {space!r}")
+            raise SpaceError(f"the one-hot code needs a 1-D MultiDiscrete space starting at 0, got {space!r}")
         return [int(n) for n in space.nvec]
     if isinstance(space, spaces.MultiBinary):
         if len(space.shape) != 1:
-            raise ConfigError(f"the one-hot code needs a 1-D MultiBinary space, got {space!r}")
+            raise SpaceError(f"the one-hot code needs a 1-D MultiBinary space, got {space!r}")
         return [2] * int(np.prod(space.shape))
-    raise ConfigError(f"not a Discrete, MultiDiscrete or MultiBinary space: {space!r}")
+    raise SpaceError(f"not a Discrete, MultiDiscrete or MultiBinary space: {space!r}")
 
 
 def uses_one_hot(space: spaces.Space, code: str = "auto") -> bool:

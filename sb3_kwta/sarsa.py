@@ -36,7 +36,7 @@ from sb3_kwta.engine_loops import (
 from sb3_kwta.envs.vec_env import ArrayVecEnv, as_array_vec_env
 from sb3_kwta.errors import ConfigError, DivergenceError
 from sb3_kwta.model_file import check_model_file
-from sb3_kwta.policies import KWTAPolicy
+from sb3_kwta.policies import KWTAPolicy, check_policy_kwargs
 from sb3_kwta.q_kernels import ClosedFormNet, HiddenCache
 from sb3_kwta.sarsa_checks import (
     DEFAULT_LEARNING_RATES,
@@ -218,6 +218,8 @@ class SARSA(BaseAlgorithm):
         )
 
     def _setup_model(self) -> None:
+        # a misspelt key (dict(n_hiden=100)) in one line with the allowed ones, not the policy's TypeError
+        check_policy_kwargs(type(self), self.policy_class, self.policy_kwargs, "policy_kwargs")
         self._measure_code_range()
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)

@@ -11,7 +11,7 @@ from _chain import ChainEnv
 from gymnasium import spaces
 
 import sb3_kwta  # noqa: F401  (registers the env ids)
-from sb3_kwta import SARSA, KWTAPolicy
+from sb3_kwta import SARSA, KWTAPolicy, SpaceError
 from sb3_kwta.checkpoint import check_model_file, load_checkpoint, load_weights, save_model
 from sb3_kwta.encoding import GaussianEncoder
 from sb3_kwta.kwta import KWTA
@@ -42,15 +42,34 @@ CONSTRUCTION = [
     (
         "Dict observation space",
         lambda: sarsa(SpacesEnv(observation_space=spaces.Dict({"a": spaces.Discrete(5)}))),
-        ValueError,
+        SpaceError,
         "the Gaussian population code needs a 1-D gymnasium.spaces.Box observation space (and the one-hot code a "
-        "Discrete, MultiDiscrete or MultiBinary one), got Dict('a': Discrete(5))",
+        "Discrete, MultiDiscrete or MultiBinary one), got Dict('a': Discrete(5)); flatten a Dict of Boxes to one "
+        "Box (gymnasium.wrappers.FlattenObservation), or wrap a Dict of Discrete spaces as one MultiDiscrete "
+        "(see 'Can I use?' in docs/sarsa.md)",
+    ),
+    (
+        "Tuple observation space (Blackjack-v1's)",
+        lambda: sarsa(SpacesEnv(observation_space=spaces.Tuple((spaces.Discrete(32), spaces.Discrete(2))))),
+        SpaceError,
+        "the Gaussian population code needs a 1-D gymnasium.spaces.Box observation space (and the one-hot code a "
+        "Discrete, MultiDiscrete or MultiBinary one), got Tuple(Discrete(32), Discrete(2)); a Tuple of Discrete "
+        "spaces (Blackjack-v1) can be given as one MultiDiscrete, which gets the one-hot code: see 'Can I use?' in "
+        "docs/sarsa.md for a five-line ObservationWrapper",
     ),
     (
         "one-hot code of a Box",
         lambda: sarsa(policy_kwargs=dict(code="one_hot")),
-        ValueError,
+        SpaceError,
         "code='one_hot' needs a Discrete, MultiDiscrete or MultiBinary observation space, got Box(0.0, 1.0, (1,), float32)",
+    ),
+    (
+        "misspelt policy_kwargs key",
+        lambda: sarsa(policy_kwargs=dict(n_hiden=100)),
+        ValueError,
+        "policy_kwargs: unknown key(s) n_hiden for KWTAPolicy; allowed: bias, code, hidden_lr_scale, high, init_range, "
+        "k, k_ratio, low, n_bins, n_hidden, n_tiles, n_tilings, net, normalize_images, optimizer_class, "
+        "optimizer_kwargs, q, q_init, shunt, strict_arithmetic, tile_size, zero_losers",
     ),
     (
         "unknown code",
@@ -69,9 +88,10 @@ CONSTRUCTION = [
     (
         "2-D Box observation space",
         lambda: sarsa(SpacesEnv(observation_space=spaces.Box(0, 1, (2, 2)))),
-        ValueError,
+        SpaceError,
         "the Gaussian population code needs a 1-D gymnasium.spaces.Box observation space (and the one-hot code a "
-        "Discrete, MultiDiscrete or MultiBinary one), got Box(0.0, 1.0, (2, 2), float32)",
+        "Discrete, MultiDiscrete or MultiBinary one), got Box(0.0, 1.0, (2, 2), float32); flatten an image or "
+        "matrix to 1-D (gymnasium.wrappers.FlattenObservation)",
     ),
     (
         "unbounded observation space",
@@ -213,12 +233,6 @@ CONSTRUCTION = [
         lambda: sarsa(policy_kwargs=dict(net="cnn")),
         ValueError,
         "net must be one of ('linear', 'regular', 'kwta'), got 'cnn'",
-    ),
-    (
-        "unknown policy argument",
-        lambda: sarsa(policy_kwargs=dict(n_hiden=10)),
-        TypeError,
-        "KWTAPolicy.__init__() got an unexpected keyword argument 'n_hiden'",
     ),
     ("KWTA module k = 0", lambda: KWTA(0), ValueError, "k must be an integer >= 1, got 0"),
     (
