@@ -423,3 +423,12 @@ def test_every_command_prints_its_help(command, capsys):
         main([command, "--help"])
     assert exit_info.value.code == 0
     assert f"usage: sb3-kwta {command}" in capsys.readouterr().out
+
+
+def test_plot_of_a_gymnasium_run_is_named_after_its_task_not_acrobot(tmp_path: Path, capsys):
+    out = tmp_path / "run"
+    main(["train", "--env", "CartPole-v1", "-n", "600", "--out", str(out), "--no-progress", "--no-eval"])
+    capsys.readouterr()
+    main(["plot", str(out), "--out", str(tmp_path / "fig")])
+    assert capsys.readouterr().out.strip() == f"saved {tmp_path / 'fig' / 'CartPole-v1_curves.png'}"
+    assert sorted(p.name for p in (tmp_path / "fig").iterdir()) == ["CartPole-v1_curves.png"]

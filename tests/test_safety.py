@@ -158,6 +158,16 @@ def test_resume_without_a_checkpoint_refuses_and_a_finished_run_is_left_as_it_is
     assert "no checkpoint.zip" in one_line_error(missing) and not (tmp_path / "typo").exists()
 
 
+def test_a_run_killed_before_its_first_checkpoint_says_to_delete_it_with_or_without_resume(tmp_path):
+    killed = tmp_path / "killed"  # what a run killed in its first steps leaves: its config, no checkpoint
+    killed.mkdir()
+    (killed / "config.yml").write_text("algo: sarsa\n")
+    for extra in ([], ["--resume"]):
+        line = one_line_error(sb3_kwta(*TRAIN, "--out", killed, *extra, cwd=tmp_path))
+        assert "ended before its first checkpoint" in line and "delete the folder" in line, line
+    assert sorted(p.name for p in killed.iterdir()) == ["config.yml"]  # nothing deleted or written
+
+
 def test_a_real_resume_says_from_which_step(tmp_path):
     from sb3_kwta.paper.experiment import train_run
     from sb3_kwta.paper.run_config import resolve_config

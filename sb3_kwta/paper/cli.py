@@ -76,12 +76,13 @@ def _train(args: argparse.Namespace) -> None:
     if args.resume and state == "finished":
         print(f"{out} is a finished run ({steps} env steps): nothing to resume, nothing changed")
         return
-    if args.resume and state != "checkpoint":
-        why = (
-            "the run ended before its first checkpoint"
-            if state == "unfinished"
-            else ("no such folder" if not out.exists() else "not a run folder")
+    if state == "unfinished":  # killed before its first checkpoint: nothing to resume, and not ours to delete
+        raise ConfigError(
+            f"{out} holds a run that ended before its first checkpoint, so there is nothing to resume; "
+            "delete the folder to start the run again there, or choose another --out"
         )
+    if args.resume and state != "checkpoint":
+        why = "no such folder" if not out.exists() else "not a run folder"
         raise ConfigError(
             f"--resume: {out} has no checkpoint.zip to resume from ({why}); run without --resume to start a new run"
         )
@@ -182,8 +183,9 @@ def _plot(args: argparse.Namespace) -> None:
         ]
     elif task == "mountain_car":
         paths = [figures.mountain_car_figure(runs, out / "mountain_car_3x3.png", trust_pickle=args.trust_pickle)]
-    else:
-        paths = [figures.acrobot_figure(runs, out / "acrobot_2x3.png")]
+    else:  # acrobot, and any Gymnasium task: training (and test) curves per network, named after the task
+        name = "acrobot_2x3.png" if task == "acrobot" else f"{task.replace('/', '_')}_curves.png"
+        paths = [figures.acrobot_figure(runs, out / name)]
     for path in paths:
         print(f"saved {path}")
 

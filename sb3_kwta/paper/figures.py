@@ -187,15 +187,31 @@ def _test_curves(ax, run: Path) -> None:
     ax.set_xlabel("training episodes")
 
 
+def _training_return(ax, episodes: pd.DataFrame) -> None:
+    ax.set_title("training return (epsilon-greedy, smoothed)")
+    if episodes.empty:
+        ax.text(0.5, 0.5, "no episodes", ha="center", transform=ax.transAxes)
+        return
+    x, returns = _smooth(episodes["return"].to_numpy())
+    ax.plot(x, returns, color="tab:green", lw=1)
+    ax.set_xlabel("episode")
+    ax.set_ylabel("return")
+
+
 def acrobot_figure(runs: dict[str, Path], path: str | Path) -> Path:
-    """2 x 3: training curves (TD error, steps) and test curves per network."""
+    """2 x 3: training curves (TD error, steps) and test curves per network; for any task, and a
+    run without frozen tests (one trained by ``sb3-kwta train`` on a Gymnasium env) shows its
+    training return in the second row instead."""
     nets = list(runs)
     fig, axes = plt.subplots(2, len(nets), figsize=(4.6 * len(nets), 7.5), squeeze=False, layout="constrained")
     for col, net in enumerate(nets):
         run = Path(runs[net])
         _td_and_steps(axes[0, col], _episodes(run))
         axes[0, col].set_title(f"{NET_LABELS.get(net, net)}: training")
-        _test_curves(axes[1, col], run)
+        if _test(run).empty:
+            _training_return(axes[1, col], _episodes(run))
+        else:
+            _test_curves(axes[1, col], run)
     return save_figure(fig, path)
 
 
