@@ -442,11 +442,26 @@ def observed_range(
     return [float(v) for v in low], [float(v) for v in high]
 
 
+def normalized_code_range(env: Any, observation_space: spaces.Space) -> tuple[list[float], list[float]] | None:
+    """``[-clip_obs, clip_obs]`` per variable when SB3's ``VecNormalize`` normalizes the observations
+    SARSA gets (the bounds it guarantees; the space's own bounds are the raw env's), else None."""
+    from stable_baselines3.common.vec_env import unwrap_vec_normalize
+
+    normalizer = unwrap_vec_normalize(env) if env is not None else None
+    if normalizer is None or not normalizer.norm_obs or not isinstance(observation_space, spaces.Box):
+        return None
+    n = int(np.prod(observation_space.shape))
+    clip = float(normalizer.clip_obs)
+    return [-clip] * n, [clip] * n
+
+
 def measured_code_range(
     env: Any, observation_space: spaces.Space, policy_kwargs: dict[str, Any], seed: int | None
 ) -> dict[str, Any] | None:
     """``policy_kwargs`` with the Gaussian code's ``low``/``high`` measured, for a ``Box`` with an
     infinite bound that ``policy_kwargs`` gives no range for (None when there is nothing to measure).
+    Under SB3's ``VecNormalize`` (``norm_obs``) the range is ``[-clip_obs, clip_obs]``, bounded or not:
+    the policy sees normalized observations, not the space's.
 
     The range comes from random-action steps in a fresh copy of the VecEnv ``env``'s first env (its
     registered spec and wrappers, less SB3's Monitor; :func:`observed_range`, seeded with ``seed``);
@@ -455,10 +470,14 @@ def measured_code_range(
     :raises ConfigError: no registered spec to make the copy from, or the copy cannot be made
     """
     given = [key for key in ("low", "high") if policy_kwargs.get(key) is not None]
-    if len(given) == 2 or not infinite_bounds(observation_space):
+    if len(given) == 2 or policy_kwargs.get("code", "auto") not in ("auto", "gaussian", "tile"):
+        return None  # the user's range, or a code without one (the policy says what is wrong)
+    normalized = normalized_code_range(env, observation_space)
+    if normalized is not None:
+        low, high = normalized
+        return {**policy_kwargs, "low": low, "high": high, **{k: policy_kwargs[k] for k in given}}
+    if not infinite_bounds(observation_space):
         return None
-    if policy_kwargs.get("code", "auto") not in ("auto", "gaussian", "tile"):
-        return None  # the policy says what is wrong
     spec = env.get_attr("spec", [0])[0]
     if spec is None:
         raise ConfigError(

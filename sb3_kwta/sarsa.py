@@ -20,7 +20,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import LinearSchedule, safe_mean
 from stable_baselines3.common.vec_env import VecEnv
 
-from sb3_kwta.encoding import RANGE_WARMUP_STEPS, measured_code_range, uses_one_hot
+from sb3_kwta.encoding import RANGE_WARMUP_STEPS, measured_code_range, normalized_code_range, uses_one_hot
 from sb3_kwta.engine import CompiledEngine, Step, carries_pass, choose_engine, compiled_engine, compiled_engine_refusal
 from sb3_kwta.engine_callbacks import acts_on_episode_ends, calls_until_needed, skip_calls
 from sb3_kwta.engine_loops import (
@@ -250,8 +250,9 @@ class SARSA(BaseAlgorithm):
 
     def _measure_code_range(self) -> None:
         """A ``Box`` with an infinite bound and no ``low``/``high`` in ``policy_kwargs``: the Gaussian
-        code's range measured on a copy of the env (:func:`~sb3_kwta.encoding.measured_code_range`),
-        kept in ``policy_kwargs`` (so the saved model has it). The training env is not touched."""
+        code's range measured on a copy of the env (:func:`~sb3_kwta.encoding.measured_code_range`;
+        under ``VecNormalize``, its ``clip_obs``), kept in ``policy_kwargs`` (so the saved model has
+        it). The training env is not touched."""
         if self.env is None:
             return
         measured = measured_code_range(self.env, self.observation_space, self.policy_kwargs, self.seed)
@@ -259,7 +260,9 @@ class SARSA(BaseAlgorithm):
             self.policy_kwargs = measured
             if self.verbose >= 1:
                 low, high = measured["low"], measured["high"]
-                print(f"SARSA: the code's range from {RANGE_WARMUP_STEPS} random steps: low={low}, high={high}")
+                normalized = normalized_code_range(self.env, self.observation_space) is not None
+                source = "VecNormalize's clip_obs" if normalized else f"{RANGE_WARMUP_STEPS} random steps"
+                print(f"SARSA: the code's range from {source}: low={low}, high={high}")
 
     @staticmethod
     def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:

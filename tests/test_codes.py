@@ -115,6 +115,22 @@ def test_infinite_bounds_take_a_measured_range_and_the_saved_model_keeps_it(tmp_
     assert loaded.policy.extractor.encoder.low.tolist() == pytest.approx(low)
 
 
+@pytest.mark.parametrize("env_id", ["CartPole-v1", "MountainCar-v0"])  # unbounded and bounded Boxes
+def test_under_vec_normalize_the_code_spans_what_the_policy_sees_not_the_raw_space(env_id):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    env = VecNormalize(make_vec_env(env_id, n_envs=2, seed=0), norm_reward=False, clip_obs=5.0)
+    model = SARSA("KWTAPolicy", env, seed=0, policy_kwargs=dict(net="linear"))
+    n = env.observation_space.shape[0]
+    assert (model.policy_kwargs["low"], model.policy_kwargs["high"]) == ([-5.0] * n, [5.0] * n)
+    assert model.policy.extractor.encoder.low.tolist() == [-5.0] * n
+    given = SARSA("KWTAPolicy", env, policy_kwargs=dict(net="linear", low=[-2.0] * n, high=[2.0] * n))
+    assert given.policy.extractor.encoder.high.tolist() == [2.0] * n  # the user's range still wins
+    raw = VecNormalize(make_vec_env(env_id, n_envs=1, seed=0), norm_obs=False)
+    assert SARSA("KWTAPolicy", raw).policy_kwargs.get("low") != [-10.0] * n  # not normalized: the raw range
+
+
 def test_explicit_ranges_win_over_the_measured_one():
     model = SARSA("KWTAPolicy", "CartPole-v1", policy_kwargs=dict(net="linear", low=[-1] * 4, high=[1] * 4))
     assert model.policy.extractor.encoder.low.tolist() == [-1] * 4
