@@ -1,4 +1,4 @@
-"""Zoo-style value strings (``policy_kwargs: "dict(n_hidden=220, activation_fn=nn.ReLU)"``), parsed, never run.
+"""Zoo-style value strings (``policy_kwargs: "dict(net_arch=[256, 256], activation_fn=nn.ReLU)"``), parsed, never run.
 
 RL Baselines3 Zoo evaluates such strings with ``eval``; a hyperparameter file from someone else
 could then run any code. :func:`parse_expression` reads the same strings from their syntax tree
