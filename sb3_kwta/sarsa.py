@@ -305,7 +305,7 @@ class SARSA(BaseAlgorithm):
         self: SelfSARSA,
         total_timesteps: int,
         callback: MaybeCallback = None,
-        log_interval: int = 10,
+        log_interval: int | None = 10,
         tb_log_name: str = "SARSA",
         reset_num_timesteps: bool = True,
         progress_bar: bool = False,
@@ -333,6 +333,10 @@ class SARSA(BaseAlgorithm):
         :param reset_num_timesteps: start the step counter (and the episodes) anew
         :param progress_bar: show a tqdm/rich progress bar
         """
+        if log_interval is not None and (
+            isinstance(log_interval, bool) or not isinstance(log_interval, (int, np.integer)) or log_interval < 1
+        ):
+            raise ConfigError(f"log_interval must be an integer >= 1 (episodes) or None (never), got {log_interval!r}")
         need_first_actions = reset_num_timesteps or self._last_obs is None or self._last_actions is None
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar

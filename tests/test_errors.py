@@ -459,3 +459,13 @@ def test_a_bad_yaml_entry_gives_a_one_line_error_from_the_cli(tmp_path, capsys, 
     assert exit_info.value.code == 2
     err = capsys.readouterr().err
     assert err.startswith(f"sb3-kwta: error: {message}") and "Traceback" not in err
+
+
+@pytest.mark.parametrize("log_interval", [0, -1, 2.5, "10", True])
+def test_a_bad_log_interval_is_refused_before_any_step(log_interval):
+    model = sarsa()
+    with pytest.raises(ValueError, match=r"^log_interval must be an integer >= 1 \(episodes\) or None \(never\), got "):
+        model.learn(10, log_interval=log_interval)
+    assert model.num_timesteps == 0
+    model.learn(10, log_interval=None)  # None: never write the logs
+    assert model.num_timesteps == 10
