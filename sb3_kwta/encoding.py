@@ -258,6 +258,8 @@ class GaussianEncoder(nn.Module):
         return len(self.n_bins) if self.code == "one_hot" else None
 
     def extra_repr(self) -> str:
+        if self.code == "one_hot":  # n_bins + 1 units per variable: say how many values each has
+            return f"code='one_hot', sizes={[b + 1 for b in self.n_bins]}, n_inputs={self.n_inputs}"
         return f"code={self.code!r}, n_bins={self.n_bins}, n_inputs={self.n_inputs}"
 
 

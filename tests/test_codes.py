@@ -223,3 +223,9 @@ def test_tile_code_on_an_unbounded_box_takes_the_measured_range():
     encoder = model.policy.extractor.encoder
     assert encoder.code == "tile" and encoder.hashed and np.all(np.isfinite(encoder.high))
     model.learn(200)
+
+
+def test_the_one_hot_codes_repr_names_each_components_number_of_values():
+    assert (
+        repr(GaussianEncoder.one_hot([32, 11, 2])) == "GaussianEncoder(code='one_hot', sizes=[32, 11, 2], n_inputs=45)"
+    )
