@@ -71,8 +71,9 @@ class SARSA(BaseAlgorithm):
     :param env: the environment (a Gymnasium env, its registered id, or a VecEnv)
     :param learning_rate: alpha, a float or a schedule of the remaining progress
         (paper: 0.005 puddle world, 0.001 mountain car, 0.0001 acrobot); ``None`` (default):
-        :data:`DEFAULT_LEARNING_RATES` by the input code, 0.005 (the paper's puddle world) and 0.3
-        on a one-hot code (tabular SARSA's; measured in ``benchmarks/defaults.py``)
+        :data:`DEFAULT_LEARNING_RATES` by the input code and network, 0.005 (the paper's puddle
+        world) and 0.3 for the Linear network on a one-hot code (tabular SARSA's; measured in
+        ``benchmarks/defaults.py``)
     :param gamma: discount factor (paper: 0.99)
     :param exploration_initial_eps: epsilon at the start of the linear schedule
     :param exploration_final_eps: epsilon at the end of the linear schedule
@@ -179,7 +180,9 @@ class SARSA(BaseAlgorithm):
             one_hot = getattr(self, "observation_space", None) is not None and uses_one_hot(
                 self.observation_space, self.policy_kwargs.get("code", "auto")
             )
-            self.learning_rate = DEFAULT_LEARNING_RATES["one_hot" if one_hot else "gaussian"]
+            net = self.policy_kwargs.get("net") or ("linear" if one_hot else "kwta")  # KWTAPolicy's default net
+            code = "gaussian" if not one_hot else ("one_hot" if net == "linear" else "one_hot_hidden_layer")
+            self.learning_rate = DEFAULT_LEARNING_RATES[code]
         if getattr(self, "action_space", None) is not None:
             check_action_space(self.action_space)
         self.gamma = gamma

@@ -17,6 +17,18 @@ def test_defaults_by_input_code():
     assert (paper.learning_rate, paper.policy.net, paper.policy.bias) == (0.005, "kwta", True)
     explicit = SARSA("KWTAPolicy", "FrozenLake-v1", learning_rate=0.05, policy_kwargs=dict(net="kwta"))
     assert (explicit.learning_rate, explicit.policy.net, explicit.policy.bias) == (0.05, "kwta", True)
+    for net in ("kwta", "regular"):  # a hidden layer on a one-hot code: not the tabular step size
+        hidden = SARSA("KWTAPolicy", "FrozenLake-v1", policy_kwargs=dict(net=net))
+        assert (hidden.learning_rate, hidden.policy.net) == (0.005, net)
+    linear = SARSA("KWTAPolicy", "sb3_kwta/PuddleWorld-v0", policy_kwargs=dict(net="linear"))
+    assert linear.learning_rate == 0.005  # the Gaussian code keeps the paper's alpha for every network
+
+
+@pytest.mark.parametrize("net", ["kwta", "regular"])
+def test_a_hidden_layer_on_a_one_hot_code_does_not_diverge_with_the_default_step(net):
+    # at the tabular 0.3 both diverge here within 40 steps (seed 0; the new-user trial of 2026-12-24)
+    env = gym.make("CliffWalking-v1", max_episode_steps=200)
+    SARSA("KWTAPolicy", env, seed=0, policy_kwargs=dict(net=net)).learn(5000)
 
 
 def test_passes_sb3s_identity_test():
