@@ -16,6 +16,9 @@ gives one, CPU seconds per run.
 
     python benchmarks/defaults.py                      # every env x setting below, 10 seeds
     python benchmarks/defaults.py --envs FrozenLake-v1 --settings default kwta-zero-losers
+    # the rows *-net and *-net-alpha-0.3 (2026-12-24, 5 seeds):
+    python benchmarks/defaults.py --envs Identity-4 FrozenLake-v1 CliffWalking-v1 Taxi-v4 \
+        --settings kwta-net regular-net kwta-net-alpha-0.3 regular-net-alpha-0.3 --seeds 5
 """
 
 from __future__ import annotations
@@ -82,6 +85,12 @@ SETTINGS: dict[str, tuple[dict, str]] = {
     ),
     # SB3's DQN with its defaults (gamma as the env's SARSA runs use)
     "dqn": ({}, "any"),
+    # a hidden layer on the one-hot code, only the network named: the default alpha for it (0.005,
+    # sarsa_checks.DEFAULT_LEARNING_RATES), and the tabular 0.3 it took before 2026-12-24
+    "kwta-net": (dict(policy_kwargs=dict(net="kwta")), "discrete"),
+    "regular-net": (dict(policy_kwargs=dict(net="regular")), "discrete"),
+    "kwta-net-alpha-0.3": (dict(learning_rate=0.3, policy_kwargs=dict(net="kwta")), "discrete"),
+    "regular-net-alpha-0.3": (dict(learning_rate=0.3, policy_kwargs=dict(net="regular")), "discrete"),
 }
 
 

@@ -19,9 +19,10 @@ GRADIENT_MODES = ("auto", "closed_form", "autograd")
 TRACE_TYPES = ("accumulating", "replacing")
 #: ``SARSA(learning_rate=None)``: alpha by the input code and network. On a one-hot code the Linear
 #: network is tabular SARSA, whose step size is 0.3 (chosen from ``benchmarks/defaults.py``); a
-#: hidden layer on the same code takes the paper's puddle-world alpha, as on every other code (the
-#: tabular 0.3, or 0.1, makes Regular and kWTA diverge on FrozenLake-v1, CliffWalking-v1 and Taxi-v4
-#: within their first thousand steps).
+#: hidden layer on the same code takes the paper's puddle-world alpha, as on every other code: at the
+#: tabular 0.3 kWTA diverged in every run of ``benchmarks/defaults.py``'s discrete tasks and Regular in
+#: 13 of 20; at 0.005 neither diverges (nor learns much at those budgets: rows ``kwta-net``,
+#: ``regular-net``).
 DEFAULT_LEARNING_RATES = {"gaussian": 0.005, "one_hot": 0.3, "one_hot_hidden_layer": 0.005}
 ENGINES = ("auto", "python", "compiled")
 
