@@ -6,6 +6,7 @@ import io
 import os
 import sys
 import time
+import warnings
 from collections import deque
 from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
@@ -223,7 +224,8 @@ class SARSA(BaseAlgorithm):
     def _setup_model(self) -> None:
         # a misspelt key (dict(n_hiden=100)) in one line with the allowed ones, not the policy's TypeError
         check_policy_kwargs(type(self), self.policy_class, self.policy_kwargs, "policy_kwargs")
-        self._measure_code_range()
+        if "_rng" not in self.__dict__:  # constructing; a loaded model (load sets _rng first) keeps its code
+            self._measure_code_range()
         self._setup_lr_schedule()
         self.set_random_seed(self.seed)
         # The algorithm's own generator drives every epsilon-greedy draw; it is saved with
@@ -642,17 +644,38 @@ class SARSA(BaseAlgorithm):
             path = check_model_file(path)
         model = super().load(path, env, device, custom_objects, print_system_info, force_reset, **kwargs)
         model._carried_weights = model._weights_token()  # the saved pass goes with the saved weights
+        if env is not None:
+            model._warn_if_normalized_beyond_the_code()
         if env is not None and not force_reset:
             model._continue_from_env_state()
         return model
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         """SB3's ``set_env``; with ``force_reset=False`` learning goes on from the env's state (see
-        :meth:`_continue_from_env_state`). Setting the model's own env again changes nothing."""
+        :meth:`_continue_from_env_state`). Setting the model's own env again changes nothing. The
+        input code keeps the range chosen at construction: a ``VecNormalize`` set now, whose
+        observations the code's range was not made for, is warned about."""
         same_env = env is self.env
         super().set_env(env, force_reset)
+        self._warn_if_normalized_beyond_the_code()
         if not force_reset and not same_env:
             self._continue_from_env_state()
+
+    def _warn_if_normalized_beyond_the_code(self) -> None:
+        """Warn when the env now normalizes observations (``VecNormalize``) to a range the Gaussian
+        code was not built on (a model made or trained on the raw env)."""
+        normalized = normalized_code_range(self.env, self.observation_space)
+        encoder = getattr(getattr(self.policy, "extractor", None), "encoder", None)
+        if normalized is None or getattr(encoder, "code", None) != "gaussian":
+            return
+        if not (np.allclose(encoder.low, normalized[0]) and np.allclose(encoder.high, normalized[1])):
+            warnings.warn(
+                f"the env normalizes observations (VecNormalize, clip_obs={normalized[1][0]:g}), but the model's "
+                f"input code spans low={np.round(encoder.low, 4).tolist()}, high={np.round(encoder.high, 4).tolist()}, "
+                "chosen when it was made: values beyond it are coded as its nearest end. Make the model "
+                "on the VecNormalize env (or give policy_kwargs low/high) for a code of what the policy sees",
+                stacklevel=3,
+            )
 
     def _continue_from_env_state(self) -> None:
         """After ``load``/``set_env`` with ``force_reset=False``: the next ``learn()`` goes on from

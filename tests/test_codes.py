@@ -1,6 +1,8 @@
 """Input codes beyond the paper's: one-hot codes of discrete observations, clipping, measured
 ranges for infinite bounds, and optimistic initial values."""
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -128,7 +130,35 @@ def test_under_vec_normalize_the_code_spans_what_the_policy_sees_not_the_raw_spa
     given = SARSA("KWTAPolicy", env, policy_kwargs=dict(net="linear", low=[-2.0] * n, high=[2.0] * n))
     assert given.policy.extractor.encoder.high.tolist() == [2.0] * n  # the user's range still wins
     raw = VecNormalize(make_vec_env(env_id, n_envs=1, seed=0), norm_obs=False)
-    assert SARSA("KWTAPolicy", raw).policy_kwargs.get("low") != [-10.0] * n  # not normalized: the raw range
+    raw_low = SARSA("KWTAPolicy", raw, seed=0).policy.extractor.encoder.low  # not normalized: the raw range
+    space = raw.observation_space
+    expected = np.where(np.isfinite(space.low), space.low, observed_range(gym.make(env_id), seed=0)[0])
+    np.testing.assert_allclose(raw_low, expected)
+
+
+def test_a_model_keeps_its_code_when_loaded_or_given_a_vec_normalize_env(tmp_path):
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    def normalized():
+        return VecNormalize(make_vec_env("MountainCar-v0", n_envs=1, seed=0), norm_reward=False, clip_obs=5.0)
+
+    made_raw = SARSA("KWTAPolicy", "MountainCar-v0", seed=0, policy_kwargs=dict(net="linear"))
+    made_raw.save(tmp_path / "raw.zip")
+    obs = np.array([[-0.5, 0.01], [0.3, -0.05]], np.float32)
+    before = made_raw.policy.q_net(th.as_tensor(obs)).detach().numpy()
+    with pytest.warns(UserWarning, match=r"VecNormalize, clip_obs=5.*chosen when it was made"):
+        loaded = SARSA.load(tmp_path / "raw.zip", env=normalized())
+    np.testing.assert_array_equal(loaded.policy.q_net(th.as_tensor(obs)).detach().numpy(), before)
+    assert loaded.policy.extractor.encoder.low.tolist() == pytest.approx([-1.2, -0.07])
+    with pytest.warns(UserWarning, match="chosen when it was made"):
+        made_raw.set_env(normalized())
+    made_normalized = SARSA("KWTAPolicy", normalized(), seed=0, policy_kwargs=dict(net="linear"))
+    made_normalized.save(tmp_path / "normalized.zip")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # its own kind of env: nothing to warn about
+        again = SARSA.load(tmp_path / "normalized.zip", env=normalized())
+    assert again.policy.extractor.encoder.low.tolist() == [-5.0, -5.0]
 
 
 def test_explicit_ranges_win_over_the_measured_one():

@@ -893,7 +893,7 @@ def test_dqn_seeds_whose_values_run_away_are_counted_by_the_written_rule(tmp_pat
         write("dqn-kwta-5e5", seed, late)
     write("dqn-kwta-5e5", 3, 1e5, status="partial")  # still running: left out
     table = dqn_divergence(tmp_path).set_index("agent")
-    column = "diverge (RMSE > 100 from 100,000 steps)"
+    column = "diverge (RMSE > 100 or not finite from 100,000 steps)"
     assert table.loc["dqn-mlp-5e5", column] == 3 and table.loc["dqn-kwta-5e5", column] == 0
     assert table.loc["dqn-kwta-5e5", "seeds"] == 3
     assert table.loc["dqn-mlp-5e5", "largest RMSE per seed"] == "4e+04 6 2e+03 150 9"
@@ -901,3 +901,8 @@ def test_dqn_seeds_whose_values_run_away_are_counted_by_the_written_rule(tmp_pat
         stats.fisher_exact([[0, 3], [3, 2]]).pvalue
     )
     assert table.loc["dqn-mlp-5e5", "fraction [95 % CI]"].startswith("0.6 [0.15, 0.95]")
+    # values that are no longer numbers, and a run that ended diverged (even with bounded tests), diverge
+    write("dqn-kwta-5e5", 4, float("nan"))
+    write("dqn-kwta-5e5", 5, 6.0, status="diverged")
+    table = dqn_divergence(tmp_path).set_index("agent")
+    assert table.loc["dqn-kwta-5e5", "seeds"] == 5 and table.loc["dqn-kwta-5e5", column] == 2

@@ -164,7 +164,7 @@ def test_a_run_killed_before_its_first_checkpoint_says_to_delete_it_with_or_with
     (killed / "config.yml").write_text("algo: sarsa\n")
     for extra in ([], ["--resume"]):
         line = one_line_error(sb3_kwta(*TRAIN, "--out", killed, *extra, cwd=tmp_path))
-        assert "ended before its first checkpoint" in line and "delete the folder" in line, line
+        assert "no checkpoint to resume from" in line and "delete the folder" in line, line
     assert sorted(p.name for p in killed.iterdir()) == ["config.yml"]  # nothing deleted or written
 
 

@@ -76,10 +76,11 @@ def _train(args: argparse.Namespace) -> None:
     if args.resume and state == "finished":
         print(f"{out} is a finished run ({steps} env steps): nothing to resume, nothing changed")
         return
-    if state == "unfinished":  # killed before its first checkpoint: nothing to resume, and not ours to delete
+    if state == "unfinished":  # e.g. killed before its first checkpoint: nothing to resume, not ours to delete
         raise ConfigError(
-            f"{out} holds a run that ended before its first checkpoint, so there is nothing to resume; "
-            "delete the folder to start the run again there, or choose another --out"
+            f"{out} holds a run with no checkpoint to resume from and no finished model (killed before its "
+            "first checkpoint, or its model.zip removed); delete the folder to start the run again there, "
+            "or choose another --out"
         )
     if args.resume and state != "checkpoint":
         why = "no such folder" if not out.exists() else "not a run folder"

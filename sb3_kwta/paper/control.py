@@ -260,29 +260,37 @@ def dqn_divergence(
     out: str | Path, task: str = "mountain_car", threshold: float = DIVERGENCE_RMSE, from_step: int = DIVERGENCE_FROM
 ) -> pd.DataFrame:
     """Mountain car's DQN claim as a count: per DQN agent, its finished seeds, how many diverge
-    (a test from ``from_step`` steps on with ``value_rmse`` above ``threshold``), the exact 95 %
-    interval of that fraction, each seed's largest RMSE from ``from_step`` on, and Fisher's
-    exact test of the kWTA network's count against the MLP's at the same budget (two-sided)."""
+    (a test from ``from_step`` steps on with ``value_rmse`` above ``threshold`` or not finite, or
+    a run that ended ``diverged``: its weights were no longer finite), the exact 95 % interval of
+    that fraction, each seed's largest RMSE from ``from_step`` on, and Fisher's exact test of the
+    kWTA network's count against the MLP's at the same budget (two-sided). Seeds with no scored
+    test from ``from_step`` on (a run that diverged before it) count by their status alone."""
     import pandas as pd
 
     from sb3_kwta.paper.stats import binomial_ci, fisher_p
 
     tests = collect_tests(out)
-    if tests.empty:
-        return pd.DataFrame()
-    tests = tests[
-        (tests["task"] == task)
-        & tests["agent"].str.startswith("dqn")
-        & (tests["status"] == "ok")
-        & (tests["timesteps"] >= from_step)
-    ]
     if tests.empty or "value_rmse" not in tests:
         return pd.DataFrame()
-    largest = tests.groupby(["agent", "seed"])["value_rmse"].max()
+    tests = tests[
+        (tests["task"] == task) & tests["agent"].str.startswith("dqn") & tests["status"].isin(["ok", "diverged"])
+    ]
+    if tests.empty:
+        return pd.DataFrame()
+    late = tests[tests["timesteps"] >= from_step]
+    # a NaN or infinite RMSE is values that are no longer numbers: diverged, and largest
+    largest = (
+        late.assign(value_rmse=late["value_rmse"].where(np.isfinite(late["value_rmse"]), np.inf))
+        .groupby(["agent", "seed"])["value_rmse"]
+        .max()
+        .reindex(tests.groupby(["agent", "seed"]).size().index)
+    )
+    ended_diverged = tests.groupby(["agent", "seed"])["status"].first() == "diverged"
     counts = {}
     rows = []
     for agent, per_seed in largest.groupby(level="agent", sort=False):
-        n, k = len(per_seed), int((per_seed > threshold).sum())
+        diverged = (per_seed > threshold) | ended_diverged.loc[per_seed.index]
+        n, k = len(per_seed), int(diverged.sum())
         counts[agent] = (k, n)
         low, high = binomial_ci(k, n)
         rows.append(
@@ -290,7 +298,7 @@ def dqn_divergence(
                 "task": task,
                 "agent": agent,
                 "seeds": n,
-                f"diverge (RMSE > {threshold:g} from {from_step:,} steps)": k,
+                f"diverge (RMSE > {threshold:g} or not finite from {from_step:,} steps)": k,
                 "fraction [95 % CI]": f"{k / n:.2g} [{low:.2g}, {high:.2g}]",
                 "largest RMSE per seed": " ".join(f"{v:.3g}" for v in per_seed.sort_index(level="seed")),
             }

@@ -71,8 +71,8 @@ def _poor_policies(root: Path, folder: str) -> str:
 
 def _interference_tests(root: Path, folder: str, task: str) -> str:
     """kWTA against Regular at each probe point of ``task``, as the interference command tested
-    them at full precision (``interference_tests.csv`` of a control study folder; a test redone on
-    the rounded ``interference_training.csv`` would see ties that are not there): per network the
+    them on the unrounded measures (``interference_tests.csv`` of a control study folder; a test
+    redone on the rounded ``interference_training.csv`` would see ties that are not there): per network the
     mean over seeds of far interference and of far states' shared winners, Welch's and
     Mann-Whitney's p of each."""
     import pandas as pd
