@@ -665,8 +665,8 @@ class SARSA(BaseAlgorithm):
         """Warn when the env now normalizes observations (``VecNormalize``) to a range the Gaussian
         code was not built on (a model made or trained on the raw env)."""
         normalized = normalized_code_range(self.env, self.observation_space)
-        encoder = getattr(getattr(self.policy, "extractor", None), "encoder", None)
-        if normalized is None or getattr(encoder, "code", None) != "gaussian":
+        encoder: Any = getattr(getattr(self.policy, "extractor", None), "encoder", None)
+        if normalized is None or encoder is None or getattr(encoder, "code", None) != "gaussian":
             return
         if not (np.allclose(encoder.low, normalized[0]) and np.allclose(encoder.high, normalized[1])):
             warnings.warn(
