@@ -906,3 +906,7 @@ def test_dqn_seeds_whose_values_run_away_are_counted_by_the_written_rule(tmp_pat
     write("dqn-kwta-5e5", 5, 6.0, status="diverged")
     table = dqn_divergence(tmp_path).set_index("agent")
     assert table.loc["dqn-kwta-5e5", "seeds"] == 5 and table.loc["dqn-kwta-5e5", column] == 2
+    from sb3_kwta.paper.control_figures import divergence_figure
+
+    assert divergence_figure(tmp_path) == tmp_path / "figures" / "mountain_car_dqn_divergence.png"
+    assert (tmp_path / "figures" / "mountain_car_dqn_divergence.png").stat().st_size > 10_000

@@ -456,7 +456,7 @@ def report(out: str | Path) -> str:
     (training CPU per agent), ``learners_acrobot.csv`` and its figure;
     returns their tables (markdown) and the figures' paths as text. The interference over training
     is :mod:`sb3_kwta.paper.control_interference`'s own command (it reads several folders)."""
-    from sb3_kwta.paper.control_figures import learners_figure, paper_figures, progress_figures
+    from sb3_kwta.paper.control_figures import divergence_figure, learners_figure, paper_figures, progress_figures
     from sb3_kwta.paper.tables import markdown_table
 
     out = Path(out)
@@ -478,6 +478,7 @@ def report(out: str | Path) -> str:
     divergence = dqn_divergence(out)
     if not divergence.empty:
         divergence.to_csv(out / "dqn_divergence_mountain_car.csv", index=False)
+        paths.append(divergence_figure(out))
         parts.append(f"mountain_car, DQN seeds whose values diverge:\n\n{markdown_table(divergence)}")
     cost = cost_table(out)
     if not cost.empty:

@@ -312,3 +312,45 @@ def learners_figure(out: str | Path, task: str = "acrobot", last: int = 5, min_s
     left.legend(fontsize=7)
     fig.suptitle(f"{task.replace('_', ' ')}: which seeds learn (finished SARSA runs)")
     return save_figure(fig, Path(out) / "figures" / f"{task}_learners.png")
+
+
+def divergence_figure(out: str | Path, task: str = "mountain_car") -> Path | None:
+    """DQN's values over training at 5e5 steps, one line per seed (finished runs): left, the value
+    RMSE of max_a Q against the tabular optimum (log scale) with :func:`dqn_divergence`'s
+    threshold and the step from which it counts; right, the largest max_a Q on the test grid
+    (symmetric log scale; no return exceeds 0)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from sb3_kwta.paper.control import DIVERGENCE_FROM, DIVERGENCE_RMSE
+    from sb3_kwta.paper.figures import save_figure
+
+    tests = collect_tests(out)
+    if tests.empty or "value_rmse" not in tests:
+        return None
+    tests = tests[
+        (tests["task"] == task)
+        & tests["agent"].isin(["dqn-mlp-5e5", "dqn-kwta-5e5"])
+        & tests["status"].isin(["ok", "diverged"])
+    ]
+    if tests.empty:
+        return None
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 3.6), constrained_layout=True)
+    for agent, runs in tests.groupby("agent", sort=False):
+        for i, (_, run) in enumerate(runs.sort_values("timesteps").groupby("seed")):
+            label = f"{agent} (n={runs['seed'].nunique()})" if i == 0 else None
+            style = dict(color=agent_color(agent), lw=1, alpha=0.8, label=label)
+            left.plot(run["timesteps"], run["value_rmse"], **style)
+            if "max_q" in run:
+                right.plot(run["timesteps"], run["max_q"], **style)
+    left.axhline(DIVERGENCE_RMSE, color="0.3", ls="--", lw=0.8)
+    left.axvline(DIVERGENCE_FROM, color="0.3", ls=":", lw=0.8)
+    left.set(xlabel="environment steps", ylabel="value RMSE against the optimum", yscale="log")
+    left.set_title(f"diverges: RMSE > {DIVERGENCE_RMSE:g} from {DIVERGENCE_FROM:,} steps", fontsize=9)
+    right.set(xlabel="environment steps", ylabel="largest max_a Q on the test grid", yscale="symlog")
+    right.axhline(0, color="0.3", lw=0.8)
+    left.legend(fontsize=7)
+    fig.suptitle(f"{task.replace('_', ' ')}: DQN's values at 5e5 steps, one line per seed (finished runs)")
+    return save_figure(fig, Path(out) / "figures" / f"{task}_dqn_divergence.png")
