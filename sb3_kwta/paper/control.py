@@ -478,7 +478,9 @@ def report(out: str | Path) -> str:
     divergence = dqn_divergence(out)
     if not divergence.empty:
         divergence.to_csv(out / "dqn_divergence_mountain_car.csv", index=False)
-        paths.append(divergence_figure(out))
+        figure = divergence_figure(out)  # None without finished 5e5-step runs
+        if figure is not None:
+            paths.append(figure)
         parts.append(f"mountain_car, DQN seeds whose values diverge:\n\n{markdown_table(divergence)}")
     cost = cost_table(out)
     if not cost.empty:
